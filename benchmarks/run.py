@@ -26,11 +26,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from planecal.experiment import paper_setup, split
-from planecal.identify import PlaneProblem, identify
-from planecal.io import load_model
-from planecal.kinematics import tip_jacobian, tip_position
-from planecal.simulate import TouchPlan, candidate_poses, simulate
+from planecal.studies.experiment import paper_setup, split
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.data.io import load_model
+from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.data.simulate import TouchPlan, candidate_poses, simulate
 
 CASES: dict[str, tuple[Callable[[], Callable[[], object]], float | None, int]] = {}
 
@@ -99,7 +99,7 @@ def _points700(method: str) -> Callable[[], object]:
     import shared_case
     from compare import planecal_problem
 
-    from planecal.points import identify_points
+    from planecal.identification.points import identify_points
 
     problem = planecal_problem(shared_case.load_case())
     return lambda: identify_points(problem, method=method)
@@ -110,14 +110,14 @@ case("points ILM 700 (UR10 shared case)")(lambda: _points700("ilm"))
 
 
 def _pose_study():
-    from planecal.poses import pose_study
+    from planecal.design.poses import pose_study
 
     setup = paper_setup(load_model("puma560"))
     return lambda: pose_study(setup.nominal, setup.plan, np.random.default_rng(3))
 
 
 def _select():
-    from planecal.poses import select
+    from planecal.design.poses import select
 
     setup = paper_setup(load_model("puma560"))
     nominal = setup.nominal
@@ -128,7 +128,7 @@ def _select():
 
 
 def _montecarlo():
-    from planecal.experiment import montecarlo
+    from planecal.studies.experiment import montecarlo
 
     setup = paper_setup(load_model("puma560"))
     return lambda: montecarlo(setup, 500, np.random.default_rng(5), jobs=2)
@@ -136,8 +136,8 @@ def _montecarlo():
 
 def _points60():
     """The paper's open-loop case: 60 points, 0.1 mm, 27 parameters (issue 5)."""
-    from planecal.points import PointProblem, identify_points
-    from planecal.pointsim import simulate_points, workspace_poses
+    from planecal.identification.points import PointProblem, identify_points
+    from planecal.data.pointsim import simulate_points, workspace_poses
 
     setup = paper_setup(load_model("puma560"))
     rng = np.random.default_rng(6)

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from planecal.io import load_model
+from planecal.data.io import load_model
 
 sys.path.insert(0, str(Path(__file__).parent))  # tests/helpers.py
 
@@ -17,7 +17,7 @@ def puma():
 @pytest.fixture(scope="module")
 def true(puma):
     """The simulated real robot: Table 1 + Table 3 (test_identify builds its own, from its
-    own copy of Table 3, to stay independent of planecal.simulate)."""
-    from planecal.simulate import true_robot
+    own copy of Table 3, to stay independent of planecal.data.simulate)."""
+    from planecal.data.simulate import true_robot
 
     return true_robot(puma, "table3")

@@ -3,7 +3,7 @@ adjusting two joints with Newton until p_z = 0 (minimum-norm steps)."""
 
 import numpy as np
 
-from planecal.kinematics import tip_jacobian
+from planecal.core.kinematics import tip_jacobian
 
 
 def touches_by_newton(params, theta0, joints=(1, 2), iters=30):

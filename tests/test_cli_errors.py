@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
-from planecal.experiment import paper_setup
-from planecal.io import Touches, load_model, write_touches
-from planecal.robots import builtin_text
-from planecal.simulate import simulate
+from planecal.studies.experiment import paper_setup
+from planecal.data.io import Touches, load_model, write_touches
+from planecal.robot.builtin import builtin_text
+from planecal.data.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -248,7 +248,7 @@ def test_warning_badly_conditioned(data, capsys, tmp_path, monkeypatch):
     direction. The paper-like pose set has NAI ~4e-4, so raise the threshold above it."""
     import json
 
-    from planecal import validate
+    from planecal.data import validate
 
     monkeypatch.setattr(validate, "NAI_WARN", 1e-3)
     rc, err = run(calib(data, data / "touches.csv", "--out", tmp_path / "r.json"), capsys)

@@ -6,13 +6,13 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planecal.convert import (
+from planecal.robot.convert import (
     ExportError,
     fit_plane,
     to_description,
     to_identification,
 )
-from planecal.describe import (
+from planecal.robot.describe import (
     description_fk,
     description_from_dict,
     description_from_urdf,
@@ -22,8 +22,8 @@ from planecal.describe import (
     load_description,
 )
 from planecal.errors import InputError
-from planecal.io import load_model
-from planecal.kinematics import tip_position
+from planecal.data.io import load_model
+from planecal.core.kinematics import tip_position
 
 ARMS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 # (normal, point, expected case); normals in several orientations, both signs

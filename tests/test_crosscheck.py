@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
-from planecal.crosscheck import (
+from planecal.identification.crosscheck import (
     aligned_rms,
     crosscheck,
     internal_names,
@@ -15,10 +15,10 @@ from planecal.crosscheck import (
     scale_length_study,
     scale_study_text,
 )
-from planecal.experiment import paper_setup
-from planecal.io import Touches, save_model, write_touches
-from planecal.kinematics import tip_position
-from planecal.pointsim import workspace_poses
+from planecal.studies.experiment import paper_setup
+from planecal.data.io import Touches, save_model, write_touches
+from planecal.core.kinematics import tip_position
+from planecal.data.pointsim import workspace_poses
 
 
 @pytest.fixture(scope="module")

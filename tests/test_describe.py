@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from planecal.describe import (
+from planecal.robot.describe import (
     RobotDescription,
     axis_lines,
     description_fk,
@@ -23,7 +23,7 @@ from planecal.describe import (
     xyz_rpy_from_transform,
 )
 from planecal.errors import InputError
-from planecal.robots import builtin_names
+from planecal.robot.builtin import builtin_names
 
 BUILTINS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 

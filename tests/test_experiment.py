@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planecal.experiment import montecarlo, paper_setup, run_experiment
-from planecal.io import load_model
+from planecal.studies.experiment import montecarlo, paper_setup, run_experiment
+from planecal.data.io import load_model
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def test_demo_experiment_rms_near_theory(setup):
     target = setup.plane_sigma * np.sqrt((P - N) / P)
     assert abs(nls.rms_after / target - 1) < 0.2
     # test touches: plane noise plus the prediction variance J Cov J^T of each test pose
-    from planecal.identify import plane_jacobian
+    from planecal.identification.identify import plane_jacobian
 
     J = plane_jacobian(nls.model, exp.simulation.theta_read[exp.test_index], nls.free)
     pred = np.einsum("ij,jk,ik->i", J, nls.covariance, J)

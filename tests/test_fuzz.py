@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 
 from planecal.cli import main
 from planecal.errors import InputError, PlanecalError
-from planecal.experiment import paper_setup
-from planecal.io import Touches, load_model, read_touches, touches_to_csv
-from planecal.robots import builtin_text
-from planecal.simulate import simulate
+from planecal.studies.experiment import paper_setup
+from planecal.data.io import Touches, load_model, read_touches, touches_to_csv
+from planecal.robot.builtin import builtin_text
+from planecal.data.simulate import simulate
 
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

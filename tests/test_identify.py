@@ -5,8 +5,8 @@ import pytest
 
 from helpers import touches_by_newton
 from planecal.errors import IdentifiabilityError, InputError
-from planecal.identify import PlaneProblem, chi2_region, identify
-from planecal.model import from_display
+from planecal.identification.identify import PlaneProblem, chi2_region, identify
+from planecal.core.model import from_display
 
 TABLE3 = {"d0": 5.27, "alpha0": -4.963, "gamma1": -3.439, "a1": 0.27, "alpha1": 0.021,
           "gamma2": 7.028, "alpha2": 0.104, "beta2": -0.275, "gamma3": -2.693, "d3": 1.19,
@@ -33,7 +33,7 @@ def _touches(true, m, seed):
 
 def _noisy(true, theta, plane_sigma, joint_sigma, rng):
     """Exact touches moved off the plane by z noise (via joint 2), then joint noise."""
-    from planecal.kinematics import tip_jacobian
+    from planecal.core.kinematics import tip_jacobian
 
     tj = tip_jacobian(true.params, theta)
     dz = rng.normal(scale=plane_sigma, size=len(theta))
@@ -140,14 +140,14 @@ def test_bad_method(puma):
 
 
 def _plan(noise_plane, noise_joint):
-    from planecal.simulate import TouchPlan
+    from planecal.data.simulate import TouchPlan
 
     s = noise_plane
     return TouchPlan(plane_noise_mm=(s, s, s), joint_noise_rad=noise_joint)
 
 
 def test_simulate_calibrate_noise_free(puma):
-    from planecal.simulate import simulate, true_robot
+    from planecal.data.simulate import simulate, true_robot
 
     true = true_robot(puma, "table3")
     sim = simulate(true, _plan(0.0, 0.0), np.random.default_rng(10), nominal=puma)
@@ -157,7 +157,7 @@ def test_simulate_calibrate_noise_free(puma):
 
 @pytest.mark.parametrize("seed", [11, 12, 13, 14])
 def test_simulate_calibrate_within_4_sigma(puma, seed):
-    from planecal.simulate import simulate, true_robot
+    from planecal.data.simulate import simulate, true_robot
 
     rng = np.random.default_rng(seed)
     true = true_robot(puma, "random", std_mm=1.0, std_deg=0.2, rng=rng)

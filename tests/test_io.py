@@ -7,10 +7,10 @@ import stat
 import numpy as np
 import pytest
 
-from planecal import io as pio
+from planecal.data import io as pio
 from planecal.cli import main
 from planecal.errors import InputError
-from planecal.io import (
+from planecal.data.io import (
     Touches,
     atomic_open,
     check_not_input,
@@ -22,7 +22,7 @@ from planecal.io import (
     write_text,
     write_touches,
 )
-from planecal.robots import builtin_text
+from planecal.robot.builtin import builtin_text
 
 
 class _HalfThenInterrupt:
@@ -101,8 +101,8 @@ def test_output_errors_are_input_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def demo_files(tmp_path_factory):
-    from planecal.experiment import paper_setup
-    from planecal.simulate import simulate
+    from planecal.studies.experiment import paper_setup
+    from planecal.data.simulate import simulate
 
     d = tmp_path_factory.mktemp("io")
     nom = load_model("puma560")
@@ -194,7 +194,7 @@ def test_yaml_safe_loader_only(tmp_path):
 
 
 def test_model_round_trip_still_loads(tmp_path):
-    from planecal.io import save_model
+    from planecal.data.io import save_model
 
     m = load_model("puma560")
     save_model(tmp_path / "m.yaml", m)

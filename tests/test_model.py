@@ -3,8 +3,8 @@ import pytest
 import yaml
 
 from planecal.errors import InputError
-from planecal.io import dump_model, load_model, model_from_dict
-from planecal.model import Model, ModelError
+from planecal.data.io import dump_model, load_model, model_from_dict
+from planecal.core.model import Model, ModelError
 
 TABLE4 = {
     "gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "gamma6",

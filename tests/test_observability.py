@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from planecal.errors import IdentifiabilityError
-from planecal.kinematics import chain, tip_jacobian, tip_position
-from planecal.model import Model, parse_name
-from planecal.observability import (
+from planecal.core.kinematics import chain, tip_jacobian, tip_position
+from planecal.core.model import Model, parse_name
+from planecal.identification.observability import (
     auto_fix,
     column_scaled,
     identifiability,

@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planecal import paper as P
-from planecal import paper_report as R
+from planecal.studies import paper as P
+from planecal.output import paper_report as R
 from planecal.cli import main
-from planecal.experiment import paper_setup, run_experiment
-from planecal.identify import PlaneProblem, identify
-from planecal.io import load_model
+from planecal.studies.experiment import paper_setup, run_experiment
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.data.io import load_model
 
 SECTIONS = ("## Headline", "## Table 1", "## Section 5.2", "## Section 5.3",
             "## Section 5.1 and Table 2", "## Table 3", "## Table 4", "## Figure 1",
@@ -114,7 +114,7 @@ def test_table1_detects_a_mismatch():
 
 
 def test_figure3_absent_says_so(repro, monkeypatch, tmp_path):
-    monkeypatch.setitem(sys.modules, "planecal.poses", None)  # import fails
+    monkeypatch.setitem(sys.modules, "planecal.design.poses", None)  # import fails
     assert P._pose_study(load_model("puma560"), 0, True) is None
     bare = replace(repro, poses=None,
                    quantities={k: v for k, v in repro.quantities.items()
@@ -135,14 +135,14 @@ def test_full_run_under_two_minutes(tmp_path):
 
 
 def test_report_names_still_importable_from_paper_and_no_cli_imports():
-    from planecal.paper import HEADLINE, render, summary, write_report
+    from planecal.studies.paper import HEADLINE, render, summary, write_report
 
     assert (render, summary, write_report, HEADLINE) == (R.render, R.summary, R.write_report,
                                                          R.HEADLINE)
     with pytest.raises(AttributeError):
         P.no_such_name  # noqa: B018
-    import planecal.experiment
-    import planecal.posefigures
+    import planecal.studies.experiment
+    import planecal.output.posefigures
 
-    for mod in (P, R, planecal.posefigures, planecal.experiment):  # library never imports CLI
+    for mod in (P, R, planecal.output.posefigures, planecal.studies.experiment):  # library never imports CLI
         assert "planecal.cli" not in open(mod.__file__, encoding="utf-8").read(), mod.__name__

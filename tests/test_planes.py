@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from planecal.errors import IdentifiabilityError
-from planecal.identify import PlaneProblem, identify
-from planecal.io import load_model
-from planecal.kinematics import chain
-from planecal.planes import PlaneSpec, multi_plane_loop, normal_of
-from planecal.simulate import TouchPlan, simulate, true_robot
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.data.io import load_model
+from planecal.core.kinematics import chain
+from planecal.core.planes import PlaneSpec, multi_plane_loop, normal_of
+from planecal.data.simulate import TouchPlan, simulate, true_robot
 
 
 def _plane_in_frame(true, row0):

@@ -8,9 +8,9 @@ from scipy.spatial.transform import Rotation
 
 from planecal.cli import main
 from planecal.errors import IdentifiabilityError, InputError
-from planecal.io import load_model
-from planecal.observability import identifiability
-from planecal.points import (
+from planecal.data.io import load_model
+from planecal.identification.observability import identifiability
+from planecal.identification.points import (
     BASE_NAMES,
     PointProblem,
     identify_points,
@@ -21,7 +21,7 @@ from planecal.points import (
     rigid_fit,
     start_model,
 )
-from planecal.pointsim import simulate_points, workspace_poses
+from planecal.data.pointsim import simulate_points, workspace_poses
 
 
 def _transform(rotvec_deg, t):
@@ -76,7 +76,7 @@ def test_loop_function_against_finite_differences(puma, true):
         fd = (g(phi, th + e)[0] - g(phi, th - e)[0]) / (2 * h)
         assert np.allclose(Jq[:, :, j], fd, atol=1e-5)
     # FK: the instrument sees T applied to the tip in frame -1
-    from planecal.kinematics import tip_position
+    from planecal.core.kinematics import tip_position
 
     p = tip_position(phi.reshape(true.params.shape), th)
     assert np.allclose(y, p @ T[:3, :3].T + T[:3, 3])

@@ -1,13 +1,13 @@
-"""Pose study and pose selection (planecal.poses)."""
+"""Pose study and pose selection (planecal.design.poses)."""
 
 
 import numpy as np
 import pytest
 
-from planecal.benefit import benefit_lines, selection_benefit
+from planecal.design.benefit import benefit_lines, selection_benefit
 from planecal.errors import PlanecalError
-from planecal.observability import indices
-from planecal.poses import (
+from planecal.identification.observability import indices
+from planecal.design.poses import (
     INDEX_NAMES,
     _swap_scores,
     greedy_d_optimal,
@@ -17,7 +17,7 @@ from planecal.poses import (
     subset_index,
     subset_singular_values,
 )
-from planecal.simulate import TouchPlan, true_robot
+from planecal.data.simulate import TouchPlan, true_robot
 
 
 def _jacobian(rng, m=80, n=6):

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from planecal.errors import InputError
-from planecal.experiment import paper_setup
-from planecal.identify import PlaneProblem, identify
-from planecal.io import load_model
-from planecal.kinematics import tip_jacobian, tip_position
-from planecal.robust import detect_outliers, identify_robust, outlier_dict
-from planecal.simulate import simulate
+from planecal.studies.experiment import paper_setup
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.data.io import load_model
+from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.identification.robust import detect_outliers, identify_robust, outlier_dict
+from planecal.data.simulate import simulate
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from planecal.errors import PlanecalError
-from planecal.ik import numerical_ik, puma_ik
-from planecal.io import load_model
-from planecal.kinematics import chain, tip_jacobian
-from planecal.simulate import (
+from planecal.data.ik import numerical_ik, puma_ik
+from planecal.data.io import load_model
+from planecal.core.kinematics import chain, tip_jacobian
+from planecal.data.simulate import (
     TABLE3_ERRORS_DISPLAY,
     TouchPlan,
     candidate_poses,

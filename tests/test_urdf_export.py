@@ -6,11 +6,11 @@ import yourdfpy
 
 from helpers import touches_by_newton
 from planecal.cli import main
-from planecal.convert import to_identification
-from planecal.describe import description_fk, load_description
-from planecal.export import to_description
-from planecal.io import Touches, write_touches
-from planecal.urdf import patch_urdf, patched_tool
+from planecal.robot.convert import to_identification
+from planecal.robot.describe import description_fk, load_description
+from planecal.robot.export import to_description
+from planecal.data.io import Touches, write_touches
+from planecal.robot.urdf import patch_urdf, patched_tool
 
 URDF = """<?xml version="1.0"?>
 <!-- a small test arm: 4 revolute joints, a fixed joint inside the chain, a branch -->

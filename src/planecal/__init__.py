@@ -15,7 +15,7 @@ __all__ = ["IdentifiabilityError", "InputError", "Model", "PlanecalError", "__ve
 def __getattr__(name: str):
     # lazy, so that importing the package (e.g. for the CLI) does not import numpy first
     if name == "Model":
-        from planecal.model import Model
+        from planecal.core.model import Model
 
         return Model
     raise AttributeError(f"module 'planecal' has no attribute {name!r}")

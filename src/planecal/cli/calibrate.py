@@ -12,11 +12,11 @@ import numpy as np
 from planecal import __version__
 from planecal.cli.common import parse_fix, parse_floats, parse_prior
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.htmlreport import write_report
-from planecal.identify import METHODS, PlaneProblem, identify
-from planecal.io import check_not_input, load_model, read_touches, save_model, sha256_of, write_json
-from planecal.report import environment, result_dict, summary_text
-from planecal.robust import (
+from planecal.output.htmlreport import write_report
+from planecal.identification.identify import METHODS, PlaneProblem, identify
+from planecal.data.io import check_not_input, load_model, read_touches, save_model, sha256_of, write_json
+from planecal.output.report import environment, result_dict, summary_text
+from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
     MODES,
@@ -24,7 +24,7 @@ from planecal.robust import (
     identify_robust,
     outlier_dict,
 )
-from planecal.validate import check_pose_count, check_touches, conditioning, far_off_plane
+from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 
 HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
@@ -33,14 +33,14 @@ def load_robot(spec: str):
     """A ``Model`` (identification form) or a ``RobotDescription`` (DH/URDF in its base frame)."""
     import yaml
 
-    from planecal.describe import is_description_doc, load_description
-    from planecal.robots import builtin_names, builtin_text
+    from planecal.robot.describe import is_description_doc, load_description
+    from planecal.robot.builtin import builtin_names, builtin_text
 
     s = str(spec)
     if s in builtin_names() and not Path(s).exists():
         doc = yaml.safe_load(builtin_text(s))
     elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
-        from planecal.io import load_yaml
+        from planecal.data.io import load_yaml
 
         doc = load_yaml(s)
     else:
@@ -52,7 +52,7 @@ def load_robot(spec: str):
 
 def load_data(spec: list[str] | str, n_joints: int):
     """One or several touch CSV files (comma-separated or repeated ``--data``), merged."""
-    from planecal.assemble import merge_touches
+    from planecal.data.assemble import merge_touches
 
     items = [spec] if isinstance(spec, str) else list(spec)
     paths = [p.strip() for item in items for p in item.split(",") if p.strip()]
@@ -113,10 +113,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from planecal.assemble import assemble
-    from planecal.crossval import FitOptions, auto_fix_problem, guard
-    from planecal.identify import solution_phi
-    from planecal.model import Model
+    from planecal.data.assemble import assemble
+    from planecal.identification.crossval import FitOptions, auto_fix_problem, guard
+    from planecal.identification.identify import solution_phi
+    from planecal.core.model import Model
 
     paths = [p.strip() for item in args.data for p in item.split(",") if p.strip()]
     if not paths:
@@ -304,10 +304,10 @@ def _parse_separations(items: list[str] | None) -> dict[str, float]:
 
 def _export(path: str, asm, model) -> None:
     """Write the calibrated robot back in its description's convention (DH YAML or URDF)."""
-    from planecal.describe import description_to_yaml
-    from planecal.export import to_description
-    from planecal.io import write_text
-    from planecal.urdf import description_to_urdf
+    from planecal.robot.describe import description_to_yaml
+    from planecal.robot.export import to_description
+    from planecal.data.io import write_text
+    from planecal.robot.urdf import description_to_urdf
 
     conv = asm.conversion
     if path.endswith(".urdf"):
@@ -315,7 +315,7 @@ def _export(path: str, asm, model) -> None:
         src_desc = conv.description
         if src_desc.convention == "urdf" and src_desc.meta.get("urdf"):
             # URDF input: patch the user's own file (only the chain's joint origins change)
-            from planecal.urdf import patch_urdf, patched_tool
+            from planecal.robot.urdf import patch_urdf, patched_tool
 
             nominal = to_description(conv, conv.model, "general")
             tool = patched_tool(src_desc.meta["urdf"], src_desc, desc, desc_nominal=nominal)
@@ -374,7 +374,7 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
     """Open-loop calibration from measured 3-D points (data with x,y,z columns)."""
-    from planecal.points import PointProblem, identify_points, point_result_dict, point_summary_text
+    from planecal.identification.points import PointProblem, identify_points, point_result_dict, point_summary_text
 
     if args.plane_noise_mm is not None or args.outliers or args.report:
         raise InputError(f"{args.data} has x,y,z columns (point model): --plane-noise-mm, "
@@ -383,7 +383,7 @@ def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
         raise InputError(f"--test {args.test}: point calibration needs x,y,z test columns")
     sigma = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
     joint_sigma = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", model.n_joints)
-    from planecal.points import BASE_NAMES, point_free_names
+    from planecal.identification.points import BASE_NAMES, point_free_names
 
     problem = PointProblem(
         model=model, theta=touches.theta, points=touches.points, fixed=fixed,

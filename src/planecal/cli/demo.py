@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.experiment import PAPER, TABLE4, paper_setup, run_experiment
-from planecal.identify import identify
-from planecal.io import Touches, load_model, save_model, write_json, write_text, write_touches
-from planecal.model import std_display
-from planecal.report import result_dict, summary_text
+from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
+from planecal.identification.identify import identify
+from planecal.data.io import Touches, load_model, save_model, write_json, write_text, write_touches
+from planecal.core.model import std_display
+from planecal.output.report import result_dict, summary_text
 
 HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
 
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     bad = identify(replace(exp_problem(exp), model=nominal), method="ilm")
     lines.append(f"ILM started at the nominal model with a 2 mm/2 mrad prior (false: gamma6 is "
                  f"off by 14 deg): {bad.chi2_verdict}")
-    from planecal.crosscheck import scale_length_study, scale_study_text
+    from planecal.identification.crosscheck import scale_length_study, scale_study_text
 
     study = scale_length_study(setup, np.random.default_rng(args.seed + 1))
     lines += ["", "open-loop calibration and the scale length (paper section 5.1, Table 2):",
@@ -101,8 +101,8 @@ def run(args: argparse.Namespace) -> int:
     result = result_dict(nls, extra, test_theta=test_t.theta)
     write_json(out / "RESULT.json", result)
     write_json(out / "RESULT_ilm.json", result_dict(ilm, extra, test_theta=test_t.theta))
-    from planecal.figures import plane_distance
-    from planecal.io import write_bytes
+    from planecal.output.figures import plane_distance
+    from planecal.data.io import write_bytes
 
     write_bytes(out / "plane_distance.png", plane_distance(result))
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
 def exp_problem(exp):
     """The ILM problem of an experiment (for re-running it with another start)."""
-    from planecal.identify import PlaneProblem
+    from planecal.identification.identify import PlaneProblem
 
     s = exp.setup
     theta = exp.simulation.theta_read

@@ -9,10 +9,10 @@ import numpy as np
 
 from planecal.cli.progress import progress
 from planecal.errors import InputError
-from planecal.experiment import default_jobs, montecarlo, paper_setup
-from planecal.identify import chi2_region
-from planecal.io import check_not_input, load_model, write_json
-from planecal.model import std_display
+from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
+from planecal.identification.identify import chi2_region
+from planecal.data.io import check_not_input, load_model, write_json
+from planecal.core.model import std_display
 
 HELP = "Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method"
 

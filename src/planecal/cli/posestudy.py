@@ -12,10 +12,10 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.errors import InputError
-from planecal.io import load_model, write_text
-from planecal.posefigures import plot_study
-from planecal.poses import PoseStudy, pose_study, study_table
-from planecal.simulate import TouchPlan, true_robot
+from planecal.data.io import load_model, write_text
+from planecal.output.posefigures import plot_study
+from planecal.design.poses import PoseStudy, pose_study, study_table
+from planecal.data.simulate import TouchPlan, true_robot
 
 HELP = "pose study (paper Figure 3): NAI of random subsets of random touch poses; PNG + CSV"
 
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     plan = TouchPlan(**kw)
     t0 = time.perf_counter()
     from planecal.cli.progress import progress
-    from planecal.poses import DEFAULT_GRIDS, study_steps
+    from planecal.design.poses import DEFAULT_GRIDS, study_steps
 
     sizes = range(lo, hi + 1, step)
     with progress(study_steps(sizes, DEFAULT_GRIDS), "posestudy", quiet=args.quiet,

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 from planecal.errors import InputError
-from planecal.htmlreport import write_report
-from planecal.io import check_not_input
+from planecal.output.htmlreport import write_report
+from planecal.data.io import check_not_input
 
 HELP = "write the self-contained HTML report (and PNGs) of a calibration RESULT.json"
 

@@ -8,8 +8,8 @@ import numpy as np
 
 from planecal.cli.common import parse_floats
 from planecal.errors import InputError
-from planecal.io import Touches, check_not_input, load_model, save_model, write_touches
-from planecal.simulate import TouchPlan, simulate, true_robot
+from planecal.data.io import Touches, check_not_input, load_model, save_model, write_touches
+from planecal.data.simulate import TouchPlan, simulate, true_robot
 
 HELP = "simulate plane touches (joint readings) of a true robot"
 
@@ -117,8 +117,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_points(args: argparse.Namespace, nominal, true, joint, rng) -> int:
     """--measure points: marker points x,y,z (mm) in a random instrument frame."""
-    from planecal.io import read_touches
-    from planecal.pointsim import simulate_points, workspace_poses
+    from planecal.data.io import read_touches
+    from planecal.data.pointsim import simulate_points, workspace_poses
 
     check_not_input(args.out, [args.poses])
     noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.assemble import merge_touches
+from planecal.data.assemble import merge_touches
 from planecal.cli.common import parse_fix
-from planecal.crossval import FitOptions, validate
+from planecal.identification.crossval import FitOptions, validate
 from planecal.errors import InputError
-from planecal.io import read_touches, write_json
+from planecal.data.io import read_touches, write_json
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
         "RMS of the nominal and the calibrated model")
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     runs = _runs(args.run, n)
     fixed: tuple[str, ...] = ()
     if args.fix:
-        from planecal.model import Model
+        from planecal.core.model import Model
 
         if not isinstance(robot, Model):
             fixed = tuple(p.strip() for f in args.fix for p in f.split(",") if p.strip())

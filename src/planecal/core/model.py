@@ -1,0 +1,226 @@
+"""Identification model: rows, named parameters and their status.
+
+A model has rows ``j = 0..n``. Row 0 is the base row (plane frame -1 to frame 0),
+rows ``1..n`` are the revolute joints. Each row is
+
+    A_j = Rz(theta_j + gamma_j) Tz(d_j) Tx(a_j) Rx(alpha_j) Ry(beta_j)
+
+with a per-row convention ``dh`` (beta structurally 0) or ``hayati`` (d structurally 0).
+Inside the library lengths are mm and angles radians; model files use mm and degrees.
+
+Every parameter is *defined* (structurally zero by the frame definitions of the paper,
+section 3.1), *fixed* (a user choice, e.g. ``a2`` for scale) or *free*.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from planecal.errors import PlanecalError
+
+KINDS: tuple[str, ...] = ("gamma", "d", "a", "alpha", "beta")
+"""Order of the five parameters of a row in ``Model.params``."""
+LENGTH_KINDS = frozenset({"d", "a"})
+ANGLE_KINDS = frozenset({"gamma", "alpha", "beta"})
+CONVENTIONS = ("dh", "hayati")
+
+Status = Literal["defined", "fixed", "free"]
+FloatArray = npt.NDArray[np.float64]
+
+_NAME_RE = re.compile(r"^(gamma|d|a|alpha|beta)(\d+)$")
+
+
+class ModelError(PlanecalError):
+    """A model description is inconsistent."""
+
+
+def parse_name(name: str) -> tuple[str, int]:
+    """Split a parameter name such as ``'alpha3'`` into ``('alpha', 3)``."""
+    m = _NAME_RE.match(name)
+    if m is None:
+        raise ModelError(
+            f"'{name}' is not a parameter name; names are gamma, d, a, alpha or beta "
+            "followed by a row number, e.g. a2 or gamma6"
+        )
+    return m.group(1), int(m.group(2))
+
+
+def is_length(name: str) -> bool:
+    """True for a length parameter (mm), False for an angle (rad).
+
+    Also covers plane parameters ``<label>.u``, ``<label>.v`` (angles) and ``<label>.e``
+    (a length), see ``planecal.core.planes``.
+    """
+    head, dot, kind = name.rpartition(".")
+    if dot and head and kind in ("u", "v", "e"):
+        return kind == "e"
+    return parse_name(name)[0] in LENGTH_KINDS
+
+
+@dataclass(frozen=True)
+class Model:
+    """A robot in identification form.
+
+    Attributes
+    ----------
+    name : str
+    params : (n+1, 5) float array
+        Rows ``[gamma, d, a, alpha, beta]`` in mm and rad, row 0 the base row.
+    conventions : tuple of str, length n+1
+        ``'dh'`` or ``'hayati'`` per row.
+    joint_limits : (n, 2) float array or None
+        Lower and upper limit of each joint reading, rad.
+    fixed : tuple of str
+        Parameters the model file itself declares fixed (e.g. ``('a2',)``).
+    """
+
+    name: str
+    params: FloatArray
+    conventions: tuple[str, ...]
+    joint_limits: FloatArray | None = None
+    fixed: tuple[str, ...] = ()
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        params = np.array(self.params, dtype=float)
+        if params.ndim != 2 or params.shape[1] != 5 or params.shape[0] < 2:
+            raise ModelError(f"params must have shape (n+1, 5) with n >= 1, got {params.shape}")
+        params.setflags(write=False)
+        object.__setattr__(self, "params", params)
+        if len(self.conventions) != params.shape[0]:
+            raise ModelError(
+                f"{len(self.conventions)} conventions for {params.shape[0]} rows"
+            )
+        for j, c in enumerate(self.conventions):
+            if c not in CONVENTIONS:
+                raise ModelError(f"row {j}: convention '{c}' is not one of {CONVENTIONS}")
+        object.__setattr__(self, "conventions", tuple(self.conventions))
+        if self.joint_limits is not None:
+            lim = np.array(self.joint_limits, dtype=float)
+            if lim.shape != (self.n_joints, 2):
+                raise ModelError(
+                    f"joint_limits must have shape ({self.n_joints}, 2), got {lim.shape}"
+                )
+            if np.any(lim[:, 0] > lim[:, 1]):
+                raise ModelError("joint_limits: a lower limit is above its upper limit")
+            lim.setflags(write=False)
+            object.__setattr__(self, "joint_limits", lim)
+        for nm in self.fixed:
+            self.index(nm)
+        object.__setattr__(self, "fixed", tuple(self.fixed))
+
+    # -- shape -----------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return self.params.shape[0] - 1
+
+    @functools.cached_property
+    def names(self) -> tuple[str, ...]:
+        """All 5(n+1) parameter names, in the order of ``vector``."""
+        return tuple(f"{k}{j}" for j in range(self.params.shape[0]) for k in KINDS)
+
+    @property
+    def vector(self) -> FloatArray:
+        """(5(n+1),) all parameters, mm and rad."""
+        return self.params.ravel()
+
+    def index(self, name: str) -> int:
+        kind, j = parse_name(name)
+        if j > self.n_joints:
+            raise ModelError(
+                f"'{name}' names row {j}, but the model has rows 0..{self.n_joints}"
+            )
+        return 5 * j + KINDS.index(kind)
+
+    def value(self, name: str) -> float:
+        return float(self.vector[self.index(name)])
+
+    # -- status ----------------------------------------------------------------
+    def defined_names(self) -> tuple[str, ...]:
+        """Parameters that are structurally zero by the frame definitions.
+
+        - base row ``dh`` (first axis parallel to the plane): gamma0 = a0 = beta0 = 0 and
+          d1 = 0 (O_0 is where the common normal x_1 meets axis 1);
+        - base row ``hayati`` (first axis perpendicular to the plane): gamma0 = a0 = d0 = 0
+          and gamma1 = 0 (rotation about the plane normal is unobservable);
+        - every other ``dh`` row: beta_j = 0; every ``hayati`` row: d_j = 0;
+        - last row: alpha_n = 0 (end-frame orientation plays no role) and beta_n = 0.
+        """
+        n = self.n_joints
+        out: list[str] = []
+        if self.conventions[0] == "dh":
+            out += ["gamma0", "a0", "beta0", "d1"]
+        else:
+            out += ["gamma0", "a0", "d0", "gamma1"]
+        for j in range(1, n + 1):
+            out.append("beta" + str(j) if self.conventions[j] == "dh" else "d" + str(j))
+        out += [f"alpha{n}", f"beta{n}"]
+        seen: list[str] = []
+        for nm in self.names:  # keep model order, drop duplicates
+            if nm in out and nm not in seen:
+                seen.append(nm)
+        return tuple(seen)
+
+    def status(self, name: str, fixed: tuple[str, ...] = ()) -> Status:
+        self.index(name)
+        if name in self.defined_names():
+            return "defined"
+        if name in fixed or name in self.fixed:
+            return "fixed"
+        return "free"
+
+    def free_names(self, fixed: tuple[str, ...] | list[str] = ()) -> tuple[str, ...]:
+        """Free parameters once ``fixed`` (plus the model's own ``fixed``) are held."""
+        for nm in fixed:
+            self.index(nm)
+        hold = set(fixed) | set(self.fixed) | set(self.defined_names())
+        return tuple(nm for nm in self.names if nm not in hold)
+
+    # -- derived models ----------------------------------------------------------
+    def with_vector(self, vector: FloatArray, name: str | None = None) -> Model:
+        vec = np.asarray(vector, dtype=float)
+        if vec.shape != (self.params.size,):
+            raise ModelError(f"vector must have shape ({self.params.size},), got {vec.shape}")
+        return Model(
+            name=self.name if name is None else name,
+            params=vec.reshape(self.params.shape),
+            conventions=self.conventions,
+            joint_limits=self.joint_limits,
+            fixed=self.fixed,
+            meta=dict(self.meta),
+        )
+
+    def with_values(self, values: dict[str, float], name: str | None = None) -> Model:
+        """Copy with some parameters replaced (mm, rad)."""
+        vec = self.vector.copy()
+        for nm, v in values.items():
+            vec[self.index(nm)] = v
+        return self.with_vector(vec, name=name)
+
+    def with_corrections(self, corrections: dict[str, float], name: str | None = None) -> Model:
+        """Copy with corrections added (mm, rad)."""
+        vec = self.vector.copy()
+        for nm, v in corrections.items():
+            vec[self.index(nm)] += v
+        return self.with_vector(vec, name=name)
+
+
+def to_display(name: str, value: float) -> float:
+    """Internal value (mm, rad) to the boundary unit (mm, deg)."""
+    return float(value) if is_length(name) else float(np.degrees(value))
+
+
+def from_display(name: str, value: float) -> float:
+    """Boundary value (mm, deg) to the internal unit (mm, rad)."""
+    return float(value) if is_length(name) else float(np.radians(value))
+
+
+def std_display(name: str, value: float) -> float:
+    """Internal std (mm, rad) to the table unit of seed Table 4 (mm, mrad)."""
+    return float(value) if is_length(name) else float(value) * 1e3

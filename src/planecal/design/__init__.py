@@ -1,0 +1,1 @@
+"""Pose design: the noise amplification index study and pose selection."""

@@ -1,0 +1,460 @@
+"""Identification from plane touches: nonlinear least squares (NLS) and the Implicit Loop Method.
+
+One problem description (``PlaneProblem``), one entry point (``identify``), one result
+(``Calibration``). Both methods run the same Gauss-Helmert engine (``planecal.core.solver``):
+NLS is the special case without joint noise and without a prior.
+
+The calibration equation (paper section 3.2.1): relative to frame -1 every touched tip point
+satisfies p_z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats
+
+from planecal.errors import IdentifiabilityError, InputError
+from planecal.core.kinematics import tip_jacobian
+from planecal.core.model import Model, is_length
+from planecal.core.planes import PlaneSpec, is_plane_param, multi_plane_loop, normal_of
+from planecal.core.solver import LoopProblem, LoopSolution, solve
+
+FloatArray = npt.NDArray[np.float64]
+
+METHODS = ("nls", "ilm")
+DEFAULT_PRIOR_STD = (2.0, 2e-3)  # mm, rad: the paper's 0.002 (rad, m)
+NO_PRIOR_FACTOR = 1e4
+
+
+@dataclass(frozen=True)
+class PlaneProblem:
+    """A plane calibration problem.
+
+    Attributes
+    ----------
+    model : Model
+        Nominal model; the start, and for ILM the prior mean phi_bar (paper eq. 5).
+    theta : (m, n)
+        Joint readings of the touches, rad.
+    fixed : tuple of str
+        Parameters held at their ``model`` value (besides the structurally defined ones).
+    plane_sigma : float or None
+        Plane/probe noise std, mm. NLS needs it only for the chi-square; ILM requires it.
+    joint_sigma : (n,) or None
+        Joint reading noise std, rad (ILM). None means 0.
+    prior_std : dict name -> std (mm, rad), or None
+        ILM prior std per free parameter; ``inf`` means no prior. Missing names get the
+        default (2 mm, 2 mrad).
+    test_theta : (mt, n) or None
+        Joint readings of independent test touches, rad.
+    plane_of : (m,) int or None
+        Plane of each touch: 0 the reference plane (p_z = 0), k the plane ``planes[k - 1]``.
+        None: every touch is on the reference plane.
+    planes : tuple of PlaneSpec
+        The non-reference planes (``planecal.core.planes``), 3 parameters each.
+    test_plane_of : (mt,) int or None
+        Plane of each test touch (as ``plane_of``).
+    """
+
+    model: Model
+    theta: FloatArray
+    fixed: tuple[str, ...] = ()
+    plane_sigma: float | None = None
+    joint_sigma: FloatArray | None = None
+    prior_std: dict[str, float] | None = None
+    test_theta: FloatArray | None = None
+    plane_of: npt.NDArray[np.intp] | None = None
+    planes: tuple[PlaneSpec, ...] = ()
+    test_plane_of: npt.NDArray[np.intp] | None = None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """All parameter names: the robot's, then u, v, e of each extra plane."""
+        return self.model.names + tuple(nm for sp in self.planes for nm in sp.names())
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        plane_fixed = set(self.fixed) - set(self.model.names)
+        robot_fixed = tuple(nm for nm in self.fixed if nm not in plane_fixed)
+        out = self.model.free_names(robot_fixed)
+        for sp in self.planes:
+            hold = set(sp.defined()) | set(sp.held()) | plane_fixed
+            out += tuple(nm for nm in sp.names() if nm not in hold)
+        return out
+
+    @property
+    def phi_bar(self) -> FloatArray:
+        """(N_all,) start of every parameter, in the order of ``names``."""
+        return np.concatenate([self.model.vector] + [sp.start() for sp in self.planes])
+
+    def index(self, name: str) -> int:
+        if name in self.model.names or not is_plane_param(name):
+            return self.model.index(name)
+        return self.names.index(name)
+
+    def loop(self):
+        """The loop function g(phi_all, theta) of this problem (see ``planecal.core.solver``)."""
+        if not self.planes:
+            return plane_loop(self.model)
+        plane_of = (np.zeros(len(self.theta), dtype=np.intp) if self.plane_of is None
+                    else np.asarray(self.plane_of, dtype=np.intp))
+        return multi_plane_loop(self.model.params.shape, plane_of, self.planes)
+
+
+@dataclass(frozen=True)
+class ErrorDirection:
+    """One column of V from the SVD of the scaled Jacobian D (paper section 5.3)."""
+
+    singular_value: float
+    remaining: float  # 1 / sqrt(s^2 + 1): fraction of the prior std that remains
+    parameters: tuple[str, ...]
+    weights: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Result of ``identify``. Values in mm and rad.
+
+    ``values``, ``corrections`` and ``std`` are keyed by the free parameter names.
+    """
+
+    method: str
+    nominal: Model
+    model: Model
+    free: tuple[str, ...]
+    fixed: tuple[str, ...]
+    values: dict[str, float]
+    corrections: dict[str, float]
+    std: dict[str, float]
+    covariance: FloatArray
+    correlation: FloatArray
+    residuals_before: FloatArray  # (m,) plane distance with the nominal model, mm
+    residuals_after: FloatArray  # (m,) plane distance with the calibrated model, mm
+    residuals_test: FloatArray | None
+    rms_before: float
+    rms_after: float
+    rms_test: float | None
+    rms_test_before: float | None
+    chi2: float | None
+    chi2_expected: float | None
+    chi2_std: float | None
+    chi2_region: tuple[float, float] | None
+    chi2_verdict: str | None
+    dof: int
+    condition_number: float
+    noise_amplification_index: float
+    observability: dict[str, float]
+    singular_values: FloatArray  # of the unit-column Jacobian at the solution
+    iterations: int
+    converged: bool
+    message: str
+    poses: int
+    theta_corrected: FloatArray | None
+    normalised_residuals: FloatArray  # (m,)
+    error_directions: tuple[ErrorDirection, ...]
+    high_correlations: tuple[tuple[str, str, float], ...]
+    settings: dict = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    planes: dict = field(default_factory=dict)  # label -> normal, offset_mm and their std
+    rms_per_plane: dict = field(default_factory=dict)  # label -> RMS distance after, mm
+    fixed_values: dict = field(default_factory=dict)  # held parameter -> value (mm, rad)
+
+
+def plane_loop(model: Model) -> callable:
+    """The plane loop function g(phi, theta) = p_z for ``solver.LoopProblem``."""
+    shape = model.params.shape
+
+    def g(phi: FloatArray, theta: FloatArray):
+        tj = tip_jacobian(phi.reshape(shape), theta)
+        return tj.tip[:, 2:3], tj.d_params[:, 2:3, :], tj.d_theta[:, 2:3, :]
+
+    return g
+
+
+def solution_phi(problem: PlaneProblem, cal: Calibration) -> FloatArray:
+    """(N_all,) every parameter of ``problem`` at the calibration (held ones at their start)."""
+    phi = problem.phi_bar.copy()
+    for nm, v in cal.values.items():
+        phi[problem.index(nm)] = v
+    return phi
+
+
+def plane_jacobian(model: Model, theta: FloatArray, free: tuple[str, ...]) -> FloatArray:
+    """(m, N) d p_z / d free parameters at ``model`` (mm/mm, mm/rad)."""
+    idx = [model.index(nm) for nm in free]
+    return tip_jacobian(model.params, theta).d_params[:, 2, idx]
+
+
+def chi2_region(dof: float, level: float = 0.99) -> tuple[float, float]:
+    """Two-sided acceptance region of a chi-square with ``dof`` degrees of freedom."""
+    a = (1 - level) / 2
+    return float(stats.chi2.ppf(a, dof)), float(stats.chi2.ppf(1 - a, dof))
+
+
+def chi2_verdict(chi2: float, dof: float, level: float = 0.99) -> str:
+    """One sentence judging chi-square against its two-sided region."""
+    lo, hi = chi2_region(dof, level)
+    pct = f"{100 * level:g}%"
+    if chi2 < lo:
+        return (f"chi-square {chi2:.1f} is below its {pct} region [{lo:.1f}, {hi:.1f}] "
+                f"(expected {dof:g}): the assumed noise sigmas are too large, or the data are "
+                "more consistent than assumed.")
+    if chi2 > hi:
+        return (f"chi-square {chi2:.1f} is above its {pct} region [{lo:.1f}, {hi:.1f}] "
+                f"(expected {dof:g}): the assumed noise sigmas are too small, the prior is "
+                "too tight for the start model, or an effect is not modelled (outliers, "
+                "backlash, a wrong plane).")
+    return (f"chi-square {chi2:.1f} is inside its {pct} region [{lo:.1f}, {hi:.1f}] "
+            f"(expected {dof:g}).")
+
+
+def _prior_vector(problem: PlaneProblem, free: tuple[str, ...]) -> FloatArray:
+    given = problem.prior_std or {}
+    unknown = set(given) - set(free)
+    if unknown:
+        raise InputError(
+            f"prior std given for {sorted(unknown)}, which are not free parameters "
+            f"(free: {', '.join(free)})"
+        )
+    out = np.empty(len(free))
+    for k, nm in enumerate(free):
+        default = DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1]
+        out[k] = given.get(nm, default)
+    if np.any(out <= 0):
+        raise InputError("every prior std must be positive (use inf for no prior)")
+    return out
+
+
+def check_identifiable(problem: PlaneProblem, phi: FloatArray | None = None,
+                       sigma: float | None = None) -> None:
+    """Raise ``IdentifiabilityError`` naming every direction the data cannot determine.
+
+    The Jacobian is taken at ``phi`` (all parameters; default: the problem's start) with its
+    component
+    along the current residual removed. The plane constraint is homogeneous in the lengths:
+    scaling every length by (1 + e) changes p_z into (1 + e) p_z, so J v_scale = r exactly.
+    That direction is "observed" only through the misfit of the current model, never
+    through the geometry (at the truth, with exact data, it is an exact null vector).
+    Projecting r out of J removes this spurious information and nothing else worth
+    having (one of m >> N dimensions).
+    """
+    ident = identifiability_of(problem, phi, sigma)
+    if not ident.ok:
+        raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
+
+
+def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
+                       sigma: float | None = None):
+    """``observability.Identifiability`` of the problem's free parameters at ``phi``.
+
+    The Jacobian's component along the current residual is removed first (see
+    ``check_identifiable``).
+    """
+    from planecal.identification.observability import identifiability
+
+    free = problem.free
+    phi = problem.phi_bar if phi is None else phi
+    g, K, _ = problem.loop()(phi, problem.theta)
+    idx = [problem.index(nm) for nm in free]
+    J = K[:, 0, idx]
+    r = g[:, 0]
+    nr = np.linalg.norm(r)
+    if nr > 0:
+        rhat = r / nr
+        J = J - np.outer(rhat, rhat @ J)
+    lengths = np.array([is_length(nm) for nm in free])
+    return identifiability(J, free, values=phi[idx],
+                           sigma=problem.plane_sigma if sigma is None else sigma,
+                           length_mask=lengths)
+
+
+def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
+             xtol: float = 1e-10, check_rank: bool = True,
+             correlation_flag: float = 0.95) -> Calibration:
+    """Calibrate from plane touches.
+
+    Parameters
+    ----------
+    problem : PlaneProblem
+    method : {'nls', 'ilm'}
+        ``'nls'``: Gauss-Newton on the plane distances, covariance s^2 (J^T J)^-1 with
+        s^2 = RSS / (P - N). ``'ilm'``: the Implicit Loop Method with joint noise, plane noise
+        and a prior; covariance Sigma_phi^1/2 (D^T D + I)^-1 Sigma_phi^1/2 (paper eq. 7).
+    max_iter, xtol
+        Iteration limit and step tolerance of the Gauss-Helmert engine.
+    check_rank : bool
+        Check identifiability before solving (default). Never disable it for user data.
+    correlation_flag : float
+        Pairs with |rho| above this are listed in ``high_correlations``.
+    """
+    if method not in METHODS:
+        raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
+    model = problem.model
+    theta = np.asarray(problem.theta, dtype=float)
+    m, n = theta.shape
+    if n != model.n_joints:
+        raise InputError(f"touches have {n} joints but the model has {model.n_joints}")
+    free = problem.free
+    N = len(free)
+    if method == "ilm" and not problem.plane_sigma:
+        raise InputError("--method ilm needs --plane-noise-mm (the plane/probe noise sigma)")
+    if m <= N and method == "nls":
+        raise InputError(
+            f"{m} touches cannot determine {N} free parameters: NLS needs more touches than "
+            f"free parameters (at least {N + 1}; the paper uses 100)"
+        )
+    if check_rank:
+        check_identifiable(problem)
+    idx = np.array([problem.index(nm) for nm in free], dtype=np.intp)
+
+    if method == "nls":
+        sigma_theta = np.zeros(n)
+        sigma_y = np.array([problem.plane_sigma or 1.0])
+        prior = np.full(N, np.inf)
+    else:
+        js = problem.joint_sigma
+        sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
+            np.asarray(js, dtype=float), (n,)).copy()
+        sigma_y = np.array([float(problem.plane_sigma)])
+        prior = _prior_vector(problem, free)
+
+    loop = LoopProblem(
+        g=problem.loop(), phi_bar=problem.phi_bar, free=idx, theta_bar=theta,
+        y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
+    )
+    sol = solve(loop, max_iter=max_iter, xtol=xtol)
+    if check_rank:  # again at the solution, with the noise level the fit shows
+        rms = float(np.sqrt(np.mean(sol.misclosure**2)))
+        check_identifiable(problem, sol.phi, sigma=problem.plane_sigma or max(rms, 1e-12))
+    return _result(problem, method, sol, free, idx, prior, correlation_flag)
+
+
+def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
+                   chi2: float | None, dof: int, method: str, flag: float) -> dict:
+    """The statistics every calibration result carries, as ``Calibration`` field values.
+
+    From the covariance (mm, rad): ``std``, ``correlation`` and the pairs with |rho| above
+    ``flag``; the chi-square fields and verdict (when ``chi2`` is given); for ILM the error
+    directions of the scaled Jacobian (paper section 5.3); warnings for no convergence and
+    a chi-square outside its 99% region.
+    """
+    N = len(free)
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    high = tuple((free[i], free[j], float(corr[i, j]))
+                 for i in range(N) for j in range(i + 1, N) if abs(corr[i, j]) > flag)
+    directions: list[ErrorDirection] = []
+    if method == "ilm":
+        for k, s in enumerate(sol.singular_values):
+            vk = sol.right_vectors[:, k]
+            order = np.argsort(-np.abs(vk))
+            keep = [i for i in order if abs(vk[i]) >= 0.3] or [int(order[0])]
+            directions.append(ErrorDirection(
+                singular_value=float(s), remaining=float(1 / np.sqrt(s**2 + 1)),
+                parameters=tuple(free[i] for i in keep),
+                weights=tuple(float(vk[i]) for i in keep)))
+    verdict = chi2_verdict(chi2, dof) if chi2 is not None else None
+    warnings: list[str] = []
+    if not sol.converged:
+        warnings.append(f"the iteration did not converge: {sol.message}")
+    if verdict is not None and "inside" not in verdict:
+        warnings.append(verdict)
+    has = chi2 is not None
+    return {
+        "std": {nm: float(v) for nm, v in zip(free, std, strict=True)},
+        "covariance": cov, "correlation": corr, "high_correlations": high,
+        "error_directions": tuple(directions),
+        "chi2": chi2, "chi2_expected": float(dof) if has else None,
+        "chi2_std": float(np.sqrt(2 * dof)) if has else None,
+        "chi2_region": chi2_region(dof) if has else None,
+        "chi2_verdict": verdict, "dof": dof,
+        "iterations": sol.iterations, "converged": sol.converged, "message": sol.message,
+        "warnings": tuple(warnings),
+    }
+
+
+def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[str, ...],
+            idx: npt.NDArray[np.intp], prior: FloatArray, flag: float) -> Calibration:
+    nominal = problem.model
+    n_robot = nominal.vector.size
+    phi_bar = problem.phi_bar
+    model = nominal.with_vector(sol.phi[:n_robot], name=f"{nominal.name} (calibrated, {method})")
+    theta = problem.theta
+    m, N = theta.shape[0], len(free)
+    loop = problem.loop()
+    before = loop(phi_bar, theta)[0][:, 0]
+    after = sol.misclosure[:, 0]
+    rss = float(after @ after)
+    # A prior 1e4 times wider than the default counts as "no prior" for the degrees of
+    # freedom: the paper's Sigma_phi -> infinity (1e5 x) reconstruction of NLS, expected P*C - N.
+    default = np.array([DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1]
+                        for nm in free])
+    n_prior = int(np.sum(np.isfinite(prior) & (prior < NO_PRIOR_FACTOR * default)))
+    sigma = problem.plane_sigma
+    if method == "nls":
+        dof = m - N
+        s2 = rss / dof
+        cov = sol.covariance * s2 / (sigma or 1.0) ** 2
+        chi2 = rss / sigma**2 if sigma else None
+        normalised = after / np.sqrt(s2)
+    else:
+        dof = m - (N - n_prior)
+        cov = sol.covariance
+        chi2 = sol.chi2
+        normalised = sol.normalised[:, 0]
+    stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
+    J = loop(sol.phi, theta)[1][:, 0, idx]
+    from planecal.identification.observability import indices
+
+    ind = indices(J)
+    rms_test = rms_test_before = None
+    res_test = None
+    if problem.test_theta is not None and len(problem.test_theta):
+        tp = problem.test_plane_of
+        tp = np.zeros(len(problem.test_theta), dtype=np.intp) if tp is None else np.asarray(tp)
+        tloop = multi_plane_loop(nominal.params.shape, tp, problem.planes)
+        res_test = tloop(sol.phi, problem.test_theta)[0][:, 0]
+        rms_test = float(np.sqrt(np.mean(res_test**2)))
+        rms_test_before = float(np.sqrt(np.mean(tloop(phi_bar, problem.test_theta)[0] ** 2)))
+    plane_of = (np.zeros(m, dtype=np.intp) if problem.plane_of is None
+                else np.asarray(problem.plane_of, dtype=np.intp))
+    labels = ("reference",) + tuple(sp.label for sp in problem.planes)
+    rms_per_plane = {labels[k]: float(np.sqrt(np.mean(after[plane_of == k] ** 2)))
+                     for k in range(len(labels)) if np.any(plane_of == k)}
+    planes_out = {}
+    for k, sp in enumerate(problem.planes):
+        b = n_robot + 3 * k
+        u, v, e = sol.phi[b:b + 3]
+        n_hat = normal_of(sp, u, v)[0]
+        var = [cov[free.index(nm), free.index(nm)] if nm in free else 0.0 for nm in sp.names()]
+        planes_out[sp.label] = {"normal": n_hat.tolist(), "offset_mm": float(e),
+                                "std_normal_rad": float(np.sqrt(var[0] + var[1])),
+                                "std_offset_mm": float(np.sqrt(var[2]))}
+    return Calibration(
+        method=method, nominal=nominal, model=model, free=free,
+        fixed=tuple(nm for nm in problem.names if nm not in free and (
+            nm in problem.fixed or nm in nominal.fixed
+            or any(nm in sp.held() for sp in problem.planes))),
+        values={nm: float(sol.phi[i]) for nm, i in zip(free, idx, strict=True)},
+        corrections={nm: float(sol.phi[i] - phi_bar[i])
+                     for nm, i in zip(free, idx, strict=True)},
+        residuals_before=before, residuals_after=after, residuals_test=res_test,
+        rms_before=float(np.sqrt(np.mean(before**2))), rms_after=float(np.sqrt(rss / m)),
+        rms_test=rms_test, rms_test_before=rms_test_before,
+        condition_number=ind.condition_number, noise_amplification_index=ind.O4,
+        observability=ind.as_dict(), singular_values=ind.singular_values, poses=m,
+        theta_corrected=sol.theta if method == "ilm" else None,
+        normalised_residuals=normalised, **stats,
+        settings={"plane_sigma_mm": sigma,
+                  "joint_sigma_rad": None if problem.joint_sigma is None
+                  else np.broadcast_to(problem.joint_sigma, (theta.shape[1],)).tolist(),
+                  "prior_std": {nm: float(p) for nm, p in zip(free, prior, strict=True)}
+                  if method == "ilm" else None},
+        planes=planes_out, rms_per_plane=rms_per_plane,
+        fixed_values={nm: float(phi_bar[problem.index(nm)]) for nm in problem.fixed},
+    )

@@ -1,0 +1,495 @@
+"""Open-loop calibration from 3-D point measurements (laser tracker, Optotrak, motion capture).
+
+The measuring instrument reports the position of a marker on the last link in its own frame I.
+The loop equation has C = 3 components per pose and runs on the same Gauss-Helmert engine as
+the plane (``planecal.core.solver``):
+
+    y_i = T_I,W  p_W(theta_i; phi),     p_W = (A_0 A_1(theta_1) ... A_n(theta_n))[:3, 3]
+
+Parametrisation (27 free parameters for the PUMA 560, method note section 2: 24 + 6 - 3):
+
+- Rows 1..n are the robot's rows, exactly as in the plane model (same names, same meaning):
+  O_0 is where the common normal x_1 meets joint axis 1 (``d1`` defined = 0), every ``dh`` row
+  has ``beta_j`` = 0, every ``hayati`` row ``d_j`` = 0, and the last row's orientation plays no
+  role (``alpha_n`` = ``beta_n`` = 0). The marker position on the last link is the 3 free
+  parameters ``gamma_n, d_n, a_n`` (cylindrical coordinates in frame n-1).
+- The instrument frame to frame 0 is a full, unknown 6-DOF transform. It is carried by row 0
+  (``gamma0, d0, a0, alpha0, beta0``) together with ``gamma1`` (rotation of frame 0 about
+  axis 1), all six free. Compared with the plane model (23), the three plane symmetries
+  (``gamma0``, ``a0``, ``beta0``) and the scale (no length has to be fixed) come back:
+  23 + 3 + 1 = 27.
+- Row 0 is written relative to a *working frame* W, a constant rigid transform of the
+  instrument frame chosen from the closed-form initial guess (``initial_instrument_frame``)
+  so that row 0 starts at (gamma0, d0, a0, alpha0, beta0) = (0, 0, ``WORKING_A0_MM``, 0, 0).
+  There the six base parameters are a regular chart of SE(3) (rotations about z through W and
+  about z_0 through O_0, 1 m apart, translations along x and z, rotations about x and y), so
+  no instrument pose lands on a gimbal lock. Their values are coordinates in W; the
+  meaningful quantity is the instrument pose ``PointCalibration.instrument_from_base``.
+
+``PointCalibration.model`` is the calibrated robot with row 0 = identity, i.e. frame -1 =
+frame 0 of the robot (tips in the robot's base frame).
+
+Units: mm and rad inside; the touch CSV holds q1..qn in degrees and x, y, z in mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from planecal.errors import IdentifiabilityError, InputError
+from planecal.identification.identify import (
+    DEFAULT_PRIOR_STD,
+    METHODS,
+    NO_PRIOR_FACTOR,
+    Calibration,
+    fit_statistics,
+)
+from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.model import Model, is_length
+from planecal.core.solver import LoopProblem, LoopSolution, solve
+
+FloatArray = npt.NDArray[np.float64]
+
+WORKING_A0_MM = 1000.0
+"""a0 of the working frame W at the start (mm): the lever between gamma0 and gamma1."""
+BASE_NAMES = ("gamma0", "d0", "a0", "alpha0", "beta0", "gamma1")
+"""The six instrument-frame parameters (coordinates of frame 0 in the working frame W)."""
+
+
+def point_defined_names(model: Model) -> tuple[str, ...]:
+    """Structurally defined (zero) parameters of the point model, in model order.
+
+    ``d1`` (O_0 at the foot of the common normal x_1 on axis 1, as for the plane), ``beta_j``
+    of every ``dh`` row and ``d_j`` of every ``hayati`` row j = 1..n-1, and ``alpha_n``,
+    ``beta_n`` (the marker is a point: the end frame's orientation plays no role).
+    Row 0 and ``gamma1`` are never defined: together they are the 6-DOF instrument frame.
+    """
+    n = model.n_joints
+    out = {"d1", f"alpha{n}", f"beta{n}"}
+    for j in range(1, n):
+        out.add(f"beta{j}" if model.conventions[j] == "dh" else f"d{j}")
+    return tuple(nm for nm in model.names if nm in out)
+
+
+def point_free_names(model: Model, fixed: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """Free parameters of the point model once ``fixed`` are held (27 for the PUMA)."""
+    hold = set(fixed) | set(point_defined_names(model))
+    return tuple(nm for nm in model.names if nm not in hold)
+
+
+def base_transform(model: Model) -> FloatArray:
+    """(4, 4) transform of row 0 (frame -1 from frame 0, without gamma1), mm."""
+    return _chain_transform(model.params[:1])
+
+
+def _chain_transform(rows: FloatArray) -> FloatArray:
+    """(4, 4) product of rows [gamma, d, a, alpha, beta] at theta = 0."""
+    T = np.eye(4)
+    for gamma, d, a, alpha, beta in rows:
+        cg, sg, ca, sa, cb, sb = (np.cos(gamma), np.sin(gamma), np.cos(alpha), np.sin(alpha),
+                                  np.cos(beta), np.sin(beta))
+        rz = np.array([[cg, -sg, 0], [sg, cg, 0], [0, 0, 1.0]])
+        rx = np.array([[1.0, 0, 0], [0, ca, -sa], [0, sa, ca]])
+        ry = np.array([[cb, 0, sb], [0, 1.0, 0], [-sb, 0, cb]])
+        A = np.eye(4)
+        A[:3, :3] = rz @ rx @ ry
+        A[:3, 3] = rz @ np.array([a, 0.0, d])
+        T = T @ A
+    return T
+
+
+def with_identity_base(model: Model, name: str | None = None) -> Model:
+    """Copy of ``model`` with row 0 = 0: frame -1 is frame 0 (tips in the robot base frame)."""
+    vec = model.vector.copy()
+    vec[:5] = 0.0
+    return model.with_vector(vec, name=name)
+
+
+def rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Closed-form least-squares rigid transform (Kabsch/Umeyama, no scale).
+
+    Finds R (3, 3) proper rotation and t (3,) minimising sum |dst_i - (R src_i + t)|^2.
+    ``src``, ``dst`` : (m, 3) with m >= 3 non-collinear points, mm.
+    """
+    src = np.asarray(src, dtype=float)
+    dst = np.asarray(dst, dtype=float)
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    H = (src - cs).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    s = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, s]) @ U.T
+    return R, cd - R @ cs
+
+
+def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray) -> FloatArray:
+    """(4, 4) instrument-from-frame-0 transform of the rigid fit of model tips to ``points``.
+
+    ``model`` gives the tips in frame 0 (row 0 ignored); ``theta`` (m, n) rad; ``points``
+    (m, 3) mm in the instrument frame. The user never supplies this guess.
+    """
+    p0 = tip_position(with_identity_base(model).params, theta)
+    R, t = rigid_fit(p0, points)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+@dataclass(frozen=True)
+class PointProblem:
+    """An open-loop calibration problem from measured 3-D marker points.
+
+    Attributes
+    ----------
+    model : Model
+        Nominal robot (rows 1..n are used; row 0 is replaced by the instrument frame). Its
+        marker row n must place the measured marker (gamma_n, d_n, a_n). For ILM it is
+        the prior mean of rows 1..n.
+    theta : (m, n) joint readings, rad.
+    points : (m, 3) measured marker positions in the instrument frame, mm.
+    fixed : tuple of str
+        Robot parameters held at their ``model`` value. ``model.fixed`` (a plane scale
+        length, typically) is ignored: points determine the scale.
+    point_sigma : float or (3,) or None
+        Instrument noise std per axis of the instrument frame, mm. NLS needs it only for
+        the chi-square; ILM requires it.
+    joint_sigma : (n,) or None
+        Joint reading noise std, rad (ILM). None means 0.
+    prior_std : dict name -> std (mm, rad), or None
+        ILM prior std per free parameter; ``inf`` = no prior. Defaults: no prior on the six
+        instrument-frame parameters, 2 mm / 2 mrad on the robot's.
+    test_theta, test_points : (mt, n) rad and (mt, 3) mm, or None
+        Independent test poses, predicted with the fitted instrument frame.
+    """
+
+    model: Model
+    theta: FloatArray
+    points: FloatArray
+    fixed: tuple[str, ...] = ()
+    point_sigma: float | tuple[float, float, float] | None = None
+    joint_sigma: FloatArray | None = None
+    prior_std: dict[str, float] | None = None
+    test_theta: FloatArray | None = None
+    test_points: FloatArray | None = None
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        return point_free_names(self.model, self.fixed)
+
+    @property
+    def sigma_vector(self) -> FloatArray | None:
+        if self.point_sigma is None:
+            return None
+        return np.broadcast_to(np.asarray(self.point_sigma, dtype=float), (3,)).copy()
+
+
+@dataclass(frozen=True)
+class PointCalibration(Calibration):
+    """Result of ``identify_points``: an ``identify.Calibration`` with the point-model fields.
+
+    Values in mm and rad. ``residuals_*`` are (m, 3) predicted minus measured marker
+    positions in the instrument frame, mm. ``rms_*`` are 3-D RMS
+    distances sqrt(mean |r_i|^2); ``rms_per_axis`` (3,) per instrument axis.
+    ``instrument_from_base`` (4, 4): instrument frame from the robot's frame 0 (mm), frame 0
+    turned about axis 1 so that ``model`` keeps the nominal ``gamma1`` (the two cannot be
+    told apart).
+    ``values``/``std`` of the base names (``BASE_NAMES``) are coordinates in the working
+    frame W, ``instrument_from_working`` (4, 4).
+    """
+
+    defined: tuple[str, ...] = ()
+    rms_per_axis: FloatArray = field(default_factory=lambda: np.zeros(3))
+    instrument_from_base: FloatArray = field(default_factory=lambda: np.eye(4))
+    instrument_from_working: FloatArray = field(default_factory=lambda: np.eye(4))
+    measurement: str = "points"
+
+
+def point_loop(model: Model, instrument_from_working: FloatArray):
+    """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n))."""
+    shape = model.params.shape
+    R = np.asarray(instrument_from_working[:3, :3], dtype=float)
+    t = np.asarray(instrument_from_working[:3, 3], dtype=float)
+
+    def g(phi: FloatArray, theta: FloatArray):
+        tj = tip_jacobian(phi.reshape(shape), theta)
+        y = tj.tip @ R.T + t
+        K = np.einsum("ij,mjk->mik", R, tj.d_params)
+        Jq = np.einsum("ij,mjk->mik", R, tj.d_theta)
+        return y, K, Jq
+
+    return g
+
+
+def start_model(problem: PointProblem) -> tuple[Model, FloatArray]:
+    """Start model in the working frame and the (4, 4) instrument-from-working transform."""
+    T_i0 = initial_instrument_frame(problem.model, problem.theta, problem.points)
+    A0 = np.eye(4)
+    A0[0, 3] = WORKING_A0_MM  # row 0 = Tx(a0): W from frame 0
+    T_iw = T_i0 @ np.linalg.inv(A0)
+    vec = problem.model.vector.copy()
+    vec[:5] = (0.0, 0.0, WORKING_A0_MM, 0.0, 0.0)
+    return problem.model.with_vector(vec), T_iw
+
+
+def _check(problem: PointProblem) -> tuple[FloatArray, FloatArray]:
+    theta = np.asarray(problem.theta, dtype=float)
+    pts = np.asarray(problem.points, dtype=float)
+    if theta.ndim != 2 or theta.shape[1] != problem.model.n_joints:
+        raise InputError(f"joint readings have shape {theta.shape}; the model has "
+                         f"{problem.model.n_joints} joints")
+    if pts.shape != (theta.shape[0], 3):
+        raise InputError(f"points have shape {pts.shape}, expected ({theta.shape[0]}, 3)")
+    for nm in problem.fixed:
+        problem.model.index(nm)
+        if nm in BASE_NAMES:
+            raise InputError(f"--fix {nm}: {nm} is part of the instrument frame, which a "
+                             "point calibration always estimates; remove it from --fix")
+        if nm in point_defined_names(problem.model):
+            raise InputError(f"--fix {nm}: {nm} is structurally defined in the point model")
+    sig = problem.sigma_vector
+    if sig is not None and not np.all(sig > 0):
+        raise InputError("--point-noise-mm must be > 0")
+    return theta, pts
+
+
+def _prior_vector(problem: PointProblem, free: tuple[str, ...]) -> FloatArray:
+    given = problem.prior_std or {}
+    unknown = set(given) - set(free)
+    if unknown:
+        raise InputError(f"prior std given for {sorted(unknown)}, which are not free "
+                         f"parameters of the point model")
+    out = np.empty(len(free))
+    for k, nm in enumerate(free):
+        default = (np.inf if nm in BASE_NAMES else
+                   DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1])
+        out[k] = given.get(nm, default)
+    if np.any(out <= 0):
+        raise InputError("every prior std must be positive (use inf for no prior)")
+    return out
+
+
+def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
+                              free: tuple[str, ...], sigma: float | None) -> None:
+    """Raise ``IdentifiabilityError`` naming the directions the points cannot determine.
+
+    The rule is that of ``observability.identifiability`` (relative singular value 1e-8 of
+    the unit-column Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad).
+    A thin SVD checks it first (fast); ``identifiability`` then names what failed.
+    """
+    from planecal.identification.observability import column_scaled, identifiability
+
+    _, K, _ = point_loop(model, T_iw)(model.vector, theta)
+    idx = [model.index(nm) for nm in free]
+    J = K[:, :, idx].reshape(-1, len(idx))
+    Js, norms = column_scaled(J, rtol=1e-8)
+    _, s, vt = np.linalg.svd(Js, full_matrices=False)
+    ok = s.size == len(free) and s[-1] > 1e-8 * s[0]
+    if ok and sigma is not None:
+        bound = np.where([is_length(nm) for nm in free], 1000.0, 1.0)
+        safe = np.where(norms > 0, norms, 1.0)
+        ok = bool(np.all(sigma * np.linalg.norm(vt.T / (safe * bound)[:, None], axis=0) / s
+                         <= 1.0))
+    if ok:
+        return
+    ident = identifiability(J, free, sigma=sigma)
+    if not ident.ok:
+        raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
+
+
+def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int = 50,
+                    xtol: float = 1e-10, check_rank: bool = True,
+                    correlation_flag: float = 0.95) -> PointCalibration:
+    """Calibrate from measured marker points (NLS or the Implicit Loop Method).
+
+    ``'nls'``: Gauss-Newton on the 3m marker residuals, covariance s^2 (J^T W J)^-1 with
+    s^2 = chi2_w / (3P - N). ``'ilm'``: joint noise, per-axis instrument noise and a prior
+    (paper eq. 7 covariance). The instrument frame starts from ``initial_instrument_frame``.
+    """
+    if method not in METHODS:
+        raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
+    theta, pts = _check(problem)
+    m, n = theta.shape
+    free = problem.free
+    N = len(free)
+    sig = problem.sigma_vector
+    if method == "ilm" and sig is None:
+        raise InputError("--method ilm needs --point-noise-mm (the instrument noise sigma)")
+    if 3 * m <= N:
+        raise InputError(f"{m} points ({3 * m} equations) cannot determine {N} free "
+                         f"parameters: give at least {N // 3 + 1} poses (the paper uses 60)")
+    start, T_iw = start_model(problem)
+    if check_rank:
+        check_identifiable_points(start, theta, T_iw, free,
+                                  None if sig is None else float(np.max(sig)))
+    idx = np.array([start.index(nm) for nm in free], dtype=np.intp)
+    if method == "nls":
+        sigma_theta = np.zeros(n)
+        sigma_y = np.ones(3) if sig is None else sig
+        prior = np.full(N, np.inf)
+    else:
+        js = problem.joint_sigma
+        sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
+            np.asarray(js, dtype=float), (n,)).copy()
+        sigma_y = sig
+        prior = _prior_vector(problem, free)
+    loop = LoopProblem(g=point_loop(start, T_iw), phi_bar=start.vector.copy(), free=idx,
+                       theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
+                       prior_std=prior)
+    sol = solve(loop, max_iter=max_iter, xtol=xtol)
+    return _result(problem, method, start, T_iw, sol, free, idx, prior, correlation_flag)
+
+
+def _rms(r: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+
+
+def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
+            sol: LoopSolution, free: tuple[str, ...], idx: npt.NDArray[np.intp],
+            prior: FloatArray, flag: float) -> PointCalibration:
+    from planecal.identification.observability import indices_from_singular_values
+
+    nominal = problem.model
+    fitted = start.with_vector(sol.phi)
+    m, N = problem.theta.shape[0], len(free)
+    # The rotation of frame 0 about axis 1 cannot be told from gamma1: keep gamma1 at its
+    # nominal value in the reported model and put the difference into the instrument frame.
+    g1 = nominal.index("gamma1")
+    spin = np.eye(4)
+    c, s = np.cos(sol.phi[g1] - nominal.vector[g1]), np.sin(sol.phi[g1] - nominal.vector[g1])
+    spin[:2, :2] = [[c, -s], [s, c]]
+    T_i0 = T_iw @ base_transform(fitted) @ spin
+    model = with_identity_base(fitted.with_values({"gamma1": nominal.vector[g1]}),
+                               name=f"{nominal.name} (calibrated from points, {method})")
+    before = point_loop(start, T_iw)(start.vector, problem.theta)[0] - problem.points
+    after = sol.misclosure
+    sig = problem.sigma_vector
+    whitened = after / (np.ones(3) if sig is None else sig)
+    chi2_w = float(np.sum(whitened**2))
+    default = np.array([np.inf if nm in BASE_NAMES else DEFAULT_PRIOR_STD[0] if is_length(nm)
+                        else DEFAULT_PRIOR_STD[1] for nm in free])
+    n_prior = int(np.sum(np.isfinite(prior) & ~(prior >= NO_PRIOR_FACTOR * np.where(
+        np.isfinite(default), default, np.inf))))
+    if method == "nls":
+        dof = 3 * m - N
+        s2 = chi2_w / dof
+        cov = sol.covariance * s2
+        chi2 = chi2_w if sig is not None else None
+        normalised = whitened / np.sqrt(s2)
+    else:
+        dof = 3 * m - (N - n_prior)
+        cov = sol.covariance
+        chi2 = sol.chi2
+        normalised = sol.normalised
+    stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
+    # indices of the whitened identification Jacobian at the solution (sol.D up to column
+    # scale, which the unit-column normalisation removes)
+    Dn = sol.D / np.where((nr := np.linalg.norm(sol.D, axis=0)) > 0, nr, 1.0)
+    ind = indices_from_singular_values(np.linalg.svd(Dn, compute_uv=False), 3 * m)
+    res_test = rms_test = rms_test_before = None
+    if problem.test_theta is not None and len(problem.test_theta):
+        g_fit = point_loop(fitted, T_iw)
+        res_test = g_fit(fitted.vector, problem.test_theta)[0] - problem.test_points
+        rms_test = _rms(res_test)
+        rms_test_before = _rms(point_loop(start, T_iw)(start.vector, problem.test_theta)[0]
+                               - problem.test_points)
+    js = problem.joint_sigma
+    return PointCalibration(
+        method=method, nominal=nominal, model=model, free=free,
+        fixed=tuple(problem.fixed), defined=point_defined_names(nominal),
+        values={nm: float(sol.phi[i]) for nm, i in zip(free, idx, strict=True)},
+        corrections={nm: float(sol.phi[i] - start.vector[i])
+                     for nm, i in zip(free, idx, strict=True)},
+        residuals_before=before, residuals_after=after, residuals_test=res_test,
+        rms_before=_rms(before), rms_after=_rms(after),
+        rms_per_axis=np.sqrt(np.mean(after**2, axis=0)),
+        rms_test=rms_test, rms_test_before=rms_test_before,
+        condition_number=ind.condition_number, noise_amplification_index=ind.O4,
+        observability=ind.as_dict(), singular_values=ind.singular_values, poses=m,
+        theta_corrected=sol.theta if method == "ilm" else None,
+        normalised_residuals=normalised, **stats,
+        instrument_from_base=T_i0, instrument_from_working=T_iw,
+        settings={"point_sigma_mm": None if sig is None else sig.tolist(),
+                  "joint_sigma_rad": None if js is None
+                  else np.broadcast_to(js, (problem.theta.shape[1],)).tolist(),
+                  "prior_std": {nm: float(p) for nm, p in zip(free, prior, strict=True)}
+                  if method == "ilm" else None,
+                  "working_a0_mm": WORKING_A0_MM},
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# reports
+# ---------------------------------------------------------------------------------------
+def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
+    """RESULT.json content for a point calibration: ``report.result_dict`` plus the
+    point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
+    from scipy.spatial.transform import Rotation
+
+    from planecal.output.report import result_dict
+
+    out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names
+    T = cal.instrument_from_base
+    out.update({
+        "measurement": "points",
+        "defined": list(cal.defined),
+        "fixed_values": {nm: out["fixed_values"][nm] for nm in cal.fixed},
+        "rms_per_axis_mm": cal.rms_per_axis.tolist(),
+        "rms_after_mm": cal.rms_after,
+        "instrument_from_base": {
+            "matrix": T.tolist(),
+            "translation_mm": T[:3, 3].tolist(),
+            "rotation_vector_deg": np.degrees(Rotation.from_matrix(T[:3, :3]).as_rotvec())
+            .tolist()},
+        "instrument_from_working": cal.instrument_from_working.tolist(),
+        "base_parameters_note": ("gamma0, d0, a0, alpha0, beta0, gamma1 are coordinates of "
+                                 "frame 0 in the working frame (instrument_from_working)"),
+    })
+    return out
+
+
+def point_summary_text(cal: PointCalibration) -> str:
+    """Short human summary of a point calibration."""
+    from planecal.core.model import std_display, to_display
+
+    L = [f"planecal {cal.method.upper()} open-loop calibration of {cal.nominal.name} from "
+         f"3-D points (x,y,z columns: point model): {cal.poses} poses, {len(cal.free)} free "
+         f"parameters ({len(BASE_NAMES)} instrument frame, {len(cal.free) - len(BASE_NAMES)} "
+         "robot)",
+         f"  fixed: {', '.join(cal.fixed) or 'none'}; defined (structurally zero): "
+         f"{', '.join(cal.defined)}",
+         f"  RMS 3-D distance: before {cal.rms_before:.4f} mm, after {cal.rms_after:.4f} mm "
+         f"(per axis {', '.join(f'{v:.4f}' for v in cal.rms_per_axis)} mm)"
+         + (f"; test {cal.rms_test_before:.4f} -> {cal.rms_test:.4f} mm"
+            if cal.rms_test is not None else ""),
+         f"  condition number {cal.condition_number:.2f}, noise amplification index "
+         f"{cal.noise_amplification_index:.3e}; iterations {cal.iterations}, "
+         f"{'converged' if cal.converged else 'NOT converged'}"]
+    if cal.chi2 is not None:
+        L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} +- "
+                 f"{cal.chi2_std:.1f}: {cal.chi2_verdict}")
+    else:
+        L.append("  chi-square: not computed (give --point-noise-mm to judge the fit)")
+    for w in cal.warnings:
+        L.append(f"  WARNING: {w}")
+    L.append(f"{'param':>8} {'calibrated':>12} {'std':>9}  unit")
+    for nm in cal.free:
+        if nm in BASE_NAMES:
+            continue
+        unit = "mm" if is_length(nm) else "deg (std mrad)"
+        L.append(f"{nm:>8} {to_display(nm, cal.values[nm]):12.4f} "
+                 f"{std_display(nm, cal.std[nm]):9.4f}  {unit}")
+    t = cal.instrument_from_base[:3, 3]
+    L.append(f"  instrument frame: robot frame 0 at ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) mm")
+    return "\n".join(L)
+
+
+def __getattr__(name: str):
+    """Names moved to ``planecal.data.pointsim`` (which imports this module), still importable here."""
+    if name in ("DEFAULT_POINT_NOISE_MM", "PointSimulation", "random_instrument_frame",
+                "simulate_points", "workspace_poses"):
+        from planecal.data import pointsim
+
+        return getattr(pointsim, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,1 @@
+"""Outputs: RESULT.json, summaries, figures and the HTML reports."""

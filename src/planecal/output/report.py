@@ -1,0 +1,153 @@
+"""Reports: pure functions from a result to JSON data, text or a figure.
+
+Boundary units: lengths mm, angles deg for values and corrections; std and the Table-4 style
+tables in mm and mrad, as in seed Tables 3 and 4.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planecal.identification.identify import Calibration
+from planecal.core.model import is_length, std_display, to_display
+
+
+def _deg(name: str, v: float) -> float:
+    return to_display(name, v)
+
+
+def environment() -> dict:
+    """Versions that decide the numbers: Python, numpy, scipy, platform (for RESULT.json)."""
+    import platform
+
+    import scipy
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "platform": platform.platform()}
+
+
+def _fixed_values(cal) -> dict:
+    """Held parameters and their values (mm, rad): robot ones from the model, plane ones
+    from the calibration's record."""
+    out = {}
+    for nm in cal.fixed:
+        if nm in getattr(cal, "fixed_values", {}):
+            out[nm] = cal.fixed_values[nm]
+        elif nm in cal.nominal.names:
+            out[nm] = cal.nominal.value(nm)
+    return out
+
+
+def result_dict(cal: Calibration, extra: dict | None = None,
+                test_theta: np.ndarray | None = None) -> dict:
+    """RESULT.json content. Keys named in the issues are public contracts; only add keys.
+
+    ``parameters``, ``corrections`` and ``std`` are keyed by parameter name, in mm and deg.
+    ``std_mrad`` repeats ``std`` with angles in mrad (seed Table 4). ``nominal`` holds the
+    nominal value of each free parameter (mm, deg). ``test_theta`` (mt, n) rad, the test
+    touches, adds ``residuals_test_before_mm`` (the nominal model's plane distances).
+    """
+    out = {
+        "method": cal.method,
+        "robot": cal.nominal.name,
+        "parameters": {nm: _deg(nm, v) for nm, v in cal.values.items()},
+        "corrections": {nm: _deg(nm, v) for nm, v in cal.corrections.items()},
+        "std": {nm: _deg(nm, v) for nm, v in cal.std.items()},
+        "std_mrad": {nm: std_display(nm, v) for nm, v in cal.std.items()},
+        "free": list(cal.free),
+        "fixed": list(cal.fixed),
+        "fixed_values": {nm: _deg(nm, v) for nm, v in _fixed_values(cal).items()},
+        "defined": list(cal.nominal.defined_names()),
+        "rms_before_mm": cal.rms_before,
+        "rms_after_mm": cal.rms_after,
+        "rms_test_mm": cal.rms_test,
+        "rms_test_before_mm": cal.rms_test_before,
+        "chi2": cal.chi2,
+        "chi2_expected": cal.chi2_expected,
+        "chi2_std": cal.chi2_std,
+        "chi2_region_99": list(cal.chi2_region) if cal.chi2_region else None,
+        "chi2_verdict": cal.chi2_verdict,
+        "dof": cal.dof,
+        "condition_number": cal.condition_number,
+        "noise_amplification_index": cal.noise_amplification_index,
+        "observability": cal.observability,
+        "singular_values": cal.singular_values.tolist(),
+        "iterations": cal.iterations,
+        "converged": cal.converged,
+        "message": cal.message,
+        "poses": cal.poses,
+        "correlation": {"names": list(cal.free), "matrix": cal.correlation.tolist()},
+        "high_correlations": [{"a": a, "b": b, "rho": r} for a, b, r in cal.high_correlations],
+        "residuals_after_mm": cal.residuals_after.tolist(),
+        "residuals_before_mm": cal.residuals_before.tolist(),
+        "normalised_residuals": cal.normalised_residuals.tolist(),
+        "settings": cal.settings,
+        "warnings": list(cal.warnings),
+        "nominal": {nm: _deg(nm, cal.values[nm] - cal.corrections[nm]) for nm in cal.free},
+        "residuals_test_mm": None if cal.residuals_test is None else cal.residuals_test.tolist(),
+    }
+    if test_theta is not None and len(test_theta):
+        from planecal.core.kinematics import tip_position
+
+        out["residuals_test_before_mm"] = tip_position(cal.nominal.params,
+                                                       np.asarray(test_theta))[:, 2].tolist()
+    if cal.theta_corrected is not None:
+        out["theta_corrected_deg"] = np.degrees(cal.theta_corrected).tolist()
+    if cal.error_directions:
+        out["error_directions"] = [
+            {"singular_value": d.singular_value, "remaining": d.remaining,
+             "parameters": list(d.parameters), "weights": list(d.weights)}
+            for d in cal.error_directions
+        ]
+    if extra:
+        out.update(extra)
+    return out
+
+
+def parameter_table(cal: Calibration) -> str:
+    """Text table: nominal, calibrated, correction (mm/deg) and std (mm/mrad) per free parameter."""
+    lines = [f"{'param':>8} {'nominal':>12} {'calibrated':>12} {'correction':>11} {'std':>9}  unit"]
+    for nm in cal.free:
+        nom = _deg(nm, cal.values[nm] - cal.corrections[nm])
+        val = _deg(nm, cal.values[nm])
+        cor = _deg(nm, cal.corrections[nm])
+        sd = std_display(nm, cal.std[nm])
+        unit = "mm" if is_length(nm) else "deg (std mrad)"
+        lines.append(f"{nm:>8} {nom:12.4f} {val:12.4f} {cor:11.4f} {sd:9.4f}  {unit}")
+    return "\n".join(lines)
+
+
+def summary_text(cal: Calibration) -> str:
+    """A short human summary of a calibration."""
+    L = [
+        f"planecal {cal.method.upper()} calibration of {cal.nominal.name}: {cal.poses} touches, "
+        f"{len(cal.free)} free parameters",
+        f"  fixed: {', '.join(cal.fixed) if cal.fixed else 'none'}; "
+        f"defined (structurally zero): {len(cal.nominal.defined_names())}",
+        f"  RMS plane distance: before {cal.rms_before:.4f} mm, after {cal.rms_after:.4f} mm"
+        + (f"; test {cal.rms_test_before:.4f} -> {cal.rms_test:.4f} mm" if cal.rms_test is not None
+           else ""),
+        f"  condition number {cal.condition_number:.2f}, noise amplification index "
+        f"{cal.noise_amplification_index:.3e}",
+        "  observability: " + ", ".join(f"{k}={v:.3g}" for k, v in cal.observability.items()),
+        f"  iterations {cal.iterations}, {'converged' if cal.converged else 'NOT converged'}",
+    ]
+    if cal.chi2 is not None:
+        L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} "
+                 f"+- {cal.chi2_std:.1f}: {cal.chi2_verdict}")
+    else:
+        L.append("  chi-square: not computed (give --plane-noise-mm to judge the fit)")
+    if cal.error_directions:
+        best, worst = cal.error_directions[0], cal.error_directions[-1]
+        L.append(f"  error directions: best reduced to {100 * best.remaining:.2f}% of its prior "
+                 f"std ({', '.join(best.parameters)}), worst to {100 * worst.remaining:.2f}% "
+                 f"({', '.join(worst.parameters)})")
+    if cal.high_correlations:
+        pairs = ", ".join(f"{a}/{b} ({r:+.3f})" for a, b, r in cal.high_correlations[:8])
+        more = len(cal.high_correlations) - 8
+        L.append(f"  highly correlated pairs (|rho| > 0.95): {pairs}"
+                 + (f" and {more} more" if more > 0 else ""))
+    for w in cal.warnings:
+        L.append(f"  WARNING: {w}")
+    L.append(parameter_table(cal))
+    return "\n".join(L)

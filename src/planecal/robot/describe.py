@@ -1,0 +1,531 @@
+"""Robot descriptions: a revolute chain in the robot's own base frame.
+
+A description is what a user has before calibration: a standard or modified DH table from
+the datasheet, or a URDF, plus a probe point. It is *not* the identification model (that is
+``planecal.core.model.Model``, built from a description by ``planecal.robot.convert``).
+
+Internally every description is one general form, whatever it was read from::
+
+    base_from_tip(q) = F_0 Rz(q_1) F_1 Rz(q_2) ... Rz(q_n) F_n,    q_j = s_j r_j + c_j
+
+with ``F_j`` constant 4x4 transforms (mm), ``r_j`` the joint *reading* (what the
+controller or the touch CSV reports, rad), ``s_j = +-1`` its sign and ``c_j`` its offset
+(rad). The probe point is ``tool`` in the frame after ``F_n``.
+
+- standard DH, row j = ``{theta_offset, d, a, alpha}``: ``A_j = Rz(q_j) Tz(d) Tx(a) Rx(alpha)``
+  with ``q_j = s_j r_j + theta_offset_j``; so ``F_0 = base`` and ``F_j = Tz Tx Rx`` of row j.
+  An optional ``beta`` per row appends ``Ry(beta)`` (Hayati's extension; written by
+  ``convert.to_description(..., hayati='beta')``).
+- modified DH (Craig), row j = ``{alpha, a, theta_offset, d}`` with alpha, a meaning
+  alpha_{j-1}, a_{j-1}: ``A_j = Rx(alpha) Tx(a) Rz(q_j) Tz(d)``.
+- URDF: the joint origins between ``base_link`` and ``tip_link``, fixed joints folded in;
+  each revolute axis ``u`` is turned onto z by a constant rotation folded into the
+  neighbouring ``F``. Readings are the URDF joint positions (m -> mm on the way in).
+
+YAML keys of a description file (mm and degrees)::
+
+    name: Motoman right arm
+    frame: base                      # marks a description (robot base frame)
+    convention: standard_dh          # or modified_dh
+    joints: [{theta_offset: -90, d: -263.0, a: 0, alpha: 15}, ...]
+    base: {xyz: [0, 0, 0], rpy: [0, 0, 0]}   # optional, mm and deg, R = Rz(y) Ry(p) Rx(r)
+    tool: [0, 0, 354]                # probe point in the last frame, mm
+    ball_radius: 58                  # optional, mm
+    joint_limits: [[lo, hi], ...]    # optional, deg, limits of the readings
+    joint_signs: [1, 1, ...]         # optional
+
+or, for a URDF, ``urdf: path`` (relative to the YAML file), ``base_link``, ``tip_link``,
+``tool`` (in the tip link frame, mm), optional ``joint_signs``, ``joint_offsets`` (deg),
+``joint_limits`` (deg; default: the URDF limits), ``ball_radius``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+
+from planecal.errors import InputError, PlanecalError
+from planecal.robot.builtin import builtin_names, builtin_text
+
+FloatArray = npt.NDArray[np.float64]
+
+CONVENTIONS = ("standard_dh", "modified_dh", "urdf", "general")
+_DESC_KEYS = frozenset({
+    "name", "frame", "convention", "joints", "base", "tool", "ball_radius", "joint_limits",
+    "joint_signs", "urdf", "base_link", "tip_link", "joint_offsets",
+})
+_STD_ROW = frozenset({"theta_offset", "d", "a", "alpha", "beta"})
+_MOD_ROW = frozenset({"alpha", "a", "theta_offset", "d"})
+
+
+class DescriptionError(PlanecalError):
+    """A description is inconsistent (programming error, not a user file)."""
+
+
+# ---------------------------------------------------------------------------------------
+# elementary transforms (4x4, mm, rad)
+# ---------------------------------------------------------------------------------------
+def rot_x(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def rot_y(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
+
+
+def rot_z(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def trans(x: float, y: float, z: float) -> FloatArray:
+    t = np.eye(4)
+    t[:3, 3] = (x, y, z)
+    return t
+
+
+def transform_from_xyz_rpy(xyz, rpy) -> FloatArray:
+    """4x4 from a translation (mm) and URDF roll-pitch-yaw (rad): R = Rz(y) Ry(p) Rx(r)."""
+    t = rot_z(rpy[2]) @ rot_y(rpy[1]) @ rot_x(rpy[0])
+    t[:3, 3] = xyz
+    return t
+
+
+def xyz_rpy_from_transform(t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Inverse of ``transform_from_xyz_rpy``: (xyz mm, rpy rad)."""
+    r = t[:3, :3]
+    pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
+    if math.hypot(r[0, 0], r[1, 0]) < 1e-12:  # gimbal lock: put everything in roll
+        yaw = 0.0
+        roll = math.atan2(-r[1, 2], r[1, 1]) if pitch > 0 else -math.atan2(-r[1, 2], r[1, 1])
+    else:
+        yaw = math.atan2(r[1, 0], r[0, 0])
+        roll = math.atan2(r[2, 1], r[2, 2])
+    return t[:3, 3].copy(), np.array([roll, pitch, yaw])
+
+
+def std_dh_row(d: float, a: float, alpha: float, beta: float = 0.0) -> FloatArray:
+    """The constant part ``Tz(d) Tx(a) Rx(alpha) Ry(beta)`` of a standard DH row."""
+    return trans(0, 0, d) @ trans(a, 0, 0) @ rot_x(alpha) @ rot_y(beta)
+
+
+# ---------------------------------------------------------------------------------------
+# the description
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RobotDescription:
+    """A revolute chain in the robot's base frame.
+
+    Attributes
+    ----------
+    name : str
+    fixed : (n+1, 4, 4)
+        Constant transforms ``F_0..F_n`` (mm), see the module docstring.
+    signs : (n,) +1 or -1
+        Joint reading signs: joint angle ``q_j = signs_j * reading_j + offsets_j``.
+    offsets : (n,) rad
+        Joint reading offsets (for DH input: theta_offset; for URDF: ``joint_offsets``).
+    tool : (3,) mm
+        Probe point in the frame after ``F_n``.
+    joint_limits : (n, 2) rad or None
+        Limits of the readings.
+    ball_radius : float or None, mm
+        Radius of a ball probe (its centre is ``tool``).
+    convention : str
+        What the description was read from: standard_dh, modified_dh, urdf or general.
+    table : (n, 5) or None
+        The DH table as read, columns [theta_offset, d, a, alpha, beta] (mm, rad); for
+        modified DH, a and alpha of row j are a_{j-1}, alpha_{j-1}. None for URDF.
+    base : (4, 4)
+        Base transform of a DH table (identity unless the file gives ``base``).
+    source : str
+    meta : dict
+        Free-form extras (the URDF loader stores its joint names and axes here).
+    """
+
+    name: str
+    fixed: FloatArray
+    signs: FloatArray
+    offsets: FloatArray
+    tool: FloatArray
+    joint_limits: FloatArray | None = None
+    ball_radius: float | None = None
+    convention: str = "general"
+    table: FloatArray | None = None
+    base: FloatArray = field(default_factory=lambda: np.eye(4))
+    source: str = ""
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        fixed = np.array(self.fixed, dtype=float)
+        if fixed.ndim != 3 or fixed.shape[1:] != (4, 4) or fixed.shape[0] < 2:
+            raise DescriptionError(f"fixed must be (n+1, 4, 4) with n >= 1, got {fixed.shape}")
+        n = fixed.shape[0] - 1
+        arrays = {"fixed": fixed}
+        for nm, shape in (("signs", (n,)), ("offsets", (n,)), ("tool", (3,))):
+            a = np.array(getattr(self, nm), dtype=float)
+            if a.shape != shape:
+                raise DescriptionError(f"{nm} must have shape {shape}, got {a.shape}")
+            arrays[nm] = a
+        if not np.all(np.abs(arrays["signs"]) == 1):
+            raise DescriptionError("signs must be +1 or -1")
+        if self.joint_limits is not None:
+            lim = np.array(self.joint_limits, dtype=float)
+            if lim.shape != (n, 2) or np.any(lim[:, 0] > lim[:, 1]):
+                raise DescriptionError(f"joint_limits must be (n, 2) with low <= high, got {lim}")
+            arrays["joint_limits"] = lim
+        if self.table is not None:
+            arrays["table"] = np.array(self.table, dtype=float)
+        arrays["base"] = np.array(self.base, dtype=float)
+        if self.convention not in CONVENTIONS:
+            raise DescriptionError(f"convention {self.convention!r} not in {CONVENTIONS}")
+        for nm, a in arrays.items():
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
+
+    @property
+    def n_joints(self) -> int:
+        return self.fixed.shape[0] - 1
+
+    def joint_angles(self, readings: FloatArray) -> FloatArray:
+        """(m, n) joint angles ``q = signs * readings + offsets`` (rad)."""
+        return np.atleast_2d(readings) * self.signs + self.offsets
+
+
+def _rz_batch(q: FloatArray) -> FloatArray:
+    """(m, 4, 4) rotations about z."""
+    m = q.shape[0]
+    out = np.zeros((m, 4, 4))
+    c, s = np.cos(q), np.sin(q)
+    out[:, 0, 0] = c
+    out[:, 0, 1] = -s
+    out[:, 1, 0] = s
+    out[:, 1, 1] = c
+    out[:, 2, 2] = 1.0
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def description_frames(desc: RobotDescription, readings: FloatArray) -> FloatArray:
+    """(n+1, m, 4, 4) frames after each ``F_j`` in the base frame: frame j carries joint j+1.
+
+    ``readings`` is (m, n) rad. Frame 0 is ``F_0``; frame n is the last link frame (the
+    tool point is ``tool`` in it).
+    """
+    q = desc.joint_angles(readings)
+    m = q.shape[0]
+    out = np.empty((desc.n_joints + 1, m, 4, 4))
+    t = np.broadcast_to(desc.fixed[0], (m, 4, 4)).copy()
+    out[0] = t
+    for j in range(desc.n_joints):
+        t = t @ _rz_batch(q[:, j]) @ desc.fixed[j + 1]
+        out[j + 1] = t
+    return out
+
+
+def description_fk(desc: RobotDescription, readings: FloatArray) -> FloatArray:
+    """(m, 3) tool points in the robot base frame, mm, for (m, n) readings in rad."""
+    readings = np.atleast_2d(np.asarray(readings, dtype=float))
+    if readings.shape[1] != desc.n_joints:
+        raise DescriptionError(
+            f"readings have {readings.shape[1]} joints, the description {desc.n_joints}"
+        )
+    last = description_frames(desc, readings)[-1]
+    return last[:, :3, :3] @ desc.tool + last[:, :3, 3]
+
+
+def axis_lines(desc: RobotDescription) -> tuple[FloatArray, FloatArray]:
+    """Joint axes at zero readings, in the base frame.
+
+    Returns
+    -------
+    points : (n, 3) mm, a point on each axis (the origin of the frame that carries it)
+    directions : (n, 3) unit vectors, ``signs_j`` times the frame's z: a positive reading
+        turns the chain positively about this direction.
+    """
+    frames = description_frames(desc, np.zeros((1, desc.n_joints)))[:-1, 0]
+    return frames[:, :3, 3].copy(), frames[:, :3, 2] * desc.signs[:, None]
+
+
+def tool_at_zero(desc: RobotDescription) -> FloatArray:
+    """(3,) tool point at zero readings, base frame, mm."""
+    return description_fk(desc, np.zeros((1, desc.n_joints)))[0]
+
+
+# ---------------------------------------------------------------------------------------
+# building descriptions
+# ---------------------------------------------------------------------------------------
+def from_standard_dh(
+    name: str,
+    table: FloatArray,
+    tool: FloatArray,
+    *,
+    signs: FloatArray | None = None,
+    base: FloatArray | None = None,
+    joint_limits: FloatArray | None = None,
+    ball_radius: float | None = None,
+    source: str = "",
+) -> RobotDescription:
+    """Description from a standard DH table (n, 4 or 5): [theta_offset, d, a, alpha(, beta)]."""
+    table = np.array(table, dtype=float)
+    if table.shape[1] == 4:
+        table = np.hstack([table, np.zeros((table.shape[0], 1))])
+    base = np.eye(4) if base is None else np.asarray(base, dtype=float)
+    fixed = [base] + [std_dh_row(r[1], r[2], r[3], r[4]) for r in table]
+    n = table.shape[0]
+    return RobotDescription(
+        name=name, fixed=np.array(fixed), signs=np.ones(n) if signs is None else signs,
+        offsets=table[:, 0], tool=tool, joint_limits=joint_limits, ball_radius=ball_radius,
+        convention="standard_dh", table=table, base=base, source=source,
+    )
+
+
+def from_modified_dh(
+    name: str,
+    table: FloatArray,
+    tool: FloatArray,
+    *,
+    signs: FloatArray | None = None,
+    base: FloatArray | None = None,
+    joint_limits: FloatArray | None = None,
+    ball_radius: float | None = None,
+    source: str = "",
+) -> RobotDescription:
+    """Description from a modified (Craig) DH table (n, 4).
+
+    Columns [theta_offset, d, a_{j-1}, alpha_{j-1}], mm and rad.
+    """
+    table = np.array(table, dtype=float)
+    if table.shape[1] == 5:
+        if np.any(table[:, 4] != 0):
+            raise DescriptionError("modified DH rows have no beta")
+        table = table[:, :4]
+    table = np.hstack([table, np.zeros((table.shape[0], 1))])
+    base = np.eye(4) if base is None else np.asarray(base, dtype=float)
+    n = table.shape[0]
+    fixed = [base @ rot_x(table[0, 3]) @ trans(table[0, 2], 0, 0)]
+    for j in range(n):
+        f = trans(0, 0, table[j, 1])
+        if j + 1 < n:
+            f = f @ rot_x(table[j + 1, 3]) @ trans(table[j + 1, 2], 0, 0)
+        fixed.append(f)
+    return RobotDescription(
+        name=name, fixed=np.array(fixed), signs=np.ones(n) if signs is None else signs,
+        offsets=table[:, 0], tool=tool, joint_limits=joint_limits, ball_radius=ball_radius,
+        convention="modified_dh", table=table, base=base, source=source,
+    )
+
+
+def _num(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{where}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{where}: {value!r} is not a finite number")
+    return v
+
+
+def _vector(value, length: int, where: str) -> FloatArray:
+    if not isinstance(value, list) or len(value) != length:
+        raise InputError(f"{where}: expected a list of {length} numbers, got {value!r}")
+    return np.array([_num(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+
+def is_description_doc(doc: object) -> bool:
+    """True when a parsed YAML document is a robot description (not an identification model)."""
+    return isinstance(doc, dict) and (
+        doc.get("frame") == "base" or "urdf" in doc or "joints" in doc
+        or str(doc.get("convention", "")).endswith("_dh")
+    )
+
+
+def description_from_dict(doc: object, source: str) -> RobotDescription:
+    """Build a description from a parsed YAML document (mm and degrees).
+
+    ``source`` names the file in error messages; a relative ``urdf:`` path is resolved
+    against its directory. Every problem raises ``InputError`` naming the file and key.
+    """
+    if not isinstance(doc, dict):
+        raise InputError(f"{source}: a robot description is a mapping with 'joints' or 'urdf'")
+    unknown = set(doc) - _DESC_KEYS
+    if unknown:
+        raise InputError(
+            f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_DESC_KEYS)}"
+        )
+    if doc.get("frame", "base") != "base":
+        raise InputError(f"{source}: frame: {doc['frame']!r}; a description has frame: base")
+    name = doc.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise InputError(f"{source}: 'name' must be a string")
+    if "tool" not in doc:
+        raise InputError(f"{source}: 'tool' is missing: the probe point [x, y, z] in mm "
+                         "in the last link frame")
+    tool = _vector(doc["tool"], 3, f"{source}: tool")
+    ball = doc.get("ball_radius")
+    if ball is not None:
+        ball = _num(ball, f"{source}: ball_radius")
+        if ball < 0:
+            raise InputError(f"{source}: ball_radius must be >= 0 mm, got {ball}")
+    if "urdf" in doc:
+        if "joints" in doc or "convention" in doc:
+            raise InputError(f"{source}: give either 'urdf' or 'convention' with 'joints'")
+        from planecal.robot.urdf import _from_urdf_doc
+
+        return _from_urdf_doc(doc, source, name, tool, ball)
+    for key in ("base_link", "tip_link", "joint_offsets"):
+        if key in doc:
+            raise InputError(f"{source}: '{key}' belongs to a URDF description (urdf: path)")
+    conv = doc.get("convention")
+    if conv not in ("standard_dh", "modified_dh"):
+        raise InputError(
+            f"{source}: convention: {conv!r}; use standard_dh or modified_dh (or urdf: path)"
+        )
+    rows = doc.get("joints")
+    if not isinstance(rows, list) or not rows:
+        raise InputError(f"{source}: 'joints' must list one row per joint, e.g. "
+                         "{theta_offset: 0, d: 89.159, a: 0, alpha: 90}")
+    allowed = _STD_ROW if conv == "standard_dh" else _MOD_ROW
+    table = np.zeros((len(rows), 5))
+    for j, row in enumerate(rows):
+        where = f"{source}: joints[{j}]"
+        if not isinstance(row, dict):
+            raise InputError(f"{where}: each row is a mapping such as {{d: 0, a: 431.8}}")
+        bad = set(row) - allowed
+        if bad:
+            raise InputError(f"{where}: unknown key(s) {sorted(bad)} for {conv}; "
+                             f"allowed: {sorted(allowed)}")
+        for k, key in enumerate(("theta_offset", "d", "a", "alpha", "beta")):
+            v = _num(row.get(key, 0), f"{where}.{key}")
+            table[j, k] = v if key in ("d", "a") else math.radians(v)
+    n = len(rows)
+    signs = _signs(doc, n, source)
+    limits = _limits(doc.get("joint_limits"), n, source)
+    base = np.eye(4)
+    if doc.get("base") is not None:
+        b = doc["base"]
+        if not isinstance(b, dict) or set(b) - {"xyz", "rpy"}:
+            raise InputError(f"{source}: base must be {{xyz: [mm x3], rpy: [deg x3]}}")
+        xyz = _vector(b.get("xyz", [0, 0, 0]), 3, f"{source}: base.xyz")
+        rpy = np.radians(_vector(b.get("rpy", [0, 0, 0]), 3, f"{source}: base.rpy"))
+        base = transform_from_xyz_rpy(xyz, rpy)
+    build = from_standard_dh if conv == "standard_dh" else from_modified_dh
+    return build(name, table, tool, signs=signs, base=base, joint_limits=limits,
+                 ball_radius=ball, source=source)
+
+
+def _signs(doc: dict, n: int, source: str) -> FloatArray:
+    if doc.get("joint_signs") is None:
+        return np.ones(n)
+    s = _vector(doc["joint_signs"], n, f"{source}: joint_signs")
+    if not np.all(np.abs(s) == 1):
+        raise InputError(f"{source}: joint_signs must be 1 or -1, got {doc['joint_signs']}")
+    return s
+
+
+def _limits(lim, n: int, source: str) -> FloatArray | None:
+    if lim is None:
+        return None
+    if not isinstance(lim, list) or len(lim) != n:
+        raise InputError(f"{source}: joint_limits must list {n} [low, high] pairs (deg)")
+    out = np.zeros((n, 2))
+    for i, pair in enumerate(lim):
+        out[i] = np.radians(_vector(pair, 2, f"{source}: joint_limits[{i}]"))
+        if out[i, 0] > out[i, 1]:
+            raise InputError(f"{source}: joint_limits[{i}]: low {pair[0]} is above high {pair[1]}")
+    return out
+
+
+
+def load_description(spec: str | os.PathLike) -> RobotDescription:
+    """Load a description: a built-in name (``'motoman_right'``, ``'ur5'``, ...) or a YAML path."""
+    s = str(spec)
+    if s in builtin_names() and not Path(s).exists():
+        doc = yaml.safe_load(builtin_text(s))
+        if not is_description_doc(doc):
+            raise InputError(f"built-in '{s}' is an identification model, not a description; "
+                             "load it with planecal.data.io.load_model")
+        return description_from_dict(doc, f"<built-in {s}>")
+    path = Path(s)
+    if not path.exists():
+        raise InputError(f"{s}: no such description file or built-in robot "
+                         f"(built-ins: {', '.join(builtin_names())})")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"{s}: cannot read the file: {err}") from err
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark is not None else ""
+        raise InputError(f"{s}:{line} is not valid YAML: {getattr(err, 'problem', err)}") from err
+    return description_from_dict(doc, s)
+
+
+# ---------------------------------------------------------------------------------------
+# writing
+# ---------------------------------------------------------------------------------------
+def _fmt(v: float) -> str:
+    r = round(float(v), 10)
+    return repr(0.0 if r == 0 else r)
+
+
+def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
+    """YAML text of a DH description (the format ``description_from_dict`` reads).
+
+    Raises ``DescriptionError`` for a description without a DH table (URDF or general):
+    write those with ``planecal.robot.urdf.description_to_urdf``.
+    """
+    if desc.table is None or desc.convention not in ("standard_dh", "modified_dh"):
+        raise DescriptionError(
+            f"'{desc.name}' has no DH table (convention {desc.convention}); export it with "
+            "convert.to_description(..., convention='standard_dh') first, or write a URDF"
+        )
+    out = [f"# {h}" for h in header.splitlines()]
+    out += [f"name: {yaml.safe_dump(desc.name, default_style=None).splitlines()[0]}",
+            "frame: base", f"convention: {desc.convention}"]
+    if not np.allclose(desc.base, np.eye(4), atol=1e-15, rtol=0):
+        xyz, rpy = xyz_rpy_from_transform(desc.base)
+        out.append(f"base: {{xyz: [{', '.join(_fmt(v) for v in xyz)}], "
+                   f"rpy: [{', '.join(_fmt(math.degrees(v)) for v in rpy)}]}}")
+    out.append("joints:")
+    has_beta = np.any(desc.table[:, 4] != 0)
+    for row in desc.table:
+        cells = [f"theta_offset: {_fmt(math.degrees(row[0]))}", f"d: {_fmt(row[1])}",
+                 f"a: {_fmt(row[2])}", f"alpha: {_fmt(math.degrees(row[3]))}"]
+        if has_beta:
+            cells.append(f"beta: {_fmt(math.degrees(row[4]))}")
+        out.append(f"  - {{{', '.join(cells)}}}")
+    out.append(f"tool: [{', '.join(_fmt(v) for v in desc.tool)}]")
+    if desc.ball_radius is not None:
+        out.append(f"ball_radius: {_fmt(desc.ball_radius)}")
+    if desc.joint_limits is not None:
+        pairs = ", ".join(f"[{_fmt(math.degrees(a))}, {_fmt(math.degrees(b))}]"
+                          for a, b in desc.joint_limits)
+        out.append(f"joint_limits: [{pairs}]")
+    if np.any(desc.signs != 1):
+        out.append(f"joint_signs: [{', '.join(str(int(s)) for s in desc.signs)}]")
+    return "\n".join(out) + "\n"
+
+
+# URDF reading and writing live in planecal.robot.urdf (which imports this module); re-exported
+# lazily so that ``from planecal.robot.describe import description_from_urdf`` keeps working.
+_URDF_NAMES = frozenset({
+    "description_from_urdf", "description_to_urdf", "rotation_onto_z", "_from_urdf_doc", "_xml",
+})
+
+
+def __getattr__(name: str):
+    if name in _URDF_NAMES:
+        from planecal.robot import urdf
+
+        return getattr(urdf, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,458 @@
+"""URDF input and output for robot descriptions (``planecal.robot.describe``).
+
+Reading (with yourdfpy): the joint origins between ``base_link`` and ``tip_link``, fixed
+joints folded in; each revolute axis ``u`` is turned onto z by a constant rotation folded into
+the neighbouring ``F``. Readings are the URDF joint positions (m -> mm on the way in).
+Writing: ``description_to_urdf`` writes a new minimal URDF (one revolute joint per joint,
+axis z, and a fixed ``probe`` link at the tool point); ``patch_urdf`` writes a calibration
+back into the user's own URDF (only the chain's revolute joint origins change; the probe
+point in the tip link frame is ``patched_tool``).
+
+Every public name here is also importable from ``planecal.robot.describe``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from planecal.robot.describe import (
+    FloatArray,
+    RobotDescription,
+    _limits,
+    _signs,
+    _vector,
+    description_frames,
+    rot_x,
+    rot_z,
+    trans,
+    xyz_rpy_from_transform,
+)
+from planecal.errors import InputError
+
+
+def rotation_onto_z(u: FloatArray) -> FloatArray:
+    """4x4 rotation R with R e_z = u (unit), the smallest such rotation."""
+    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, u)
+    s, c = np.linalg.norm(v), float(z @ u)
+    out = np.eye(4)
+    if s < 1e-15:
+        if c < 0:
+            out[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        return out
+    k = v / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    out[:3, :3] = np.eye(3) + s * kx + (1 - c) * kx @ kx
+    return out
+
+
+def _from_urdf_doc(doc: dict, source: str, name: str, tool: FloatArray,
+                   ball: float | None) -> RobotDescription:
+    for key in ("base_link", "tip_link"):
+        if not isinstance(doc.get(key), str):
+            raise InputError(f"{source}: '{key}' must name a link of the URDF")
+    if not isinstance(doc["urdf"], str):
+        raise InputError(f"{source}: urdf must be a path to a .urdf file")
+    path = Path(doc["urdf"])
+    if not path.is_absolute() and not source.startswith("<"):
+        path = Path(source).parent / path
+    desc = description_from_urdf(path, doc["base_link"], doc["tip_link"], tool,
+                                 name=name, ball_radius=ball)
+    n = desc.n_joints
+    signs = _signs(doc, n, source)
+    offsets = np.zeros(n)
+    if doc.get("joint_offsets") is not None:
+        offsets = np.radians(_vector(doc["joint_offsets"], n, f"{source}: joint_offsets"))
+    limits = _limits(doc.get("joint_limits"), n, source)
+    if limits is None and desc.joint_limits is not None:
+        # URDF limits are limits of q = s r + c; turn them into limits of the reading r.
+        lo = (desc.joint_limits[:, 0] - offsets) * signs
+        hi = (desc.joint_limits[:, 1] - offsets) * signs
+        limits = np.column_stack([np.minimum(lo, hi), np.maximum(lo, hi)])
+    return RobotDescription(
+        name=name, fixed=desc.fixed, signs=signs, offsets=offsets, tool=tool,
+        joint_limits=limits, ball_radius=ball, convention="urdf", source=source,
+        meta=desc.meta,
+    )
+
+
+def _load_urdf(path: str | os.PathLike):
+    """yourdfpy URDF of ``path`` without scene graph or meshes (InputError if unreadable)."""
+    try:
+        import yourdfpy
+    except ImportError as err:  # pragma: no cover - optional dependency
+        raise InputError(f"{path}: reading a URDF needs yourdfpy (pip install yourdfpy)") from err
+    src = str(path)
+    if not Path(path).exists():
+        raise InputError(f"{src}: no such URDF file")
+    try:
+        return yourdfpy.URDF.load(src, build_scene_graph=False, load_meshes=False,
+                                  load_collision_meshes=False)
+    except (ValueError, TypeError, AttributeError, KeyError, OSError, SyntaxError) as err:
+        raise InputError(f"{src}: cannot parse the URDF: {err}") from err
+
+
+def _chain_joints(urdf, src: str, base_link: str, tip_link: str) -> list:
+    """The yourdfpy joints from ``base_link`` to ``tip_link``, in chain order."""
+    by_child = {j.child: j for j in urdf.robot.joints}
+    links = {lk.name for lk in urdf.robot.links}
+    for key, lk in (("base_link", base_link), ("tip_link", tip_link)):
+        if lk not in links:
+            raise InputError(f"{src}: {key} '{lk}' is not a link of the URDF "
+                             f"(links: {', '.join(sorted(links))})")
+    chain = []
+    link = tip_link
+    while link != base_link:
+        if link not in by_child:
+            raise InputError(f"{src}: tip_link '{tip_link}' does not descend from "
+                             f"base_link '{base_link}'")
+        j = by_child[link]
+        chain.append(j)
+        link = j.parent
+    chain.reverse()
+    return chain
+
+
+def description_from_urdf(
+    path: str | os.PathLike,
+    base_link: str,
+    tip_link: str,
+    tool: FloatArray,
+    *,
+    name: str | None = None,
+    ball_radius: float | None = None,
+) -> RobotDescription:
+    """Description of the chain ``base_link -> tip_link`` of a URDF (parsed with yourdfpy).
+
+    Revolute and continuous joints become joints (readings = URDF positions, rad); fixed
+    joints are folded into the constant transforms; any other joint type is refused.
+    Lengths are converted from m to mm; ``tool`` is mm in the ``tip_link`` frame.
+    """
+    src = str(path)
+    urdf = _load_urdf(path)
+    chain = _chain_joints(urdf, src, base_link, tip_link)
+    fixed: list[FloatArray] = []
+    acc = np.eye(4)
+    names, limits, axes = [], [], []
+    for j in chain:
+        origin = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
+        origin[:3, 3] *= 1000.0
+        if j.type == "fixed":
+            acc = acc @ origin
+            continue
+        if j.type not in ("revolute", "continuous"):
+            raise InputError(f"{src}: joint '{j.name}' is {j.type}; only revolute, "
+                             "continuous and fixed joints are supported")
+        axis = np.array([1.0, 0, 0] if j.axis is None else j.axis, dtype=float)
+        if np.linalg.norm(axis) < 1e-12:
+            raise InputError(f"{src}: joint '{j.name}' has a zero axis")
+        r_axis = rotation_onto_z(axis)
+        fixed.append(acc @ origin @ r_axis)
+        acc = r_axis.T
+        names.append(j.name)
+        axes.append(axis / np.linalg.norm(axis))
+        lim = j.limit
+        if j.type == "revolute" and lim is not None and lim.lower is not None \
+                and lim.upper is not None:
+            limits.append([float(lim.lower), float(lim.upper)])
+        else:
+            limits.append([-math.inf, math.inf])  # continuous: one turn either way
+    if not names:
+        raise InputError(f"{src}: no revolute joint between '{base_link}' and '{tip_link}'")
+    fixed.append(acc)
+    lim_arr = np.array(limits)
+    lim_arr = np.where(np.isinf(lim_arr), np.sign(lim_arr) * 2 * math.pi, lim_arr)
+    n = len(names)
+    return RobotDescription(
+        name=name or urdf.robot.name or Path(src).stem, fixed=np.array(fixed),
+        signs=np.ones(n), offsets=np.zeros(n), tool=np.asarray(tool, dtype=float),
+        joint_limits=lim_arr,
+        ball_radius=ball_radius, convention="urdf", source=src,
+        meta={"urdf": src, "joint_names": tuple(names), "axes": np.array(axes),
+              "base_link": base_link, "tip_link": tip_link},
+    )
+
+
+def description_to_urdf(desc: RobotDescription, name: str | None = None) -> str:
+    """URDF text of a description: one revolute joint per joint, axis z, and a fixed
+    ``probe`` link at the tool point. Lengths in m.
+
+    The written joint positions are the readings: each joint origin is
+    ``F_{j-1} Rz(offset_j)`` and its axis ``(0, 0, sign_j)``. Joint, base and tip link
+    names are kept from a URDF input (``meta``); its original joint axes, link frames and
+    fixed links are not (they are folded into the origins).
+    """
+    n = desc.n_joints
+    jn = desc.meta.get("joint_names") or tuple(f"joint_{j + 1}" for j in range(n))
+    base = desc.meta.get("base_link", "base_link")
+    links = [base] + [f"link_{j + 1}" for j in range(n - 1)]
+    links.append(desc.meta.get("tip_link", f"link_{n}"))
+    robot = name or desc.name
+    out = ['<?xml version="1.0"?>', f'<robot name="{_xml(robot)}">']
+    out += [f'  <link name="{_xml(lk)}"/>' for lk in links] + ['  <link name="probe"/>']
+
+    def origin(t: FloatArray) -> str:
+        xyz, rpy = xyz_rpy_from_transform(t)
+        return (f'<origin xyz="{" ".join(repr(float(v) / 1000.0) for v in xyz)}" '
+                f'rpy="{" ".join(repr(float(v)) for v in rpy)}"/>')
+
+    for j in range(n):
+        lim = ""
+        if desc.joint_limits is not None:
+            lo, hi = (float(v) for v in desc.joint_limits[j])
+            lim = f'\n    <limit lower="{lo!r}" upper="{hi!r}" effort="0" velocity="0"/>'
+        out.append(
+            f'  <joint name="{_xml(jn[j])}" type="revolute">\n'
+            f'    <parent link="{_xml(links[j])}"/>\n    <child link="{_xml(links[j + 1])}"/>\n'
+            f'    {origin(desc.fixed[j] @ rot_z(desc.offsets[j]))}\n'
+            f'    <axis xyz="0 0 {int(desc.signs[j])}"/>{lim}\n  </joint>'
+        )
+    out.append(f'  <joint name="probe_joint" type="fixed">\n    <parent link="{_xml(links[-1])}"/>'
+               f'\n    <child link="probe"/>\n    {origin(desc.fixed[n] @ trans(*desc.tool))}'
+               '\n  </joint>')
+    out.append("</robot>")
+    return "\n".join(out) + "\n"
+
+
+def _xml(s: str) -> str:
+    return (str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;"))
+
+
+# ---------------------------------------------------------------------------------------
+# writing a calibration back into the user's own URDF
+# ---------------------------------------------------------------------------------------
+_KEEP_MM = 1e-11  # an origin this close to the input's (mm, and rad / 1000) keeps its text
+_KEEP_RAD = 1e-14
+
+
+def _with_signs(desc: RobotDescription, signs: FloatArray) -> RobotDescription:
+    """The same chain with the given reading signs: ``Rz(-x) = Rx(pi) Rz(x) Rx(pi)``."""
+    fixed = np.array(desc.fixed, dtype=float)
+    offsets = np.array(desc.offsets, dtype=float)
+    for k in range(desc.n_joints):
+        if desc.signs[k] != signs[k]:
+            fixed[k] = fixed[k] @ rot_x(math.pi)
+            fixed[k + 1] = rot_x(math.pi) @ fixed[k + 1]
+            offsets[k] = -offsets[k]
+    return RobotDescription(name=desc.name, fixed=fixed, signs=signs, offsets=offsets,
+                            tool=desc.tool, convention="general", source=desc.source)
+
+
+def _after_joints(desc: RobotDescription) -> FloatArray:
+    """(n, 4, 4) frame right after each joint rotation at zero readings (base frame, mm)."""
+    frames = description_frames(desc, np.zeros((1, desc.n_joints)))[:, 0]
+    return np.array([frames[k] @ rot_z(desc.offsets[k]) for k in range(desc.n_joints)])
+
+
+def _about_z(e: FloatArray) -> FloatArray:
+    """The part of a rigid transform that keeps the z axis: Rz(phi) Tz(h), nearest to ``e``."""
+    z = rot_z(math.atan2(e[1, 0] - e[0, 1], e[0, 0] + e[1, 1]))
+    z[2, 3] = e[2, 3]
+    return z
+
+
+def _inv(t: FloatArray) -> FloatArray:
+    out = np.eye(4)
+    out[:3, :3] = t[:3, :3].T
+    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return out
+
+
+def _patch_plan(source_urdf_path, desc_in: RobotDescription, desc_calibrated: RobotDescription,
+                desc_nominal: RobotDescription | None):
+    """Chain joints of the URDF, new revolute origins {name: 4x4 mm}, tool point (3,) mm."""
+    src = str(source_urdf_path)
+    meta = desc_in.meta
+    if not all(k in meta for k in ("base_link", "tip_link", "joint_names")):
+        raise InputError(f"{src}: the input description was not read from a URDF "
+                         "(no base_link / tip_link / joint_names in its meta)")
+    urdf = _load_urdf(source_urdf_path)
+    chain = _chain_joints(urdf, src, meta["base_link"], meta["tip_link"])
+    revolute = [j for j in chain if j.type != "fixed"]
+    names = tuple(j.name for j in revolute)
+    n = desc_in.n_joints
+    if names != tuple(meta["joint_names"]) or len(names) != n:
+        raise InputError(f"{src}: its joints {names} between '{meta['base_link']}' and "
+                         f"'{meta['tip_link']}' are not those of the description "
+                         f"{tuple(meta['joint_names'])}")
+    for d, what in ((desc_calibrated, "calibrated"), (desc_nominal, "nominal")):
+        if d is not None and d.n_joints != n:
+            raise InputError(f"{src}: the {what} description has {d.n_joints} joints, "
+                             f"the URDF chain {n}")
+    pre: list[FloatArray] = []  # fixed joints before each revolute joint (mm)
+    acc = np.eye(4)
+    axes = []
+    for j in chain:
+        origin = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
+        origin[:3, 3] *= 1000.0
+        if j.type == "fixed":
+            acc = acc @ origin
+            continue
+        pre.append(acc)
+        acc = np.eye(4)
+        axes.append(rotation_onto_z(np.array([1.0, 0, 0] if j.axis is None else j.axis)))
+    tail = acc
+    cal = _with_signs(desc_calibrated, desc_in.signs)
+    ref = _with_signs(desc_nominal if desc_nominal is not None else desc_calibrated,
+                      desc_in.signs)
+    m_in, m_ref = _after_joints(desc_in), _after_joints(ref)
+    origins: dict[str, FloatArray] = {}
+    k_inv = np.eye(4)  # (patched child frame of the previous joint)^-1 in model terms
+    for k in range(n):
+        z = _about_z(_inv(m_in[k]) @ m_ref[k])
+        dc = cal.offsets[k] - desc_in.offsets[k]  # URDF has no joint offset: rotate the origin
+        origins[names[k]] = (_inv(pre[k]) @ k_inv @ cal.fixed[k] @ _inv(z) @ rot_z(dc)
+                             @ axes[k].T)
+        k_inv = axes[k] @ z
+    tool = (_inv(tail) @ k_inv @ cal.fixed[n] @ np.append(cal.tool, 1.0))[:3]
+    return revolute, origins, tool
+
+
+def patched_tool(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
+                 desc_calibrated: RobotDescription, *,
+                 desc_nominal: RobotDescription | None = None) -> FloatArray:
+    """(3,) mm: the probe point in the ``tip_link`` frame of ``patch_urdf``'s URDF.
+
+    The tool point is not part of a URDF (it is the description's ``tool`` key); a
+    calibration that moves it (d_n, a_n) needs this new value in the description YAML.
+    Equal to ``desc_in.tool`` for an uncalibrated model.
+    """
+    return _patch_plan(source_urdf_path, desc_in, desc_calibrated, desc_nominal)[2]
+
+
+def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
+               desc_calibrated: RobotDescription, *,
+               desc_nominal: RobotDescription | None = None,
+               comment: str | None = None) -> str:
+    """The user's own URDF text with calibrated joint origins on ``base_link -> tip_link``.
+
+    Only the ``<origin>`` of the revolute/continuous joints of the chain changes (fixed
+    joints, axes, limits, links, meshes, inertials, other branches, transmissions, comments
+    and formatting are kept byte for byte). With the URDF joint positions ``q = s r + c``
+    of ``desc_in`` (its ``joint_signs`` and ``joint_offsets`` stay valid), the tip link
+    carrying ``patched_tool(...)`` follows ``description_fk(desc_calibrated, r)`` exactly.
+
+    How the calibration is placed:
+
+    - each patched link frame is ``M_cal_j(r) Z_j^-1 R_j^T``: the calibrated frame after
+      joint j (``desc_calibrated``), turned back onto the URDF link frame by the part
+      ``Z_j = Rz(phi) Tz(h)`` of its relation to the input frame that keeps the joint axis
+      (taken from ``desc_nominal`` when given, else from ``desc_calibrated`` at zero
+      readings), and ``R_j`` the rotation of z onto the joint's ``<axis>``. The axis stays
+      as written; a tilted calibrated axis becomes a rotation in the joint origin.
+    - URDF has no joint offset: a change of the reading offset (the identification model
+      folds it into gamma_j) becomes ``Rz`` about the joint axis in that joint's origin.
+      With ``desc_nominal`` (the uncalibrated model written back the same way, e.g.
+      ``to_description(conv, conv.model, 'general')``) a gamma_j change is exactly a
+      rotation ``R(axis_j, dgamma_j)`` appended to joint j's origin; without it the same
+      rotation is expressed in joint j+1's origin (FK is exact either way).
+    - a base transform of ``desc_calibrated`` goes into the first joint's origin; fixed
+      joints before it are kept. Fixed joints after the last joint are kept, and the probe
+      point moves instead (``patched_tool``).
+    - an origin within 1e-11 mm / 1e-14 rad of the input's keeps its original text, so an
+      uncalibrated model gives back the input unchanged.
+
+    ``comment`` (optional) is written as an XML comment after the ``<robot>`` tag.
+    """
+    revolute, origins, _ = _patch_plan(source_urdf_path, desc_in, desc_calibrated,
+                                       desc_nominal)
+    changed = {}
+    for j in revolute:
+        old = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
+        old[:3, 3] *= 1000.0
+        new = origins[j.name]
+        if np.abs(new[:3, 3] - old[:3, 3]).max() > _KEEP_MM \
+                or np.abs(new[:3, :3] - old[:3, :3]).max() > _KEEP_RAD:
+            changed[j.name] = new
+    data = Path(source_urdf_path).read_bytes()
+    return _rewrite(data, str(source_urdf_path), changed, comment)
+
+
+def _tag_end(data: bytes, start: int) -> int:
+    """Index just after the '>' closing the tag that starts at ``data[start] == '<'``."""
+    quote = None
+    for i in range(start + 1, len(data)):
+        c = data[i:i + 1]
+        if quote:
+            if c == quote:
+                quote = None
+        elif c in (b'"', b"'"):
+            quote = c
+        elif c == b">":
+            return i + 1
+    raise InputError("unterminated XML tag")
+
+
+def _origin_tag(t: FloatArray, empty: bool) -> bytes:
+    xyz, rpy = xyz_rpy_from_transform(t)
+
+    def num(v: float) -> str:  # 1e-15 m / rad: far below 1e-9 mm at arm scale
+        r = round(float(v), 15)
+        return repr(0.0 if r == 0 else r)
+
+    tag = (f'<origin xyz="{" ".join(num(v / 1000.0) for v in xyz)}" '
+           f'rpy="{" ".join(num(v) for v in rpy)}"' + ("/>" if empty else ">"))
+    return tag.encode("utf-8")
+
+
+def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
+             comment: str | None) -> str:
+    """Replace (or insert) the ``<origin>`` of the top-level joints named in ``origins``."""
+    from xml.parsers import expat
+
+    parser = expat.ParserCreate()
+    stack: list[str] = []
+    joint: list[str | None] = [None]
+    found: dict[str, list[int | None]] = {}  # name -> [joint tag start, origin tag start]
+    robot_tag: list[int] = []
+
+    def start(tag, attrs):
+        here = parser.CurrentByteIndex
+        if tag == "robot" and not stack:
+            robot_tag.append(here)
+        if tag == "joint" and stack == ["robot"]:
+            joint[0] = attrs.get("name")
+            if joint[0] in origins:
+                found[joint[0]] = [here, None]
+        elif tag == "origin" and stack == ["robot", "joint"] and joint[0] in found \
+                and found[joint[0]][1] is None:
+            found[joint[0]][1] = here
+        stack.append(tag)
+
+    def end(tag):
+        stack.pop()
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = end
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as err:
+        raise InputError(f"{src}: cannot parse the URDF XML: {err}") from err
+    missing = set(origins) - set(found)
+    if missing:
+        raise InputError(f"{src}: joint(s) {sorted(missing)} not found as <joint> elements")
+    edits: list[tuple[int, int, bytes]] = []
+    for name, (j_start, o_start) in found.items():
+        if o_start is None:  # no <origin>: insert one after the joint's start tag
+            at = _tag_end(data, j_start)
+            edits.append((at, at, b"\n    " + _origin_tag(origins[name], True)))
+        else:
+            stop = _tag_end(data, o_start)
+            empty = data[stop - 2:stop] == b"/>"
+            edits.append((o_start, stop, _origin_tag(origins[name], empty)))
+    if comment and robot_tag:
+        at = _tag_end(data, robot_tag[0])
+        text = comment.replace("--", "- -")
+        edits.append((at, at, f"\n  <!-- {text} -->".encode()))
+    for a, b, new in sorted(edits, reverse=True):
+        data = data[:a] + new + data[b:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{src}: the URDF is not UTF-8 text: {err}") from err
