@@ -12,11 +12,11 @@ noise" for the paper's method: plane offset and tilt errors below 4 reported std
 import numpy as np
 import pytest
 
-from planecal.studies import baselines as B
-from planecal.errors import InputError
 from planecal.core.kinematics import tip_position
-from planecal.studies.line2d import LineSetup, line_example, plot_line_example, two_link_ik
 from planecal.data.simulate import TouchPlan, simulate
+from planecal.errors import InputError
+from planecal.studies import baselines as B
+from planecal.studies.line2d import LineSetup, line_example, plot_line_example, two_link_ik
 
 SIGMA_3D = 0.25
 GAMMA1_ERR = np.radians(3.439)

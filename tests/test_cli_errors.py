@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
-from planecal.studies.experiment import paper_setup
 from planecal.data.io import Touches, load_model, write_touches
-from planecal.robot.builtin import builtin_text
 from planecal.data.simulate import simulate
+from planecal.robot.builtin import builtin_text
+from planecal.studies.experiment import paper_setup
 
 
 @pytest.fixture(scope="module")

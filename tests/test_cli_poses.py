@@ -85,8 +85,8 @@ def test_plan_writes_joint_angles_and_tip_points(tmp_path, capsys):
     assert plan.count == 30 and plan.pose[0] == "P001"
     assert np.all(np.abs(plan.points[:, 2]) < 1e-9)
     assert np.all(np.abs(plan.points[:, 0]) <= 400) and np.all(np.abs(plan.points[:, 1]) <= 300)
-    from planecal.data.io import load_model
     from planecal.core.kinematics import tip_position
+    from planecal.data.io import load_model
 
     tip = tip_position(load_model("puma560").params, plan.theta)
     np.testing.assert_allclose(tip, plan.points, atol=1e-5)  # the angles touch the points

@@ -6,6 +6,9 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planecal.core.kinematics import tip_position
+from planecal.data.io import load_model
+from planecal.errors import InputError
 from planecal.robot.convert import (
     ExportError,
     fit_plane,
@@ -21,9 +24,6 @@ from planecal.robot.describe import (
     from_standard_dh,
     load_description,
 )
-from planecal.errors import InputError
-from planecal.data.io import load_model
-from planecal.core.kinematics import tip_position
 
 ARMS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 # (normal, point, expected case); normals in several orientations, both signs

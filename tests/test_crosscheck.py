@@ -7,6 +7,9 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
+from planecal.core.kinematics import tip_position
+from planecal.data.io import Touches, save_model, write_touches
+from planecal.data.pointsim import workspace_poses
 from planecal.identification.crosscheck import (
     aligned_rms,
     crosscheck,
@@ -16,9 +19,6 @@ from planecal.identification.crosscheck import (
     scale_study_text,
 )
 from planecal.studies.experiment import paper_setup
-from planecal.data.io import Touches, save_model, write_touches
-from planecal.core.kinematics import tip_position
-from planecal.data.pointsim import workspace_poses
 
 
 @pytest.fixture(scope="module")

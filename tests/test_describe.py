@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 import yaml
 
+from planecal.errors import InputError
+from planecal.robot.builtin import builtin_names
 from planecal.robot.describe import (
     RobotDescription,
     axis_lines,
@@ -22,8 +24,6 @@ from planecal.robot.describe import (
     transform_from_xyz_rpy,
     xyz_rpy_from_transform,
 )
-from planecal.errors import InputError
-from planecal.robot.builtin import builtin_names
 
 BUILTINS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 

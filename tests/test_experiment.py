@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planecal.studies.experiment import montecarlo, paper_setup, run_experiment
 from planecal.data.io import load_model
+from planecal.studies.experiment import montecarlo, paper_setup, run_experiment
 
 
 @pytest.fixture(scope="module")

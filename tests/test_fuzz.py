@@ -14,11 +14,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planecal.cli import main
-from planecal.errors import InputError, PlanecalError
-from planecal.studies.experiment import paper_setup
 from planecal.data.io import Touches, load_model, read_touches, touches_to_csv
-from planecal.robot.builtin import builtin_text
 from planecal.data.simulate import simulate
+from planecal.errors import InputError, PlanecalError
+from planecal.robot.builtin import builtin_text
+from planecal.studies.experiment import paper_setup
 
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -7,9 +7,8 @@ import stat
 import numpy as np
 import pytest
 
-from planecal.data import io as pio
 from planecal.cli import main
-from planecal.errors import InputError
+from planecal.data import io as pio
 from planecal.data.io import (
     Touches,
     atomic_open,
@@ -22,6 +21,7 @@ from planecal.data.io import (
     write_text,
     write_touches,
 )
+from planecal.errors import InputError
 from planecal.robot.builtin import builtin_text
 
 
@@ -101,8 +101,8 @@ def test_output_errors_are_input_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def demo_files(tmp_path_factory):
-    from planecal.studies.experiment import paper_setup
     from planecal.data.simulate import simulate
+    from planecal.studies.experiment import paper_setup
 
     d = tmp_path_factory.mktemp("io")
     nom = load_model("puma560")

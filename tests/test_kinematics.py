@@ -2,8 +2,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planecal.data.io import load_model
 from planecal.core.kinematics import chain, rotation_error, tip_jacobian, tip_position
+from planecal.data.io import load_model
 
 
 def test_fk_hand_computed_zero_pose(puma):

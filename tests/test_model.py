@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import yaml
 
-from planecal.errors import InputError
-from planecal.data.io import dump_model, load_model, model_from_dict
 from planecal.core.model import Model, ModelError
+from planecal.data.io import dump_model, load_model, model_from_dict
+from planecal.errors import InputError
 
 TABLE4 = {
     "gamma1", "gamma2", "gamma3", "gamma4", "gamma5", "gamma6",

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from planecal.errors import IdentifiabilityError
 from planecal.core.kinematics import chain, tip_jacobian, tip_position
 from planecal.core.model import Model, parse_name
+from planecal.errors import IdentifiabilityError
 from planecal.identification.observability import (
     auto_fix,
     column_scaled,

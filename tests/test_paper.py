@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planecal.studies import paper as P
-from planecal.output import paper_report as R
 from planecal.cli import main
-from planecal.studies.experiment import paper_setup, run_experiment
-from planecal.identification.identify import PlaneProblem, identify
 from planecal.data.io import load_model
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.output import paper_report as R
+from planecal.studies import paper as P
+from planecal.studies.experiment import paper_setup, run_experiment
 
 SECTIONS = ("## Headline", "## Table 1", "## Section 5.2", "## Section 5.3",
             "## Section 5.1 and Table 2", "## Table 3", "## Table 4", "## Figure 1",
@@ -141,8 +141,8 @@ def test_report_names_still_importable_from_paper_and_no_cli_imports():
                                                          R.HEADLINE)
     with pytest.raises(AttributeError):
         P.no_such_name  # noqa: B018
-    import planecal.studies.experiment
     import planecal.output.posefigures
+    import planecal.studies.experiment
 
     for mod in (P, R, planecal.output.posefigures, planecal.studies.experiment):  # library never imports CLI
         assert "planecal.cli" not in open(mod.__file__, encoding="utf-8").read(), mod.__name__

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from planecal.errors import IdentifiabilityError
-from planecal.identification.identify import PlaneProblem, identify
-from planecal.data.io import load_model
 from planecal.core.kinematics import chain
 from planecal.core.planes import PlaneSpec, multi_plane_loop, normal_of
+from planecal.data.io import load_model
 from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.errors import IdentifiabilityError
+from planecal.identification.identify import PlaneProblem, identify
 
 
 def _plane_in_frame(true, row0):

@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from planecal.cli import main
-from planecal.errors import IdentifiabilityError, InputError
 from planecal.data.io import load_model
+from planecal.data.pointsim import simulate_points, workspace_poses
+from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.observability import identifiability
 from planecal.identification.points import (
     BASE_NAMES,
@@ -21,7 +22,6 @@ from planecal.identification.points import (
     rigid_fit,
     start_model,
 )
-from planecal.data.pointsim import simulate_points, workspace_poses
 
 
 def _transform(rotvec_deg, t):

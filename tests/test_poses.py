@@ -4,9 +4,8 @@
 import numpy as np
 import pytest
 
+from planecal.data.simulate import TouchPlan, true_robot
 from planecal.design.benefit import benefit_lines, selection_benefit
-from planecal.errors import PlanecalError
-from planecal.identification.observability import indices
 from planecal.design.poses import (
     INDEX_NAMES,
     _swap_scores,
@@ -17,7 +16,8 @@ from planecal.design.poses import (
     subset_index,
     subset_singular_values,
 )
-from planecal.data.simulate import TouchPlan, true_robot
+from planecal.errors import PlanecalError
+from planecal.identification.observability import indices
 
 
 def _jacobian(rng, m=80, n=6):

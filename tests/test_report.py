@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
-from planecal.studies.experiment import paper_setup
-from planecal.output.htmlreport import high_correlations, render
-from planecal.data.io import Touches, load_model, write_touches
 from planecal.core.kinematics import tip_jacobian
+from planecal.data.io import Touches, load_model, write_touches
 from planecal.data.simulate import simulate
+from planecal.output.htmlreport import high_correlations, render
+from planecal.studies.experiment import paper_setup
 
 CHROMIUM = Path("/usr/bin/chromium")
 PNGS = ("plane_distance", "residual_histogram", "normal_probability", "singular_values")

@@ -3,10 +3,9 @@ import itertools
 import numpy as np
 import pytest
 
-from planecal.errors import PlanecalError
+from planecal.core.kinematics import chain, tip_jacobian
 from planecal.data.ik import numerical_ik, puma_ik
 from planecal.data.io import load_model
-from planecal.core.kinematics import chain, tip_jacobian
 from planecal.data.simulate import (
     TABLE3_ERRORS_DISPLAY,
     TouchPlan,
@@ -17,6 +16,7 @@ from planecal.data.simulate import (
     touch_targets,
     true_robot,
 )
+from planecal.errors import PlanecalError
 
 
 @pytest.fixture(scope="module")

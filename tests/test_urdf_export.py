@@ -6,10 +6,10 @@ import yourdfpy
 
 from helpers import touches_by_newton
 from planecal.cli import main
+from planecal.data.io import Touches, write_touches
 from planecal.robot.convert import to_identification
 from planecal.robot.describe import description_fk, load_description
 from planecal.robot.export import to_description
-from planecal.data.io import Touches, write_touches
 from planecal.robot.urdf import patch_urdf, patched_tool
 
 URDF = """<?xml version="1.0"?>

@@ -11,11 +11,17 @@ import numpy as np
 
 from planecal import __version__
 from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.data.io import (
+    check_not_input,
+    load_model,
+    read_touches,
+    save_model,
+    sha256_of,
+    write_json,
+)
+from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.output.htmlreport import write_report
 from planecal.identification.identify import METHODS, PlaneProblem, identify
-from planecal.data.io import check_not_input, load_model, read_touches, save_model, sha256_of, write_json
-from planecal.output.report import environment, result_dict, summary_text
 from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
@@ -24,7 +30,8 @@ from planecal.identification.robust import (
     identify_robust,
     outlier_dict,
 )
-from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
+from planecal.output.htmlreport import write_report
+from planecal.output.report import environment, result_dict, summary_text
 
 HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
@@ -33,8 +40,8 @@ def load_robot(spec: str):
     """A ``Model`` (identification form) or a ``RobotDescription`` (DH/URDF in its base frame)."""
     import yaml
 
-    from planecal.robot.describe import is_description_doc, load_description
     from planecal.robot.builtin import builtin_names, builtin_text
+    from planecal.robot.describe import is_description_doc, load_description
 
     s = str(spec)
     if s in builtin_names() and not Path(s).exists():
@@ -113,10 +120,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from planecal.core.model import Model
     from planecal.data.assemble import assemble
     from planecal.identification.crossval import FitOptions, auto_fix_problem, guard
     from planecal.identification.identify import solution_phi
-    from planecal.core.model import Model
 
     paths = [p.strip() for item in args.data for p in item.split(",") if p.strip()]
     if not paths:
@@ -304,9 +311,9 @@ def _parse_separations(items: list[str] | None) -> dict[str, float]:
 
 def _export(path: str, asm, model) -> None:
     """Write the calibrated robot back in its description's convention (DH YAML or URDF)."""
+    from planecal.data.io import write_text
     from planecal.robot.describe import description_to_yaml
     from planecal.robot.export import to_description
-    from planecal.data.io import write_text
     from planecal.robot.urdf import description_to_urdf
 
     conv = asm.conversion
@@ -374,7 +381,12 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
     """Open-loop calibration from measured 3-D points (data with x,y,z columns)."""
-    from planecal.identification.points import PointProblem, identify_points, point_result_dict, point_summary_text
+    from planecal.identification.points import (
+        PointProblem,
+        identify_points,
+        point_result_dict,
+        point_summary_text,
+    )
 
     if args.plane_noise_mm is not None or args.outliers or args.report:
         raise InputError(f"{args.data} has x,y,z columns (point model): --plane-noise-mm, "

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from planecal.errors import InputError
 from planecal.core.model import Model, ModelError, from_display
+from planecal.errors import InputError
 
 
 def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], Model]:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 
 from planecal import __version__
-from planecal.identification.crosscheck import crosscheck, internal_names, mixed_model
-from planecal.errors import InputError
 from planecal.data.io import check_not_input, load_model, read_touches, sha256_of, write_json
+from planecal.errors import InputError
+from planecal.identification.crosscheck import crosscheck, internal_names, mixed_model
 
 HELP = "compare two models by all pairwise tip distances at the same joint readings"
 

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
-from planecal.identification.identify import identify
-from planecal.data.io import Touches, load_model, save_model, write_json, write_text, write_touches
 from planecal.core.model import std_display
+from planecal.data.io import Touches, load_model, save_model, write_json, write_text, write_touches
+from planecal.identification.identify import identify
 from planecal.output.report import result_dict, summary_text
+from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
 
 HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
 
@@ -101,8 +101,8 @@ def run(args: argparse.Namespace) -> int:
     result = result_dict(nls, extra, test_theta=test_t.theta)
     write_json(out / "RESULT.json", result)
     write_json(out / "RESULT_ilm.json", result_dict(ilm, extra, test_theta=test_t.theta))
-    from planecal.output.figures import plane_distance
     from planecal.data.io import write_bytes
+    from planecal.output.figures import plane_distance
 
     write_bytes(out / "plane_distance.png", plane_distance(result))
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"

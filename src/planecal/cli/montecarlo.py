@@ -8,11 +8,11 @@ from dataclasses import replace
 import numpy as np
 
 from planecal.cli.progress import progress
-from planecal.errors import InputError
-from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
-from planecal.identification.identify import chi2_region
-from planecal.data.io import check_not_input, load_model, write_json
 from planecal.core.model import std_display
+from planecal.data.io import check_not_input, load_model, write_json
+from planecal.errors import InputError
+from planecal.identification.identify import chi2_region
+from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
 
 HELP = "Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method"
 

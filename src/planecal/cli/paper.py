@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.studies.paper import reproduce
 from planecal.output.paper_report import HEADLINE, write_report
+from planecal.studies.paper import reproduce
 
 HELP = ("reproduce the paper (Tables 1-4, Figures 1 and 3, sections 5.1-5.3) in simulation; "
         "writes DIR/index.md with PNGs")

@@ -7,8 +7,8 @@ import argparse
 import numpy as np
 
 from planecal.cli.select import add_common, choose, generate
-from planecal.errors import InputError
 from planecal.data.io import check_not_input, load_model, write_touches
+from planecal.errors import InputError
 
 HELP = ("propose N touch poses on a plane region (joint angles and probe tip points) chosen "
         "for observability on the nominal model")

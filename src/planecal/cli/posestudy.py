@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from planecal.cli.common import parse_fix
-from planecal.errors import InputError
 from planecal.data.io import load_model, write_text
-from planecal.output.posefigures import plot_study
-from planecal.design.poses import PoseStudy, pose_study, study_table
 from planecal.data.simulate import TouchPlan, true_robot
+from planecal.design.poses import PoseStudy, pose_study, study_table
+from planecal.errors import InputError
+from planecal.output.posefigures import plot_study
 
 HELP = "pose study (paper Figure 3): NAI of random subsets of random touch poses; PNG + CSV"
 

@@ -6,9 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
+from planecal.data.io import check_not_input
 from planecal.errors import InputError
 from planecal.output.htmlreport import write_report
-from planecal.data.io import check_not_input
 
 HELP = "write the self-contained HTML report (and PNGs) of a calibration RESULT.json"
 

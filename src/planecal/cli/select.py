@@ -9,13 +9,13 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
+from planecal.core.model import Model
+from planecal.data.io import Touches, check_not_input, load_model, read_touches, write_touches
+from planecal.data.simulate import TouchPlan, candidate_poses
+from planecal.design.poses import select, subset_index
 from planecal.errors import InputError
 from planecal.identification.identify import plane_jacobian
-from planecal.data.io import Touches, check_not_input, load_model, read_touches, write_touches
-from planecal.core.model import Model
 from planecal.identification.observability import auto_fix, indices
-from planecal.design.poses import select, subset_index
-from planecal.data.simulate import TouchPlan, candidate_poses
 
 HELP = ("choose N touch poses out of candidates (touch CSV or generated) maximising an "
         "observability index: greedy D-optimal start + exchange")

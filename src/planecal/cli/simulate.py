@@ -7,9 +7,9 @@ import argparse
 import numpy as np
 
 from planecal.cli.common import parse_floats
-from planecal.errors import InputError
 from planecal.data.io import Touches, check_not_input, load_model, save_model, write_touches
 from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.errors import InputError
 
 HELP = "simulate plane touches (joint readings) of a true robot"
 

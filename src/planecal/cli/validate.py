@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.data.assemble import merge_touches
 from planecal.cli.common import parse_fix
-from planecal.identification.crossval import FitOptions, validate
-from planecal.errors import InputError
+from planecal.data.assemble import merge_touches
 from planecal.data.io import read_touches, write_json
+from planecal.errors import InputError
+from planecal.identification.crossval import FitOptions, validate
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
         "RMS of the nominal and the calibrated model")

@@ -22,12 +22,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from planecal.errors import InputError
-from planecal.identification.identify import PlaneProblem
-from planecal.data.io import Touches
 from planecal.core.kinematics import tip_position
 from planecal.core.model import KINDS, Model
 from planecal.core.planes import PlaneSpec, fit_plane_points
+from planecal.data.io import Touches
+from planecal.errors import InputError
+from planecal.identification.identify import PlaneProblem
 
 FloatArray = npt.NDArray[np.float64]
 FROZEN_DEG = 0.05

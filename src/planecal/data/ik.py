@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from planecal.errors import PlanecalError
 from planecal.core.kinematics import chain, rotation_error
 from planecal.core.model import Model
+from planecal.errors import PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -22,8 +22,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from planecal.errors import InputError
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_display
+from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 
 FloatArray = npt.NDArray[np.float64]

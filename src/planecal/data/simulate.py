@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.errors import PlanecalError
-from planecal.data.ik import _wrap, numerical_ik, puma_ik
 from planecal.core.model import Model, from_display
+from planecal.data.ik import _wrap, numerical_ik, puma_ik
+from planecal.errors import PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -13,9 +13,9 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from planecal.errors import InputError
-from planecal.data.io import Touches
 from planecal.core.model import Model
+from planecal.data.io import Touches
+from planecal.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.identification.identify import plane_jacobian
 from planecal.core.model import Model
-from planecal.design.poses import IntArray, select
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
+from planecal.design.poses import IntArray, select
+from planecal.identification.identify import plane_jacobian
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -67,9 +67,9 @@ def workspace_configurations(model: Model, count: int, rng: np.random.Generator)
 def _pose_set_mc(name: str, nominal: Model, true: Model, sim, fixed: tuple[str, ...],
                  plan: TouchPlan, seeds: npt.ArrayLike, Q: FloatArray,
                  sigma: float) -> PoseSetResult:
-    from planecal.identification.identify import PlaneProblem, identify
-    from planecal.data.ik import numerical_ik
     from planecal.core.kinematics import tip_position
+    from planecal.data.ik import numerical_ik
+    from planecal.identification.identify import PlaneProblem, identify
     from planecal.identification.observability import indices, parameter_std
 
     free = nominal.free_names(fixed)

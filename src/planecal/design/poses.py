@@ -27,11 +27,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import curve_fit
 
+from planecal.core.model import Model
+from planecal.data.simulate import TouchPlan, candidate_poses, simulate
 from planecal.errors import PlanecalError
 from planecal.identification.identify import plane_jacobian
-from planecal.core.model import Model
 from planecal.identification.observability import indices_from_singular_values
-from planecal.data.simulate import TouchPlan, candidate_poses, simulate
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]

@@ -192,11 +192,11 @@ def scale_length_study(setup, rng: np.random.Generator, *, points: int = 60,
 
     ``setup`` is an ``experiment.ExperimentSetup`` (e.g. ``paper_setup(nominal)``).
     """
-    from planecal.studies.experiment import split
-    from planecal.identification.identify import PlaneProblem, identify
-    from planecal.identification.points import PointProblem, identify_points
     from planecal.data.pointsim import simulate_points, workspace_poses
     from planecal.data.simulate import simulate
+    from planecal.identification.identify import PlaneProblem, identify
+    from planecal.identification.points import PointProblem, identify_points
+    from planecal.studies.experiment import split
 
     theta_pts = workspace_poses(setup.true, points, rng)
     psim = simulate_points(setup.true, theta_pts, rng, noise_mm=point_noise_mm,

@@ -24,13 +24,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from planecal.data.assemble import Assembled, assemble
-from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.identify import Calibration, PlaneProblem, identify
-from planecal.data.io import Touches
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.planes import fit_plane_points
+from planecal.data.assemble import Assembled, assemble
+from planecal.data.io import Touches
+from planecal.errors import IdentifiabilityError, InputError, PlanecalError
+from planecal.identification.identify import Calibration, PlaneProblem, identify
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -247,8 +247,8 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
     The nominal prediction uses the start values (the plane fits of the nominal tips of the
     training touches); the calibrated one the calibrated robot and planes.
     """
-    from planecal.identification.identify import solution_phi
     from planecal.core.planes import multi_plane_loop
+    from planecal.identification.identify import solution_phi
 
     pb = fit.problem
     labels = fit.assembled.labels

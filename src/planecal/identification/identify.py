@@ -16,11 +16,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-from planecal.errors import IdentifiabilityError, InputError
 from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model, is_length
 from planecal.core.planes import PlaneSpec, is_plane_param, multi_plane_loop, normal_of
 from planecal.core.solver import LoopProblem, LoopSolution, solve
+from planecal.errors import IdentifiabilityError, InputError
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -25,9 +25,9 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from planecal.errors import IdentifiabilityError
 from planecal.core.model import is_length, parse_name
 from planecal.core.planes import is_plane_param
+from planecal.errors import IdentifiabilityError
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

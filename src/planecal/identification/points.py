@@ -39,6 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.model import Model, is_length
+from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
@@ -47,9 +50,6 @@ from planecal.identification.identify import (
     Calibration,
     fit_statistics,
 )
-from planecal.core.kinematics import tip_jacobian, tip_position
-from planecal.core.model import Model, is_length
-from planecal.core.solver import LoopProblem, LoopSolution, solve
 
 FloatArray = npt.NDArray[np.float64]
 

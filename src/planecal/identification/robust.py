@@ -24,10 +24,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
-from planecal.errors import InputError
-from planecal.identification.identify import Calibration, PlaneProblem, check_identifiable, identify
 from planecal.core.kinematics import tip_position
 from planecal.core.model import to_display
+from planecal.errors import InputError
+from planecal.identification.identify import Calibration, PlaneProblem, check_identifiable, identify
 
 FloatArray = npt.NDArray[np.float64]
 

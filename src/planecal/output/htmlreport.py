@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.output.figures import all_figures
-from planecal.data.io import write_bytes, write_text
 from planecal.core.model import is_length
+from planecal.data.io import write_bytes, write_text
+from planecal.output.figures import all_figures
 
 CORRELATION_LIMIT = 0.9
 """Pairs with |rho| above this are listed."""

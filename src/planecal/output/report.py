@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.identification.identify import Calibration
 from planecal.core.model import is_length, std_display, to_display
+from planecal.identification.identify import Calibration
 
 
 def _deg(name: str, v: float) -> float:

@@ -44,6 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.model import Model
+from planecal.errors import InputError
 from planecal.robot.describe import (
     DescriptionError,
     RobotDescription,
@@ -51,8 +53,6 @@ from planecal.robot.describe import (
     rot_x,
     tool_at_zero,
 )
-from planecal.errors import InputError
-from planecal.core.model import Model
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -13,6 +13,9 @@ import math
 
 import numpy as np
 
+from planecal.core.kinematics import chain
+from planecal.core.model import Model
+from planecal.errors import InputError, PlanecalError
 from planecal.robot.convert import Conversion, FloatArray, _chain_rows, invert
 from planecal.robot.describe import (
     RobotDescription,
@@ -24,9 +27,6 @@ from planecal.robot.describe import (
     std_dh_row,
     trans,
 )
-from planecal.errors import InputError, PlanecalError
-from planecal.core.kinematics import chain
-from planecal.core.model import Model
 
 
 class ExportError(PlanecalError):

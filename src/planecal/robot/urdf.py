@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planecal.errors import InputError
 from planecal.robot.describe import (
     FloatArray,
     RobotDescription,
@@ -31,7 +32,6 @@ from planecal.robot.describe import (
     trans,
     xyz_rpy_from_transform,
 )
-from planecal.errors import InputError
 
 
 def rotation_onto_z(u: FloatArray) -> FloatArray:

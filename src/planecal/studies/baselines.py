@@ -45,11 +45,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.errors import InputError, PlanecalError
 from planecal.core.kinematics import chain, tip_jacobian, tip_position
 from planecal.core.model import Model, parse_name
 from planecal.core.planes import fit_plane_points
 from planecal.core.solver import LoopProblem, solve
+from planecal.errors import InputError, PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]

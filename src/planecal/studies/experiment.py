@@ -17,11 +17,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-from planecal.identification.identify import DEFAULT_PRIOR_STD, Calibration, PlaneProblem, identify
-from planecal.data.ik import numerical_ik
 from planecal.core.kinematics import chain
 from planecal.core.model import Model, is_length
+from planecal.data.ik import numerical_ik
 from planecal.data.simulate import Simulation, TouchPlan, simulate, true_robot
+from planecal.identification.identify import DEFAULT_PRIOR_STD, Calibration, PlaneProblem, identify
 
 FloatArray = npt.NDArray[np.float64]
 

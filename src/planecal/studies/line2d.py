@@ -24,6 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_position
+from planecal.core.model import Model
+from planecal.data.io import atomic_open
+from planecal.identification.identify import Calibration, PlaneProblem, identify
 from planecal.studies.baselines import (
     BaselineFit,
     Plane,
@@ -33,10 +37,6 @@ from planecal.studies.baselines import (
     model_plane,
     to_encoder_frame,
 )
-from planecal.identification.identify import Calibration, PlaneProblem, identify
-from planecal.data.io import atomic_open
-from planecal.core.kinematics import tip_position
-from planecal.core.model import Model
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -32,8 +32,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.model import Model, std_display, to_display
+from planecal.data.io import load_model
+from planecal.data.simulate import TABLE3_ERRORS_DISPLAY, TouchPlan
+from planecal.identification.crosscheck import (
+    PAPER_OPEN_LOOP,
+    crosscheck,
+    mixed_model,
+    scale_length_study,
+)
 from planecal.studies.baselines import compare_methods
-from planecal.identification.crosscheck import PAPER_OPEN_LOOP, crosscheck, mixed_model, scale_length_study
 from planecal.studies.experiment import (
     PAPER,
     TABLE4,
@@ -42,10 +50,7 @@ from planecal.studies.experiment import (
     paper_setup,
     run_experiment,
 )
-from planecal.data.io import load_model
 from planecal.studies.line2d import LineResult, LineSetup, line_example
-from planecal.core.model import Model, std_display, to_display
-from planecal.data.simulate import TABLE3_ERRORS_DISPLAY, TouchPlan
 
 FloatArray = npt.NDArray[np.float64]
 
