@@ -34,7 +34,8 @@ sys.path.insert(0, str(HERE))
 import shared_case as sc  # noqa: E402
 
 from planecal.core.model import Model  # noqa: E402
-from planecal.identification.points import PointProblem, identify_points  # noqa: E402
+from planecal.core.problem import PointProblem  # noqa: E402
+from planecal.identification.points import identify_points  # noqa: E402
 
 PLANECAL_FIXED = ("gamma6", "d3", "d4", "a5", "alpha5")
 """Held at nominal: gamma6 (marker on axis 6), d3, d4 (parallel axes 2-4: only the sum of

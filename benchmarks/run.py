@@ -27,9 +27,10 @@ from collections.abc import Callable
 import numpy as np
 
 from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import load_model
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
-from planecal.identification.identify import PlaneProblem, identify
+from planecal.identification.identify import identify
 from planecal.studies.experiment import paper_setup, split
 
 CASES: dict[str, tuple[Callable[[], Callable[[], object]], float | None, int]] = {}
@@ -136,8 +137,9 @@ def _montecarlo():
 
 def _points60():
     """The paper's open-loop case: 60 points, 0.1 mm, 27 parameters (issue 5)."""
+    from planecal.core.problem import PointProblem
     from planecal.data.pointsim import simulate_points, workspace_poses
-    from planecal.identification.points import PointProblem, identify_points
+    from planecal.identification.points import identify_points
 
     setup = paper_setup(load_model("puma560"))
     rng = np.random.default_rng(6)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
-from planecal.data.io import Touches, load_model, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import load_model, write_touches
 from planecal.data.simulate import simulate
 from planecal.robot.builtin import builtin_text
 from planecal.studies.experiment import paper_setup

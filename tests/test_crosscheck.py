@@ -8,7 +8,8 @@ import pytest
 
 from planecal.cli import main
 from planecal.core.kinematics import tip_position
-from planecal.data.io import Touches, save_model, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import save_model, write_touches
 from planecal.data.pointsim import workspace_poses
 from planecal.identification.crosscheck import (
     aligned_rms,

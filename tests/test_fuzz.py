@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planecal.cli import main
-from planecal.data.io import Touches, load_model, read_touches, touches_to_csv
+from planecal.core.problem import Touches
+from planecal.data.io import load_model, read_touches, touches_to_csv
 from planecal.data.simulate import simulate
 from planecal.errors import InputError, PlanecalError
 from planecal.robot.builtin import builtin_text

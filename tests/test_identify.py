@@ -5,8 +5,9 @@ import pytest
 
 from helpers import touches_by_newton
 from planecal.core.model import from_display
+from planecal.core.problem import PlaneProblem
 from planecal.errors import IdentifiabilityError, InputError
-from planecal.identification.identify import PlaneProblem, chi2_region, identify
+from planecal.identification.identify import chi2_region, identify
 
 TABLE3 = {"d0": 5.27, "alpha0": -4.963, "gamma1": -3.439, "a1": 0.27, "alpha1": 0.021,
           "gamma2": 7.028, "alpha2": 0.104, "beta2": -0.275, "gamma3": -2.693, "d3": 1.19,

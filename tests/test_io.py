@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
+from planecal.core.problem import Touches
 from planecal.data import io as pio
 from planecal.data.io import (
-    Touches,
     atomic_open,
     check_not_input,
     load_model,

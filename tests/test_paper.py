@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from planecal.cli import main
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import load_model
-from planecal.identification.identify import PlaneProblem, identify
+from planecal.identification.identify import identify
 from planecal.output import paper_report as R
 from planecal.studies import paper as P
 from planecal.studies.experiment import paper_setup, run_experiment
@@ -144,5 +145,6 @@ def test_report_names_still_importable_from_paper_and_no_cli_imports():
     import planecal.output.posefigures
     import planecal.studies.experiment
 
-    for mod in (P, R, planecal.output.posefigures, planecal.studies.experiment):  # library never imports CLI
+    # the library never imports the CLI
+    for mod in (P, R, planecal.output.posefigures, planecal.studies.experiment):
         assert "planecal.cli" not in open(mod.__file__, encoding="utf-8").read(), mod.__name__

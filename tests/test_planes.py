@@ -5,10 +5,11 @@ import pytest
 
 from planecal.core.kinematics import chain
 from planecal.core.planes import PlaneSpec, multi_plane_loop, normal_of
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import load_model
 from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import IdentifiabilityError
-from planecal.identification.identify import PlaneProblem, identify
+from planecal.identification.identify import identify
 
 
 def _plane_in_frame(true, row0):

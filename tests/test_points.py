@@ -7,16 +7,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from planecal.cli import main
+from planecal.core.problem import BASE_NAMES, PointProblem, point_defined_names, point_free_names
 from planecal.data.io import load_model
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.observability import identifiability
 from planecal.identification.points import (
-    BASE_NAMES,
-    PointProblem,
     identify_points,
-    point_defined_names,
-    point_free_names,
     point_loop,
     point_result_dict,
     rigid_fit,

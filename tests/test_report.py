@@ -12,7 +12,8 @@ import pytest
 
 from planecal.cli import main
 from planecal.core.kinematics import tip_jacobian
-from planecal.data.io import Touches, load_model, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import load_model, write_touches
 from planecal.data.simulate import simulate
 from planecal.output.htmlreport import high_correlations, render
 from planecal.studies.experiment import paper_setup

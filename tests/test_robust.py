@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import load_model
 from planecal.data.simulate import simulate
 from planecal.errors import InputError
-from planecal.identification.identify import PlaneProblem, identify
+from planecal.identification.identify import identify
 from planecal.identification.robust import detect_outliers, identify_robust, outlier_dict
 from planecal.studies.experiment import paper_setup
 

@@ -6,7 +6,8 @@ import yourdfpy
 
 from helpers import touches_by_newton
 from planecal.cli import main
-from planecal.data.io import Touches, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import write_touches
 from planecal.robot.convert import to_identification
 from planecal.robot.describe import description_fk, load_description
 from planecal.robot.export import to_description

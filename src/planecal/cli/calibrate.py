@@ -11,6 +11,7 @@ import numpy as np
 
 from planecal import __version__
 from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import (
     check_not_input,
     load_model,
@@ -21,7 +22,7 @@ from planecal.data.io import (
 )
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.identify import METHODS, PlaneProblem, identify
+from planecal.identification.identify import METHODS, identify
 from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
@@ -381,8 +382,8 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
     """Open-loop calibration from measured 3-D points (data with x,y,z columns)."""
+    from planecal.core.problem import PointProblem
     from planecal.identification.points import (
-        PointProblem,
         identify_points,
         point_result_dict,
         point_summary_text,
@@ -395,7 +396,7 @@ def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
         raise InputError(f"--test {args.test}: point calibration needs x,y,z test columns")
     sigma = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
     joint_sigma = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", model.n_joints)
-    from planecal.identification.points import BASE_NAMES, point_free_names
+    from planecal.core.problem import BASE_NAMES, point_free_names
 
     problem = PointProblem(
         model=model, theta=touches.theta, points=touches.points, fixed=fixed,

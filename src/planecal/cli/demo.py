@@ -10,7 +10,8 @@ import numpy as np
 
 from planecal import __version__
 from planecal.core.model import std_display
-from planecal.data.io import Touches, load_model, save_model, write_json, write_text, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import load_model, save_model, write_json, write_text, write_touches
 from planecal.identification.identify import identify
 from planecal.output.report import result_dict, summary_text
 from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
@@ -116,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
 def exp_problem(exp):
     """The ILM problem of an experiment (for re-running it with another start)."""
-    from planecal.identification.identify import PlaneProblem
+    from planecal.core.problem import PlaneProblem
 
     s = exp.setup
     theta = exp.simulation.theta_read

@@ -8,10 +8,10 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.core.model import Model, is_length, std_display
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import check_not_input, write_json
 from planecal.data.validate import check_touches
 from planecal.errors import InputError
-from planecal.identification.identify import PlaneProblem
 from planecal.identification.observability import identifiability, indices, parameter_std
 
 HELP = ("observability indices, singular values, weakest directions, identifiability and "

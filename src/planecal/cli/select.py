@@ -10,7 +10,8 @@ import numpy as np
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
 from planecal.core.model import Model
-from planecal.data.io import Touches, check_not_input, load_model, read_touches, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import check_not_input, load_model, read_touches, write_touches
 from planecal.data.simulate import TouchPlan, candidate_poses
 from planecal.design.poses import select, subset_index
 from planecal.errors import InputError

@@ -7,7 +7,8 @@ import argparse
 import numpy as np
 
 from planecal.cli.common import parse_floats
-from planecal.data.io import Touches, check_not_input, load_model, save_model, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import check_not_input, load_model, save_model, write_touches
 from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import InputError
 

@@ -25,9 +25,8 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.model import KINDS, Model
 from planecal.core.planes import PlaneSpec, fit_plane_points
-from planecal.data.io import Touches
+from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import InputError
-from planecal.identification.identify import PlaneProblem
 
 FloatArray = npt.NDArray[np.float64]
 FROZEN_DEG = 0.05

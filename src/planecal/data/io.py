@@ -15,7 +15,6 @@ import os
 import re
 import tempfile
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy.typing as npt
 import yaml
 
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_display
+from planecal.core.problem import Touches
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 
@@ -359,47 +359,6 @@ def save_model(path: str | os.PathLike, model: Model, header: str = "") -> None:
 # ---------------------------------------------------------------------------------------
 # touch CSV
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Touches:
-    """Joint readings of touches, as read from a touch CSV.
-
-    Attributes
-    ----------
-    theta : (m, n) joint readings, rad
-    plane : tuple of str, length m, or None (the ``plane`` column)
-    pose : tuple of str, length m, or None (the ``pose`` column)
-    points : (m, 3) measured points, mm, or None (the ``x,y,z`` columns)
-    lines : tuple of int, length m (file line of each row, for messages)
-    source : str
-    """
-
-    theta: FloatArray
-    plane: tuple[str, ...] | None = None
-    pose: tuple[str, ...] | None = None
-    points: FloatArray | None = None
-    lines: tuple[int, ...] = ()
-    source: str = ""
-
-    @property
-    def count(self) -> int:
-        return self.theta.shape[0]
-
-    def subset(self, idx: npt.ArrayLike) -> Touches:
-        idx = np.asarray(idx)
-
-        def pick(t):
-            return None if t is None else tuple(np.asarray(t, dtype=object)[idx])
-
-        return Touches(
-            theta=self.theta[idx],
-            plane=pick(self.plane),
-            pose=pick(self.pose),
-            points=None if self.points is None else self.points[idx],
-            lines=tuple(np.asarray(self.lines)[idx]) if self.lines else (),
-            source=self.source,
-        )
-
-
 _OPTIONAL = ("plane", "pose", "x", "y", "z")
 _QCOL = re.compile(r"q[1-9][0-9]{0,2}")
 

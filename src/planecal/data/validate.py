@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.model import Model
-from planecal.data.io import Touches
+from planecal.core.problem import Touches
 from planecal.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]

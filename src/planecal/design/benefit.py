@@ -68,8 +68,9 @@ def _pose_set_mc(name: str, nominal: Model, true: Model, sim, fixed: tuple[str, 
                  plan: TouchPlan, seeds: npt.ArrayLike, Q: FloatArray,
                  sigma: float) -> PoseSetResult:
     from planecal.core.kinematics import tip_position
+    from planecal.core.problem import PlaneProblem
     from planecal.data.ik import numerical_ik
-    from planecal.identification.identify import PlaneProblem, identify
+    from planecal.identification.identify import identify
     from planecal.identification.observability import indices, parameter_std
 
     free = nominal.free_names(fixed)

@@ -192,10 +192,11 @@ def scale_length_study(setup, rng: np.random.Generator, *, points: int = 60,
 
     ``setup`` is an ``experiment.ExperimentSetup`` (e.g. ``paper_setup(nominal)``).
     """
+    from planecal.core.problem import PlaneProblem, PointProblem
     from planecal.data.pointsim import simulate_points, workspace_poses
     from planecal.data.simulate import simulate
-    from planecal.identification.identify import PlaneProblem, identify
-    from planecal.identification.points import PointProblem, identify_points
+    from planecal.identification.identify import identify
+    from planecal.identification.points import identify_points
     from planecal.studies.experiment import split
 
     theta_pts = workspace_poses(setup.true, points, rng)

@@ -27,10 +27,10 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.planes import fit_plane_points
+from planecal.core.problem import PlaneProblem, Touches
 from planecal.data.assemble import Assembled, assemble
-from planecal.data.io import Touches
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.identify import Calibration, PlaneProblem, identify
+from planecal.identification.identify import Calibration, identify
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -17,91 +17,18 @@ import numpy.typing as npt
 from scipy import stats
 
 from planecal.core.kinematics import tip_jacobian
-from planecal.core.model import Model, is_length
-from planecal.core.planes import PlaneSpec, is_plane_param, multi_plane_loop, normal_of
+from planecal.core.model import Model
+from planecal.core.planes import multi_plane_loop, normal_of
+from planecal.core.problem import PlaneProblem, is_length
 from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
+from planecal.identification.observability import identifiability, indices
 
 FloatArray = npt.NDArray[np.float64]
 
 METHODS = ("nls", "ilm")
 DEFAULT_PRIOR_STD = (2.0, 2e-3)  # mm, rad: the paper's 0.002 (rad, m)
 NO_PRIOR_FACTOR = 1e4
-
-
-@dataclass(frozen=True)
-class PlaneProblem:
-    """A plane calibration problem.
-
-    Attributes
-    ----------
-    model : Model
-        Nominal model; the start, and for ILM the prior mean phi_bar (paper eq. 5).
-    theta : (m, n)
-        Joint readings of the touches, rad.
-    fixed : tuple of str
-        Parameters held at their ``model`` value (besides the structurally defined ones).
-    plane_sigma : float or None
-        Plane/probe noise std, mm. NLS needs it only for the chi-square; ILM requires it.
-    joint_sigma : (n,) or None
-        Joint reading noise std, rad (ILM). None means 0.
-    prior_std : dict name -> std (mm, rad), or None
-        ILM prior std per free parameter; ``inf`` means no prior. Missing names get the
-        default (2 mm, 2 mrad).
-    test_theta : (mt, n) or None
-        Joint readings of independent test touches, rad.
-    plane_of : (m,) int or None
-        Plane of each touch: 0 the reference plane (p_z = 0), k the plane ``planes[k - 1]``.
-        None: every touch is on the reference plane.
-    planes : tuple of PlaneSpec
-        The non-reference planes (``planecal.core.planes``), 3 parameters each.
-    test_plane_of : (mt,) int or None
-        Plane of each test touch (as ``plane_of``).
-    """
-
-    model: Model
-    theta: FloatArray
-    fixed: tuple[str, ...] = ()
-    plane_sigma: float | None = None
-    joint_sigma: FloatArray | None = None
-    prior_std: dict[str, float] | None = None
-    test_theta: FloatArray | None = None
-    plane_of: npt.NDArray[np.intp] | None = None
-    planes: tuple[PlaneSpec, ...] = ()
-    test_plane_of: npt.NDArray[np.intp] | None = None
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """All parameter names: the robot's, then u, v, e of each extra plane."""
-        return self.model.names + tuple(nm for sp in self.planes for nm in sp.names())
-
-    @property
-    def free(self) -> tuple[str, ...]:
-        plane_fixed = set(self.fixed) - set(self.model.names)
-        robot_fixed = tuple(nm for nm in self.fixed if nm not in plane_fixed)
-        out = self.model.free_names(robot_fixed)
-        for sp in self.planes:
-            hold = set(sp.defined()) | set(sp.held()) | plane_fixed
-            out += tuple(nm for nm in sp.names() if nm not in hold)
-        return out
-
-    @property
-    def phi_bar(self) -> FloatArray:
-        """(N_all,) start of every parameter, in the order of ``names``."""
-        return np.concatenate([self.model.vector] + [sp.start() for sp in self.planes])
-
-    def index(self, name: str) -> int:
-        if name in self.model.names or not is_plane_param(name):
-            return self.model.index(name)
-        return self.names.index(name)
-
-    def loop(self):
-        """The loop function g(phi_all, theta) of this problem (see ``planecal.core.solver``)."""
-        if not self.planes:
-            return plane_loop(self.model)
-        plane_of = (np.zeros(len(self.theta), dtype=np.intp) if self.plane_of is None
-                    else np.asarray(self.plane_of, dtype=np.intp))
-        return multi_plane_loop(self.model.params.shape, plane_of, self.planes)
 
 
 @dataclass(frozen=True)
@@ -163,23 +90,9 @@ class Calibration:
     fixed_values: dict = field(default_factory=dict)  # held parameter -> value (mm, rad)
 
 
-def plane_loop(model: Model) -> callable:
-    """The plane loop function g(phi, theta) = p_z for ``solver.LoopProblem``."""
-    shape = model.params.shape
-
-    def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi.reshape(shape), theta)
-        return tj.tip[:, 2:3], tj.d_params[:, 2:3, :], tj.d_theta[:, 2:3, :]
-
-    return g
-
-
 def solution_phi(problem: PlaneProblem, cal: Calibration) -> FloatArray:
     """(N_all,) every parameter of ``problem`` at the calibration (held ones at their start)."""
-    phi = problem.phi_bar.copy()
-    for nm, v in cal.values.items():
-        phi[problem.index(nm)] = v
-    return phi
+    return problem.solution_phi(cal.values)
 
 
 def plane_jacobian(model: Model, theta: FloatArray, free: tuple[str, ...]) -> FloatArray:
@@ -253,22 +166,11 @@ def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
     The Jacobian's component along the current residual is removed first (see
     ``check_identifiable``).
     """
-    from planecal.identification.observability import identifiability
-
-    free = problem.free
     phi = problem.phi_bar if phi is None else phi
-    g, K, _ = problem.loop()(phi, problem.theta)
-    idx = [problem.index(nm) for nm in free]
-    J = K[:, 0, idx]
-    r = g[:, 0]
-    nr = np.linalg.norm(r)
-    if nr > 0:
-        rhat = r / nr
-        J = J - np.outer(rhat, rhat @ J)
-    lengths = np.array([is_length(nm) for nm in free])
-    return identifiability(J, free, values=phi[idx],
+    J, _ = problem.projected_jacobian(phi)
+    return identifiability(J, problem.free, values=phi[problem.free_index()],
                            sigma=problem.plane_sigma if sigma is None else sigma,
-                           length_mask=lengths)
+                           length_mask=problem.length_mask())
 
 
 def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
@@ -409,8 +311,6 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
     J = loop(sol.phi, theta)[1][:, 0, idx]
-    from planecal.identification.observability import indices
-
     ind = indices(J)
     rms_test = rms_test_before = None
     res_test = None

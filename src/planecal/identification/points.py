@@ -40,7 +40,13 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import tip_jacobian, tip_position
-from planecal.core.model import Model, is_length
+from planecal.core.model import Model
+from planecal.core.problem import (
+    BASE_NAMES,
+    PointProblem,
+    is_length,
+    point_defined_names,
+)
 from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import (
@@ -55,31 +61,6 @@ FloatArray = npt.NDArray[np.float64]
 
 WORKING_A0_MM = 1000.0
 """a0 of the working frame W at the start (mm): the lever between gamma0 and gamma1."""
-BASE_NAMES = ("gamma0", "d0", "a0", "alpha0", "beta0", "gamma1")
-"""The six instrument-frame parameters (coordinates of frame 0 in the working frame W)."""
-
-
-def point_defined_names(model: Model) -> tuple[str, ...]:
-    """Structurally defined (zero) parameters of the point model, in model order.
-
-    ``d1`` (O_0 at the foot of the common normal x_1 on axis 1, as for the plane), ``beta_j``
-    of every ``dh`` row and ``d_j`` of every ``hayati`` row j = 1..n-1, and ``alpha_n``,
-    ``beta_n`` (the marker is a point: the end frame's orientation plays no role).
-    Row 0 and ``gamma1`` are never defined: together they are the 6-DOF instrument frame.
-    """
-    n = model.n_joints
-    out = {"d1", f"alpha{n}", f"beta{n}"}
-    for j in range(1, n):
-        out.add(f"beta{j}" if model.conventions[j] == "dh" else f"d{j}")
-    return tuple(nm for nm in model.names if nm in out)
-
-
-def point_free_names(model: Model, fixed: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Free parameters of the point model once ``fixed`` are held (27 for the PUMA)."""
-    hold = set(fixed) | set(point_defined_names(model))
-    return tuple(nm for nm in model.names if nm not in hold)
-
-
 def base_transform(model: Model) -> FloatArray:
     """(4, 4) transform of row 0 (frame -1 from frame 0, without gamma1), mm."""
     return _chain_transform(model.params[:1])
@@ -138,54 +119,6 @@ def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray
 
 
 @dataclass(frozen=True)
-class PointProblem:
-    """An open-loop calibration problem from measured 3-D marker points.
-
-    Attributes
-    ----------
-    model : Model
-        Nominal robot (rows 1..n are used; row 0 is replaced by the instrument frame). Its
-        marker row n must place the measured marker (gamma_n, d_n, a_n). For ILM it is
-        the prior mean of rows 1..n.
-    theta : (m, n) joint readings, rad.
-    points : (m, 3) measured marker positions in the instrument frame, mm.
-    fixed : tuple of str
-        Robot parameters held at their ``model`` value. ``model.fixed`` (a plane scale
-        length, typically) is ignored: points determine the scale.
-    point_sigma : float or (3,) or None
-        Instrument noise std per axis of the instrument frame, mm. NLS needs it only for
-        the chi-square; ILM requires it.
-    joint_sigma : (n,) or None
-        Joint reading noise std, rad (ILM). None means 0.
-    prior_std : dict name -> std (mm, rad), or None
-        ILM prior std per free parameter; ``inf`` = no prior. Defaults: no prior on the six
-        instrument-frame parameters, 2 mm / 2 mrad on the robot's.
-    test_theta, test_points : (mt, n) rad and (mt, 3) mm, or None
-        Independent test poses, predicted with the fitted instrument frame.
-    """
-
-    model: Model
-    theta: FloatArray
-    points: FloatArray
-    fixed: tuple[str, ...] = ()
-    point_sigma: float | tuple[float, float, float] | None = None
-    joint_sigma: FloatArray | None = None
-    prior_std: dict[str, float] | None = None
-    test_theta: FloatArray | None = None
-    test_points: FloatArray | None = None
-
-    @property
-    def free(self) -> tuple[str, ...]:
-        return point_free_names(self.model, self.fixed)
-
-    @property
-    def sigma_vector(self) -> FloatArray | None:
-        if self.point_sigma is None:
-            return None
-        return np.broadcast_to(np.asarray(self.point_sigma, dtype=float), (3,)).copy()
-
-
-@dataclass(frozen=True)
 class PointCalibration(Calibration):
     """Result of ``identify_points``: an ``identify.Calibration`` with the point-model fields.
 
@@ -231,27 +164,6 @@ def start_model(problem: PointProblem) -> tuple[Model, FloatArray]:
     vec = problem.model.vector.copy()
     vec[:5] = (0.0, 0.0, WORKING_A0_MM, 0.0, 0.0)
     return problem.model.with_vector(vec), T_iw
-
-
-def _check(problem: PointProblem) -> tuple[FloatArray, FloatArray]:
-    theta = np.asarray(problem.theta, dtype=float)
-    pts = np.asarray(problem.points, dtype=float)
-    if theta.ndim != 2 or theta.shape[1] != problem.model.n_joints:
-        raise InputError(f"joint readings have shape {theta.shape}; the model has "
-                         f"{problem.model.n_joints} joints")
-    if pts.shape != (theta.shape[0], 3):
-        raise InputError(f"points have shape {pts.shape}, expected ({theta.shape[0]}, 3)")
-    for nm in problem.fixed:
-        problem.model.index(nm)
-        if nm in BASE_NAMES:
-            raise InputError(f"--fix {nm}: {nm} is part of the instrument frame, which a "
-                             "point calibration always estimates; remove it from --fix")
-        if nm in point_defined_names(problem.model):
-            raise InputError(f"--fix {nm}: {nm} is structurally defined in the point model")
-    sig = problem.sigma_vector
-    if sig is not None and not np.all(sig > 0):
-        raise InputError("--point-noise-mm must be > 0")
-    return theta, pts
 
 
 def _prior_vector(problem: PointProblem, free: tuple[str, ...]) -> FloatArray:
@@ -309,7 +221,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
     """
     if method not in METHODS:
         raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
-    theta, pts = _check(problem)
+    theta, pts = problem.theta, problem.points
     m, n = theta.shape
     free = problem.free
     N = len(free)

@@ -26,8 +26,9 @@ from scipy.optimize import least_squares
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import to_display
+from planecal.core.problem import PlaneProblem
 from planecal.errors import InputError
-from planecal.identification.identify import Calibration, PlaneProblem, check_identifiable, identify
+from planecal.identification.identify import Calibration, check_identifiable, identify
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -520,7 +520,8 @@ def compare_methods(true: Model, nominal: Model, theta: FloatArray, *,
     test_theta : (mt, n) readings of test touches for the cross-check, or None.
     triples, grid_shape, pairing, rng : the normals' triples (``select_triples``) and pairing.
     """
-    from planecal.identification.identify import PlaneProblem, identify
+    from planecal.core.problem import PlaneProblem
+    from planecal.identification.identify import identify
 
     theta = _check_theta(nominal, theta)
     if tip_true is None:

@@ -26,8 +26,9 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem
 from planecal.data.io import atomic_open
-from planecal.identification.identify import Calibration, PlaneProblem, identify
+from planecal.identification.identify import Calibration, identify
 from planecal.studies.baselines import (
     BaselineFit,
     Plane,
