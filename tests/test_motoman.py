@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planecal.data.assemble import merge_touches
-from planecal.data.io import read_touches
-from planecal.identification.crossval import FitOptions, fit_touches, heldout_rms, validate
+from planecal.data.io import merge_touches, read_touches
+from planecal.identification.crossval import heldout_rms, validate
+from planecal.identification.stages import CalibrationOptions, fit_touches
 from planecal.robot.describe import load_description
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
@@ -36,7 +36,7 @@ def desc():
     return load_description("motoman_right")
 
 
-OPTS = FitOptions(auto_fix=True, reference="wall")
+OPTS = CalibrationOptions(auto_fix=True, reference="wall")
 
 
 def test_calibration_of_run1(desc, runs):

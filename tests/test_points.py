@@ -12,13 +12,8 @@ from planecal.data.io import load_model
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.observability import identifiability
-from planecal.identification.points import (
-    identify_points,
-    point_loop,
-    point_result_dict,
-    rigid_fit,
-    start_model,
-)
+from planecal.identification.points import identify_points, point_loop, rigid_fit, start_model
+from planecal.output.report import point_result_dict
 
 
 def _transform(rotvec_deg, t):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from planecal.core.model import Model, ModelError, from_display
+from planecal.core.problem import is_length
 from planecal.errors import InputError
 
 
@@ -52,36 +53,39 @@ def parse_floats(text: str | None, option: str, count: int | None = None) -> np.
     return vals if count is None or vals.size == count else np.full(count, vals[0])
 
 
-def parse_prior(text: str | None, free: tuple[str, ...]) -> dict[str, float] | None:
-    """``--prior-std LEN_MM,ANGLE_MRAD[,name=value...]`` -> std per free parameter (mm, rad).
+def parse_prior(text: str | None) -> tuple[tuple[float, float] | None,
+                                         dict[str, float] | None]:
+    """``--prior-std LEN_MM,ANGLE_MRAD[,name=value...]`` -> ((mm, rad) for every free
+    parameter by kind, or None; per-name overrides in mm / rad, or None).
 
-    ``inf`` means no prior. Per-parameter overrides use mm for lengths and mrad for angles.
+    ``inf`` means no prior; ``--prior-std inf`` alone is ``inf,inf``. Per-parameter
+    overrides use mm for lengths and mrad for angles.
     """
     if text is None:
-        return None
+        return None, None
     parts = [p.strip() for p in text.split(",") if p.strip()]
     plain = [p for p in parts if "=" not in p]
     over = [p for p in parts if "=" in p]
+    if len(plain) == 1 and plain[0].lower() in ("inf", "infinity"):
+        plain = [plain[0], plain[0]]
     if len(plain) not in (0, 2):
-        raise InputError(f"--prior-std {text}: expected LEN_MM,ANGLE_MRAD then optional name=value")
+        raise InputError(f"--prior-std {text}: expected LEN_MM,ANGLE_MRAD then optional "
+                         "name=value (or inf for no prior)")
     try:
-        length, angle = (float(plain[0]), float(plain[1]) * 1e-3) if plain else (2.0, 2e-3)
+        pair = (float(plain[0]), float(plain[1]) * 1e-3) if plain else None
     except ValueError:
         raise InputError(f"--prior-std {text}: LEN_MM and ANGLE_MRAD must be numbers") from None
-    from planecal.core.model import is_length
-
-    out = {nm: (length if is_length(nm) else angle) for nm in free}
+    if pair is not None and not (pair[0] > 0 and pair[1] > 0):
+        raise InputError(f"--prior-std {text}: the std must be > 0 (inf for no prior)")
+    out: dict[str, float] = {}
     for p in over:
         nm, _, val = p.partition("=")
         nm = nm.strip()
-        if nm not in free:
-            raise InputError(f"--prior-std {p}: {nm} is not a free parameter")
         try:
             v = float(val)
         except ValueError:
             raise InputError(f"--prior-std {p}: '{val}' is not a number") from None
-        out[nm] = v if is_length(nm) or math.isinf(v) else v * 1e-3
-    for nm, v in out.items():
         if not v > 0:
             raise InputError(f"--prior-std: the std of {nm} must be > 0 (inf for no prior)")
-    return out
+        out[nm] = v if is_length(nm) or math.isinf(v) else v * 1e-3
+    return pair, (out or None)

@@ -128,15 +128,15 @@ def run(args: argparse.Namespace) -> int:
     check_not_input(args.json, [args.data, args.robot])
     if not args.plane_noise_mm > 0:
         raise InputError("--plane-noise-mm must be > 0")
-    from planecal.cli.calibrate import load_data, load_robot
     from planecal.data.assemble import assemble
+    from planecal.data.io import load_robot, read_touch_files
 
     robot = load_robot(args.robot)
     if isinstance(robot, Model):
         fixed, robot = parse_fix(args.fix, robot)
     else:
         fixed = tuple(p.strip() for f in args.fix or [] for p in f.split(",") if p.strip())
-    touches, _ = load_data([args.data], robot.n_joints)
+    touches, _ = read_touch_files(args.data, robot.n_joints)
     asm = assemble(robot, touches, fixed=fixed, reference=args.reference_plane,
                    parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                    plane_sigma=args.plane_noise_mm)

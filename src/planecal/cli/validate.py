@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 
 from planecal.cli.common import parse_fix
-from planecal.data.assemble import merge_touches
-from planecal.data.io import read_touches, write_json
+from planecal.data.io import merge_touches, read_touches, write_json
 from planecal.errors import InputError
-from planecal.identification.crossval import FitOptions, validate
+from planecal.identification.crossval import validate
+from planecal.identification.stages import CalibrationOptions
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
         "RMS of the nominal and the calibrated model")
@@ -43,7 +43,7 @@ def _runs(items: list[str], n_joints: int | None) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planecal.cli.calibrate import load_robot
+    from planecal.data.io import load_robot
 
     robot = load_robot(args.robot)
     n = robot.n_joints
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
             fixed = tuple(p.strip() for f in args.fix for p in f.split(",") if p.strip())
         else:
             fixed, robot = parse_fix(args.fix, robot)
-    opts = FitOptions(fixed=fixed, auto_fix=args.auto_fix, reference=args.reference_plane,
+    opts = CalibrationOptions(fixed=fixed, auto_fix=args.auto_fix, reference=args.reference_plane,
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p))
     splits = validate(robot, runs, opts)
     lines = [f"{'split':40}{'nominal':>10}{'calibrated':>12}{'fit':>8}  (held-out RMS, mm; "

@@ -25,6 +25,7 @@ from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_displa
 from planecal.core.problem import Touches
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
+from planecal.robot.describe import RobotDescription, is_description_doc, load_description
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -483,3 +484,65 @@ def touches_to_csv(touches: Touches, comments: tuple[str, ...] = ()) -> str:
 def write_touches(path: str | os.PathLike, touches: Touches,
                   comments: tuple[str, ...] = ()) -> None:
     write_text(path, touches_to_csv(touches, comments))
+
+
+# ---------------------------------------------------------------------------------------
+# several touch files, and a robot by name or file
+# ---------------------------------------------------------------------------------------
+def merge_touches(parts: list[Touches]) -> Touches:
+    """Concatenate touch files (in order). Plane labels are kept; a file without a ``plane``
+    column is labelled by its file name stem."""
+    if not parts:
+        raise InputError("no touch files given")
+    if len(parts) == 1:
+        return parts[0]
+    n = {t.theta.shape[1] for t in parts}
+    if len(n) > 1:
+        raise InputError("the touch files have different numbers of joints: "
+                         + ", ".join(f"{t.source} ({t.theta.shape[1]})" for t in parts))
+    if len({t.points is None for t in parts}) > 1:
+        raise InputError("some touch files have x,y,z columns and some do not: "
+                         + ", ".join(t.source for t in parts))
+    planes: list[str] = []
+    for t in parts:
+        planes += list(t.plane) if t.plane is not None else [Path(t.source).stem] * t.count
+    return Touches(
+        theta=np.vstack([t.theta for t in parts]), plane=tuple(planes),
+        pose=None, points=None if parts[0].points is None else np.vstack([t.points for t in parts]),
+        lines=tuple(ln for t in parts for ln in (t.lines or (0,) * t.count)),
+        source="+".join(t.source for t in parts))
+
+
+def split_list(items: str | list[str] | tuple[str, ...] | None) -> list[str]:
+    """Comma-separated and/or repeated values as one list (blanks dropped)."""
+    if items is None:
+        return []
+    seq = [items] if isinstance(items, str) else list(items)
+    return [p.strip() for item in seq for p in str(item).split(",") if p.strip()]
+
+
+def read_touch_files(spec: str | list[str] | tuple[str, ...], n_joints: int | None
+                     ) -> tuple[Touches, list[str]]:
+    """One or several touch CSV files (comma-separated and/or a list), merged in order.
+
+    Returns the merged touches and the file paths.
+    """
+    paths = split_list(spec)
+    if not paths:
+        raise InputError("no touch file given")
+    return merge_touches([read_touches(p, n_joints) for p in paths]), paths
+
+
+def load_robot(spec: str | os.PathLike) -> Model | RobotDescription:
+    """A built-in name or a YAML file: an identification ``Model`` (rows relative to the
+    plane) or a ``RobotDescription`` (DH/URDF in its base frame)."""
+    s = str(spec)
+    if s in builtin_names() and not Path(s).exists():
+        doc = yaml.safe_load(builtin_text(s))
+    elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
+        doc = load_yaml(s)
+    else:
+        doc = None
+    if is_description_doc(doc):
+        return load_description(s)
+    return load_model(s)

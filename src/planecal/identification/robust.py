@@ -180,7 +180,7 @@ def identify_robust(problem: PlaneProblem, *, mode: str = "report", method: str 
             raise InputError(
                 f"{out.count} of {problem.theta.shape[0]} touches are outliers; the "
                 f"{keep.size} left cannot determine {len(problem.free)} free parameters")
-        cal = identify(replace(problem, theta=problem.theta[keep]), method=method,
+        cal = identify(problem.subset(keep), method=method,
                        **identify_options)
         return cal, replace(out, removed=True)
     return identify(problem, method=method, **identify_options), out

@@ -1,0 +1,234 @@
+"""One calibration pipeline: ``calibrate(robot, touches, options) -> CalibrationRun``.
+
+In the spirit of scipy's ``least_squares`` and robot_cal_tools' one ``optimize`` per problem:
+one function, keyword options with every default visible (``CalibrationOptions``), and one
+result object that holds the calibration, what was fixed and why, the guard's outcome and
+the warnings, as data. ``planecal calibrate`` only parses options, calls this, prints and
+writes; a user of the Python API gets exactly the same numbers.
+
+Plane touches run the stages of ``identification.stages`` (prepare, fit), then the guard
+(``identification.crossval.guard``). Touches with measured 3-D points (x, y, z columns) run
+the open-loop point model (``identification.points``).
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from planecal.core.model import Model
+from planecal.core.problem import BASE_NAMES, PlaneProblem, PointProblem, Touches, point_free_names
+from planecal.data.assemble import Assembled
+from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
+from planecal.errors import IdentifiabilityError, InputError, PlanecalError
+from planecal.identification.crossval import Guard, guard
+from planecal.identification.identify import Calibration, identify
+from planecal.identification.points import identify_points
+from planecal.identification.robust import Outliers, detect_outliers
+from planecal.identification.stages import (
+    CalibrationOptions,
+    fit,
+    prepare,
+    resolve_prior,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """Everything one calibration produced, as data (the library never prints).
+
+    Attributes
+    ----------
+    calibration : Calibration (a ``PointCalibration`` for point data)
+        The final fit: values, std, chi-square, indices, residuals.
+    options : CalibrationOptions, as used.
+    touches : Touches, all of them (kept and removed).
+    test : Touches or None, the independent test touches.
+    problem : PlaneProblem or PointProblem, as solved (auto-fixed names held).
+    assembled : Assembled or None: how the plane problem was built (planes, frozen joints,
+        the description's conversion); None for point data.
+    auto_fixed, auto_fix_reasons : names held by auto-fix, and one line why each.
+    guard : Guard or None: the k-fold cross-validation against the nominal model.
+    outliers : Outliers or None: the robust first pass.
+    kept : (m,) bool, the touches the final fit used.
+    residuals_all_after : (m,) mm, plane distance of every touch (kept and removed) with
+        the calibrated model; None for point data.
+    model : Model, the model to use: the calibrated one, or the nominal one when the guard
+        kept it.
+    kept_nominal : True when the guard found that the touches do not support a calibration.
+    notes : one line per decision (assembly, guard).
+    warnings : every warning of the fit and of the checks, one sentence each.
+    """
+
+    calibration: Calibration
+    options: CalibrationOptions
+    touches: Touches
+    test: Touches | None
+    problem: PlaneProblem | PointProblem
+    assembled: Assembled | None
+    auto_fixed: tuple[str, ...]
+    auto_fix_reasons: tuple[str, ...]
+    guard: Guard | None
+    outliers: Outliers | None
+    kept: npt.NDArray[np.bool_]
+    residuals_all_after: FloatArray | None
+    model: Model
+    kept_nominal: bool
+    notes: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+    @property
+    def converged(self) -> bool:
+        return bool(self.calibration.converged)
+
+
+def _with_outlier_hint(err: IdentifiabilityError, problem: PlaneProblem,
+                       touches: Touches) -> IdentifiabilityError:
+    """A failed plain fit may be the work of a few gross outliers: say so if it is."""
+    try:
+        found = detect_outliers(problem)
+    except PlanecalError:
+        return err
+    if not found.count:
+        return err
+    where = ", ".join(f"line {touches.lines[i]}" if touches.lines else f"touch {i}"
+                      for i in found.index[:5])
+    return IdentifiabilityError(
+        f"{err} ({found.count} touch(es) look like outliers ({where}); if the rank problem "
+        "comes from them, try removing outliers (--outliers remove)", err.directions)
+
+
+def _check_plane_options(options: CalibrationOptions) -> None:
+    if options.point_sigma is not None:
+        raise InputError("a point noise sigma is for point data (x, y, z columns); these "
+                         "touches have none")
+
+
+def calibrate(robot: Model | object, touches: Touches,
+              options: CalibrationOptions | None = None, *,
+              test: Touches | None = None) -> CalibrationRun:
+    """Calibrate ``robot`` from ``touches``.
+
+    Parameters
+    ----------
+    robot : Model (identification form) or RobotDescription (DH/URDF in its base frame)
+    touches : Touches, joint readings (m, n) rad, with plane labels for several planes, or
+        with measured 3-D points (m, 3) mm for the open-loop point model.
+    options : CalibrationOptions (default: NLS, guard on)
+    test : independent test touches (predicted, never fitted)
+
+    Returns
+    -------
+    CalibrationRun
+
+    Raises
+    ------
+    InputError, IdentifiabilityError (both ``PlanecalError``): bad input, or a direction
+    the touches cannot determine (named, with what to fix).
+    """
+    options = CalibrationOptions() if options is None else options
+    if options.start is not None:  # the ILM prior mean replaces the robot's nominal values
+        start = options.start
+        if not isinstance(robot, Model):
+            raise InputError("a start model needs an identification model as the robot; a "
+                             "robot description's identification model is built from the "
+                             "touches")
+        if start.params.shape != robot.params.shape or start.conventions != robot.conventions:
+            raise InputError("the start model's rows do not match the robot's")
+        robot, options = start, replace(options, start=None)
+    if touches.points is not None:
+        return _calibrate_points(robot, touches, options, test)
+    _check_plane_options(options)
+    prepared = prepare(robot, touches, options, test)
+    problem = prepared.problem
+    check_touches(touches, problem.model)  # units, joint limits, duplicated poses
+    if test is not None:
+        check_touches(test, problem.model)
+    check_pose_count(touches, len(problem.free), options.method)
+    loop = problem.loop()
+    warnings = far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
+    try:
+        fitted = fit(prepared, options)
+    except IdentifiabilityError as err:
+        if options.outliers:
+            raise
+        raise _with_outlier_hint(err, problem, touches) from err
+    cal = fitted.calibration
+    notes = list(prepared.assembled.notes)
+    guard_result = None
+    kept_nominal = False
+    if options.guard and not options.outliers:
+        guard_opts = replace(options, fixed=problem.fixed, fixed_values={}, auto_fix=False,
+                             start=None, prior_std=problem.prior_std,
+                             joint_sigma=problem.joint_sigma)
+        guard_robot = robot
+        if isinstance(robot, Model) and options.fixed_values:
+            guard_robot = robot.with_values(options.fixed_values)
+        guard_result, use = guard(guard_robot, touches, guard_opts)
+        notes.append("guard: " + guard_result.note)
+        if guard_result.action == "ilm-prior" and use is not None:
+            problem = replace(problem, plane_sigma=use.plane_sigma, prior_std=None)
+            cal = identify(problem, method="ilm", max_iter=options.max_iter)
+        elif guard_result.action == "nominal":
+            kept_nominal = True
+            warnings.append(guard_result.note)
+    outliers = fitted.outliers
+    kept = np.ones(touches.count, dtype=bool)
+    if outliers is not None and outliers.removed:
+        kept[outliers.index] = False
+    phi = problem.solution_phi(cal.values)
+    after_all = loop(phi, touches.theta)[0][:, 0]
+    warnings += far_off_plane(touches, after_all, "calibrated")
+    K = problem.subset(kept).loop()(phi, touches.theta[kept])[1][:, 0, problem.free_index()]
+    warnings += conditioning(K, cal.free, cal.noise_amplification_index)
+    if outliers is not None and outliers.count:
+        lines = ", ".join(str(touches.lines[i]) if touches.lines else f"#{i}"
+                          for i in outliers.index[:10])
+        warnings.append(
+            f"{touches.source}: {outliers.count} outlying touch(es) "
+            f"(|z| > {outliers.threshold:g}) at line(s) {lines}"
+            f"{' ...' if outliers.count > 10 else ''}: "
+            + ("removed from the fit" if outliers.removed else
+               "kept in the fit (remove them with --outliers remove)"))
+    return CalibrationRun(
+        calibration=cal, options=options, touches=touches, test=test, problem=problem,
+        assembled=prepared.assembled, auto_fixed=prepared.auto_fixed,
+        auto_fix_reasons=prepared.reasons, guard=guard_result, outliers=outliers,
+        kept=kept, residuals_all_after=after_all,
+        model=problem.model if kept_nominal else cal.model, kept_nominal=kept_nominal,
+        notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings))
+
+
+def _calibrate_points(robot: Model | object, touches: Touches, options: CalibrationOptions,
+                      test: Touches | None) -> CalibrationRun:
+    """Open-loop calibration from measured 3-D points (touches with x, y, z)."""
+    if not isinstance(robot, Model):
+        raise InputError(f"{touches.source}: point data (x,y,z) need an identification model")
+    if options.plane_sigma is not None or options.outliers:
+        raise InputError(f"{touches.source} has x,y,z columns (point model): plane noise and "
+                         "outlier removal are for plane touches; give the point noise instead")
+    if test is not None and test.points is None:
+        raise InputError(f"{test.source}: point calibration needs x,y,z test columns")
+    model = robot.with_values(options.fixed_values) if options.fixed_values else robot
+    check_touches(touches, model)
+    free = tuple(nm for nm in point_free_names(model, options.fixed) if nm not in BASE_NAMES)
+    prior = resolve_prior(options, free) if options.method == "ilm" else None
+    problem = PointProblem(
+        model=model, theta=touches.theta, points=touches.points, fixed=options.fixed,
+        point_sigma=options.point_sigma, joint_sigma=options.joint_sigma,
+        prior_std=prior,  # none on the instrument frame (BASE_NAMES)
+        test_theta=None if test is None else test.theta,
+        test_points=None if test is None else test.points)
+    cal = identify_points(problem, method=options.method, max_iter=options.max_iter)
+    return CalibrationRun(
+        calibration=cal, options=options, touches=touches, test=test, problem=problem,
+        assembled=None, auto_fixed=(), auto_fix_reasons=(), guard=None, outliers=None,
+        kept=np.ones(touches.count, dtype=bool), residuals_all_after=None, model=cal.model,
+        kept_nominal=False, notes=(), warnings=tuple(cal.warnings))
+

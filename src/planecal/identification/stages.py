@@ -1,0 +1,279 @@
+"""The stages of a plane calibration, and the options that steer them.
+
+``calibrate`` (``identification.pipeline``) runs them in order; cross-validation, the guard,
+pose selection and the studies call the same stages, so that every number planecal reports
+comes from one pipeline:
+
+1. ``prepare``: assemble the problem (descriptions, several planes, frozen joints,
+   ``data.assemble``), apply the options (noise, prior, held values), and optionally fix
+   what the touches cannot determine (``auto_fix_problem``: two passes, at the start and at
+   the solution with the noise level the fit shows).
+2. ``fit``: identify (NLS or ILM, ``identification.identify``), optionally after a robust
+   first pass that reports or removes outliers (``identification.robust``).
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem, Touches, is_length
+from planecal.data.assemble import Assembled, assemble
+from planecal.errors import InputError
+from planecal.identification.identify import DEFAULT_PRIOR_STD, METHODS, Calibration, identify
+from planecal.identification.observability import auto_fix
+from planecal.identification.robust import (
+    DEFAULT_THRESHOLD,
+    LOSSES,
+    MODES,
+    Outliers,
+    identify_robust,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+AUTO_FIX_SIGMA = 0.1
+"""Plane noise (mm) assumed by auto-fix when none is given: a direction whose one-std
+displacement under this noise exceeds 1 m or 1 rad is fixed (observability's noise test)."""
+GUARD_PLANE_SIGMA = 0.25
+"""Plane noise (mm) the guard's ILM fallback assumes when none is given (the order of the
+touch scatter of an industrial probe; the paper's sigma_plane)."""
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How ``calibrate`` calibrates. Every default is visible here. Units: mm and rad.
+
+    Attributes
+    ----------
+    method : {'nls', 'ilm'}
+        NLS on the plane distances, or the Implicit Loop Method (joint noise, prior).
+    fixed : names held at their nominal value (identification-model names, or plane
+        parameters ``<label>.u/.v/.e``).
+    fixed_values : name -> value (mm, rad) for held parameters of an identification model
+        given at another value than the model's.
+    auto_fix : also hold the minimal set of parameters the touches cannot determine.
+    reference : the plane label that carries frame -1 (None: the first in the data).
+    parallel : plane labels known to be parallel to the reference plane.
+    separations : label -> known offset (mm) of a parallel plane from the reference plane.
+    plane_sigma : plane/probe noise std, mm (chi-square for NLS; required by ILM).
+    point_sigma : instrument noise std per axis, mm (point data with x, y, z).
+    joint_sigma : (n,) joint reading noise std, rad (ILM); None = 0.
+    prior_std : name -> ILM prior std (mm, rad; inf = none), for free parameters.
+    prior_default : (mm, rad) ILM prior std of every free parameter not in ``prior_std``,
+        by kind; None: ``identify.DEFAULT_PRIOR_STD``.
+    start : ILM prior mean (an identification model with the rows of the robot's), or None
+        for the robot itself.
+    max_iter : iteration limit of the Gauss-Helmert engine.
+    outliers : None, 'report' or 'remove' (a robust first pass, ``identification.robust``).
+    outlier_threshold, outlier_loss : |normalised residual| limit and robust loss.
+    guard : run the k-fold cross-validation against the nominal model
+        (``identification.crossval.guard``).
+    guard_folds, guard_seed : its folds and the seed of their (plane-stratified) assignment.
+    guard_plane_sigma : plane noise (mm) of the guard's ILM fallback when ``plane_sigma`` is
+        None.
+    """
+
+    method: str = "nls"
+    fixed: tuple[str, ...] = ()
+    fixed_values: dict[str, float] = field(default_factory=dict)
+    auto_fix: bool = False
+    reference: str | None = None
+    parallel: tuple[str, ...] = ()
+    separations: dict[str, float] = field(default_factory=dict)
+    plane_sigma: float | None = None
+    point_sigma: tuple[float, float, float] | None = None
+    joint_sigma: FloatArray | None = None
+    prior_std: dict[str, float] | None = None
+    prior_default: tuple[float, float] | None = None
+    start: Model | None = None
+    max_iter: int = 50
+    outliers: str | None = None
+    outlier_threshold: float = DEFAULT_THRESHOLD
+    outlier_loss: str = "cauchy"
+    guard: bool = True
+    guard_folds: int = 5
+    guard_seed: int = 0
+    guard_plane_sigma: float = GUARD_PLANE_SIGMA
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InputError(f"method '{self.method}' is not one of {', '.join(METHODS)}")
+        if self.outliers is not None and self.outliers not in MODES:
+            raise InputError(f"outliers '{self.outliers}' is not one of {', '.join(MODES)}")
+        if self.outlier_loss not in LOSSES:
+            raise InputError(f"outlier loss '{self.outlier_loss}' is not one of "
+                             f"{', '.join(LOSSES)}")
+        if not (np.isfinite(self.outlier_threshold) and self.outlier_threshold > 0):
+            raise InputError("the outlier threshold must be a finite number > 0")
+        if self.max_iter < 1:
+            raise InputError("the iteration limit must be at least 1")
+        if self.guard_folds < 2:
+            raise InputError("the guard needs at least 2 folds")
+        for what, v in (("plane noise sigma", self.plane_sigma),
+                        ("guard plane noise sigma", self.guard_plane_sigma)):
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise InputError(f"the {what} must be a finite number > 0, got {v!r}")
+        for nm, v in self.fixed_values.items():
+            if not np.isfinite(v):
+                raise InputError(f"the value held for {nm} must be finite, got {v!r}")
+        for lab, v in self.separations.items():
+            if not np.isfinite(v):
+                raise InputError(f"the separation of plane {lab} must be finite, got {v!r}")
+        object.__setattr__(self, "fixed", tuple(dict.fromkeys(
+            tuple(self.fixed) + tuple(self.fixed_values))))
+        object.__setattr__(self, "parallel", tuple(self.parallel))
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The problem as it will be solved, and how it was built.
+
+    ``problem`` has the options applied and the auto-fixed names held; ``auto_fixed`` and
+    ``reasons`` say which and why (one line each).
+    """
+
+    assembled: Assembled
+    problem: PlaneProblem
+    auto_fixed: tuple[str, ...]
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """A prepared problem and its calibration (and the outliers of a robust first pass)."""
+
+    calibration: Calibration
+    assembled: Assembled
+    problem: PlaneProblem  # as solved (with the auto-fixed names held)
+    auto_fixed: tuple[str, ...]
+    reasons: tuple[str, ...]
+    outliers: Outliers | None = None
+
+
+def _auto_fix_at(problem: PlaneProblem, phi: FloatArray, sigma: float | None
+                 ) -> tuple[tuple[str, ...], list[str]]:
+    J, _ = problem.projected_jacobian(phi)
+    return auto_fix(J, problem.free, values=phi[problem.free_index()], sigma=sigma)
+
+
+def auto_fix_problem(problem: PlaneProblem, method: str, max_iter: int,
+                     sigma: float | None) -> tuple[PlaneProblem, tuple[str, ...], list[str]]:
+    """Fix what the touches cannot determine, in two passes (``observability.auto_fix``).
+
+    Pass 1 at the start, with the noise test at ``sigma`` (default ``AUTO_FIX_SIGMA``);
+    pass 2 at the solution of a fit of the rest, with the noise level that fit shows (at
+    least ``AUTO_FIX_SIGMA``): some directions are exactly null only at the solution.
+    Returns the problem with the names held, the names, and one reason line per name.
+    """
+    def hold(pb: PlaneProblem, more: tuple[str, ...]) -> PlaneProblem:
+        pb = replace(pb, fixed=pb.fixed + tuple(more),
+                     prior_std=None if pb.prior_std is None else
+                     {k: v for k, v in pb.prior_std.items() if k not in more})
+        return pb
+
+    more, reasons = _auto_fix_at(problem, problem.phi_bar, sigma or AUTO_FIX_SIGMA)
+    names = list(more)
+    problem = hold(problem, more)
+    first = identify(problem, method=method, max_iter=max_iter, check_rank=False)
+    P, N = first.poses, len(first.free)
+    s2 = sigma or max(first.rms_after * np.sqrt(P / max(P - N, 1)), AUTO_FIX_SIGMA)
+    phi = problem.solution_phi(first.values)
+    more, why = _auto_fix_at(problem, phi, s2)
+    if more:
+        names += more
+        reasons += [w + f" (found at the solution, noise level {s2:.3g} mm)" for w in why]
+        problem = hold(problem, more)
+    return problem, tuple(names), reasons
+
+
+def default_prior(free: tuple[str, ...], length_mm: float = DEFAULT_PRIOR_STD[0],
+                  angle_rad: float = DEFAULT_PRIOR_STD[1]) -> dict[str, float]:
+    """The same prior std on every free parameter by its kind (mm for lengths, rad)."""
+    return {nm: (length_mm if is_length(nm) else angle_rad) for nm in free}
+
+
+def resolve_prior(options: CalibrationOptions, free: tuple[str, ...],
+                  dropped: tuple[str, ...] = ()) -> dict[str, float] | None:
+    """The ILM prior std of each free parameter from ``prior_std`` and ``prior_default``.
+
+    Names in ``prior_std`` must be free (or among ``dropped``, the auto-fixed ones).
+    """
+    given = dict(options.prior_std or {})
+    unknown = sorted(set(given) - set(free) - set(dropped))
+    if unknown:
+        raise InputError(f"prior std given for {', '.join(unknown)}, which "
+                         f"{'is' if len(unknown) == 1 else 'are'} not free "
+                         f"(free parameters: {', '.join(free)})")
+    out = default_prior(free, *options.prior_default) if options.prior_default else {}
+    out.update({k: v for k, v in given.items() if k in free})
+    return out or None
+
+
+def test_plane_index(assembled: Assembled, test: Touches) -> npt.NDArray[np.intp] | None:
+    """(mt,) plane index of test touches on the assembled problem's planes."""
+    if test.plane is None or not assembled.problem.planes:
+        return None
+    unknown = sorted(set(test.plane) - set(assembled.labels))
+    if unknown:
+        raise InputError(f"{test.source}: plane(s) {unknown} are not in the data "
+                         f"(planes: {', '.join(assembled.labels)})")
+    return np.array([assembled.labels.index(p) for p in test.plane], dtype=np.intp)
+
+
+def prepare(robot: Model | object, touches: Touches, options: CalibrationOptions,
+            test: Touches | None = None) -> Prepared:
+    """Stage 1: the identification problem as it will be solved (see the module docstring)."""
+    if isinstance(robot, Model) and options.fixed_values:
+        robot = robot.with_values(options.fixed_values)
+    asm = assemble(robot, touches, fixed=options.fixed, reference=options.reference,
+                   parallel=options.parallel, separations=options.separations,
+                   plane_sigma=options.plane_sigma)
+    pb = asm.problem
+    if not isinstance(robot, Model) and options.fixed_values:
+        pb = replace(pb, model=pb.model.with_values(options.fixed_values))
+    if options.start is not None:
+        start = options.start
+        if start.params.shape != pb.model.params.shape or start.conventions != \
+                pb.model.conventions:
+            raise InputError("the start model's rows do not match the robot's "
+                             "identification model")
+        pb = replace(pb, model=start.with_values(options.fixed_values)
+                     if options.fixed_values else start)
+    if options.method == "ilm":
+        pb = replace(pb, joint_sigma=options.joint_sigma)
+    if test is not None:
+        pb = pb.with_test(test.theta, test_plane_index(asm, test))
+    fixed_more: tuple[str, ...] = ()
+    reasons: list[str] = []
+    if options.auto_fix:
+        pb, fixed_more, reasons = auto_fix_problem(pb, options.method, options.max_iter,
+                                                   options.plane_sigma)
+    if options.method == "ilm":
+        pb = replace(pb, prior_std=resolve_prior(options, pb.free, fixed_more))
+    return Prepared(assembled=asm, problem=pb, auto_fixed=fixed_more, reasons=tuple(reasons))
+
+
+def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
+    """Stage 2: identify the prepared problem (after a robust first pass if asked)."""
+    pb = prepared.problem
+    outliers = None
+    if options.outliers:
+        cal, outliers = identify_robust(pb, mode=options.outliers, method=options.method,
+                                        max_iter=options.max_iter, loss=options.outlier_loss,
+                                        threshold=options.outlier_threshold)
+    else:
+        cal = identify(pb, method=options.method, max_iter=options.max_iter)
+    return Fitted(calibration=cal, assembled=prepared.assembled, problem=pb,
+                  auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
+
+
+def fit_touches(robot: Model | object, touches: Touches, options: CalibrationOptions,
+                test: Touches | None = None) -> Fitted:
+    """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it)."""
+    return fit(prepare(robot, touches, options, test), options)
