@@ -475,7 +475,11 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
 # ---------------------------------------------------------------------------------------
 def _fmt(v: float) -> str:
     r = round(float(v), 10)
-    return repr(0.0 if r == 0 else r)
+    text = repr(0.0 if r == 0 else r)
+    mant, e, exp = text.partition("e")
+    if e and "." not in mant:  # YAML 1.1 reads '1e-10' as a string, '1.0e-10' as a number
+        text = f"{mant}.0e{exp}"
+    return text
 
 
 def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
