@@ -9,21 +9,11 @@ from hypothesis import strategies as st
 from planecal.core.kinematics import tip_position
 from planecal.data.io import load_model
 from planecal.errors import InputError
-from planecal.robot.convert import (
-    ExportError,
-    fit_plane,
-    to_description,
-    to_identification,
-)
-from planecal.robot.describe import (
-    description_fk,
-    description_from_dict,
-    description_from_urdf,
-    description_to_urdf,
-    description_to_yaml,
-    from_standard_dh,
-    load_description,
-)
+from planecal.robot.convert import fit_plane, to_identification
+from planecal.robot.describe import description_fk, description_to_yaml, from_standard_dh
+from planecal.robot.export import ExportError, to_description
+from planecal.robot.load import description_from_dict, load_description
+from planecal.robot.urdf import description_from_urdf, description_to_urdf
 
 ARMS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 # (normal, point, expected case); normals in several orientations, both signs

@@ -15,10 +15,9 @@ from planecal.identification.crosscheck import (
     crosscheck,
     internal_names,
     mixed_model,
-    scale_length_study,
-    scale_study_text,
 )
 from planecal.studies.experiment import paper_setup
+from planecal.studies.scalestudy import scale_length_study, scale_study_text
 
 
 @pytest.fixture(scope="module")

@@ -11,12 +11,9 @@ from planecal.robot.describe import (
     RobotDescription,
     axis_lines,
     description_fk,
-    description_from_dict,
-    description_from_urdf,
     description_to_yaml,
     from_standard_dh,
     is_description_doc,
-    load_description,
     rot_x,
     rot_y,
     rot_z,
@@ -24,6 +21,8 @@ from planecal.robot.describe import (
     transform_from_xyz_rpy,
     xyz_rpy_from_transform,
 )
+from planecal.robot.load import description_from_dict, load_description
+from planecal.robot.urdf import description_from_urdf
 
 BUILTINS = ("puma560_dh", "motoman_right", "ur5", "kuka_kr16")
 

@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planecal.data.assemble import merge_touches
-from planecal.data.io import read_touches
+from planecal.data.io import merge_touches, read_touches
 from planecal.identification.crossval import FitOptions, fit_touches, heldout_rms, validate
-from planecal.robot.describe import load_description
+from planecal.robot.load import load_description
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(),

@@ -1,7 +1,6 @@
 """planecal paper: the reproduction report (quick mode; the full run is marked slow)."""
 
 import json
-import sys
 import time
 from dataclasses import replace
 
@@ -12,6 +11,8 @@ from planecal.cli import main
 from planecal.data.io import load_model
 from planecal.identification.identify import PlaneProblem, identify
 from planecal.output import paper_report as R
+from planecal.output import posefigures
+from planecal.studies import experiment
 from planecal.studies import paper as P
 from planecal.studies.experiment import paper_setup, run_experiment
 
@@ -113,9 +114,7 @@ def test_table1_detects_a_mismatch():
     assert not rows[0].matches and all(r.matches for r in rows[1:])
 
 
-def test_figure3_absent_says_so(repro, monkeypatch, tmp_path):
-    monkeypatch.setitem(sys.modules, "planecal.design.poses", None)  # import fails
-    assert P._pose_study(load_model("puma560"), 0, True) is None
+def test_figure3_absent_says_so(repro, tmp_path):
     bare = replace(repro, poses=None,
                    quantities={k: v for k, v in repro.quantities.items()
                                if not k.startswith("f3.")})
@@ -134,15 +133,9 @@ def test_full_run_under_two_minutes(tmp_path):
     assert "10 independent runs" in text
 
 
-def test_report_names_still_importable_from_paper_and_no_cli_imports():
-    from planecal.studies.paper import HEADLINE, render, summary, write_report
-
-    assert (render, summary, write_report, HEADLINE) == (R.render, R.summary, R.write_report,
-                                                         R.HEADLINE)
-    with pytest.raises(AttributeError):
-        P.no_such_name  # noqa: B018
-    import planecal.output.posefigures
-    import planecal.studies.experiment
-
-    for mod in (P, R, planecal.output.posefigures, planecal.studies.experiment):  # library never imports CLI
+def test_the_report_lives_in_output_only_and_no_cli_imports():
+    # the study computes, the report renders: no re-export of the report from the study
+    for name in ("render", "summary", "write_report", "HEADLINE"):
+        assert not hasattr(P, name), name
+    for mod in (P, R, posefigures, experiment):  # library never imports CLI
         assert "planecal.cli" not in open(mod.__file__, encoding="utf-8").read(), mod.__name__

@@ -7,21 +7,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from planecal.cli import main
+from planecal.core.pointmodel import (
+    BASE_NAMES,
+    point_defined_names,
+    point_free_names,
+    point_loop,
+    rigid_fit,
+)
 from planecal.data.io import load_model
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.observability import identifiability
-from planecal.identification.points import (
-    BASE_NAMES,
-    PointProblem,
-    identify_points,
-    point_defined_names,
-    point_free_names,
-    point_loop,
-    point_result_dict,
-    rigid_fit,
-    start_model,
-)
+from planecal.identification.points import PointProblem, identify_points, start_model
+from planecal.output.report import point_result_dict
 
 
 def _transform(rotvec_deg, t):

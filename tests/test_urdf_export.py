@@ -8,8 +8,9 @@ from helpers import touches_by_newton
 from planecal.cli import main
 from planecal.data.io import Touches, write_touches
 from planecal.robot.convert import to_identification
-from planecal.robot.describe import description_fk, load_description
+from planecal.robot.describe import description_fk
 from planecal.robot.export import to_description
+from planecal.robot.load import load_description
 from planecal.robot.urdf import patch_urdf, patched_tool
 
 URDF = """<?xml version="1.0"?>

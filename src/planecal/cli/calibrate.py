@@ -5,23 +5,33 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from planecal import __version__
 from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.core.model import Model
+from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.data.io import (
     check_not_input,
     load_model,
+    load_yaml,
+    merge_touches,
     read_touches,
     save_model,
     sha256_of,
     write_json,
+    write_text,
 )
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.identify import METHODS, PlaneProblem, identify
+from planecal.identification.assemble import assemble
+from planecal.identification.crossval import FitOptions, auto_fix_problem, guard
+from planecal.identification.identify import METHODS, PlaneProblem, identify, solution_phi
+from planecal.identification.points import PointProblem, identify_points
 from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
@@ -31,24 +41,28 @@ from planecal.identification.robust import (
     outlier_dict,
 )
 from planecal.output.htmlreport import write_report
-from planecal.output.report import environment, result_dict, summary_text
+from planecal.output.report import (
+    environment,
+    point_result_dict,
+    point_summary_text,
+    result_dict,
+    summary_text,
+)
+from planecal.robot.builtin import builtin_names, builtin_text
+from planecal.robot.describe import description_to_yaml, is_description_doc
+from planecal.robot.export import to_description
+from planecal.robot.load import load_description
+from planecal.robot.urdf import description_to_urdf, patch_urdf, patched_tool
 
 HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
 
 def load_robot(spec: str):
     """A ``Model`` (identification form) or a ``RobotDescription`` (DH/URDF in its base frame)."""
-    import yaml
-
-    from planecal.robot.builtin import builtin_names, builtin_text
-    from planecal.robot.describe import is_description_doc, load_description
-
     s = str(spec)
     if s in builtin_names() and not Path(s).exists():
         doc = yaml.safe_load(builtin_text(s))
     elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
-        from planecal.data.io import load_yaml
-
         doc = load_yaml(s)
     else:
         doc = None
@@ -59,8 +73,6 @@ def load_robot(spec: str):
 
 def load_data(spec: list[str] | str, n_joints: int):
     """One or several touch CSV files (comma-separated or repeated ``--data``), merged."""
-    from planecal.data.assemble import merge_touches
-
     items = [spec] if isinstance(spec, str) else list(spec)
     paths = [p.strip() for item in items for p in item.split(",") if p.strip()]
     return merge_touches([read_touches(p, n_joints) for p in paths]), paths
@@ -118,13 +130,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from planecal.core.model import Model
-    from planecal.data.assemble import assemble
-    from planecal.identification.crossval import FitOptions, auto_fix_problem, guard
-    from planecal.identification.identify import solution_phi
-
     paths = [p.strip() for item in args.data for p in item.split(",") if p.strip()]
     if not paths:
         raise InputError("--data: give a touch CSV file")
@@ -311,19 +316,12 @@ def _parse_separations(items: list[str] | None) -> dict[str, float]:
 
 def _export(path: str, asm, model) -> None:
     """Write the calibrated robot back in its description's convention (DH YAML or URDF)."""
-    from planecal.data.io import write_text
-    from planecal.robot.describe import description_to_yaml
-    from planecal.robot.export import to_description
-    from planecal.robot.urdf import description_to_urdf
-
     conv = asm.conversion
     if path.endswith(".urdf"):
         desc = to_description(conv, model, "general")
         src_desc = conv.description
         if src_desc.convention == "urdf" and src_desc.meta.get("urdf"):
             # URDF input: patch the user's own file (only the chain's joint origins change)
-            from planecal.robot.urdf import patch_urdf, patched_tool
-
             nominal = to_description(conv, conv.model, "general")
             tool = patched_tool(src_desc.meta["urdf"], src_desc, desc, desc_nominal=nominal)
             note = (f"calibrated by planecal {__version__}: joint origins of "
@@ -381,13 +379,6 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
     """Open-loop calibration from measured 3-D points (data with x,y,z columns)."""
-    from planecal.identification.points import (
-        PointProblem,
-        identify_points,
-        point_result_dict,
-        point_summary_text,
-    )
-
     if args.plane_noise_mm is not None or args.outliers or args.report:
         raise InputError(f"{args.data} has x,y,z columns (point model): --plane-noise-mm, "
                          "--outliers and --report are for plane touches; use --point-noise-mm")
@@ -395,8 +386,6 @@ def _run_points(args: argparse.Namespace, model, fixed, touches, test) -> int:
         raise InputError(f"--test {args.test}: point calibration needs x,y,z test columns")
     sigma = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
     joint_sigma = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", model.n_joints)
-    from planecal.identification.points import BASE_NAMES, point_free_names
-
     problem = PointProblem(
         model=model, theta=touches.theta, points=touches.points, fixed=fixed,
         point_sigma=None if sigma is None else tuple(sigma),

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from planecal.core.model import Model, ModelError, from_display
+from planecal.core.model import Model, ModelError, from_display, is_length
 from planecal.errors import InputError
 
 
@@ -68,8 +68,6 @@ def parse_prior(text: str | None, free: tuple[str, ...]) -> dict[str, float] | N
         length, angle = (float(plain[0]), float(plain[1]) * 1e-3) if plain else (2.0, 2e-3)
     except ValueError:
         raise InputError(f"--prior-std {text}: LEN_MM and ANGLE_MRAD must be numbers") from None
-    from planecal.core.model import is_length
-
     out = {nm: (length if is_length(nm) else angle) for nm in free}
     for p in over:
         nm, _, val = p.partition("=")

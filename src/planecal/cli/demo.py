@@ -4,16 +4,27 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from planecal import __version__
 from planecal.core.model import std_display
-from planecal.data.io import Touches, load_model, save_model, write_json, write_text, write_touches
-from planecal.identification.identify import identify
+from planecal.data.io import (
+    Touches,
+    load_model,
+    save_model,
+    write_bytes,
+    write_json,
+    write_text,
+    write_touches,
+)
+from planecal.identification.identify import PlaneProblem, identify
+from planecal.output.figures import plane_distance
 from planecal.output.report import result_dict, summary_text
 from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
+from planecal.studies.scalestudy import scale_length_study, scale_study_text
 
 HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
 
@@ -72,13 +83,9 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"ILM error directions: best {100 * b.remaining:.2f}%, worst "
                      f"{100 * w.remaining:.2f}% of the prior std remain (paper: 0.77%, 69.63%)")
     # the paper's Table 3 start with a 2 mrad prior: the standard case of a false prior
-    from dataclasses import replace
-
     bad = identify(replace(exp_problem(exp), model=nominal), method="ilm")
     lines.append(f"ILM started at the nominal model with a 2 mm/2 mrad prior (false: gamma6 is "
                  f"off by 14 deg): {bad.chi2_verdict}")
-    from planecal.identification.crosscheck import scale_length_study, scale_study_text
-
     study = scale_length_study(setup, np.random.default_rng(args.seed + 1))
     lines += ["", "open-loop calibration and the scale length (paper section 5.1, Table 2):",
               scale_study_text(study)]
@@ -101,9 +108,6 @@ def run(args: argparse.Namespace) -> int:
     result = result_dict(nls, extra, test_theta=test_t.theta)
     write_json(out / "RESULT.json", result)
     write_json(out / "RESULT_ilm.json", result_dict(ilm, extra, test_theta=test_t.theta))
-    from planecal.data.io import write_bytes
-    from planecal.output.figures import plane_distance
-
     write_bytes(out / "plane_distance.png", plane_distance(result))
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"
                + summary_text(ilm) + "\n")
@@ -116,8 +120,6 @@ def run(args: argparse.Namespace) -> int:
 
 def exp_problem(exp):
     """The ILM problem of an experiment (for re-running it with another start)."""
-    from planecal.identification.identify import PlaneProblem
-
     s = exp.setup
     theta = exp.simulation.theta_read
     return PlaneProblem(model=s.nominal, theta=theta[exp.calibration_index], fixed=s.fixed,

@@ -6,11 +6,13 @@ import argparse
 
 import numpy as np
 
+from planecal.cli.calibrate import load_data, load_robot
 from planecal.cli.common import parse_fix
 from planecal.core.model import Model, is_length, std_display
 from planecal.data.io import check_not_input, write_json
 from planecal.data.validate import check_touches
 from planecal.errors import InputError
+from planecal.identification.assemble import assemble
 from planecal.identification.identify import PlaneProblem
 from planecal.identification.observability import identifiability, indices, parameter_std
 
@@ -128,9 +130,6 @@ def run(args: argparse.Namespace) -> int:
     check_not_input(args.json, [args.data, args.robot])
     if not args.plane_noise_mm > 0:
         raise InputError("--plane-noise-mm must be > 0")
-    from planecal.cli.calibrate import load_data, load_robot
-    from planecal.data.assemble import assemble
-
     robot = load_robot(args.robot)
     if isinstance(robot, Model):
         fixed, robot = parse_fix(args.fix, robot)

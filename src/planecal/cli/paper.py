@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from planecal.cli.progress import progress
 from planecal.output.paper_report import HEADLINE, write_report
-from planecal.studies.paper import reproduce
+from planecal.studies.paper import RUNS, reproduce
 
 HELP = ("reproduce the paper (Tables 1-4, Figures 1 and 3, sections 5.1-5.3) in simulation; "
         "writes DIR/index.md with PNGs")
@@ -25,9 +26,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    from planecal.cli.progress import progress
-    from planecal.studies.paper import RUNS
-
     with progress(RUNS[args.quick] + 1, "paper", quiet=args.quiet, unit="step") as update:
         repro = reproduce(np.random.default_rng(args.seed), quick=args.quick, progress=update)
     index = write_report(repro, Path(args.out))

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from planecal.cli.common import parse_fix
+from planecal.cli.progress import progress
 from planecal.data.io import load_model, write_text
 from planecal.data.simulate import TouchPlan, true_robot
-from planecal.design.poses import PoseStudy, pose_study, study_table
+from planecal.design.poses import DEFAULT_GRIDS, PoseStudy, pose_study, study_steps, study_table
 from planecal.errors import InputError
 from planecal.output.posefigures import plot_study
 
@@ -82,9 +83,6 @@ def run(args: argparse.Namespace) -> int:
         kw["tilt_max_deg"] = args.tilt_max_deg
     plan = TouchPlan(**kw)
     t0 = time.perf_counter()
-    from planecal.cli.progress import progress
-    from planecal.design.poses import DEFAULT_GRIDS, study_steps
-
     sizes = range(lo, hi + 1, step)
     with progress(study_steps(sizes, DEFAULT_GRIDS), "posestudy", quiet=args.quiet,
                   unit="step") as update:

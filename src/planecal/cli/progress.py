@@ -27,7 +27,7 @@ def progress(total: int | None, desc: str, *, quiet: bool = False, unit: str = "
     if quiet or not (callable(isatty) and isatty()):
         yield None
         return
-    from tqdm import tqdm
+    from tqdm import tqdm  # heavy: only when a bar is shown on a terminal
 
     bar = tqdm(total=total, desc=desc, unit=unit, file=stream, dynamic_ncols=True,
                leave=False)

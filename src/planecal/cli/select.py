@@ -9,6 +9,7 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
+from planecal.cli.progress import progress
 from planecal.core.model import Model
 from planecal.data.io import Touches, check_not_input, load_model, read_touches, write_touches
 from planecal.data.simulate import TouchPlan, candidate_poses
@@ -80,8 +81,6 @@ def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, in
         raise InputError(f"--count {count}: need {len(free)} (free parameters) <= count <= "
                          f"{touches.count} (candidates)")
     t0 = time.perf_counter()
-    from planecal.cli.progress import progress
-
     with progress(None, "select", quiet=quiet, unit="round") as update:
         res = select(J, count, index=index, progress=update)
     dt = time.perf_counter() - t0

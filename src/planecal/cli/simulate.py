@@ -7,7 +7,15 @@ import argparse
 import numpy as np
 
 from planecal.cli.common import parse_floats
-from planecal.data.io import Touches, check_not_input, load_model, save_model, write_touches
+from planecal.data.io import (
+    Touches,
+    check_not_input,
+    load_model,
+    read_touches,
+    save_model,
+    write_touches,
+)
+from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import InputError
 
@@ -117,9 +125,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_points(args: argparse.Namespace, nominal, true, joint, rng) -> int:
     """--measure points: marker points x,y,z (mm) in a random instrument frame."""
-    from planecal.data.io import read_touches
-    from planecal.data.pointsim import simulate_points, workspace_poses
-
     check_not_input(args.out, [args.poses])
     noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
     if args.poses:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from planecal.cli.calibrate import load_robot
 from planecal.cli.common import parse_fix
-from planecal.data.assemble import merge_touches
-from planecal.data.io import read_touches, write_json
+from planecal.core.model import Model
+from planecal.data.io import merge_touches, read_touches, write_json
 from planecal.errors import InputError
 from planecal.identification.crossval import FitOptions, validate
 
@@ -43,15 +44,11 @@ def _runs(items: list[str], n_joints: int | None) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planecal.cli.calibrate import load_robot
-
     robot = load_robot(args.robot)
     n = robot.n_joints
     runs = _runs(args.run, n)
     fixed: tuple[str, ...] = ()
     if args.fix:
-        from planecal.core.model import Model
-
         if not isinstance(robot, Model):
             fixed = tuple(p.strip() for f in args.fix for p in f.split(",") if p.strip())
         else:

@@ -524,3 +524,27 @@ def touches_to_csv(touches: Touches, comments: tuple[str, ...] = ()) -> str:
 def write_touches(path: str | os.PathLike, touches: Touches,
                   comments: tuple[str, ...] = ()) -> None:
     write_text(path, touches_to_csv(touches, comments))
+
+
+def merge_touches(parts: list[Touches]) -> Touches:
+    """Concatenate touch files (in order). Plane labels are kept; a file without a ``plane``
+    column is labelled by its file name stem."""
+    if not parts:
+        raise InputError("no touch files given")
+    if len(parts) == 1:
+        return parts[0]
+    n = {t.theta.shape[1] for t in parts}
+    if len(n) > 1:
+        raise InputError("the touch files have different numbers of joints: "
+                         + ", ".join(f"{t.source} ({t.theta.shape[1]})" for t in parts))
+    if len({t.points is None for t in parts}) > 1:
+        raise InputError("some touch files have x,y,z columns and some do not: "
+                         + ", ".join(t.source for t in parts))
+    planes: list[str] = []
+    for t in parts:
+        planes += list(t.plane) if t.plane is not None else [Path(t.source).stem] * t.count
+    return Touches(
+        theta=np.vstack([t.theta for t in parts]), plane=tuple(planes),
+        pose=None, points=None if parts[0].points is None else np.vstack([t.points for t in parts]),
+        lines=tuple(ln for t in parts for ln in (t.lines or (0,) * t.count)),
+        source="+".join(t.source for t in parts))

@@ -11,10 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial.transform import Rotation
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
-from planecal.identification.points import with_identity_base
+from planecal.core.pointmodel import with_identity_base
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,8 +40,6 @@ class PointSimulation:
 
 def random_instrument_frame(rng: np.random.Generator, distance_mm: float = 2500.0) -> FloatArray:
     """(4, 4) uniformly random rotation, robot base ``distance_mm`` from the instrument."""
-    from scipy.spatial.transform import Rotation
-
     T = np.eye(4)
     T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
     u = rng.normal(size=3)

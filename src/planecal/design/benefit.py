@@ -8,15 +8,18 @@ the table). The selection itself is ``planecal.design.poses.select``. Units: mm 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.model import Model
+from planecal.core.kinematics import tip_position
+from planecal.core.model import Model, std_display
+from planecal.data.ik import numerical_ik
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
 from planecal.design.poses import IntArray, select
-from planecal.identification.identify import plane_jacobian
+from planecal.identification.identify import PlaneProblem, identify, plane_jacobian
+from planecal.identification.observability import indices, parameter_std
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -67,11 +70,6 @@ def workspace_configurations(model: Model, count: int, rng: np.random.Generator)
 def _pose_set_mc(name: str, nominal: Model, true: Model, sim, fixed: tuple[str, ...],
                  plan: TouchPlan, seeds: npt.ArrayLike, Q: FloatArray,
                  sigma: float) -> PoseSetResult:
-    from planecal.core.kinematics import tip_position
-    from planecal.data.ik import numerical_ik
-    from planecal.identification.identify import PlaneProblem, identify
-    from planecal.identification.observability import indices, parameter_std
-
     free = nominal.free_names(fixed)
     J = plane_jacobian(nominal, sim.theta_true, free)
     ind = indices(J)
@@ -128,8 +126,6 @@ def selection_benefit(nominal: Model, true: Model, rng: np.random.Generator, *,
     chosen = _subset_simulation(cand, sel)
     Q = workspace_configurations(true, workspace, rng)
     seeds = rng.integers(0, 2**63 - 1, size=trials)
-    from planecal.core.kinematics import tip_position
-
     d0 = tip_position(nominal.params, Q) - tip_position(true.params, Q)
     return Benefit(
         free=free,
@@ -142,8 +138,6 @@ def selection_benefit(nominal: Model, true: Model, rng: np.random.Generator, *,
 
 
 def _subset_simulation(sim, idx: IntArray):
-    from dataclasses import replace
-
     return replace(sim, theta_true=sim.theta_true[idx], theta_read=sim.theta_read[idx],
                    tip_true=sim.tip_true[idx], is_grid=sim.is_grid[idx],
                    target=sim.target[idx], tool_rotation=sim.tool_rotation[idx])
@@ -151,8 +145,6 @@ def _subset_simulation(sim, idx: IntArray):
 
 def benefit_lines(b: Benefit) -> list[str]:
     """Text table of a ``Benefit`` (mm and mrad)."""
-    from planecal.core.model import std_display
-
     s, p = b.selected, b.paper
     out = [f"{'':24}{'selected':>14}{'grid+random':>14}{'ratio':>8}"]
     for key in ("O1", "O2", "O3", "O4", "O5", "A_optimality"):

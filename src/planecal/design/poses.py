@@ -434,13 +434,3 @@ def select_poses(jacobian: FloatArray, count: int, *, index: str = "O4",
                  start: npt.ArrayLike | str | None = None) -> IntArray:
     """(count,) sorted row numbers of ``jacobian`` (M, N) chosen by ``select``."""
     return select(jacobian, count, index=index, rng=rng, start=start).indices
-
-
-def __getattr__(name: str):
-    """Names moved to ``planecal.design.benefit`` (which imports this module), still importable here."""
-    if name in ("Benefit", "PoseSetResult", "benefit_lines", "selection_benefit",
-                "workspace_configurations"):
-        from planecal.design import benefit
-
-        return getattr(benefit, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,11 +26,12 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
-from planecal.core.planes import fit_plane_points
-from planecal.data.assemble import Assembled, assemble
+from planecal.core.planes import fit_plane_points, multi_plane_loop
 from planecal.data.io import Touches
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.identify import Calibration, PlaneProblem, identify
+from planecal.identification.assemble import Assembled, assemble
+from planecal.identification.identify import Calibration, PlaneProblem, identify, solution_phi
+from planecal.identification.observability import auto_fix
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -66,8 +67,6 @@ class Fitted:
 
 def _auto_fix_at(problem: PlaneProblem, phi: FloatArray, sigma: float | None
                  ) -> tuple[tuple[str, ...], list[str]]:
-    from planecal.identification.observability import auto_fix
-
     free = problem.free
     g, K, _ = problem.loop()(phi, problem.theta)
     idx = [problem.index(nm) for nm in free]
@@ -247,9 +246,6 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
     The nominal prediction uses the start values (the plane fits of the nominal tips of the
     training touches); the calibrated one the calibrated robot and planes.
     """
-    from planecal.core.planes import multi_plane_loop
-    from planecal.identification.identify import solution_phi
-
     pb = fit.problem
     labels = fit.assembled.labels
     tp = (np.zeros(test.count, dtype=np.intp) if test.plane is None or not pb.planes

@@ -21,6 +21,7 @@ from planecal.core.model import Model, is_length
 from planecal.core.planes import PlaneSpec, is_plane_param, multi_plane_loop, normal_of
 from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
+from planecal.identification.observability import identifiability, indices
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -253,8 +254,6 @@ def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
     The Jacobian's component along the current residual is removed first (see
     ``check_identifiable``).
     """
-    from planecal.identification.observability import identifiability
-
     free = problem.free
     phi = problem.phi_bar if phi is None else phi
     g, K, _ = problem.loop()(phi, problem.theta)
@@ -409,8 +408,6 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
     J = loop(sol.phi, theta)[1][:, 0, idx]
-    from planecal.identification.observability import indices
-
     ind = indices(J)
     rms_test = rms_test_before = None
     res_test = None

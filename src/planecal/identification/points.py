@@ -39,8 +39,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian, tip_position
 from planecal.core.model import Model, is_length
+from planecal.core.pointmodel import (
+    BASE_NAMES,
+    base_transform,
+    initial_instrument_frame,
+    point_defined_names,
+    point_free_names,
+    point_loop,
+    with_identity_base,
+)
 from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import (
@@ -50,93 +58,16 @@ from planecal.identification.identify import (
     Calibration,
     fit_statistics,
 )
+from planecal.identification.observability import (
+    column_scaled,
+    identifiability,
+    indices_from_singular_values,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
 WORKING_A0_MM = 1000.0
 """a0 of the working frame W at the start (mm): the lever between gamma0 and gamma1."""
-BASE_NAMES = ("gamma0", "d0", "a0", "alpha0", "beta0", "gamma1")
-"""The six instrument-frame parameters (coordinates of frame 0 in the working frame W)."""
-
-
-def point_defined_names(model: Model) -> tuple[str, ...]:
-    """Structurally defined (zero) parameters of the point model, in model order.
-
-    ``d1`` (O_0 at the foot of the common normal x_1 on axis 1, as for the plane), ``beta_j``
-    of every ``dh`` row and ``d_j`` of every ``hayati`` row j = 1..n-1, and ``alpha_n``,
-    ``beta_n`` (the marker is a point: the end frame's orientation plays no role).
-    Row 0 and ``gamma1`` are never defined: together they are the 6-DOF instrument frame.
-    """
-    n = model.n_joints
-    out = {"d1", f"alpha{n}", f"beta{n}"}
-    for j in range(1, n):
-        out.add(f"beta{j}" if model.conventions[j] == "dh" else f"d{j}")
-    return tuple(nm for nm in model.names if nm in out)
-
-
-def point_free_names(model: Model, fixed: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Free parameters of the point model once ``fixed`` are held (27 for the PUMA)."""
-    hold = set(fixed) | set(point_defined_names(model))
-    return tuple(nm for nm in model.names if nm not in hold)
-
-
-def base_transform(model: Model) -> FloatArray:
-    """(4, 4) transform of row 0 (frame -1 from frame 0, without gamma1), mm."""
-    return _chain_transform(model.params[:1])
-
-
-def _chain_transform(rows: FloatArray) -> FloatArray:
-    """(4, 4) product of rows [gamma, d, a, alpha, beta] at theta = 0."""
-    T = np.eye(4)
-    for gamma, d, a, alpha, beta in rows:
-        cg, sg, ca, sa, cb, sb = (np.cos(gamma), np.sin(gamma), np.cos(alpha), np.sin(alpha),
-                                  np.cos(beta), np.sin(beta))
-        rz = np.array([[cg, -sg, 0], [sg, cg, 0], [0, 0, 1.0]])
-        rx = np.array([[1.0, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        ry = np.array([[cb, 0, sb], [0, 1.0, 0], [-sb, 0, cb]])
-        A = np.eye(4)
-        A[:3, :3] = rz @ rx @ ry
-        A[:3, 3] = rz @ np.array([a, 0.0, d])
-        T = T @ A
-    return T
-
-
-def with_identity_base(model: Model, name: str | None = None) -> Model:
-    """Copy of ``model`` with row 0 = 0: frame -1 is frame 0 (tips in the robot base frame)."""
-    vec = model.vector.copy()
-    vec[:5] = 0.0
-    return model.with_vector(vec, name=name)
-
-
-def rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Closed-form least-squares rigid transform (Kabsch/Umeyama, no scale).
-
-    Finds R (3, 3) proper rotation and t (3,) minimising sum |dst_i - (R src_i + t)|^2.
-    ``src``, ``dst`` : (m, 3) with m >= 3 non-collinear points, mm.
-    """
-    src = np.asarray(src, dtype=float)
-    dst = np.asarray(dst, dtype=float)
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    H = (src - cs).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    s = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    R = Vt.T @ np.diag([1.0, 1.0, s]) @ U.T
-    return R, cd - R @ cs
-
-
-def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray) -> FloatArray:
-    """(4, 4) instrument-from-frame-0 transform of the rigid fit of model tips to ``points``.
-
-    ``model`` gives the tips in frame 0 (row 0 ignored); ``theta`` (m, n) rad; ``points``
-    (m, 3) mm in the instrument frame. The user never supplies this guess.
-    """
-    p0 = tip_position(with_identity_base(model).params, theta)
-    R, t = rigid_fit(p0, points)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
-
-
 @dataclass(frozen=True)
 class PointProblem:
     """An open-loop calibration problem from measured 3-D marker points.
@@ -206,22 +137,6 @@ class PointCalibration(Calibration):
     measurement: str = "points"
 
 
-def point_loop(model: Model, instrument_from_working: FloatArray):
-    """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n))."""
-    shape = model.params.shape
-    R = np.asarray(instrument_from_working[:3, :3], dtype=float)
-    t = np.asarray(instrument_from_working[:3, 3], dtype=float)
-
-    def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi.reshape(shape), theta)
-        y = tj.tip @ R.T + t
-        K = np.einsum("ij,mjk->mik", R, tj.d_params)
-        Jq = np.einsum("ij,mjk->mik", R, tj.d_theta)
-        return y, K, Jq
-
-    return g
-
-
 def start_model(problem: PointProblem) -> tuple[Model, FloatArray]:
     """Start model in the working frame and the (4, 4) instrument-from-working transform."""
     T_i0 = initial_instrument_frame(problem.model, problem.theta, problem.points)
@@ -278,8 +193,6 @@ def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
     the unit-column Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad).
     A thin SVD checks it first (fast); ``identifiability`` then names what failed.
     """
-    from planecal.identification.observability import column_scaled, identifiability
-
     _, K, _ = point_loop(model, T_iw)(model.vector, theta)
     idx = [model.index(nm) for nm in free]
     J = K[:, :, idx].reshape(-1, len(idx))
@@ -348,8 +261,6 @@ def _rms(r: FloatArray) -> float:
 def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
             sol: LoopSolution, free: tuple[str, ...], idx: npt.NDArray[np.intp],
             prior: FloatArray, flag: float) -> PointCalibration:
-    from planecal.identification.observability import indices_from_singular_values
-
     nominal = problem.model
     fitted = start.with_vector(sol.phi)
     m, N = problem.theta.shape[0], len(free)
@@ -417,79 +328,3 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
                   if method == "ilm" else None,
                   "working_a0_mm": WORKING_A0_MM},
     )
-
-
-# ---------------------------------------------------------------------------------------
-# reports
-# ---------------------------------------------------------------------------------------
-def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
-    """RESULT.json content for a point calibration: ``report.result_dict`` plus the
-    point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
-    from scipy.spatial.transform import Rotation
-
-    from planecal.output.report import result_dict
-
-    out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names
-    T = cal.instrument_from_base
-    out.update({
-        "measurement": "points",
-        "defined": list(cal.defined),
-        "fixed_values": {nm: out["fixed_values"][nm] for nm in cal.fixed},
-        "rms_per_axis_mm": cal.rms_per_axis.tolist(),
-        "rms_after_mm": cal.rms_after,
-        "instrument_from_base": {
-            "matrix": T.tolist(),
-            "translation_mm": T[:3, 3].tolist(),
-            "rotation_vector_deg": np.degrees(Rotation.from_matrix(T[:3, :3]).as_rotvec())
-            .tolist()},
-        "instrument_from_working": cal.instrument_from_working.tolist(),
-        "base_parameters_note": ("gamma0, d0, a0, alpha0, beta0, gamma1 are coordinates of "
-                                 "frame 0 in the working frame (instrument_from_working)"),
-    })
-    return out
-
-
-def point_summary_text(cal: PointCalibration) -> str:
-    """Short human summary of a point calibration."""
-    from planecal.core.model import std_display, to_display
-
-    L = [f"planecal {cal.method.upper()} open-loop calibration of {cal.nominal.name} from "
-         f"3-D points (x,y,z columns: point model): {cal.poses} poses, {len(cal.free)} free "
-         f"parameters ({len(BASE_NAMES)} instrument frame, {len(cal.free) - len(BASE_NAMES)} "
-         "robot)",
-         f"  fixed: {', '.join(cal.fixed) or 'none'}; defined (structurally zero): "
-         f"{', '.join(cal.defined)}",
-         f"  RMS 3-D distance: before {cal.rms_before:.4f} mm, after {cal.rms_after:.4f} mm "
-         f"(per axis {', '.join(f'{v:.4f}' for v in cal.rms_per_axis)} mm)"
-         + (f"; test {cal.rms_test_before:.4f} -> {cal.rms_test:.4f} mm"
-            if cal.rms_test is not None else ""),
-         f"  condition number {cal.condition_number:.2f}, noise amplification index "
-         f"{cal.noise_amplification_index:.3e}; iterations {cal.iterations}, "
-         f"{'converged' if cal.converged else 'NOT converged'}"]
-    if cal.chi2 is not None:
-        L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} +- "
-                 f"{cal.chi2_std:.1f}: {cal.chi2_verdict}")
-    else:
-        L.append("  chi-square: not computed (give --point-noise-mm to judge the fit)")
-    for w in cal.warnings:
-        L.append(f"  WARNING: {w}")
-    L.append(f"{'param':>8} {'calibrated':>12} {'std':>9}  unit")
-    for nm in cal.free:
-        if nm in BASE_NAMES:
-            continue
-        unit = "mm" if is_length(nm) else "deg (std mrad)"
-        L.append(f"{nm:>8} {to_display(nm, cal.values[nm]):12.4f} "
-                 f"{std_display(nm, cal.std[nm]):9.4f}  {unit}")
-    t = cal.instrument_from_base[:3, 3]
-    L.append(f"  instrument frame: robot frame 0 at ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) mm")
-    return "\n".join(L)
-
-
-def __getattr__(name: str):
-    """Names moved to ``planecal.data.pointsim`` (which imports this module), still importable here."""
-    if name in ("DEFAULT_POINT_NOISE_MM", "PointSimulation", "random_instrument_frame",
-                "simulate_points", "workspace_poses"):
-        from planecal.data import pointsim
-
-        return getattr(pointsim, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

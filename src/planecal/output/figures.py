@@ -14,10 +14,11 @@ from scipy import stats
 
 
 def _plt():
+    # heavy: matplotlib loads only when a figure is drawn (keeps planecal --help fast)
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy, and only after matplotlib.use("Agg")
 
     return plt
 

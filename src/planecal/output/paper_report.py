@@ -13,6 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from planecal import __version__
+from planecal.data.io import write_json, write_text
+from planecal.output.posefigures import plot_study
+from planecal.studies.line2d import plot_line_example
 from planecal.studies.paper import (
     BASELINE_METHODS,
     BASELINE_METRICS,
@@ -183,8 +187,8 @@ def _section_figure3(repro: Reproduction) -> str:
     st = repro.poses
     head = "## Figure 3: pose selection with the noise amplification index (section 4.1)\n\n"
     if st is None:
-        return head + ("Figure 3 is not available in this version (planecal.design.poses.pose_study is "
-                       "missing).")
+        return head + ("Figure 3 is not available in this version "
+                       "(planecal.design.poses.pose_study is missing).")
     keys = [k for k in repro.quantities if k.startswith("f3.")]
     grid_keys = [k for k in keys if k.startswith("f3.grid")]
     grid_ratio = np.array([repro.quantities[k].mean for k in grid_keys])
@@ -236,8 +240,6 @@ def _section_baselines(repro: Reproduction) -> str:
 
 def render(repro: Reproduction) -> str:
     """The Markdown report of ``repro`` (figures referenced as figure1.png, figure3.png)."""
-    from planecal import __version__
-
     q = repro.quantities
     mode = "quick (reduced)" if repro.quick else "full"
     parts = [
@@ -307,14 +309,9 @@ def summary(repro: Reproduction) -> dict:
 def write_report(repro: Reproduction, out_dir: str | os.PathLike) -> Path:
     """Write ``index.md``, ``reproduction.json``, ``figure1.png`` and (when the pose study
     ran) ``figure3.png`` into ``out_dir``; return the path of index.md."""
-    from planecal.data.io import write_json, write_text
-    from planecal.studies.line2d import plot_line_example
-
     out = Path(out_dir)
     plot_line_example(repro.line, out / "figure1.png")
     if repro.poses is not None:
-        from planecal.output.posefigures import plot_study
-
         plot_study(repro.poses, out / "figure3.png")
     write_json(out / "reproduction.json", summary(repro))
     write_text(out / "index.md", render(repro))

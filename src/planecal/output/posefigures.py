@@ -21,10 +21,11 @@ if TYPE_CHECKING:
 
 def plot_study(study: PoseStudy, path: Path) -> None:
     """PNG of the NAI distribution per size, the trend, grids and the paper's set."""
+    # heavy: matplotlib loads only when a figure is drawn (keeps planecal --help fast)
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy, and only after matplotlib.use("Agg")
 
     fig, ax = plt.subplots(figsize=(8, 5))
     k = np.repeat(study.sizes, study.nai.shape[1])

@@ -6,10 +6,17 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 
 from __future__ import annotations
 
-import numpy as np
+import platform
 
+import numpy as np
+import scipy
+from scipy.spatial.transform import Rotation
+
+from planecal.core.kinematics import tip_position
 from planecal.core.model import is_length, std_display, to_display
+from planecal.core.pointmodel import BASE_NAMES
 from planecal.identification.identify import Calibration
+from planecal.identification.points import PointCalibration
 
 
 def _deg(name: str, v: float) -> float:
@@ -18,10 +25,6 @@ def _deg(name: str, v: float) -> float:
 
 def environment() -> dict:
     """Versions that decide the numbers: Python, numpy, scipy, platform (for RESULT.json)."""
-    import platform
-
-    import scipy
-
     return {"python": platform.python_version(), "numpy": np.__version__,
             "scipy": scipy.__version__, "platform": platform.platform()}
 
@@ -87,8 +90,6 @@ def result_dict(cal: Calibration, extra: dict | None = None,
         "residuals_test_mm": None if cal.residuals_test is None else cal.residuals_test.tolist(),
     }
     if test_theta is not None and len(test_theta):
-        from planecal.core.kinematics import tip_position
-
         out["residuals_test_before_mm"] = tip_position(cal.nominal.params,
                                                        np.asarray(test_theta))[:, 2].tolist()
     if cal.theta_corrected is not None:
@@ -150,4 +151,64 @@ def summary_text(cal: Calibration) -> str:
     for w in cal.warnings:
         L.append(f"  WARNING: {w}")
     L.append(parameter_table(cal))
+    return "\n".join(L)
+
+
+# ---------------------------------------------------------------------------------------
+# reports
+# ---------------------------------------------------------------------------------------
+def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
+    """RESULT.json content for a point calibration: ``report.result_dict`` plus the
+    point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
+    out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names
+    T = cal.instrument_from_base
+    out.update({
+        "measurement": "points",
+        "defined": list(cal.defined),
+        "fixed_values": {nm: out["fixed_values"][nm] for nm in cal.fixed},
+        "rms_per_axis_mm": cal.rms_per_axis.tolist(),
+        "rms_after_mm": cal.rms_after,
+        "instrument_from_base": {
+            "matrix": T.tolist(),
+            "translation_mm": T[:3, 3].tolist(),
+            "rotation_vector_deg": np.degrees(Rotation.from_matrix(T[:3, :3]).as_rotvec())
+            .tolist()},
+        "instrument_from_working": cal.instrument_from_working.tolist(),
+        "base_parameters_note": ("gamma0, d0, a0, alpha0, beta0, gamma1 are coordinates of "
+                                 "frame 0 in the working frame (instrument_from_working)"),
+    })
+    return out
+
+
+def point_summary_text(cal: PointCalibration) -> str:
+    """Short human summary of a point calibration."""
+    L = [f"planecal {cal.method.upper()} open-loop calibration of {cal.nominal.name} from "
+         f"3-D points (x,y,z columns: point model): {cal.poses} poses, {len(cal.free)} free "
+         f"parameters ({len(BASE_NAMES)} instrument frame, {len(cal.free) - len(BASE_NAMES)} "
+         "robot)",
+         f"  fixed: {', '.join(cal.fixed) or 'none'}; defined (structurally zero): "
+         f"{', '.join(cal.defined)}",
+         f"  RMS 3-D distance: before {cal.rms_before:.4f} mm, after {cal.rms_after:.4f} mm "
+         f"(per axis {', '.join(f'{v:.4f}' for v in cal.rms_per_axis)} mm)"
+         + (f"; test {cal.rms_test_before:.4f} -> {cal.rms_test:.4f} mm"
+            if cal.rms_test is not None else ""),
+         f"  condition number {cal.condition_number:.2f}, noise amplification index "
+         f"{cal.noise_amplification_index:.3e}; iterations {cal.iterations}, "
+         f"{'converged' if cal.converged else 'NOT converged'}"]
+    if cal.chi2 is not None:
+        L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} +- "
+                 f"{cal.chi2_std:.1f}: {cal.chi2_verdict}")
+    else:
+        L.append("  chi-square: not computed (give --point-noise-mm to judge the fit)")
+    for w in cal.warnings:
+        L.append(f"  WARNING: {w}")
+    L.append(f"{'param':>8} {'calibrated':>12} {'std':>9}  unit")
+    for nm in cal.free:
+        if nm in BASE_NAMES:
+            continue
+        unit = "mm" if is_length(nm) else "deg (std mrad)"
+        L.append(f"{nm:>8} {to_display(nm, cal.values[nm]):12.4f} "
+                 f"{std_display(nm, cal.std[nm]):9.4f}  {unit}")
+    t = cal.instrument_from_base[:3, 3]
+    L.append(f"  instrument frame: robot frame 0 at ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) mm")
     return "\n".join(L)

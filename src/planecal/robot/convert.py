@@ -414,18 +414,3 @@ def fit_plane(points: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         normal = -normal
     rms = float(np.sqrt(np.mean(((pts - c) @ normal) ** 2)))
     return normal, c, rms
-
-
-# The export direction (to_description, ExportError) lives in planecal.robot.export (which imports
-# this module); re-exported lazily so that ``from planecal.robot.convert import ...`` keeps working.
-_EXPORT_NAMES = frozenset({
-    "ExportError", "to_description", "_general", "_align_to_input", "_last_frame_zero", "_wrap",
-})
-
-
-def __getattr__(name: str):
-    if name in _EXPORT_NAMES:
-        from planecal.robot import export
-
-        return getattr(export, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -42,16 +42,13 @@ or, for a URDF, ``urdf: path`` (relative to the YAML file), ``base_link``, ``tip
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import yaml
 
 from planecal.errors import InputError, PlanecalError
-from planecal.robot.builtin import builtin_names, builtin_text
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -347,80 +344,6 @@ def is_description_doc(doc: object) -> bool:
     )
 
 
-def description_from_dict(doc: object, source: str) -> RobotDescription:
-    """Build a description from a parsed YAML document (mm and degrees).
-
-    ``source`` names the file in error messages; a relative ``urdf:`` path is resolved
-    against its directory. Every problem raises ``InputError`` naming the file and key.
-    """
-    if not isinstance(doc, dict):
-        raise InputError(f"{source}: a robot description is a mapping with 'joints' or 'urdf'")
-    unknown = set(doc) - _DESC_KEYS
-    if unknown:
-        raise InputError(
-            f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_DESC_KEYS)}"
-        )
-    if doc.get("frame", "base") != "base":
-        raise InputError(f"{source}: frame: {doc['frame']!r}; a description has frame: base")
-    name = doc.get("name", Path(source).stem)
-    if not isinstance(name, str):
-        raise InputError(f"{source}: 'name' must be a string")
-    if "tool" not in doc:
-        raise InputError(f"{source}: 'tool' is missing: the probe point [x, y, z] in mm "
-                         "in the last link frame")
-    tool = _vector(doc["tool"], 3, f"{source}: tool")
-    ball = doc.get("ball_radius")
-    if ball is not None:
-        ball = _num(ball, f"{source}: ball_radius")
-        if ball < 0:
-            raise InputError(f"{source}: ball_radius must be >= 0 mm, got {ball}")
-    if "urdf" in doc:
-        if "joints" in doc or "convention" in doc:
-            raise InputError(f"{source}: give either 'urdf' or 'convention' with 'joints'")
-        from planecal.robot.urdf import _from_urdf_doc
-
-        return _from_urdf_doc(doc, source, name, tool, ball)
-    for key in ("base_link", "tip_link", "joint_offsets"):
-        if key in doc:
-            raise InputError(f"{source}: '{key}' belongs to a URDF description (urdf: path)")
-    conv = doc.get("convention")
-    if conv not in ("standard_dh", "modified_dh"):
-        raise InputError(
-            f"{source}: convention: {conv!r}; use standard_dh or modified_dh (or urdf: path)"
-        )
-    rows = doc.get("joints")
-    if not isinstance(rows, list) or not rows:
-        raise InputError(f"{source}: 'joints' must list one row per joint, e.g. "
-                         "{theta_offset: 0, d: 89.159, a: 0, alpha: 90}")
-    allowed = _STD_ROW if conv == "standard_dh" else _MOD_ROW
-    table = np.zeros((len(rows), 5))
-    for j, row in enumerate(rows):
-        where = f"{source}: joints[{j}]"
-        if not isinstance(row, dict):
-            raise InputError(f"{where}: each row is a mapping such as {{d: 0, a: 431.8}}")
-        bad = set(row) - allowed
-        if bad:
-            raise InputError(f"{where}: unknown key(s) {sorted(bad)} for {conv}; "
-                             f"allowed: {sorted(allowed)}")
-        for k, key in enumerate(("theta_offset", "d", "a", "alpha", "beta")):
-            v = _num(row.get(key, 0), f"{where}.{key}")
-            table[j, k] = v if key in ("d", "a") else math.radians(v)
-    n = len(rows)
-    signs = _signs(doc, n, source)
-    limits = _limits(doc.get("joint_limits"), n, source)
-    base = np.eye(4)
-    if doc.get("base") is not None:
-        b = doc["base"]
-        if not isinstance(b, dict) or set(b) - {"xyz", "rpy"}:
-            raise InputError(f"{source}: base must be {{xyz: [mm x3], rpy: [deg x3]}}")
-        xyz = _vector(b.get("xyz", [0, 0, 0]), 3, f"{source}: base.xyz")
-        rpy = np.radians(_vector(b.get("rpy", [0, 0, 0]), 3, f"{source}: base.rpy"))
-        base = transform_from_xyz_rpy(xyz, rpy)
-    build = from_standard_dh if conv == "standard_dh" else from_modified_dh
-    return build(name, table, tool, signs=signs, base=base, joint_limits=limits,
-                 ball_radius=ball, source=source)
-
-
 def _signs(doc: dict, n: int, source: str) -> FloatArray:
     if doc.get("joint_signs") is None:
         return np.ones(n)
@@ -441,33 +364,6 @@ def _limits(lim, n: int, source: str) -> FloatArray | None:
         if out[i, 0] > out[i, 1]:
             raise InputError(f"{source}: joint_limits[{i}]: low {pair[0]} is above high {pair[1]}")
     return out
-
-
-
-def load_description(spec: str | os.PathLike) -> RobotDescription:
-    """Load a description: a built-in name (``'motoman_right'``, ``'ur5'``, ...) or a YAML path."""
-    s = str(spec)
-    if s in builtin_names() and not Path(s).exists():
-        doc = yaml.safe_load(builtin_text(s))
-        if not is_description_doc(doc):
-            raise InputError(f"built-in '{s}' is an identification model, not a description; "
-                             "load it with planecal.data.io.load_model")
-        return description_from_dict(doc, f"<built-in {s}>")
-    path = Path(s)
-    if not path.exists():
-        raise InputError(f"{s}: no such description file or built-in robot "
-                         f"(built-ins: {', '.join(builtin_names())})")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{s}: cannot read the file: {err}") from err
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"{s}:{line} is not valid YAML: {getattr(err, 'problem', err)}") from err
-    return description_from_dict(doc, s)
 
 
 # ---------------------------------------------------------------------------------------
@@ -514,18 +410,3 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
     if np.any(desc.signs != 1):
         out.append(f"joint_signs: [{', '.join(str(int(s)) for s in desc.signs)}]")
     return "\n".join(out) + "\n"
-
-
-# URDF reading and writing live in planecal.robot.urdf (which imports this module); re-exported
-# lazily so that ``from planecal.robot.describe import description_from_urdf`` keeps working.
-_URDF_NAMES = frozenset({
-    "description_from_urdf", "description_to_urdf", "rotation_onto_z", "_from_urdf_doc", "_xml",
-})
-
-
-def __getattr__(name: str):
-    if name in _URDF_NAMES:
-        from planecal.robot import urdf
-
-        return getattr(urdf, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

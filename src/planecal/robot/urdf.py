@@ -8,7 +8,7 @@ axis z, and a fixed ``probe`` link at the tool point); ``patch_urdf`` writes a c
 back into the user's own URDF (only the chain's revolute joint origins change; the probe
 point in the tip link frame is ``patched_tool``).
 
-Every public name here is also importable from ``planecal.robot.describe``.
+Reading a description file that names a URDF is ``planecal.robot.load``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from xml.parsers import expat
 
 import numpy as np
 
@@ -84,7 +85,7 @@ def _from_urdf_doc(doc: dict, source: str, name: str, tool: FloatArray,
 def _load_urdf(path: str | os.PathLike):
     """yourdfpy URDF of ``path`` without scene graph or meshes (InputError if unreadable)."""
     try:
-        import yourdfpy
+        import yourdfpy  # optional dependency: pip install 'planecal[urdf]'
     except ImportError as err:  # pragma: no cover - optional dependency
         raise InputError(f"{path}: reading a URDF needs yourdfpy (pip install yourdfpy)") from err
     src = str(path)
@@ -404,8 +405,6 @@ def _origin_tag(t: FloatArray, empty: bool) -> bytes:
 def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
              comment: str | None) -> str:
     """Replace (or insert) the ``<origin>`` of the top-level joints named in ``origins``."""
-    from xml.parsers import expat
-
     parser = expat.ParserCreate()
     stack: list[str] = []
     joint: list[str | None] = [None]

@@ -50,6 +50,8 @@ from planecal.core.model import Model, parse_name
 from planecal.core.planes import fit_plane_points
 from planecal.core.solver import LoopProblem, solve
 from planecal.errors import InputError, PlanecalError
+from planecal.identification.crosscheck import distance_stats
+from planecal.identification.identify import PlaneProblem, identify
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -417,8 +419,6 @@ def interdistance_rms(params_a: FloatArray, params_b: FloatArray, theta: FloatAr
     Tips of the two parameter sets (n+1, 5) at the same (m, n) readings; the distances do
     not depend on either base frame, so base-on-axis-1 models compare with plane models.
     """
-    from planecal.identification.crosscheck import distance_stats
-
     return distance_stats(tip_position(params_a, theta), tip_position(params_b, theta))[0]
 
 
@@ -520,8 +520,6 @@ def compare_methods(true: Model, nominal: Model, theta: FloatArray, *,
     test_theta : (mt, n) readings of test touches for the cross-check, or None.
     triples, grid_shape, pairing, rng : the normals' triples (``select_triples``) and pairing.
     """
-    from planecal.identification.identify import PlaneProblem, identify
-
     theta = _check_theta(nominal, theta)
     if tip_true is None:
         tip_true = tip_jacobian(true.params, theta).tip

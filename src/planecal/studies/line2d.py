@@ -164,10 +164,11 @@ def line_example(setup: LineSetup, rng: np.random.Generator) -> LineResult:
 
 def plot_line_example(result: LineResult, path: str | os.PathLike) -> None:
     """Write Figure 1 (deviations from the real and the calibrated lines) as a PNG."""
+    # heavy: matplotlib loads only when a figure is drawn (keeps planecal --help fast)
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy, and only after matplotlib.use("Agg")
 
     order = np.argsort(result.along)
     s = result.along[order]

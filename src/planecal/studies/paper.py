@@ -9,7 +9,7 @@ collects, next to the published value, each run's value of
   number and noise amplification index; the NLS and ILM chi-square on all 120 touches;
 - section 5.3: the best and worst ILM error directions (fraction of the prior std left);
 - section 5.1 and Table 2: the open-loop calibration and the scale-length study
-  (``crosscheck.scale_length_study``), and the ILM cross-check with the mixed parameter set;
+  (``scalestudy.scale_length_study``), and the ILM cross-check with the mixed parameter set;
 - Tables 3 and 4: the identified errors and the std of the parameter errors;
 - Figure 1 (``line2d``), the 3-D baseline comparison (``baselines.compare_methods``) and
   Figure 3 (``poses.pose_study``, when that module is present).
@@ -17,7 +17,7 @@ collects, next to the published value, each run's value of
 Run ``k`` uses only ``numpy.random.default_rng(run_seeds[k])``, in this order:
 ``run_experiment``, ``calibrate_simulation`` on all 120 touches, ``scale_length_study``,
 ``line_example``. The report (``render``, ``summary``, ``write_report``: a pure function of
-the result to ``index.md`` and PNGs) is in ``planecal.output.paper_report``, also importable from here.
+the result to ``index.md`` and PNGs) is in ``planecal.output.paper_report``.
 
 A planecal value "differs" from the paper when the published value lies more than
 ``SPREAD_FACTOR`` run-to-run standard deviations from planecal's mean: the paper reports one
@@ -35,12 +35,8 @@ import numpy.typing as npt
 from planecal.core.model import Model, std_display, to_display
 from planecal.data.io import load_model
 from planecal.data.simulate import TABLE3_ERRORS_DISPLAY, TouchPlan
-from planecal.identification.crosscheck import (
-    PAPER_OPEN_LOOP,
-    crosscheck,
-    mixed_model,
-    scale_length_study,
-)
+from planecal.design.poses import pose_study
+from planecal.identification.crosscheck import crosscheck, mixed_model
 from planecal.studies.baselines import compare_methods
 from planecal.studies.experiment import (
     PAPER,
@@ -51,6 +47,7 @@ from planecal.studies.experiment import (
     run_experiment,
 )
 from planecal.studies.line2d import LineResult, LineSetup, line_example
+from planecal.studies.scalestudy import PAPER_OPEN_LOOP, scale_length_study
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -392,11 +389,7 @@ def _tables34(setup: ExperimentSetup, out: list[dict]) -> tuple[tuple, tuple]:
 
 
 def _pose_study(nominal: Model, seed: int, quick: bool):
-    """Figure 3 from ``poses.pose_study`` at the nominal robot; None if the module is absent."""
-    try:
-        from planecal.design.poses import pose_study
-    except ImportError:
-        return None
+    """Figure 3 from ``poses.pose_study`` at the nominal robot."""
     rng = np.random.default_rng(seed)
     if quick:
         return pose_study(nominal, TouchPlan(), rng, candidates=1000, sizes=range(50, 301, 25),
@@ -463,22 +456,3 @@ def reproduce(rng: np.random.Generator, quick: bool = False, *,
 def _direction_text(direction) -> str:
     return ", ".join(f"{w:+.2f} {nm}" for nm, w in zip(direction.parameters, direction.weights,
                                                        strict=True))
-
-
-
-# the report moved to planecal.output.paper_report; its names stay importable from here (lazily:
-# paper_report imports this module)
-_REPORT_NAMES = frozenset({
-    "render", "summary", "write_report", "HEADLINE", "SECTION52", "SECTION51", "FIGURE1",
-    "QUICK_NOTE", "COLUMNS", "_num", "_table", "_qrow", "_qtable", "_why", "_mean_spread",
-    "_differs", "_section_table1", "_section_table3", "_section_table4", "_section_figure1",
-    "_section_figure3", "_section_baselines",
-})
-
-
-def __getattr__(name: str):
-    if name in _REPORT_NAMES:
-        from planecal.output import paper_report
-
-        return getattr(paper_report, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

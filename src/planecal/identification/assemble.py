@@ -23,11 +23,13 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
-from planecal.core.model import KINDS, Model
+from planecal.core.model import KINDS, Model, parse_name
 from planecal.core.planes import PlaneSpec, fit_plane_points
 from planecal.data.io import Touches
 from planecal.errors import InputError
-from planecal.identification.identify import PlaneProblem
+from planecal.identification.identify import PlaneProblem, identifiability_of
+from planecal.robot.convert import to_identification
+from planecal.robot.describe import description_fk
 
 FloatArray = npt.NDArray[np.float64]
 FROZEN_DEG = 0.05
@@ -93,8 +95,6 @@ def frozen_joints(theta: FloatArray, tol_deg: float = FROZEN_DEG) -> tuple[int, 
 
 
 def _row_of(name: str) -> int:
-    from planecal.core.model import parse_name
-
     return -1 if "." in name else parse_name(name)[1]
 
 
@@ -106,8 +106,6 @@ def _hold_frozen(problem: PlaneProblem, frozen: tuple[int, ...]) -> list[str]:
     the frozen joint makes undeterminable is held; the rest is left to the identifiability
     check (and to --auto-fix), which names it.
     """
-    from planecal.identification.identify import identifiability_of
-
     rows = {f"{k}{j}" for j in frozen for k in KINDS}
     # analyse with the frozen readings exactly constant: their tiny motion (encoder jitter)
     # must not make a frozen row look determinable
@@ -173,9 +171,6 @@ def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
                              f"has {model.n_joints}")
         tips = tip_position(model.params, touches.theta)
     else:
-        from planecal.robot.convert import to_identification
-        from planecal.robot.describe import description_fk
-
         desc = robot
         if touches.theta.shape[1] != desc.n_joints:
             raise InputError(f"{touches.source}: {touches.theta.shape[1]} joints but the robot "
@@ -230,29 +225,3 @@ def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
     return Assembled(problem=problem, labels=labels, conversion=conversion,
                      frozen_joints=frozen, held=tuple(held), notes=tuple(notes),
                      plane_fits=fits)
-
-
-def merge_touches(parts: list[Touches]) -> Touches:
-    """Concatenate touch files (in order). Plane labels are kept; a file without a ``plane``
-    column is labelled by its file name stem."""
-    from pathlib import Path
-
-    if not parts:
-        raise InputError("no touch files given")
-    if len(parts) == 1:
-        return parts[0]
-    n = {t.theta.shape[1] for t in parts}
-    if len(n) > 1:
-        raise InputError("the touch files have different numbers of joints: "
-                         + ", ".join(f"{t.source} ({t.theta.shape[1]})" for t in parts))
-    if len({t.points is None for t in parts}) > 1:
-        raise InputError("some touch files have x,y,z columns and some do not: "
-                         + ", ".join(t.source for t in parts))
-    planes: list[str] = []
-    for t in parts:
-        planes += list(t.plane) if t.plane is not None else [Path(t.source).stem] * t.count
-    return Touches(
-        theta=np.vstack([t.theta for t in parts]), plane=tuple(planes),
-        pose=None, points=None if parts[0].points is None else np.vstack([t.points for t in parts]),
-        lines=tuple(ln for t in parts for ln in (t.lines or (0,) * t.count)),
-        source="+".join(t.source for t in parts))
