@@ -14,7 +14,7 @@ C_S = diag(G_S)^-1/2 G_S diag(G_S)^-1/2. Many subsets are evaluated with one bat
 - ``select_poses``: greedy D-optimal start plus an exchange algorithm with rank-two
   (Woodbury / determinant-lemma) screening of every swap and exact evaluation of the few
   best (see its docstring for the column scaling).
-- ``planecal.design.benefit.selection_benefit`` (moved out; still importable from here) compares a
+- ``planecal.design.benefit.selection_benefit`` (a module above this one) compares a
   selected set with the paper's 8 x 12 grid + 24 random.
 """
 

@@ -3,7 +3,7 @@
 ``render(repro)`` is the Markdown of ``index.md`` (figures referenced as figure1.png and
 figure3.png), ``summary(repro)`` the JSON-ready numbers of ``reproduction.json`` and
 ``write_report(repro, out_dir)`` writes both with the PNGs. The computation is in
-``planecal.studies.paper``; every name here is also importable from there.
+``planecal.studies.paper`` (a lower layer, which never imports this module).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ controller or the touch CSV reports, rad), ``s_j = +-1`` its sign and ``c_j`` it
 - standard DH, row j = ``{theta_offset, d, a, alpha}``: ``A_j = Rz(q_j) Tz(d) Tx(a) Rx(alpha)``
   with ``q_j = s_j r_j + theta_offset_j``; so ``F_0 = base`` and ``F_j = Tz Tx Rx`` of row j.
   An optional ``beta`` per row appends ``Ry(beta)`` (Hayati's extension; written by
-  ``convert.to_description(..., hayati='beta')``).
+  ``export.to_description(..., hayati='beta')``).
 - modified DH (Craig), row j = ``{alpha, a, theta_offset, d}`` with alpha, a meaning
   alpha_{j-1}, a_{j-1}: ``A_j = Rx(alpha) Tx(a) Rz(q_j) Tz(d)``.
 - URDF: the joint origins between ``base_link`` and ``tip_link``, fixed joints folded in;
@@ -383,7 +383,7 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
     if desc.table is None or desc.convention not in ("standard_dh", "modified_dh"):
         raise DescriptionError(
             f"'{desc.name}' has no DH table (convention {desc.convention}); export it with "
-            "convert.to_description(..., convention='standard_dh') first, or write a URDF"
+            "export.to_description(..., convention='standard_dh') first, or write a URDF"
         )
     out = [f"# {h}" for h in header.splitlines()]
     out += [f"name: {yaml.safe_dump(desc.name, default_style=None).splitlines()[0]}",

@@ -4,7 +4,7 @@ The inverse direction of ``planecal.robot.convert.to_identification``: ``to_desc
 model as a standard or modified DH table, or as a general description (the model's own
 frames, exact for every row; write it with ``planecal.robot.urdf.description_to_urdf``).
 
-Every public name here is also importable from ``planecal.robot.convert``.
+It imports ``planecal.robot.convert`` (never the other way round).
 """
 
 from __future__ import annotations
