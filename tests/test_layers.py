@@ -11,6 +11,7 @@ or the line above.
 from __future__ import annotations
 
 import ast
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,9 @@ LAYERS = ("errors", "core", "robot", "data", "identification", "design", "studie
 # modules directly under planecal/ that are not subpackages: the package root sits with
 # errors at the bottom (it only re-exports errors and the lazy Model)
 TOP_LEVEL = {"planecal": "errors", "planecal.errors": "errors"}
+# the lazy ``planecal.Model`` (planecal/__init__.py): importing the package, e.g. for the
+# CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed
+ALLOWED = {("planecal", "planecal.core.model")}
 
 
 @dataclass(frozen=True)
@@ -178,11 +182,6 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
-# the lazy ``planecal.Model`` (planecal/__init__.py): importing the package, e.g. for the
-# CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed
-ALLOWED = {("planecal", "planecal.core.model")}
-
-
 def function_level_problems() -> list[str]:
     out = []
     for imp in imports():
@@ -227,6 +226,33 @@ def test_the_checker_sees_imports_inside_functions():
     found = imports()
     assert any(i.in_function for i in found)
     assert any(i.importer == "planecal.cli" and i.target == "planecal.errors" for i in found)
+
+
+def test_the_checker_catches_each_kind_of_problem(tmp_path, monkeypatch):
+    pkg = tmp_path / "planecal"
+    files = {
+        "__init__.py": "",
+        "errors.py": "",
+        "core/__init__.py": "",
+        "core/a.py": "from planecal.studies import b\n",  # core imports a higher layer
+        "studies/__init__.py": "",
+        "studies/b.py": "def f():\n    from planecal.core import a\n",  # cycle, in a function
+        "output/__init__.py": "",
+        "output/c.py": "def g():\n    import yaml\n\n\ndef h():\n"
+                       "    # optional dependency\n    import yourdfpy\n",
+    }
+    for name, text in files.items():
+        (pkg / name).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / name).write_text(text)
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE_DIR", pkg)
+    layers = layer_violations()
+    assert len(layers) == 1
+    assert "planecal.core.a (layer core) imports planecal.studies.b" in layers[0]
+    assert cycles(import_graph()) == [["planecal.core.a", "planecal.studies.b"]]
+    funcs = function_level_problems()
+    assert len(funcs) == 2, funcs
+    assert "planecal.studies.b imports planecal.core.a inside a function" in funcs[1]
+    assert "imports yaml inside a function without a comment" in funcs[0]
 
 
 def test_cycle_finder_finds_a_cycle():
