@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
@@ -40,6 +39,9 @@ class PointSimulation:
 
 def random_instrument_frame(rng: np.random.Generator, distance_mm: float = 2500.0) -> FloatArray:
     """(4, 4) uniformly random rotation, robot base ``distance_mm`` from the instrument."""
+    # heavy: scipy.spatial.transform takes ~0.25 s; keeps planecal --help fast
+    from scipy.spatial.transform import Rotation
+
     T = np.eye(4)
     T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
     u = rng.normal(size=3)

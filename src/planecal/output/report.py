@@ -10,7 +10,6 @@ import platform
 
 import numpy as np
 import scipy
-from scipy.spatial.transform import Rotation
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import is_length, std_display, to_display
@@ -160,6 +159,9 @@ def summary_text(cal: Calibration) -> str:
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
     """RESULT.json content for a point calibration: ``report.result_dict`` plus the
     point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
+    # heavy: scipy.spatial.transform takes ~0.25 s; keeps planecal --help fast
+    from scipy.spatial.transform import Rotation
+
     out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names
     T = cal.instrument_from_base
     out.update({
