@@ -1,4 +1,4 @@
-"""planecal.identification.accuracy: fit of an external instrument frame and a marker on the last link."""
+"""identification.accuracy: fit of an external instrument frame and a marker on the last link."""
 
 import os
 from pathlib import Path
@@ -9,7 +9,8 @@ import pytest
 from planecal.data.io import read_touches
 from planecal.identification.accuracy import accuracy, fit_external_points, flange_poses
 from planecal.robot.convert import to_identification
-from planecal.robot.describe import load_description, transform_from_xyz_rpy
+from planecal.robot.describe import transform_from_xyz_rpy
+from planecal.robot.load import load_description
 
 DATA = Path(os.environ.get("PLANECAL_MOTOMAN_DATA", Path(__file__).resolve().parents[1] / ".."
                                                 / "shared" / "data" / "motoman"))

@@ -10,7 +10,8 @@ from planecal.cli import main
 from planecal.core.problem import Touches
 from planecal.data.io import write_touches
 from planecal.robot.convert import to_identification
-from planecal.robot.describe import description_fk, load_description
+from planecal.robot.describe import description_fk
+from planecal.robot.load import load_description
 
 
 @pytest.fixture(scope="module")

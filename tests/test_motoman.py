@@ -12,7 +12,7 @@ import pytest
 from planecal.data.io import merge_touches, read_touches
 from planecal.identification.crossval import heldout_rms, validate
 from planecal.identification.stages import CalibrationOptions, fit_touches
-from planecal.robot.describe import load_description
+from planecal.robot.load import load_description
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(),

@@ -9,7 +9,7 @@ from planecal.identification.priors import (
     tolerance_prior,
 )
 from planecal.robot.convert import to_identification
-from planecal.robot.describe import load_description
+from planecal.robot.load import load_description
 
 
 def test_groups_of_the_motoman_model():

@@ -9,8 +9,9 @@ from planecal.cli import main
 from planecal.core.problem import Touches
 from planecal.data.io import write_touches
 from planecal.robot.convert import to_identification
-from planecal.robot.describe import description_fk, load_description
+from planecal.robot.describe import description_fk
 from planecal.robot.export import to_description
+from planecal.robot.load import load_description
 from planecal.robot.urdf import patch_urdf, patched_tool
 
 URDF = """<?xml version="1.0"?>

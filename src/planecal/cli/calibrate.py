@@ -27,8 +27,9 @@ from planecal.data.io import (
 )
 from planecal.errors import InputError
 from planecal.identification.identify import METHODS
-from planecal.identification.pipeline import CalibrationOptions, CalibrationRun, calibrate
+from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
+from planecal.identification.stages import CalibrationOptions
 from planecal.output.htmlreport import write_report
 from planecal.output.report import (
     environment,

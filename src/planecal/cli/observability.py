@@ -9,9 +9,10 @@ import numpy as np
 from planecal.cli.common import parse_fix
 from planecal.core.model import Model, is_length, std_display
 from planecal.core.problem import PlaneProblem
-from planecal.data.io import check_not_input, write_json
+from planecal.data.io import check_not_input, load_robot, read_touch_files, write_json
 from planecal.data.validate import check_touches
 from planecal.errors import InputError
+from planecal.identification.assemble import assemble
 from planecal.identification.observability import identifiability, indices, parameter_std
 
 HELP = ("observability indices, singular values, weakest directions, identifiability and "
@@ -128,8 +129,6 @@ def run(args: argparse.Namespace) -> int:
     check_not_input(args.json, [args.data, args.robot])
     if not args.plane_noise_mm > 0:
         raise InputError("--plane-noise-mm must be > 0")
-    from planecal.data.assemble import assemble
-    from planecal.data.io import load_robot, read_touch_files
 
     robot = load_robot(args.robot)
     if isinstance(robot, Model):

@@ -28,6 +28,7 @@ from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
 from planecal.core.planes import PLANE_KINDS, PlaneSpec, is_plane_param, multi_plane_loop
+from planecal.core.pointmodel import BASE_NAMES, point_defined_names, point_free_names
 from planecal.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
@@ -356,32 +357,6 @@ class PlaneProblem:
             rhat = r / nr
             J = J - np.outer(rhat, rhat @ J)
         return J, r
-
-
-BASE_NAMES = ("gamma0", "d0", "a0", "alpha0", "beta0", "gamma1")
-"""The six instrument-frame parameters of the point model (coordinates of frame 0 in the
-working frame W, ``identification.points``)."""
-
-
-def point_defined_names(model: Model) -> tuple[str, ...]:
-    """Structurally defined (zero) parameters of the point model, in model order.
-
-    ``d1`` (O_0 at the foot of the common normal x_1 on axis 1, as for the plane), ``beta_j``
-    of every ``dh`` row and ``d_j`` of every ``hayati`` row j = 1..n-1, and ``alpha_n``,
-    ``beta_n`` (the marker is a point: the end frame's orientation plays no role).
-    Row 0 and ``gamma1`` are never defined: together they are the 6-DOF instrument frame.
-    """
-    n = model.n_joints
-    out = {"d1", f"alpha{n}", f"beta{n}"}
-    for j in range(1, n):
-        out.add(f"beta{j}" if model.conventions[j] == "dh" else f"d{j}")
-    return tuple(nm for nm in model.names if nm in out)
-
-
-def point_free_names(model: Model, fixed: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Free parameters of the point model once ``fixed`` are held (27 for the PUMA)."""
-    hold = set(fixed) | set(point_defined_names(model))
-    return tuple(nm for nm in model.names if nm not in hold)
 
 
 @dataclass(frozen=True)

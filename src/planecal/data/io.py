@@ -25,7 +25,8 @@ from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_displa
 from planecal.core.problem import Touches
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
-from planecal.robot.describe import RobotDescription, is_description_doc, load_description
+from planecal.robot.describe import RobotDescription, is_description_doc
+from planecal.robot.load import load_description
 
 FloatArray = npt.NDArray[np.float64]
 

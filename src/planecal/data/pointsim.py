@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
-from planecal.identification.points import with_identity_base
+from planecal.core.pointmodel import with_identity_base
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,6 +39,7 @@ class PointSimulation:
 
 def random_instrument_frame(rng: np.random.Generator, distance_mm: float = 2500.0) -> FloatArray:
     """(4, 4) uniformly random rotation, robot base ``distance_mm`` from the instrument."""
+    # heavy: scipy.spatial.transform takes ~0.25 s; keeps planecal --help fast
     from scipy.spatial.transform import Rotation
 
     T = np.eye(4)

@@ -14,7 +14,7 @@ C_S = diag(G_S)^-1/2 G_S diag(G_S)^-1/2. Many subsets are evaluated with one bat
 - ``select_poses``: greedy D-optimal start plus an exchange algorithm with rank-two
   (Woodbury / determinant-lemma) screening of every swap and exact evaluation of the few
   best (see its docstring for the column scaling).
-- ``planecal.design.benefit.selection_benefit`` (moved out; still importable from here) compares a
+- ``planecal.design.benefit.selection_benefit`` (a module above this one) compares a
   selected set with the paper's 8 x 12 grid + 24 random.
 """
 
@@ -434,13 +434,3 @@ def select_poses(jacobian: FloatArray, count: int, *, index: str = "O4",
                  start: npt.ArrayLike | str | None = None) -> IntArray:
     """(count,) sorted row numbers of ``jacobian`` (M, N) chosen by ``select``."""
     return select(jacobian, count, index=index, rng=rng, start=start).indices
-
-
-def __getattr__(name: str):
-    """Names moved to ``planecal.design.benefit`` (which imports this module), still importable here."""
-    if name in ("Benefit", "PoseSetResult", "benefit_lines", "selection_benefit",
-                "workspace_configurations"):
-        from planecal.design import benefit
-
-        return getattr(benefit, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

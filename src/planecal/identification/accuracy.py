@@ -11,8 +11,9 @@ with ``(R, t)`` the instrument-from-model rigid transform (6 dof) and ``c`` (3,)
 the last frame (mm). The 3-D RMS of the residuals is the model's accuracy; the distances
 between all pairs of marker points (model against instrument) give a frame-free check.
 
-The fit starts from the closed-form rigid fit (Kabsch, ``identification.points.rigid_fit``) of the flange
-origins with ``c = 0`` and is finished by Gauss-Newton on 9 parameters (rotation increment,
+The fit starts from the closed-form rigid fit (Kabsch, ``core.pointmodel.rigid_fit``) of
+the flange origins with ``c = 0`` and is finished by Gauss-Newton on 9 parameters (rotation
+increment,
 translation, marker). When the tool orientation barely changes (a fixed-orientation grid) the
 marker is nearly unobservable: the steps are minimum-norm (``lstsq``), the marker then stays
 near the least-squares value closest to the flange origin, and its std is large. The RMS is
@@ -32,8 +33,8 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
+from planecal.core.pointmodel import rigid_fit
 from planecal.identification.crosscheck import distance_stats
-from planecal.identification.points import rigid_fit
 from planecal.robot.describe import RobotDescription, description_frames
 
 FloatArray = npt.NDArray[np.float64]
@@ -212,13 +213,13 @@ def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int 
     if m < 4:
         raise ValueError(f"{m} points cannot determine 9 unknowns (frame and marker)")
 
-    Fr, f = poses[:, :3, :3], poses[:, :3, 3]
+    Fr = poses[:, :3, :3]
     c = np.zeros(3) if marker0 is None else np.asarray(marker0, dtype=float).copy()
     R, t = rigid_fit(marker_points(poses, c), y)
     scale = max(1.0, float(np.sqrt(np.mean(np.sum((y - y.mean(0)) ** 2, axis=1)))))
     converged = False
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
         p = marker_points(poses, c)
         rp = p @ R.T  # R p_i
         r = y - (rp + t)

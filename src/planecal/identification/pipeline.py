@@ -21,10 +21,11 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.model import Model
-from planecal.core.problem import BASE_NAMES, PlaneProblem, PointProblem, Touches, point_free_names
-from planecal.data.assemble import Assembled
+from planecal.core.pointmodel import BASE_NAMES, point_free_names
+from planecal.core.problem import PlaneProblem, PointProblem, Touches
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
+from planecal.identification.assemble import Assembled
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, identify
 from planecal.identification.points import identify_points

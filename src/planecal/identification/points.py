@@ -39,14 +39,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian, tip_position
 from planecal.core.model import Model
-from planecal.core.problem import (
+from planecal.core.pointmodel import (
     BASE_NAMES,
-    PointProblem,
-    is_length,
+    base_transform,
+    initial_instrument_frame,
     point_defined_names,
+    point_loop,
+    with_identity_base,
 )
+from planecal.core.problem import PointProblem, is_length
 from planecal.core.solver import LoopProblem, LoopSolution, solve
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import (
@@ -56,68 +58,16 @@ from planecal.identification.identify import (
     Calibration,
     fit_statistics,
 )
+from planecal.identification.observability import (
+    column_scaled,
+    identifiability,
+    indices_from_singular_values,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
 WORKING_A0_MM = 1000.0
 """a0 of the working frame W at the start (mm): the lever between gamma0 and gamma1."""
-def base_transform(model: Model) -> FloatArray:
-    """(4, 4) transform of row 0 (frame -1 from frame 0, without gamma1), mm."""
-    return _chain_transform(model.params[:1])
-
-
-def _chain_transform(rows: FloatArray) -> FloatArray:
-    """(4, 4) product of rows [gamma, d, a, alpha, beta] at theta = 0."""
-    T = np.eye(4)
-    for gamma, d, a, alpha, beta in rows:
-        cg, sg, ca, sa, cb, sb = (np.cos(gamma), np.sin(gamma), np.cos(alpha), np.sin(alpha),
-                                  np.cos(beta), np.sin(beta))
-        rz = np.array([[cg, -sg, 0], [sg, cg, 0], [0, 0, 1.0]])
-        rx = np.array([[1.0, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        ry = np.array([[cb, 0, sb], [0, 1.0, 0], [-sb, 0, cb]])
-        A = np.eye(4)
-        A[:3, :3] = rz @ rx @ ry
-        A[:3, 3] = rz @ np.array([a, 0.0, d])
-        T = T @ A
-    return T
-
-
-def with_identity_base(model: Model, name: str | None = None) -> Model:
-    """Copy of ``model`` with row 0 = 0: frame -1 is frame 0 (tips in the robot base frame)."""
-    vec = model.vector.copy()
-    vec[:5] = 0.0
-    return model.with_vector(vec, name=name)
-
-
-def rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Closed-form least-squares rigid transform (Kabsch/Umeyama, no scale).
-
-    Finds R (3, 3) proper rotation and t (3,) minimising sum |dst_i - (R src_i + t)|^2.
-    ``src``, ``dst`` : (m, 3) with m >= 3 non-collinear points, mm.
-    """
-    src = np.asarray(src, dtype=float)
-    dst = np.asarray(dst, dtype=float)
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    H = (src - cs).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    s = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    R = Vt.T @ np.diag([1.0, 1.0, s]) @ U.T
-    return R, cd - R @ cs
-
-
-def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray) -> FloatArray:
-    """(4, 4) instrument-from-frame-0 transform of the rigid fit of model tips to ``points``.
-
-    ``model`` gives the tips in frame 0 (row 0 ignored); ``theta`` (m, n) rad; ``points``
-    (m, 3) mm in the instrument frame. The user never supplies this guess.
-    """
-    p0 = tip_position(with_identity_base(model).params, theta)
-    R, t = rigid_fit(p0, points)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
-
-
 @dataclass(frozen=True)
 class PointCalibration(Calibration):
     """Result of ``identify_points``: an ``identify.Calibration`` with the point-model fields.
@@ -137,22 +87,6 @@ class PointCalibration(Calibration):
     instrument_from_base: FloatArray = field(default_factory=lambda: np.eye(4))
     instrument_from_working: FloatArray = field(default_factory=lambda: np.eye(4))
     measurement: str = "points"
-
-
-def point_loop(model: Model, instrument_from_working: FloatArray):
-    """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n))."""
-    shape = model.params.shape
-    R = np.asarray(instrument_from_working[:3, :3], dtype=float)
-    t = np.asarray(instrument_from_working[:3, 3], dtype=float)
-
-    def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi.reshape(shape), theta)
-        y = tj.tip @ R.T + t
-        K = np.einsum("ij,mjk->mik", R, tj.d_params)
-        Jq = np.einsum("ij,mjk->mik", R, tj.d_theta)
-        return y, K, Jq
-
-    return g
 
 
 def start_model(problem: PointProblem) -> tuple[Model, FloatArray]:
@@ -190,7 +124,6 @@ def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
     the unit-column Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad).
     A thin SVD checks it first (fast); ``identifiability`` then names what failed.
     """
-    from planecal.identification.observability import column_scaled, identifiability
 
     _, K, _ = point_loop(model, T_iw)(model.vector, theta)
     idx = [model.index(nm) for nm in free]
@@ -260,8 +193,6 @@ def _rms(r: FloatArray) -> float:
 def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
             sol: LoopSolution, free: tuple[str, ...], idx: npt.NDArray[np.intp],
             prior: FloatArray, flag: float) -> PointCalibration:
-    from planecal.identification.observability import indices_from_singular_values
-
     nominal = problem.model
     fitted = start.with_vector(sol.phi)
     m, N = problem.theta.shape[0], len(free)
@@ -329,16 +260,3 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
                   if method == "ilm" else None,
                   "working_a0_mm": WORKING_A0_MM},
     )
-
-
-# ---------------------------------------------------------------------------------------
-# reports
-# ---------------------------------------------------------------------------------------
-def __getattr__(name: str):
-    """Names moved to ``planecal.data.pointsim`` (which imports this module), still importable here."""
-    if name in ("DEFAULT_POINT_NOISE_MM", "PointSimulation", "random_instrument_frame",
-                "simulate_points", "workspace_poses"):
-        from planecal.data import pointsim
-
-        return getattr(pointsim, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

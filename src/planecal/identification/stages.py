@@ -23,8 +23,8 @@ import numpy.typing as npt
 
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches, is_length
-from planecal.data.assemble import Assembled, assemble
 from planecal.errors import InputError
+from planecal.identification.assemble import Assembled, assemble
 from planecal.identification.identify import DEFAULT_PRIOR_STD, METHODS, Calibration, identify
 from planecal.identification.observability import auto_fix
 from planecal.identification.robust import (

@@ -6,11 +6,14 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.spatial.transform import Rotation
+import platform
 
+import numpy as np
+import scipy
+
+from planecal.core.kinematics import tip_position
 from planecal.core.model import is_length, std_display, to_display
-from planecal.core.problem import BASE_NAMES
+from planecal.core.pointmodel import BASE_NAMES
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
@@ -23,9 +26,7 @@ def _deg(name: str, v: float) -> float:
 
 def environment() -> dict:
     """Versions that decide the numbers: Python, numpy, scipy, platform (for RESULT.json)."""
-    import platform
 
-    import scipy
 
     return {"python": platform.python_version(), "numpy": np.__version__,
             "scipy": scipy.__version__, "platform": platform.platform()}
@@ -92,8 +93,6 @@ def result_dict(cal: Calibration, extra: dict | None = None,
         "residuals_test_mm": None if cal.residuals_test is None else cal.residuals_test.tolist(),
     }
     if test_theta is not None and len(test_theta):
-        from planecal.core.kinematics import tip_position
-
         out["residuals_test_before_mm"] = tip_position(cal.nominal.params,
                                                        np.asarray(test_theta))[:, 2].tolist()
     if cal.theta_corrected is not None:
@@ -196,6 +195,8 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
     """RESULT.json content for a point calibration: ``report.result_dict`` plus the
     point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
+    from scipy.spatial.transform import Rotation  # heavy: keeps planecal --help fast
+
 
 
     out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names

@@ -23,10 +23,13 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
-from planecal.core.model import KINDS, Model
+from planecal.core.model import KINDS, Model, parse_name
 from planecal.core.planes import PlaneSpec, fit_plane_points
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import InputError
+from planecal.identification.identify import identifiability_of
+from planecal.robot.convert import to_identification
+from planecal.robot.describe import description_fk
 
 FloatArray = npt.NDArray[np.float64]
 FROZEN_DEG = 0.05
@@ -92,8 +95,6 @@ def frozen_joints(theta: FloatArray, tol_deg: float = FROZEN_DEG) -> tuple[int, 
 
 
 def _row_of(name: str) -> int:
-    from planecal.core.model import parse_name
-
     return -1 if "." in name else parse_name(name)[1]
 
 
@@ -105,7 +106,6 @@ def _hold_frozen(problem: PlaneProblem, frozen: tuple[int, ...]) -> list[str]:
     the frozen joint makes undeterminable is held; the rest is left to the identifiability
     check (and to --auto-fix), which names it.
     """
-    from planecal.identification.identify import identifiability_of
 
     rows = {f"{k}{j}" for j in frozen for k in KINDS}
     # analyse with the frozen readings exactly constant: their tiny motion (encoder jitter)
@@ -172,9 +172,6 @@ def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
                              f"has {model.n_joints}")
         tips = tip_position(model.params, touches.theta)
     else:
-        from planecal.robot.convert import to_identification
-        from planecal.robot.describe import description_fk
-
         desc = robot
         if touches.theta.shape[1] != desc.n_joints:
             raise InputError(f"{touches.source}: {touches.theta.shape[1]} joints but the robot "
