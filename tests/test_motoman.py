@@ -4,14 +4,20 @@ Calibrated on the grid and spin sets of run 1; validated on run 2 and by leaving
 out. A user's clone has no ../shared: then these tests skip.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from planecal.data.io import merge_touches, read_touches
+from planecal.errors import InputError
+from planecal.identification.accuracy import accuracy
 from planecal.identification.crossval import heldout_rms, validate
+from planecal.identification.pipeline import calibrate
+from planecal.identification.plausibility import ImplausibleError
 from planecal.identification.stages import CalibrationOptions, fit_touches
+from planecal.robot.export import to_description
 from planecal.robot.load import load_description
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
@@ -36,7 +42,7 @@ def desc():
     return load_description("motoman_right")
 
 
-OPTS = CalibrationOptions(auto_fix=True, reference="wall")
+OPTS = CalibrationOptions(method="nls", auto_fix=True, reference="wall")  # the plain fit
 
 
 def test_calibration_of_run1(desc, runs):
@@ -65,3 +71,65 @@ def test_heldout_rms_refits_only_the_planes(desc, runs):
     rms, per = heldout_rms(fit.calibration.model, runs["run2"].theta, runs["run2"].plane)
     assert set(per) == set(PLANES)
     assert rms == pytest.approx(np.sqrt(np.mean([v**2 for v in per.values()])), rel=0.2)
+
+
+# --- issue 13: the default calibration against the laser tracker, and refusals ------------
+LEICA = DATA / "leica"
+
+
+def _leica(names):
+    ts = [read_touches(LEICA / n, 7) for n in names]
+    return np.vstack([t.theta for t in ts]), np.vstack([t.points for t in ts])
+
+
+@pytest.fixture(scope="module")
+def default_run(desc, runs):
+    """The default calibration (no options but the data), as `planecal calibrate` runs it."""
+    return calibrate(desc, runs["run1"], CalibrationOptions(auto_fix=True))
+
+
+def test_default_is_map_and_beats_nominal_on_the_tracker(desc, default_run):
+    run = default_run
+    assert run.calibration.method == "map"
+    assert not run.kept_nominal
+    cal_desc = to_description(run.assembled.conversion, run.model, "standard_dh",
+                              hayati="beta")
+    grid = _leica([f"{p}_grid_run{k}_leica.csv" for p in ("table_high", "wall") for k in (1, 2)])
+    cube = _leica(["cube_6x6x6_leica.csv"])
+    for theta, pts in (grid, cube):
+        nominal = accuracy(desc, theta, pts).rms_mm
+        calibrated = accuracy(cal_desc, theta, pts).rms_mm
+        assert calibrated < nominal, (calibrated, nominal)
+    assert accuracy(cal_desc, *cube).rms_mm < 0.20  # nominal 0.246 mm (issue 13 target)
+    tip = run.predicted_tip_std
+    assert tip is not None and 0 < tip["mean"] <= tip["max"]
+
+
+def test_wrong_theta_offset_is_refused(desc, runs):
+    offsets = desc.offsets.copy()
+    offsets[2] += np.pi / 2  # a theta_offset off by 90 deg (joint L)
+    wrong = replace(desc, offsets=offsets)
+    with pytest.raises(ImplausibleError, match="no plausible robot|does not describe"):
+        calibrate(wrong, runs["run1"])
+
+
+def test_two_planes_without_plane_column_are_refused(desc, runs):
+    t = runs["run1"]
+    keep = np.array([p in ("wall", "table_high") for p in t.plane])
+    merged = replace(t.subset(keep), plane=None)
+    with pytest.raises(ImplausibleError, match="several planes in one file without a 'plane'"):
+        calibrate(desc, merged)
+
+
+def test_wrong_separation_sign_is_refused(desc, runs):
+    opts = CalibrationOptions(reference="table_high", parallel=("table_low",),
+                              separations={"table_low": 138.0})
+    with pytest.raises(InputError, match="the sign is wrong: give table_low=-138"):
+        calibrate(desc, runs["run1"], opts)
+
+
+def test_plain_nls_default_motoman_robot_is_refused(desc, runs):
+    """The 4.6 mm robot of issue 13 (NLS + auto-fix): lengths move by centimetres."""
+    with pytest.raises(ImplausibleError, match="a2 moved"):
+        calibrate(desc, runs["run1"], CalibrationOptions(method="nls", auto_fix=True,
+                                                         guard=False))

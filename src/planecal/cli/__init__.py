@@ -23,7 +23,7 @@ from planecal import __version__  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
 
 COMMANDS = ("simulate", "calibrate", "demo", "montecarlo", "report", "crosscheck",
-            "observability", "posestudy", "select", "plan", "paper", "validate")
+            "observability", "posestudy", "select", "plan", "paper", "validate", "accuracy")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -26,10 +26,9 @@ from planecal.data.io import (
     write_json,
 )
 from planecal.errors import InputError
-from planecal.identification.identify import METHODS
 from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
-from planecal.identification.stages import CalibrationOptions
+from planecal.identification.stages import PIPELINE_METHODS, CalibrationOptions
 from planecal.output.htmlreport import write_report
 from planecal.output.report import (
     environment,
@@ -50,7 +49,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "comma-separate for several files")
     p.add_argument("--fix", action="append", metavar="NAME[=VALUE]",
                    help="hold parameters (comma-separated; value in mm or deg), e.g. a2=432.3")
-    p.add_argument("--method", choices=METHODS, default="nls")
+    p.add_argument("--method", choices=PIPELINE_METHODS, default="auto",
+                   help="auto (default): map for a robot description (a real robot), nls for "
+                        "an identification model; nls: least squares on the plane distances; "
+                        "ilm: the Implicit Loop Method; map: ILM with the manufacturing-"
+                        "tolerance prior (joint zeros 3 mrad, lengths 0.1 mm, twists 0.1 mrad, "
+                        "probe 1 mm, set-up free), plane noise estimated unless given")
     p.add_argument("--plane-noise-mm", type=float, metavar="S",
                    help="plane/probe noise sigma (mm): chi-square for NLS, required for ILM")
     p.add_argument("--point-noise-mm", metavar="S",
@@ -135,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = [*paths, args.test, args.robot, args.start]
     for out in (args.out, args.model_out, args.export):
         check_not_input(out, inputs)
-    if args.method == "nls" and (args.joint_noise_mrad or args.prior_std or args.start):
+    if args.method != "ilm" and (args.joint_noise_mrad or args.prior_std or args.start):
         raise InputError("--joint-noise-mrad, --prior-std and --start are ILM options; "
                          "add --method ilm or remove them")
     if args.plane_noise_mm is not None and not args.plane_noise_mm > 0:

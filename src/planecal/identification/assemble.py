@@ -68,6 +68,28 @@ class Assembled:
     plane_fits: dict
 
 
+SEPARATION_TOLERANCE_MM = 10.0
+SEPARATION_TOLERANCE_FRACTION = 0.2
+"""A known plane separation must agree with the nominal model's own estimate within
+max(10 mm, 20%): the nominal robot is accurate to millimetres, so a larger disagreement is a
+wrong sign, plane or unit, and fixing the scale to it would stretch or mirror the robot."""
+
+
+def _check_separation(label: str, reference: str, given: float, nominal: float) -> None:
+    """Refuse a known separation that contradicts the nominal model (sign or size)."""
+    limit = max(SEPARATION_TOLERANCE_MM, SEPARATION_TOLERANCE_FRACTION * abs(nominal))
+    if abs(given - nominal) <= limit:
+        return
+    flipped = abs(-given - nominal) <= limit
+    raise InputError(
+        f"the separation given for plane '{label}' ({given:g} mm) contradicts the nominal "
+        f"model, which puts it at {nominal:+.1f} mm from the reference plane '{reference}' "
+        "(measured along the reference plane's normal, positive towards the robot, i.e. a "
+        "plane nearer the robot is positive)"
+        + (f"; the sign is wrong: give {label}={-given:g}" if flipped else
+           f"; check the plane label and the value (limit {limit:.0f} mm)"))
+
+
 def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, ...]:
     """Plane labels in file order, the reference first."""
     if touches.plane is None:
@@ -208,6 +230,8 @@ def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
         if ang < PARALLEL_PLANES_DEG and lab not in parallel:
             notes.append(f"plane '{lab}' is within {ang:.2f} deg of parallel to the reference; "
                          f"if it is truly parallel say --parallel {lab}")
+        if lab in separations:
+            _check_separation(lab, labels[0], separations[lab], float(e))
         specs.append(PlaneSpec(label=lab, normal=n, offset=e, parallel=lab in parallel,
                                offset_known=separations.get(lab)))
     frozen = frozen_joints(touches.theta, frozen_deg)

@@ -192,6 +192,11 @@ def guard(robot, touches: Touches, options: CalibrationOptions, *, folds: int | 
         return Guard(folds, nom, cal, "kept",
                      f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm, nominal {nom:.4f} mm"
                      ), options
+    if options.method == "map":  # already the prior-based fit: no fallback but nominal
+        return Guard(folds, nom, cal, "nominal",
+                     f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm is worse than "
+                     f"nominal {nom:.4f} mm: the touches do not support a calibration; the "
+                     "nominal model is kept"), None
     sigma = options.plane_sigma if options.plane_sigma is not None else \
         options.guard_plane_sigma
     prior_opts = replace(options, method="ilm", plane_sigma=sigma,

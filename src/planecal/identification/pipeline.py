@@ -28,13 +28,21 @@ from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, identify
+from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
 from planecal.identification.points import identify_points
 from planecal.identification.robust import Outliers, detect_outliers
 from planecal.identification.stages import (
     CalibrationOptions,
     fit,
     prepare,
+    resolve_method,
     resolve_prior,
+)
+from planecal.identification.uncertainty import (
+    limits_text,
+    predicted_tip_std,
+    prior_bound,
+    scale_statement,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -63,8 +71,12 @@ class CalibrationRun:
     model : Model, the model to use: the calibrated one, or the nominal one when the guard
         kept it.
     kept_nominal : True when the guard found that the touches do not support a calibration.
-    notes : one line per decision (assembly, guard).
+    notes : one line per decision (assembly, guard) and what a plane cannot check.
     warnings : every warning of the fit and of the checks, one sentence each.
+    predicted_tip_std : {'mean', 'max' (mm), 'configurations'}: the posterior covariance
+        propagated to tip positions (``identification.uncertainty``); None for points.
+    scale : what sets the absolute scale, one sentence.
+    prior_bound : free parameters that rest on the prior, not on the data.
     """
 
     calibration: Calibration
@@ -83,6 +95,9 @@ class CalibrationRun:
     kept_nominal: bool
     notes: tuple[str, ...]
     warnings: tuple[str, ...]
+    predicted_tip_std: dict[str, float | int] | None = None
+    scale: str = ""
+    prior_bound: tuple[str, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -144,13 +159,18 @@ def calibrate(robot: Model | object, touches: Touches,
             raise InputError("the start model's rows do not match the robot's")
         robot, options = start, replace(options, start=None)
     if touches.points is not None:
+        if options.method in ("auto", "map"):
+            options = replace(options, method="nls")
         return _calibrate_points(robot, touches, options, test)
     _check_plane_options(options)
+    options = resolve_method(robot, options)
+    real_robot = not isinstance(robot, Model)
     prepared = prepare(robot, touches, options, test)
     problem = prepared.problem
     check_touches(touches, problem.model)  # units, joint limits, duplicated poses
     if test is not None:
         check_touches(test, problem.model)
+    check_nominal(problem, touches)
     check_pose_count(touches, len(problem.free), options.method)
     loop = problem.loop()
     warnings = far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
@@ -179,6 +199,13 @@ def calibrate(robot: Model | object, touches: Touches,
         elif guard_result.action == "nominal":
             kept_nominal = True
             warnings.append(guard_result.note)
+    check_fit(cal.rms_after, touches)
+    check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot)
+    if fitted.problem.count == problem.count:
+        problem = replace(problem, plane_sigma=fitted.problem.plane_sigma,
+                          prior_std=fitted.problem.prior_std)
+    tip_std = predicted_tip_std(problem, cal)
+    notes += limits_text(problem, cal, tip_std)
     outliers = fitted.outliers
     kept = np.ones(touches.count, dtype=bool)
     if outliers is not None and outliers.removed:
@@ -187,7 +214,8 @@ def calibrate(robot: Model | object, touches: Touches,
     after_all = loop(phi, touches.theta)[0][:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
     K = problem.subset(kept).loop()(phi, touches.theta[kept])[1][:, 0, problem.free_index()]
-    warnings += conditioning(K, cal.free, cal.noise_amplification_index)
+    if cal.method != "map":  # with the tolerance prior the prior determines weak directions
+        warnings += conditioning(K, cal.free, cal.noise_amplification_index)
     if outliers is not None and outliers.count:
         lines = ", ".join(str(touches.lines[i]) if touches.lines else f"#{i}"
                           for i in outliers.index[:10])
@@ -203,7 +231,9 @@ def calibrate(robot: Model | object, touches: Touches,
         auto_fix_reasons=prepared.reasons, guard=guard_result, outliers=outliers,
         kept=kept, residuals_all_after=after_all,
         model=problem.model if kept_nominal else cal.model, kept_nominal=kept_nominal,
-        notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings))
+        notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings),
+        predicted_tip_std=tip_std, scale=scale_statement(problem, cal),
+        prior_bound=tuple(prior_bound(cal)))
 
 
 def _calibrate_points(robot: Model | object, touches: Touches, options: CalibrationOptions,
@@ -231,5 +261,6 @@ def _calibrate_points(robot: Model | object, touches: Touches, options: Calibrat
         calibration=cal, options=options, touches=touches, test=test, problem=problem,
         assembled=None, auto_fixed=(), auto_fix_reasons=(), guard=None, outliers=None,
         kept=np.ones(touches.count, dtype=bool), residuals_all_after=None, model=cal.model,
-        kept_nominal=False, notes=(), warnings=tuple(cal.warnings))
+        kept_nominal=False, notes=(), warnings=tuple(cal.warnings), predicted_tip_std=None,
+        scale="3-D points determine the scale", prior_bound=())
 

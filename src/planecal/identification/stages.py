@@ -27,11 +27,13 @@ from planecal.errors import InputError
 from planecal.identification.assemble import Assembled, assemble
 from planecal.identification.identify import DEFAULT_PRIOR_STD, METHODS, Calibration, identify
 from planecal.identification.observability import auto_fix
+from planecal.identification.priors import Tolerances, calibrate_with_tolerances
 from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
     MODES,
     Outliers,
+    detect_outliers,
     identify_robust,
 )
 
@@ -40,6 +42,8 @@ FloatArray = npt.NDArray[np.float64]
 AUTO_FIX_SIGMA = 0.1
 """Plane noise (mm) assumed by auto-fix when none is given: a direction whose one-std
 displacement under this noise exceeds 1 m or 1 rad is fixed (observability's noise test)."""
+PIPELINE_METHODS = ("auto", *METHODS, "map")
+"""Methods of ``calibrate``: the engine's ('nls', 'ilm'), 'map' and 'auto'."""
 GUARD_PLANE_SIGMA = 0.25
 """Plane noise (mm) the guard's ILM fallback assumes when none is given (the order of the
 touch scatter of an industrial probe; the paper's sigma_plane)."""
@@ -51,8 +55,14 @@ class CalibrationOptions:
 
     Attributes
     ----------
-    method : {'nls', 'ilm'}
-        NLS on the plane distances, or the Implicit Loop Method (joint noise, prior).
+    method : {'auto', 'nls', 'ilm', 'map'}
+        'nls': least squares on the plane distances. 'ilm': the Implicit Loop Method
+        (joint noise, prior). 'map': ILM with the manufacturing-tolerance prior
+        (``identification.priors``: joint zeros loose, machined lengths and twists tight,
+        set-up free) and the plane noise estimated from the touches unless given. 'auto'
+        (default): 'map' for a robot description (a real robot), 'nls' for an
+        identification model (the paper's simulated robot).
+    tolerances : the tolerances of the 'map' prior (mm, rad).
     fixed : names held at their nominal value (identification-model names, or plane
         parameters ``<label>.u/.v/.e``).
     fixed_values : name -> value (mm, rad) for held parameters of an identification model
@@ -79,7 +89,8 @@ class CalibrationOptions:
         None.
     """
 
-    method: str = "nls"
+    method: str = "auto"
+    tolerances: Tolerances = field(default_factory=Tolerances)
     fixed: tuple[str, ...] = ()
     fixed_values: dict[str, float] = field(default_factory=dict)
     auto_fix: bool = False
@@ -102,8 +113,9 @@ class CalibrationOptions:
     guard_plane_sigma: float = GUARD_PLANE_SIGMA
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise InputError(f"method '{self.method}' is not one of {', '.join(METHODS)}")
+        if self.method not in PIPELINE_METHODS:
+            raise InputError(f"method '{self.method}' is not one of "
+                             f"{', '.join(PIPELINE_METHODS)}")
         if self.outliers is not None and self.outliers not in MODES:
             raise InputError(f"outliers '{self.outliers}' is not one of {', '.join(MODES)}")
         if self.outlier_loss not in LOSSES:
@@ -226,9 +238,17 @@ def test_plane_index(assembled: Assembled, test: Touches) -> npt.NDArray[np.intp
     return np.array([assembled.labels.index(p) for p in test.plane], dtype=np.intp)
 
 
+def resolve_method(robot: Model | object, options: CalibrationOptions) -> CalibrationOptions:
+    """``options`` with 'auto' resolved: 'map' for a robot description, 'nls' for a model."""
+    if options.method != "auto":
+        return options
+    return replace(options, method="nls" if isinstance(robot, Model) else "map")
+
+
 def prepare(robot: Model | object, touches: Touches, options: CalibrationOptions,
             test: Touches | None = None) -> Prepared:
     """Stage 1: the identification problem as it will be solved (see the module docstring)."""
+    options = resolve_method(robot, options)
     if isinstance(robot, Model) and options.fixed_values:
         robot = robot.with_values(options.fixed_values)
     asm = assemble(robot, touches, fixed=options.fixed, reference=options.reference,
@@ -251,7 +271,11 @@ def prepare(robot: Model | object, touches: Touches, options: CalibrationOptions
         pb = pb.with_test(test.theta, test_plane_index(asm, test))
     fixed_more: tuple[str, ...] = ()
     reasons: list[str] = []
-    if options.auto_fix:
+    if options.auto_fix and options.method == "map":
+        reasons.append("nothing: the tolerance prior determines every robot direction "
+                       "(a direction the touches cannot see stays at its nominal value), and "
+                       "the set-up parameters have a wide prior")
+    elif options.auto_fix:
         pb, fixed_more, reasons = auto_fix_problem(pb, options.method, options.max_iter,
                                                    options.plane_sigma)
     if options.method == "ilm":
@@ -263,6 +287,26 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
     """Stage 2: identify the prepared problem (after a robust first pass if asked)."""
     pb = prepared.problem
     outliers = None
+    if options.method == "map":
+        if options.outliers:
+            outliers = detect_outliers(pb, loss=options.outlier_loss,
+                                       threshold=options.outlier_threshold)
+            if options.outliers == "remove" and outliers.count:
+                keep = np.setdiff1d(np.arange(pb.count), outliers.index)
+                pb = pb.subset(keep)
+                outliers = replace(outliers, removed=True)
+        mp = calibrate_with_tolerances(pb, options.tolerances, sigma=options.plane_sigma,
+                                       max_iter=options.max_iter)
+        cal = replace(mp.calibration, method="map", settings={
+            **mp.calibration.settings, "tolerances": {
+                "joint_offset_mrad": options.tolerances.offset_rad * 1e3,
+                "length_mm": options.tolerances.length_mm,
+                "twist_mrad": options.tolerances.twist_rad * 1e3,
+                "tool_mm": options.tolerances.tool_mm},
+            "plane_sigma_estimated": options.plane_sigma is None})
+        return Fitted(calibration=cal, assembled=prepared.assembled, problem=mp.problem,
+                      auto_fixed=prepared.auto_fixed, reasons=prepared.reasons,
+                      outliers=outliers)
     if options.outliers:
         cal, outliers = identify_robust(pb, mode=options.outliers, method=options.method,
                                         max_iter=options.max_iter, loss=options.outlier_loss,
@@ -276,4 +320,5 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
 def fit_touches(robot: Model | object, touches: Touches, options: CalibrationOptions,
                 test: Touches | None = None) -> Fitted:
     """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it)."""
+    options = resolve_method(robot, options)
     return fit(prepare(robot, touches, options, test), options)

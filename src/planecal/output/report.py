@@ -181,6 +181,13 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
             "note": run.guard.note},
     })
+    if run.predicted_tip_std is not None:
+        extra["predicted_tip_std_mm"] = dict(run.predicted_tip_std)
+        extra["scale"] = run.scale
+        extra["prior_bound"] = list(run.prior_bound)
+        extra["not_checked_by_planes"] = [
+            "the base frame (a plane fixes 3 of its 6 degrees of freedom)",
+            "the geometry between planes (each plane's pose is fitted)"]
     if run.options.auto_fix:
         extra["auto_fix"] = [f"auto-fix: fixed {why}" for why in run.auto_fix_reasons]
     if run.outliers is not None:

@@ -1,0 +1,63 @@
+"""planecal accuracy: 3-D accuracy of a robot model against external points (laser tracker)."""
+
+from __future__ import annotations
+
+import argparse
+
+from planecal.data.io import check_not_input, load_robot, read_touch_files, write_json
+from planecal.errors import InputError
+from planecal.identification.accuracy import AccuracyReport, accuracy
+
+HELP = ("3-D accuracy of robot models against external points (q1..qn,x,y,z): fits the "
+        "instrument frame and the marker on the last link, then reports the 3-D and "
+        "inter-distance RMS (the paper's Table 2 protocol)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", required=True,
+                   help="the nominal robot: built-in name or robot description YAML")
+    p.add_argument("--model", action="append", metavar="ROBOT.yaml",
+                   help="a calibrated robot description (e.g. calibrate --export); repeat")
+    p.add_argument("--points", required=True, metavar="POINTS.csv",
+                   help="q1..qn (deg) and x,y,z (mm, the instrument's frame); comma-separate "
+                        "several files")
+    p.add_argument("--out", "--json", dest="out", metavar="OUT.json",
+                   help="write every score and the per-point residuals (mm)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _row(name: str, r: AccuracyReport) -> str:
+    ax = r.per_axis_rms_mm
+    return (f"{name:28}{r.rms_mm:>9.4f}{r.max_mm:>9.4f}   {ax[0]:.3f} {ax[1]:.3f} {ax[2]:.3f}"
+            f"{r.interdistance_rms_mm:>12.4f}{r.interdistance_max_mm:>9.4f}")
+
+
+def run(args: argparse.Namespace) -> int:
+    paths = [p for p in (args.points or "").split(",") if p.strip()]
+    check_not_input(args.out, [*paths, args.robot, *(args.model or [])])
+    nominal = load_robot(args.robot)
+    touches, paths = read_touch_files(paths, nominal.n_joints)
+    if touches.points is None:
+        raise InputError(f"{args.points}: no x,y,z columns; give measured points")
+    robots = {f"nominal ({args.robot})": nominal}
+    for m in args.model or []:
+        robots[m] = load_robot(m)
+    reports = {name: accuracy(rb, touches.theta, touches.points) for name, rb in robots.items()}
+    if args.out:
+        write_json(args.out, {"points": paths, "count": touches.count, "models": {
+            name: {"rms_mm": r.rms_mm, "max_mm": r.max_mm,
+                   "per_axis_rms_mm": r.per_axis_rms_mm.tolist(),
+                   "interdistance_rms_mm": r.interdistance_rms_mm,
+                   "interdistance_max_mm": r.interdistance_max_mm,
+                   "marker_mm": r.fit.marker.tolist(),
+                   "residuals_mm": r.residuals().tolist()} for name, r in reports.items()}})
+    if not args.quiet:
+        print(f"planecal accuracy: {touches.count} points, instrument frame and marker fitted "
+              "per model (mm)")
+        print(f"{'model':28}{'3-D RMS':>9}{'max':>9}   {'x, y, z RMS':17}{'dist RMS':>12}"
+              f"{'max':>9}")
+        for name, r in reports.items():
+            print(_row(name, r))
+        if args.out:
+            print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,107 @@
+"""What a plane calibration can and cannot claim: predicted 3-D accuracy, and what rests on
+the prior or the nominal model rather than on the data.
+
+Plane touches measure distances to planes whose poses are unknown. They cannot see the
+robot's absolute scale (the constraint is homogeneous in the lengths), nor the geometry
+between planes (each plane's pose is fitted with it), and a held-out plane is refitted too,
+so no touch-only check can see these errors either. Every result therefore states:
+
+- ``predicted_tip_std``: the posterior covariance of the robot's parameters propagated to tip
+  positions over random configurations within the span of the touched joint readings (mean
+  and worst 3-D std, mm). Set-up parameters (frame -1, ``gamma1``, the planes) are left out:
+  they place the robot relative to the planes, not the tip relative to the robot's base.
+- ``scale_statement``: what sets the absolute scale.
+- ``prior_bound``: the free parameters whose posterior std is still above 90% of their prior
+  std (the data do not move them; they rest on the prior).
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from planecal.core.kinematics import tip_jacobian
+from planecal.core.problem import PlaneProblem, is_length
+from planecal.identification.identify import Calibration
+from planecal.identification.priors import parameter_group
+
+FloatArray = npt.NDArray[np.float64]
+
+TIP_STD_CONFIGURATIONS = 1000
+"""Random configurations the predicted tip std is averaged over."""
+PRIOR_BOUND_RATIO = 0.9
+
+
+def predicted_tip_std(problem: PlaneProblem, cal: Calibration, *,
+                      count: int = TIP_STD_CONFIGURATIONS,
+                      rng: np.random.Generator | None = None) -> dict[str, float | int]:
+    """Mean and worst predicted 3-D tip std (mm) over ``count`` random configurations.
+
+    Configurations are uniform within the span of the touches' joint readings (poses the
+    robot reached). The std of configuration k is sqrt(trace(J_k C J_k^T)) with J_k the tip
+    Jacobian w.r.t. the free robot parameters (set-up parameters excluded) and C their block
+    of the calibration's covariance.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    model = cal.model
+    robot = [k for k, nm in enumerate(cal.free)
+             if nm in model.names and parameter_group(nm, model) != "setup"]
+    lo, hi = problem.theta.min(axis=0), problem.theta.max(axis=0)
+    theta = lo + (hi - lo) * rng.random((count, problem.theta.shape[1]))
+    if not robot:
+        return {"mean": 0.0, "max": 0.0, "configurations": count}
+    cols = [model.index(cal.free[k]) for k in robot]
+    J = tip_jacobian(model.params, theta).d_params[:, :, cols]  # (K, 3, N_r)
+    C = cal.covariance[np.ix_(robot, robot)]
+    var = np.einsum("kij,jl,kil->k", J, C, J)
+    std = np.sqrt(np.clip(var, 0.0, None))
+    return {"mean": float(std.mean()), "max": float(std.max()), "configurations": count}
+
+
+def prior_bound(cal: Calibration) -> list[str]:
+    """Free parameters whose posterior std is above 90% of their finite prior std."""
+    prior = (cal.settings or {}).get("prior_std") or {}
+    out = []
+    for nm, p in prior.items():
+        if np.isfinite(p) and nm in cal.std and cal.std[nm] > PRIOR_BOUND_RATIO * p:
+            out.append(nm)
+    return out
+
+
+def scale_statement(problem: PlaneProblem, cal: Calibration) -> str:
+    """One sentence: what sets the absolute scale of this calibration."""
+    seps = [sp for sp in problem.planes if sp.offset_known is not None]
+    if seps:
+        return ("the scale rests on the known separation of plane(s) "
+                + ", ".join(f"'{sp.label}' ({sp.offset_known:g} mm)" for sp in seps))
+    values = cal.fixed_values or {}
+    held = [nm for nm in cal.fixed if nm in cal.nominal.names and is_length(nm)
+            and parameter_group(nm, cal.nominal) != "setup" and abs(values.get(nm, 0.0)) > 1.0]
+    if cal.method == "map":
+        return ("the scale rests on the tolerance prior of the link lengths, i.e. on the "
+                "nominal link lengths (plane touches cannot see the scale)"
+                + (f"; held: {', '.join(held)}" if held else ""))
+    if held:
+        return ("the scale rests on the held length(s) "
+                + ", ".join(f"{nm} = {values[nm]:.4g} mm" for nm in held)
+                + ": if they are nominal values, not measured ones, every length is only as "
+                "right as they are")
+    return "no length is held: the scale is determined only through the prior"
+
+
+def limits_text(problem: PlaneProblem, cal: Calibration, tip: dict[str, float | int]) -> list[str]:
+    """The 'what a plane cannot check' lines of a summary."""
+    lines = [f"predicted 3-D tip std over the touched workspace: mean {tip['mean']:.3f} mm, "
+             f"worst {tip['max']:.3f} mm ({tip['configurations']} random configurations; "
+             "robot parameters only, not the base frame)",
+             "scale: " + scale_statement(problem, cal),
+             "not checked by plane touches: the base frame (a plane fixes 3 of its 6 degrees "
+             "of freedom) and the geometry between planes (each plane's pose is fitted); "
+             "check 3-D accuracy with external points (planecal accuracy)"]
+    bound = prior_bound(cal)
+    if bound:
+        lines.append(f"resting on the prior, not on the data ({len(bound)}): "
+                     + ", ".join(bound[:12]) + (" ..." if len(bound) > 12 else ""))
+    return lines
