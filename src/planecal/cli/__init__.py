@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import importlib  # noqa: E402
 import sys  # noqa: E402
+from typing import NoReturn  # noqa: E402
 
 from planecal import __version__  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
@@ -27,7 +28,7 @@ COMMANDS = ("simulate", "calibrate", "demo", "montecarlo", "report", "crosscheck
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, like every user mistake
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, like every user mistake
         self.exit(2, f"planecal: error: {message} (see '{self.prog} --help')\n")
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -107,7 +108,8 @@ class LoopSolution:
     message: str
 
 
-def _whiten(Jq: FloatArray, sigma_theta: FloatArray, sigma_y: FloatArray) -> tuple:
+def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
+            sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Q_i = Jq Sigma_theta Jq^T + Sigma_y and its Cholesky factor, batched (m, C, C)."""
     C = Jq.shape[1]
     if not np.any(sigma_theta):  # Q = Sigma_y, diagonal: L is its square root, (C,)
@@ -123,11 +125,15 @@ def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
         return A / L[None, :, None]
     if L.shape[1] == 1:
         return A / L
-    return np.linalg.solve(L, A)
+    return cast(FloatArray, np.linalg.solve(L, A))  # float64 in, float64 out
 
 
-def _merit(pb: LoopProblem, phi: FloatArray, S: FloatArray, prior_mask, sig_t, sig_y) -> float:
+def _merit(pb: LoopProblem, phi: FloatArray, S: FloatArray, prior_mask: npt.NDArray[np.bool_],
+           sig_t: FloatArray, sig_y: FloatArray
+           ) -> tuple[float, tuple[FloatArray, FloatArray, FloatArray]]:
     """Effective-variance chi-square at the measured values: the step-control merit.
+
+    Returns the merit and the loop function's evaluation at (phi, theta_bar).
 
     sum_i ||L_i^-1 (g(theta_bar_i; phi) - y_bar_i)||^2 + ||P (phi - phi_bar) / S||^2, with
     Q_i linearised at theta_bar. It agrees with the Gauss-Helmert objective to first order.

@@ -278,9 +278,9 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
                          "not allowed") from err
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        line = f"{mark.line + 1}:" if mark is not None else ""
+        at = f"{mark.line + 1}:" if mark is not None else ""
         why = " ".join(str(getattr(err, "problem", None) or err).split())
-        raise InputError(f"{source}:{line} not valid YAML: {why}") from err
+        raise InputError(f"{source}:{at} not valid YAML: {why}") from err
     except (ValueError, TypeError, OverflowError) as err:  # e.g. a date such as 2001-13-45
         raise InputError(f"{source}: a value cannot be read: {err}") from err
     except RecursionError as err:
@@ -508,7 +508,9 @@ def merge_touches(parts: list[Touches]) -> Touches:
         planes += list(t.plane) if t.plane is not None else [Path(t.source).stem] * t.count
     return Touches(
         theta=np.vstack([t.theta for t in parts]), plane=tuple(planes),
-        pose=None, points=None if parts[0].points is None else np.vstack([t.points for t in parts]),
+        pose=None,
+        points=None if parts[0].points is None
+        else np.vstack([t.points for t in parts if t.points is not None]),
         lines=tuple(ln for t in parts for ln in (t.lines or (0,) * t.count)),
         source="+".join(t.source for t in parts))
 

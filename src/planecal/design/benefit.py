@@ -8,6 +8,7 @@ the table). The selection itself is ``planecal.design.poses.select``. Units: mm 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ def workspace_configurations(model: Model, count: int, rng: np.random.Generator)
 
 
 def _pose_set_mc(name: str, nominal: Model, true: Model, sim, fixed: tuple[str, ...],
-                 plan: TouchPlan, seeds: npt.ArrayLike, Q: FloatArray,
+                 plan: TouchPlan, seeds: Iterable[int], Q: FloatArray,
                  sigma: float) -> PoseSetResult:
     from planecal.core.kinematics import tip_position
     from planecal.core.problem import PlaneProblem

@@ -20,7 +20,7 @@ C_S = diag(G_S)^-1/2 G_S diag(G_S)^-1/2. Many subsets are evaluated with one bat
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,7 +171,7 @@ def study_steps(sizes, grids) -> int:
 
 
 def pose_study(model: Model, plan: TouchPlan, rng: np.random.Generator, *,
-               candidates: int = 5000, sizes: range | npt.ArrayLike = range(50, 301, 10),
+               candidates: int = 5000, sizes: Iterable[int] = range(50, 301, 10),
                draws: int = 100, fixed: tuple[str, ...] = ("a2",),
                grids: tuple[tuple[int, int], ...] = DEFAULT_GRIDS,
                grid_draws: int = 10, jacobian_model: Model | None = None,

@@ -18,6 +18,7 @@ and every structurally defined parameter.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -26,6 +27,11 @@ from scipy.spatial.distance import pdist
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.identification.points import rigid_fit
+
+if TYPE_CHECKING:  # annotations only: imported at run time inside the functions
+    from planecal.identification.identify import Calibration
+    from planecal.identification.points import PointCalibration
+    from planecal.studies.experiment import ExperimentSetup
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -158,7 +164,7 @@ class ScaleChoice:
 
     fixed: tuple[str, ...]
     values: dict[str, float]
-    calibration: object  # identify.Calibration
+    calibration: Calibration
     crosscheck_calibration: CrossCheck
     crosscheck_test: CrossCheck | None
     crosscheck_true: CrossCheck
@@ -169,14 +175,14 @@ class ScaleLengthStudy:
     """Result of ``scale_length_study``: the open-loop fit, the candidates' std, the
     recommendation and one plane calibration per choice."""
 
-    open_loop: object  # points.PointCalibration
+    open_loop: PointCalibration
     candidate_std: dict[str, float]
     recommended: str
     choices: tuple[ScaleChoice, ...]
     open_loop_true: CrossCheck  # open-loop model against the true robot, at the touches
 
 
-def scale_length_study(setup, rng: np.random.Generator, *, points: int = 60,
+def scale_length_study(setup: ExperimentSetup, rng: np.random.Generator, *, points: int = 60,
                        point_noise_mm: float = 0.1, point_joint_noise_rad: float = 0.0,
                        candidates: tuple[str, ...] = ("a2", "d4")) -> ScaleLengthStudy:
     """The paper's procedure for the scale length, in simulation.
@@ -205,7 +211,7 @@ def scale_length_study(setup, rng: np.random.Generator, *, points: int = 60,
     ol = identify_points(PointProblem(model=setup.nominal, theta=psim.theta_read,
                                       points=psim.points, point_sigma=point_noise_mm))
     cstd = {c: ol.std[c] for c in candidates}
-    best = min(cstd, key=cstd.get)
+    best = min(cstd, key=cstd.__getitem__)
     sim = simulate(setup.true, setup.plan, rng, nominal=setup.nominal)
     cal_idx, test_idx = split(sim.theta_read.shape[0], setup.n_test, rng)
     th_cal, th_test = sim.theta_read[cal_idx], sim.theta_read[test_idx]

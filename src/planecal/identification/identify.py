@@ -220,6 +220,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         js = problem.joint_sigma
         sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
             np.asarray(js, dtype=float), (n,)).copy()
+        assert problem.plane_sigma is not None  # checked above for 'ilm'
         sigma_y = np.array([float(problem.plane_sigma)])
         prior = _prior_vector(problem, free)
 

@@ -35,6 +35,7 @@ Units: mm and rad inside; the touch CSV holds q1..qn in degrees and x, y, z in m
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -244,6 +245,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
         js = problem.joint_sigma
         sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
             np.asarray(js, dtype=float), (n,)).copy()
+        assert sig is not None  # checked above for 'ilm'
         sigma_y = sig
         prior = _prior_vector(problem, free)
     loop = LoopProblem(g=point_loop(start, T_iw), phi_bar=start.vector.copy(), free=idx,
@@ -298,7 +300,7 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
     # indices of the whitened identification Jacobian at the solution (sol.D up to column
     # scale, which the unit-column normalisation removes)
     Dn = sol.D / np.where((nr := np.linalg.norm(sol.D, axis=0)) > 0, nr, 1.0)
-    ind = indices_from_singular_values(np.linalg.svd(Dn, compute_uv=False), 3 * m)
+    ind = indices_from_singular_values(cast(FloatArray, np.linalg.svd(Dn, compute_uv=False)), 3 * m)
     res_test = rms_test = rms_test_before = None
     if problem.test_theta is not None and len(problem.test_theta):
         g_fit = point_loop(fitted, T_iw)

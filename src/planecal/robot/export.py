@@ -204,6 +204,7 @@ def _align_to_input(desc: RobotDescription, base: FloatArray, table: FloatArray)
     # exactly parallel axes (Hayati row with alpha = beta = 0): the offset along them may sit
     # in either row; put it where the input had it
     inp = desc.table
+    assert inp is not None  # the caller checks
     for j in range(n - 1):
         if abs(table[j, 3]) < 1e-12 and abs(table[j, 4]) < 1e-12 and abs(table[j, 1]) < 1e-12:
             table[j, 1] = inp[j, 1]

@@ -439,6 +439,7 @@ def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
         raise InputError(f"{src}: joint(s) {sorted(missing)} not found as <joint> elements")
     edits: list[tuple[int, int, bytes]] = []
     for name, (j_start, o_start) in found.items():
+        assert j_start is not None  # set with the entry
         if o_start is None:  # no <origin>: insert one after the joint's start tag
             at = _tag_end(data, j_start)
             edits.append((at, at, b"\n    " + _origin_tag(origins[name], True)))
