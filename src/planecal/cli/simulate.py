@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from planecal.cli.common import parse_floats
+from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.io import check_not_input, load_model, save_model, write_touches
 from planecal.data.simulate import TouchPlan, simulate, true_robot
@@ -82,9 +85,10 @@ def run(args: argparse.Namespace) -> int:
     if args.plane_noise_mm < 0:
         raise InputError("--plane-noise-mm must be >= 0")
     joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints)
+    assert joint is not None  # the option has a default
     if args.measure == "points":
         return _run_points(args, nominal, true, joint * 1e-3, rng)
-    kw = {}
+    kw: dict[str, Any] = {}  # TouchPlan keywords
     if args.region_mm:
         try:
             region = tuple(float(v) for v in args.region_mm.split(","))
@@ -116,13 +120,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_points(args: argparse.Namespace, nominal, true, joint, rng) -> int:
+def _run_points(args: argparse.Namespace, nominal: Model, true: Model,
+                joint: npt.NDArray[np.float64], rng: np.random.Generator) -> int:
     """--measure points: marker points x,y,z (mm) in a random instrument frame."""
     from planecal.data.io import read_touches
     from planecal.data.pointsim import simulate_points, workspace_poses
 
     check_not_input(args.out, [args.poses])
     noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
+    assert noise is not None  # the option has a default
     if args.poses:
         theta = read_touches(args.poses, nominal.n_joints).theta
     else:

@@ -18,6 +18,7 @@ robot description in its own base frame (standard/modified DH or URDF,
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +28,10 @@ from planecal.core.model import KINDS, Model
 from planecal.core.planes import PlaneSpec, fit_plane_points
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import InputError
+
+if TYPE_CHECKING:  # annotations only: the robot package is imported where it is used
+    from planecal.robot.convert import Conversion
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 FROZEN_DEG = 0.05
@@ -58,7 +63,7 @@ class Assembled:
 
     problem: PlaneProblem
     labels: tuple[str, ...]
-    conversion: object | None
+    conversion: Conversion | None
     frozen_joints: tuple[int, ...]
     held: tuple[str, ...]
     notes: tuple[str, ...]
@@ -130,7 +135,7 @@ def _hold_frozen(problem: PlaneProblem, frozen: tuple[int, ...]) -> list[str]:
     return held
 
 
-def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
+def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[str, ...] = (),
              reference: str | None = None, parallel: tuple[str, ...] = (),
              separations: dict[str, float] | None = None,
              plane_sigma: float | None = None, frozen_deg: float = FROZEN_DEG,
@@ -164,7 +169,7 @@ def assemble(robot, touches: Touches, *, fixed: tuple[str, ...] = (),
     plane_of = (np.zeros(touches.count, dtype=np.intp) if touches.plane is None else
                 np.array([labels.index(p) for p in touches.plane], dtype=np.intp))
     notes: list[str] = []
-    conversion = None
+    conversion: Conversion | None = None
     if isinstance(robot, Model):
         model = robot
         if touches.theta.shape[1] != model.n_joints:

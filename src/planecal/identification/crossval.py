@@ -18,6 +18,7 @@ Every fit here is ``identification.stages.fit_touches``, the stages of ``calibra
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -28,6 +29,9 @@ from planecal.core.planes import fit_plane_points, multi_plane_loop
 from planecal.core.problem import Touches
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.stages import CalibrationOptions, Fitted, fit_touches
+
+if TYPE_CHECKING:  # annotations only
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -74,8 +78,8 @@ class Split:
         return self.error is None and self.calibrated_rms <= self.nominal_rms
 
 
-def _split(name: str, robot, train: Touches, test: Touches, options: CalibrationOptions,
-           train_desc: str, test_desc: str) -> Split:
+def _split(name: str, robot: Model | RobotDescription, train: Touches, test: Touches,
+           options: CalibrationOptions, train_desc: str, test_desc: str) -> Split:
     try:
         fit = fit_touches(robot, train, options)
     except PlanecalError as err:
@@ -88,7 +92,8 @@ def _split(name: str, robot, train: Touches, test: Touches, options: Calibration
                  fit.calibration.rms_after, len(fit.calibration.free), fit.problem.fixed)
 
 
-def validate(robot, runs: dict[str, Touches], options: CalibrationOptions) -> list[Split]:
+def validate(robot: Model | RobotDescription, runs: dict[str, Touches],
+             options: CalibrationOptions) -> list[Split]:
     """Leave-one-plane-out within each run, and each run against the others.
 
     ``runs`` maps a run name (e.g. the file or 'run1') to its touches (with plane labels for
@@ -99,13 +104,14 @@ def validate(robot, runs: dict[str, Touches], options: CalibrationOptions) -> li
     names = list(runs)
     for rn in names:
         t = runs[rn]
-        labels = list(dict.fromkeys(t.plane)) if t.plane is not None else []
+        planes = t.plane if t.plane is not None else ()
+        labels = list(dict.fromkeys(planes))
         if len(labels) >= 2:
             for lab in labels:
-                keep = np.array([p != lab for p in t.plane])
+                keep = np.array([p != lab for p in planes])
                 train, test = t.subset(np.flatnonzero(keep)), t.subset(np.flatnonzero(~keep))
                 opts = options
-                if options.reference in (None, lab) or options.reference not in train.plane:
+                if options.reference in (None, lab) or options.reference not in (train.plane or ()):
                     rest = [p for p in labels if p != lab]
                     ref = options.reference if options.reference in rest else rest[0]
                     opts = replace(options, reference=ref)
@@ -148,7 +154,8 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
     return loop(phi, test.theta)[0][:, 0]
 
 
-def kfold_heldout(robot, touches: Touches, options: CalibrationOptions, folds: int,
+def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
+                  folds: int,
                   rng: np.random.Generator) -> tuple[float, float]:
     """Pooled k-fold held-out RMS (nominal, calibrated), folds stratified by plane.
 
@@ -172,7 +179,8 @@ def kfold_heldout(robot, touches: Touches, options: CalibrationOptions, folds: i
     return float(np.sqrt(nom_sq / touches.count)), float(np.sqrt(cal_sq / touches.count))
 
 
-def guard(robot, touches: Touches, options: CalibrationOptions, *, folds: int | None = None,
+def guard(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions, *,
+          folds: int | None = None,
           rng: np.random.Generator | None = None) -> tuple[Guard, CalibrationOptions | None]:
     """Check by k-fold cross-validation that calibrating beats the nominal model.
 

@@ -16,6 +16,7 @@ Units: mm and rad.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +36,9 @@ from planecal.identification.stages import (
     prepare,
     resolve_prior,
 )
+
+if TYPE_CHECKING:  # annotations only
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,7 +114,7 @@ def _check_plane_options(options: CalibrationOptions) -> None:
                          "touches have none")
 
 
-def calibrate(robot: Model | object, touches: Touches,
+def calibrate(robot: Model | RobotDescription, touches: Touches,
               options: CalibrationOptions | None = None, *,
               test: Touches | None = None) -> CalibrationRun:
     """Calibrate ``robot`` from ``touches``.
@@ -205,8 +209,8 @@ def calibrate(robot: Model | object, touches: Touches,
         notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings))
 
 
-def _calibrate_points(robot: Model | object, touches: Touches, options: CalibrationOptions,
-                      test: Touches | None) -> CalibrationRun:
+def _calibrate_points(robot: Model | RobotDescription, touches: Touches,
+                      options: CalibrationOptions, test: Touches | None) -> CalibrationRun:
     """Open-loop calibration from measured 3-D points (touches with x, y, z)."""
     if not isinstance(robot, Model):
         raise InputError(f"{touches.source}: point data (x,y,z) need an identification model")
@@ -215,6 +219,7 @@ def _calibrate_points(robot: Model | object, touches: Touches, options: Calibrat
                          "outlier removal are for plane touches; give the point noise instead")
     if test is not None and test.points is None:
         raise InputError(f"{test.source}: point calibration needs x,y,z test columns")
+    assert touches.points is not None  # calibrate() routes only point data here
     model = robot.with_values(options.fixed_values) if options.fixed_values else robot
     check_touches(touches, model)
     free = tuple(nm for nm in point_free_names(model, options.fixed) if nm not in BASE_NAMES)

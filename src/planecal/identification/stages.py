@@ -17,6 +17,7 @@ Units: mm and rad.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -34,6 +35,9 @@ from planecal.identification.robust import (
     Outliers,
     identify_robust,
 )
+
+if TYPE_CHECKING:  # annotations only
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -226,7 +230,7 @@ def test_plane_index(assembled: Assembled, test: Touches) -> npt.NDArray[np.intp
     return np.array([assembled.labels.index(p) for p in test.plane], dtype=np.intp)
 
 
-def prepare(robot: Model | object, touches: Touches, options: CalibrationOptions,
+def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
             test: Touches | None = None) -> Prepared:
     """Stage 1: the identification problem as it will be solved (see the module docstring)."""
     if isinstance(robot, Model) and options.fixed_values:
@@ -273,7 +277,7 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                   auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
 
 
-def fit_touches(robot: Model | object, touches: Touches, options: CalibrationOptions,
+def fit_touches(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
                 test: Touches | None = None) -> Fitted:
     """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it)."""
     return fit(prepare(robot, touches, options, test), options)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 
 
@@ -29,7 +30,7 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _arr(result: dict, key: str) -> np.ndarray | None:
+def _arr(result: dict, key: str) -> npt.NDArray[np.float64] | None:
     v = result.get(key)
     if v is None:
         return None
@@ -60,6 +61,7 @@ def plane_distance(result: dict) -> bytes | None:
     removed = out.get("removed") and out.get("touches")
     if removed:  # the fit lists kept touches only; plot every touch with the final model
         all_after = _arr(out, "residuals_all_after_mm")
+        assert all_after is not None  # written together with 'removed'
         kept = np.ones(all_after.size, bool)
         kept[[t["index"] for t in out["touches"]]] = False
         all_before = np.full(all_after.size, np.nan)

@@ -89,7 +89,7 @@ class Plane:
     @staticmethod
     def make(normal: FloatArray, offset: float) -> Plane:
         n = np.asarray(normal, dtype=float)
-        scale = np.linalg.norm(n)
+        scale = float(np.linalg.norm(n))
         n, h = n / scale, float(offset) / scale
         if h < 0:
             n, h = -n, -h
@@ -101,7 +101,7 @@ class Plane:
 
     def in_frame(self, rotation: FloatArray, origin: FloatArray) -> Plane:
         """This plane in the frame F with axes ``rotation`` (3, 3) and ``origin`` (3,) here."""
-        return Plane.make(rotation.T @ self.normal, self.offset - self.normal @ origin)
+        return Plane.make(rotation.T @ self.normal, float(self.offset - self.normal @ origin))
 
     def pose_error(self, other: Plane) -> tuple[float, float]:
         """(angle between normals rad, offset difference mm, self minus other)."""
@@ -278,8 +278,7 @@ def grid_triples(rows: int, cols: int, start: int = 0, step: int = 1) -> IntArra
     """
     r, c = np.meshgrid(np.arange(0, rows - step, step), np.arange(0, cols - step, step),
                        indexing="ij")
-    r, c = r.ravel(), c.ravel()
-    k = start + r * cols + c
+    k = start + r.ravel() * cols + c.ravel()
     return np.column_stack([k, k + step, k + step * cols]).astype(np.intp)
 
 
