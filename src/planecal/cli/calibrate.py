@@ -207,7 +207,7 @@ def _provenance(args: argparse.Namespace, paths: list[str], points: bool) -> dic
     }
 
 
-def _print(result: CalibrationRun, args: argparse.Namespace, report: str | None) -> None:
+def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None) -> None:
     if result.assembled is None:
         print(point_summary_text(result.calibration))  # type: ignore[arg-type]
     else:

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.core.model import std_display
+from planecal.core.model import Model, std_display
 from planecal.core.problem import Touches
 from planecal.data.io import load_model, save_model, write_json, write_text, write_touches
-from planecal.identification.identify import identify
+from planecal.identification.identify import Calibration, identify
 from planecal.output.report import result_dict, summary_text
 from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
 
@@ -24,9 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1)
 
 
-def _max_sigma_error(cal, true) -> tuple[str, float]:
+def _max_sigma_error(cal: Calibration, true: Model) -> tuple[str, float]:
     z = {nm: abs(cal.values[nm] - true.value(nm)) / cal.std[nm] for nm in cal.free}
-    nm = max(z, key=z.get)
+    nm = max(z, key=z.__getitem__)
     return nm, z[nm]
 
 
@@ -105,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
     from planecal.data.io import write_bytes
     from planecal.output.figures import plane_distance
 
-    write_bytes(out / "plane_distance.png", plane_distance(result))
+    png = plane_distance(result)
+    assert png is not None  # the result has the residuals before and after
+    write_bytes(out / "plane_distance.png", png)
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"
                + summary_text(ilm) + "\n")
     print("\n".join(lines))

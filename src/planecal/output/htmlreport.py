@@ -14,6 +14,7 @@ import html
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +46,7 @@ def _e(x: object) -> str:
     return html.escape(str(x))
 
 
-def _f(v: object, fmt: str = ".4f") -> str:
+def _f(v: Any, fmt: str = ".4f") -> str:  # any RESULT.json value
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "&ndash;"
     try:

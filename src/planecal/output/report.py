@@ -7,6 +7,7 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from planecal.core.model import is_length, std_display, to_display
@@ -44,7 +45,7 @@ def _fixed_values(cal) -> dict:
 
 
 def result_dict(cal: Calibration, extra: dict | None = None,
-                test_theta: np.ndarray | None = None) -> dict:
+                test_theta: npt.NDArray[np.float64] | None = None) -> dict:
     """RESULT.json content. Keys named in the issues are public contracts; only add keys.
 
     ``parameters``, ``corrections`` and ``std`` are keyed by parameter name, in mm and deg.
@@ -168,7 +169,8 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     cal = run.calibration
     extra = dict(provenance or {})
     if run.assembled is None:  # point model
-        return point_result_dict(cal, extra)  # type: ignore[arg-type]
+        assert isinstance(cal, PointCalibration)
+        return point_result_dict(cal, extra)
     asm = run.assembled
     extra.update({
         "warnings": list(run.warnings),
@@ -198,7 +200,7 @@ def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
     point-specific keys (``measurement``, ``rms_per_axis_mm``, ``instrument_from_base``)."""
 
 
-    out = result_dict(cal, extra)  # type: ignore[arg-type]  # same field names
+    out = result_dict(cal, extra)
     T = cal.instrument_from_base
     out.update({
         "measurement": "points",

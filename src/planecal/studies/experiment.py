@@ -235,7 +235,7 @@ def _trial_star(args):
 
 
 def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
-               jobs: int = 1, progress: Callable[[int], None] | None = None) -> MonteCarlo:
+               jobs: int = 1, progress: Callable[[int], object] | None = None) -> MonteCarlo:
     """Repeat the noise draw ``trials`` times at fixed poses and compare the statistics.
 
     The poses (targets, tilts, wrist angles) and the calibration/test split are drawn once

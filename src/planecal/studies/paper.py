@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -51,6 +52,9 @@ from planecal.studies.experiment import (
     run_experiment,
 )
 from planecal.studies.line2d import LineResult, LineSetup, line_example
+
+if TYPE_CHECKING:  # annotations only: design.poses is imported where it is used
+    from planecal.design.poses import PoseStudy
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -175,7 +179,7 @@ class Reproduction:
     quantities: dict[str, Quantity]
     baselines: dict[str, dict[str, Quantity]]
     line: LineResult
-    poses: object | None
+    poses: PoseStudy | None
     recommended: tuple[str, ...]  # the scale length the open-loop std recommends, per run
     notes: dict[str, str] = field(default_factory=dict)
 
@@ -391,7 +395,7 @@ def _tables34(setup: ExperimentSetup, out: list[dict]) -> tuple[tuple, tuple]:
     return t3, tuple(t4)
 
 
-def _pose_study(nominal: Model, seed: int, quick: bool):
+def _pose_study(nominal: Model, seed: int, quick: bool) -> PoseStudy | None:
     """Figure 3 from ``poses.pose_study`` at the nominal robot; None if the module is absent."""
     try:
         from planecal.design.poses import pose_study
@@ -404,7 +408,7 @@ def _pose_study(nominal: Model, seed: int, quick: bool):
     return pose_study(nominal, TouchPlan(), rng)
 
 
-def _pose_quantities(study) -> dict[str, Quantity]:
+def _pose_quantities(study: PoseStudy) -> dict[str, Quantity]:
     med = np.median(study.nai, axis=1)
 
     def at(m: int) -> float:
