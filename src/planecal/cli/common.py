@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from planecal.core.model import Model, ModelError, from_display
 from planecal.core.problem import is_length
@@ -38,7 +39,8 @@ def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], M
     return tuple(names), (model.with_values(values) if values else model)
 
 
-def parse_floats(text: str | None, option: str, count: int | None = None) -> np.ndarray | None:
+def parse_floats(text: str | None, option: str,
+                 count: int | None = None) -> npt.NDArray[np.float64] | None:
     """'0.1' or '0.1,0.2,...' -> array; ``count`` values or one value broadcast."""
     if text is None:
         return None

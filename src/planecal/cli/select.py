@@ -13,7 +13,7 @@ from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.io import check_not_input, load_model, read_touches, write_touches
 from planecal.data.simulate import TouchPlan, candidate_poses
-from planecal.design.poses import select, subset_index
+from planecal.design.poses import IntArray, select, subset_index
 from planecal.errors import InputError
 from planecal.identification.identify import plane_jacobian
 from planecal.identification.observability import auto_fix, indices
@@ -64,7 +64,7 @@ def generate(model: Model, count: int, region: str | None, tilt: float | None,
 
 
 def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, index: str,
-           rng: np.random.Generator, quiet: bool = False) -> tuple[np.ndarray, list[str]]:
+           rng: np.random.Generator, quiet: bool = False) -> tuple[IntArray, list[str]]:
     """Selected row numbers and the report lines."""
     fixed, model = parse_fix(fix, model)
     free = model.free_names(fixed)

@@ -113,7 +113,8 @@ class Experiment:
     start: Model | None  # the ILM prior mean used
 
 
-def split(m: int, n_test: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def split(m: int, n_test: int,
+          rng: np.random.Generator) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     """Random calibration/test split of m touches."""
     perm = rng.permutation(m)
     return np.sort(perm[n_test:]), np.sort(perm[:n_test])
