@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
                    "interdistance_rms_mm": r.interdistance_rms_mm,
                    "interdistance_max_mm": r.interdistance_max_mm,
                    "marker_mm": r.fit.marker.tolist(),
-                   "residuals_mm": r.residuals().tolist()} for name, r in reports.items()}})
+                   "residuals_mm": r.residuals.tolist()} for name, r in reports.items()}})
     if not args.quiet:
         print(f"planecal accuracy: {touches.count} points, instrument frame and marker fitted "
               "per model (mm)")

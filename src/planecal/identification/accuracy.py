@@ -228,10 +228,10 @@ def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int 
         J[:, :, 0:3] = -_skew(rp)
         J[:, :, 3:6] = np.eye(3)
         J[:, :, 6:9] = R @ Fr
-        J = J.reshape(3 * m, 9)
+        Jf = J.reshape(3 * m, 9)
         # column scaling: rotations (rad) by the lever of the point cloud
         cs = np.array([scale] * 3 + [1.0] * 6)
-        step = np.linalg.lstsq(J * cs, r.reshape(-1), rcond=1e-10)[0] * cs
+        step = np.linalg.lstsq(Jf * cs, r.reshape(-1), rcond=1e-10)[0] * cs
         R = _rotvec(step[:3]) @ R
         t = t + step[3:6]
         c = c + step[6:9]
@@ -245,10 +245,10 @@ def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int 
     J[:, :, 0:3] = -_skew(rp)
     J[:, :, 3:6] = np.eye(3)
     J[:, :, 6:9] = R @ Fr
-    J = J.reshape(3 * m, 9)
+    Jf = J.reshape(3 * m, 9)
     dof = max(3 * m - 9, 1)
     s2 = float(np.sum(r**2)) / dof
-    cov = s2 * np.linalg.pinv(J.T @ J, rcond=1e-14)
+    cov = s2 * np.linalg.pinv(Jf.T @ Jf, rcond=1e-14)
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     return ExternalFit(rotation=R, translation=t, marker=c, marker_std=std[6:9],
                        frame_std=std[:6], residuals=r, model_points=p, iterations=it,

@@ -18,6 +18,7 @@ and every structurally defined parameter.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +28,9 @@ from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import rigid_fit
 from planecal.errors import InputError
+
+if TYPE_CHECKING:  # annotations only: imported at run time inside the functions
+    pass
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -16,6 +16,7 @@ Units: mm and rad.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +45,9 @@ from planecal.identification.uncertainty import (
     prior_bound,
     scale_statement,
 )
+
+if TYPE_CHECKING:  # annotations only
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -126,7 +130,7 @@ def _check_plane_options(options: CalibrationOptions) -> None:
                          "touches have none")
 
 
-def calibrate(robot: Model | object, touches: Touches,
+def calibrate(robot: Model | RobotDescription, touches: Touches,
               options: CalibrationOptions | None = None, *,
               test: Touches | None = None) -> CalibrationRun:
     """Calibrate ``robot`` from ``touches``.
@@ -236,8 +240,8 @@ def calibrate(robot: Model | object, touches: Touches,
         prior_bound=tuple(prior_bound(cal)))
 
 
-def _calibrate_points(robot: Model | object, touches: Touches, options: CalibrationOptions,
-                      test: Touches | None) -> CalibrationRun:
+def _calibrate_points(robot: Model | RobotDescription, touches: Touches,
+                      options: CalibrationOptions, test: Touches | None) -> CalibrationRun:
     """Open-loop calibration from measured 3-D points (touches with x, y, z)."""
     if not isinstance(robot, Model):
         raise InputError(f"{touches.source}: point data (x,y,z) need an identification model")
@@ -246,6 +250,7 @@ def _calibrate_points(robot: Model | object, touches: Touches, options: Calibrat
                          "outlier removal are for plane touches; give the point noise instead")
     if test is not None and test.points is None:
         raise InputError(f"{test.source}: point calibration needs x,y,z test columns")
+    assert touches.points is not None  # calibrate() routes only point data here
     model = robot.with_values(options.fixed_values) if options.fixed_values else robot
     check_touches(touches, model)
     free = tuple(nm for nm in point_free_names(model, options.fixed) if nm not in BASE_NAMES)

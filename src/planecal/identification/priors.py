@@ -225,6 +225,7 @@ def calibrate_with_tolerances(problem: PlaneProblem, tolerances: Tolerances | No
     while True:
         pb = replace(problem, prior_std=prior, plane_sigma=s)
         cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False)
+        assert cal.chi2 is not None and cal.chi2_expected is not None  # ILM always has them
         ratio = cal.chi2 / cal.chi2_expected
         it += 1
         if abs(ratio - 1) < rtol or it >= sigma_iter or s <= SIGMA_FLOOR_MM:

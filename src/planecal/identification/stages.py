@@ -36,6 +36,7 @@ from planecal.identification.robust import (
     detect_outliers,
     identify_robust,
 )
+from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -238,14 +239,15 @@ def test_plane_index(assembled: Assembled, test: Touches) -> npt.NDArray[np.intp
     return np.array([assembled.labels.index(p) for p in test.plane], dtype=np.intp)
 
 
-def resolve_method(robot: Model | object, options: CalibrationOptions) -> CalibrationOptions:
+def resolve_method(robot: Model | RobotDescription,
+                   options: CalibrationOptions) -> CalibrationOptions:
     """``options`` with 'auto' resolved: 'map' for a robot description, 'nls' for a model."""
     if options.method != "auto":
         return options
     return replace(options, method="nls" if isinstance(robot, Model) else "map")
 
 
-def prepare(robot: Model | object, touches: Touches, options: CalibrationOptions,
+def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
             test: Touches | None = None) -> Prepared:
     """Stage 1: the identification problem as it will be solved (see the module docstring)."""
     options = resolve_method(robot, options)
@@ -317,7 +319,7 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                   auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
 
 
-def fit_touches(robot: Model | object, touches: Touches, options: CalibrationOptions,
+def fit_touches(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
                 test: Touches | None = None) -> Fitted:
     """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it)."""
     options = resolve_method(robot, options)

@@ -113,7 +113,8 @@ class Experiment:
     start: Model | None  # the ILM prior mean used
 
 
-def split(m: int, n_test: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def split(m: int, n_test: int,
+          rng: np.random.Generator) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     """Random calibration/test split of m touches."""
     perm = rng.permutation(m)
     return np.sort(perm[n_test:]), np.sort(perm[:n_test])
@@ -235,7 +236,7 @@ def _trial_star(args):
 
 
 def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
-               jobs: int = 1, progress: Callable[[int], None] | None = None) -> MonteCarlo:
+               jobs: int = 1, progress: Callable[[int], object] | None = None) -> MonteCarlo:
     """Repeat the noise draw ``trials`` times at fixed poses and compare the statistics.
 
     The poses (targets, tilts, wrist angles) and the calibration/test split are drawn once

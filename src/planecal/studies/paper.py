@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -48,6 +49,9 @@ from planecal.studies.experiment import (
 )
 from planecal.studies.line2d import LineResult, LineSetup, line_example
 from planecal.studies.scalestudy import PAPER_OPEN_LOOP, scale_length_study
+
+if TYPE_CHECKING:  # annotations only: design.poses is imported where it is used
+    from planecal.design.poses import PoseStudy
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -172,7 +176,7 @@ class Reproduction:
     quantities: dict[str, Quantity]
     baselines: dict[str, dict[str, Quantity]]
     line: LineResult
-    poses: object | None
+    poses: PoseStudy | None
     recommended: tuple[str, ...]  # the scale length the open-loop std recommends, per run
     notes: dict[str, str] = field(default_factory=dict)
 
@@ -388,7 +392,7 @@ def _tables34(setup: ExperimentSetup, out: list[dict]) -> tuple[tuple, tuple]:
     return t3, tuple(t4)
 
 
-def _pose_study(nominal: Model, seed: int, quick: bool):
+def _pose_study(nominal: Model, seed: int, quick: bool) -> PoseStudy:
     """Figure 3 from ``poses.pose_study`` at the nominal robot."""
     rng = np.random.default_rng(seed)
     if quick:
@@ -397,7 +401,7 @@ def _pose_study(nominal: Model, seed: int, quick: bool):
     return pose_study(nominal, TouchPlan(), rng)
 
 
-def _pose_quantities(study) -> dict[str, Quantity]:
+def _pose_quantities(study: PoseStudy) -> dict[str, Quantity]:
     med = np.median(study.nai, axis=1)
 
     def at(m: int) -> float:

@@ -14,8 +14,8 @@ from planecal.core.problem import PlaneProblem, PointProblem
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.data.simulate import simulate
 from planecal.identification.crosscheck import CrossCheck, crosscheck, mixed_model
-from planecal.identification.identify import identify
-from planecal.identification.points import identify_points
+from planecal.identification.identify import Calibration, identify
+from planecal.identification.points import PointCalibration, identify_points
 from planecal.studies.experiment import split
 
 PAPER_TABLE2 = {  # fixed: (condition number, NAI, cross-check RMS calibration, test) mm
@@ -38,7 +38,7 @@ class ScaleChoice:
 
     fixed: tuple[str, ...]
     values: dict[str, float]
-    calibration: object  # identify.Calibration
+    calibration: Calibration
     crosscheck_calibration: CrossCheck
     crosscheck_test: CrossCheck | None
     crosscheck_true: CrossCheck
@@ -49,7 +49,7 @@ class ScaleLengthStudy:
     """Result of ``scale_length_study``: the open-loop fit, the candidates' std, the
     recommendation and one plane calibration per choice."""
 
-    open_loop: object  # points.PointCalibration
+    open_loop: PointCalibration
     candidate_std: dict[str, float]
     recommended: str
     choices: tuple[ScaleChoice, ...]
@@ -78,7 +78,7 @@ def scale_length_study(setup, rng: np.random.Generator, *, points: int = 60,
     ol = identify_points(PointProblem(model=setup.nominal, theta=psim.theta_read,
                                       points=psim.points, point_sigma=point_noise_mm))
     cstd = {c: ol.std[c] for c in candidates}
-    best = min(cstd, key=cstd.get)
+    best = min(cstd, key=cstd.__getitem__)
     sim = simulate(setup.true, setup.plan, rng, nominal=setup.nominal)
     cal_idx, test_idx = split(sim.theta_read.shape[0], setup.n_test, rng)
     th_cal, th_test = sim.theta_read[cal_idx], sim.theta_read[test_idx]
