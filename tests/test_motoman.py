@@ -4,19 +4,22 @@ Calibrated on the grid and spin sets of run 1; validated on run 2 and by leaving
 out. A user's clone has no ../shared: then these tests skip.
 """
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from planecal.data.io import merge_touches, read_touches
+from planecal.cli import main
+from planecal.data.io import merge_touches, read_touch_files, read_touches
 from planecal.errors import InputError
 from planecal.identification.accuracy import accuracy
 from planecal.identification.crossval import heldout_rms, validate
 from planecal.identification.pipeline import calibrate
 from planecal.identification.plausibility import ImplausibleError
 from planecal.identification.stages import CalibrationOptions, fit_touches
+from planecal.output.report import run_result_dict
 from planecal.robot.export import to_description
 from planecal.robot.load import load_description
 
@@ -133,3 +136,26 @@ def test_plain_nls_default_motoman_robot_is_refused(desc, runs):
     with pytest.raises(ImplausibleError, match="a2 moved"):
         calibrate(desc, runs["run1"], CalibrationOptions(method="nls", auto_fix=True,
                                                          guard=False))
+
+
+def test_cli_and_python_call_give_the_same_numbers(desc, runs, tmp_path):
+    """`planecal calibrate` and `planecal.calibrate(...)` + `run_result_dict` agree."""
+    files = [str(DATA / f"{p}_{kind}_run1.csv") for p in PLANES for kind in ("grid", "spin")]
+    out = tmp_path / "r.json"
+    assert main(["calibrate", "--robot", "motoman_right", "--data", ",".join(files),
+                 "--auto-fix", "--out", str(out), "--quiet"]) == 0
+    cli = json.loads(out.read_text())
+    touches, _ = read_touch_files(files, 7)
+    api = run_result_dict(calibrate(desc, touches, CalibrationOptions(auto_fix=True)))
+    for key in ("parameters", "std", "rms_after_mm", "chi2", "predicted_tip_std_mm",
+                "rms_per_plane_mm", "guard"):
+        assert json.loads(json.dumps(api[key])) == cli[key], key
+
+
+def test_outliers_remove_on_several_planes(desc, runs):
+    """The multi-plane --outliers remove case (issue 12): subset() trims every array."""
+    run = calibrate(desc, runs["run1"], CalibrationOptions(outliers="remove",
+                                                           outlier_threshold=3.0))
+    assert run.outliers is not None
+    assert run.kept.sum() == runs["run1"].count - run.outliers.count
+    assert run.calibration.poses == int(run.kept.sum())

@@ -291,7 +291,11 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
     outliers = None
     if options.method == "map":
         if options.outliers:
-            outliers = detect_outliers(pb, loss=options.outlier_loss,
+            # the robust pass is a plain fit: hold what the touches alone cannot determine
+            more, _ = _auto_fix_at(pb, pb.phi_bar, options.plane_sigma or AUTO_FIX_SIGMA)
+            outliers = detect_outliers(replace(pb, fixed=pb.fixed + tuple(more),
+                                               prior_std=None),
+                                       loss=options.outlier_loss,
                                        threshold=options.outlier_threshold)
             if options.outliers == "remove" and outliers.count:
                 keep = np.setdiff1d(np.arange(pb.count), outliers.index)

@@ -116,6 +116,25 @@ def _verdict(result: dict) -> str:
     return f'<p class="{cls}">{_e(v)}</p>'
 
 
+def _limits(result: dict) -> str:
+    """Predicted 3-D tip std, the scale statement and what rests on the prior."""
+    tip = result.get("predicted_tip_std_mm")
+    if not tip:
+        return '<p class="muted">Not computed for this result.</p>'
+    items = [f"Predicted 3-D tip std over the touched workspace: mean {_f(tip.get('mean'))} mm, "
+             f"worst {_f(tip.get('max'))} mm ({_e(tip.get('configurations'))} random "
+             "configurations; robot parameters only, not the base frame).",
+             "Scale: " + _e(result.get("scale", "")) + "."]
+    items += ["Not checked by plane touches: " + _e(x) + "." for x in
+              result.get("not_checked_by_planes") or []]
+    bound = result.get("prior_bound") or []
+    if bound:
+        items.append(f"Resting on the prior, not on the data ({len(bound)}): "
+                     + _e(", ".join(map(str, bound))) + ".")
+    items.append("Check 3-D accuracy against external points with planecal accuracy.")
+    return "<ul>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>"
+
+
 def _outliers(result: dict) -> str:
     out = result.get("outliers")
     if not out:
@@ -180,7 +199,8 @@ def render(result: dict, images: dict[str, bytes]) -> str:
                 ["iterations", f"{_e(result.get('iterations'))} ("
                                f"{'converged' if result.get('converged') else 'NOT converged'})"]]
     parts += ["<h2>Summary</h2>", _rows(summary, ["", "value"]),
-              "<h3>Chi-square verdict</h3>", _verdict(result)]
+              "<h3>Chi-square verdict</h3>", _verdict(result),
+              "<h3>What plane touches cannot check</h3>", _limits(result)]
     warnings = result.get("warnings") or []
     if warnings:
         parts.append("<h3>Warnings</h3>")
