@@ -1,0 +1,40 @@
+"""Benchmark: the default Motoman calibration (MAP, tolerance prior, guard included).
+
+`python benchmarks/motoman_default.py` (needs ../shared/data/motoman). Target (issue 13):
+under 3 s. Prints the median of 5 runs and the load average.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+from planecal.data.io import load_robot, read_touch_files
+from planecal.identification.pipeline import CalibrationOptions, calibrate
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
+
+
+def main() -> None:
+    if not DATA.is_dir():
+        print(f"skipped: the Motoman data is not at {DATA}")
+        return
+    files = [str(DATA / f"{p}_{k}_run1.csv") for p in ("wall", "table_high", "table_low")
+             for k in ("grid", "spin")]
+    robot = load_robot("motoman_right")
+    touches, _ = read_touch_files(files, robot.n_joints)
+    calibrate(robot, touches, CalibrationOptions(auto_fix=True))  # warm-up
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        calibrate(robot, touches, CalibrationOptions(auto_fix=True))
+        times.append(time.perf_counter() - t0)
+    print(f"default Motoman calibration (351 touches, guard included): median "
+          f"{statistics.median(times):.3f} s over 5 runs (min {min(times):.3f}, max "
+          f"{max(times):.3f}); target < 3 s; load average {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
