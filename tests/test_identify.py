@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from helpers import touches_by_newton
-from planecal.core.model import from_display
-from planecal.core.problem import PlaneProblem
+from planecal.core.problem import PlaneProblem, from_display
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import chi2_region, identify
 

@@ -113,7 +113,7 @@ def test_scale_is_a_null_direction_only_on_the_plane(puma, theta0):
     (d,) = ident.null_directions
     assert d.kind == "scale"
     assert {"d0", "a2", "d4"} <= set(d.parameters)
-    assert "--fix a2" in d.advice and "scale" in ident.message()
+    assert "option fixed=a2" in d.advice and "scale" in ident.message()
 
 
 def test_a2_fixed_is_full_rank(puma, theta0):
@@ -153,7 +153,7 @@ def test_gamma6_without_probe_offset(puma, theta0):
     J, free, vals = plane_jacobian(model, plane_touches(model, theta0), ("a2",))
     ident = identifiability(J, free, values=vals)
     assert any(d.kind == "single" and d.parameters == ("gamma6",) for d in ident.null_directions)
-    assert "--fix gamma6" in ident.message()
+    assert "option fixed=gamma6" in ident.message()
 
 
 @pytest.mark.parametrize("joint", [4, 5, 6])
@@ -207,7 +207,7 @@ def test_gamma1_when_axis1_normal_to_plane(puma, theta0):
     # parallel to the plane) cannot be seen
     assert {d.parameters for d in ident.null_directions} == {("gamma1",), ("a1",), ("d3",)}
     assert all(d.kind == "single" for d in ident.null_directions)
-    assert "gamma1" in ident.message() and "--fix gamma1" in ident.message()
+    assert "gamma1" in ident.message() and "option fixed=gamma1" in ident.message()
 
 
 def test_noise_based_tolerance(puma, theta0):

@@ -157,7 +157,7 @@ def test_bad_inputs(puma):
     pts = np.zeros((20, 3))
     with pytest.raises(InputError, match="instrument frame"):
         identify_points(PointProblem(model=puma, theta=th, points=pts, fixed=("d0",)))
-    with pytest.raises(InputError, match="point-noise-mm"):
+    with pytest.raises(InputError, match="option point_sigma"):
         identify_points(PointProblem(model=puma, theta=th, points=pts), method="ilm")
     with pytest.raises(InputError, match="at least"):
         identify_points(PointProblem(model=puma, theta=th[:8], points=pts[:8]))

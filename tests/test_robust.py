@@ -103,7 +103,7 @@ def test_bad_options(world):
         detect_outliers(problem, loss="l3")
     with pytest.raises(InputError, match="threshold -1 must be > 0"):
         detect_outliers(problem, threshold=-1)
-    with pytest.raises(InputError, match="--outliers drop: choose from report, remove"):
+    with pytest.raises(InputError, match="option outliers=drop: choose from report, remove"):
         identify_robust(problem, mode="drop")
     with pytest.raises(InputError, match="cannot determine"):
         detect_outliers(PlaneProblem(model=nom, theta=sims[0].theta_read[:10], fixed=("a2",)))

@@ -21,6 +21,7 @@ import sys  # noqa: E402
 from typing import NoReturn  # noqa: E402
 
 from planecal import __version__  # noqa: E402
+from planecal.cli.common import cli_wording  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
 
 COMMANDS = ("simulate", "calibrate", "demo", "montecarlo", "report", "crosscheck",
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except PlanecalError as err:
-        print(f"planecal: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line
+        msg = cli_wording(" ".join(str(err).split()))
+        print(f"planecal: error: {msg}", file=sys.stderr)  # one line
         return 2
     except KeyboardInterrupt:
         print("planecal: interrupted; earlier outputs are left as they were", file=sys.stderr)

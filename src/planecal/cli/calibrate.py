@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from planecal import __version__
-from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.cli.common import cli_wording, parse_fix, parse_floats, parse_prior
 from planecal.core.model import Model
 from planecal.data.io import (
     check_not_input,
@@ -219,11 +219,11 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
         if args.auto_fix:
             print("\n".join(f"auto-fix: fixed {why}" for why in result.auto_fix_reasons)
                   or "auto-fix: nothing to fix, all free parameters are identifiable")
-        print(summary_text(result.calibration))
+        print(cli_wording(summary_text(result.calibration)))
         for nt in result.notes:
-            print(f"  note: {nt}")
+            print(f"  note: {cli_wording(nt)}")
         for w in result.warnings[len(result.calibration.warnings):]:
-            print(f"planecal: warning: {w}", file=sys.stderr)
+            print(f"planecal: warning: {cli_wording(w)}", file=sys.stderr)
     for path in (args.out, args.model_out, args.export, report):
         if path:
             print(f"wrote {path}")

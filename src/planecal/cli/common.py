@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.model import Model, ModelError, from_display
-from planecal.core.problem import is_length
+from planecal.core.model import Model, ModelError
+from planecal.core.problem import from_display, is_length
 from planecal.errors import InputError
 
 
@@ -91,3 +92,26 @@ def parse_prior(text: str | None) -> tuple[tuple[float, float] | None,
             raise InputError(f"--prior-std: the std of {nm} must be > 0 (inf for no prior)")
         out[nm] = v if is_length(nm) or math.isinf(v) else v * 1e-3
     return pair, (out or None)
+
+
+_FLAGS = {"fixed": "--fix", "reference": "--reference-plane", "parallel": "--parallel",
+          "outliers": "--outliers", "method": "--method", "separations": "--separation"}
+_PLAIN = {"plane_sigma": "--plane-noise-mm", "point_sigma": "--point-noise-mm",
+          "joint_sigma": "--joint-noise-mrad", "prior_std": "--prior-std"}
+
+
+def cli_wording(message: str) -> str:
+    """A library message in the command line's terms.
+
+    The library names its options as ``CalibrationOptions`` fields ("option fixed=a2",
+    "option plane_sigma"); the command line says "--fix a2", "--plane-noise-mm".
+    """
+    def flag(m: re.Match[str]) -> str:
+        name, value = m.group(1), m.group(2)
+        if value is not None and name in _FLAGS:
+            return f"{_FLAGS[name]} {value}"
+        if value is None and name in _PLAIN:
+            return _PLAIN[name]
+        return m.group(0)
+
+    return re.sub(r"option ([a-z_]+)(?:=([^\s,;:)]+(?:\.\.\.)?))?", flag, message)

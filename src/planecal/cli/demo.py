@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.core.model import Model, std_display
-from planecal.core.problem import PlaneProblem, Touches
+from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem, Touches, std_display
 from planecal.data.io import (
     load_model,
     save_model,

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from planecal.cli.progress import progress
-from planecal.core.model import std_display
+from planecal.core.problem import std_display
 from planecal.data.io import check_not_input, load_model, write_json
 from planecal.errors import InputError
 from planecal.identification.identify import chi2_region

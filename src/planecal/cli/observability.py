@@ -7,8 +7,8 @@ import argparse
 import numpy as np
 
 from planecal.cli.common import parse_fix
-from planecal.core.model import Model, is_length, std_display
-from planecal.core.problem import PlaneProblem
+from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem, is_length, std_display
 from planecal.data.io import check_not_input, load_robot, read_touch_files, write_json
 from planecal.data.validate import check_touches
 from planecal.errors import InputError

@@ -52,14 +52,10 @@ def parse_name(name: str) -> tuple[str, int]:
 
 
 def is_length(name: str) -> bool:
-    """True for a length parameter (mm), False for an angle (rad).
+    """True for a robot length parameter (mm), False for an angle (rad).
 
-    Also covers plane parameters ``<label>.u``, ``<label>.v`` (angles) and ``<label>.e``
-    (a length), see ``planecal.core.planes``.
+    Robot parameter names only (``core.problem.is_length`` also knows the planes').
     """
-    head, dot, kind = name.rpartition(".")
-    if dot and head and kind in ("u", "v", "e"):
-        return kind == "e"
     return parse_name(name)[0] in LENGTH_KINDS
 
 
@@ -209,18 +205,3 @@ class Model:
         for nm, v in corrections.items():
             vec[self.index(nm)] += v
         return self.with_vector(vec, name=name)
-
-
-def to_display(name: str, value: float) -> float:
-    """Internal value (mm, rad) to the boundary unit (mm, deg)."""
-    return float(value) if is_length(name) else float(np.degrees(value))
-
-
-def from_display(name: str, value: float) -> float:
-    """Boundary value (mm, deg) to the internal unit (mm, rad)."""
-    return float(value) if is_length(name) else float(np.radians(value))
-
-
-def std_display(name: str, value: float) -> float:
-    """Internal std (mm, rad) to the table unit of seed Table 4 (mm, mrad)."""
-    return float(value) if is_length(name) else float(value) * 1e3

@@ -49,6 +49,22 @@ def is_length(name: str) -> bool:
     return robot_is_length(name)
 
 
+def to_display(name: str, value: float) -> float:
+    """Internal value (mm, rad) of any parameter (robot or plane) to the boundary unit
+    (mm, deg)."""
+    return float(value) if is_length(name) else float(np.degrees(value))
+
+
+def from_display(name: str, value: float) -> float:
+    """Boundary value (mm, deg) to the internal unit (mm, rad)."""
+    return float(value) if is_length(name) else float(np.radians(value))
+
+
+def std_display(name: str, value: float) -> float:
+    """Internal std (mm, rad) to the table unit of seed Table 4 (mm, mrad)."""
+    return float(value) if is_length(name) else float(value) * 1e3
+
+
 def _as_index(mask: npt.ArrayLike, m: int) -> IntArray:
     """Row indices from a boolean mask of length m or an integer index array."""
     arr = np.asarray(mask)

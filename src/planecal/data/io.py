@@ -21,8 +21,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_display
-from planecal.core.problem import Touches
+from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
+from planecal.core.problem import Touches, to_display
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import RobotDescription, is_description_doc

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.model import Model, from_display
+from planecal.core.model import Model
+from planecal.core.problem import from_display
 from planecal.data.ik import _wrap, numerical_ik, puma_ik
 from planecal.errors import PlanecalError
 

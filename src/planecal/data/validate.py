@@ -101,8 +101,8 @@ def check_pose_count(touches: Touches, n_free: int, method: str) -> None:
     if method == "nls" and m <= n_free:
         raise InputError(
             f"{touches.source}: {m} touches cannot determine {n_free} free parameters: NLS "
-            f"needs at least {n_free + 1} (the paper uses 100); add touches, --fix more "
-            "parameters, or use --method ilm with a prior"
+            f"needs at least {n_free + 1} (the paper uses 100); add touches, fix more "
+            "parameters (option fixed=...), or use ILM with a prior (option method=ilm)"
         )
 
 
@@ -165,6 +165,6 @@ def conditioning(jacobian: FloatArray, names: tuple[str, ...], nai: float,
         f"the pose set is badly conditioned: noise amplification index {nai:.2e} is below "
         f"{threshold:.0e} (the paper's poses: 4.2e-4); the weakest direction is "
         f"{', '.join(weak)}. Add touches spread over the whole plane with varied probe "
-        f"tilts (planecal's observability indices O1-O5 compare pose sets), or --fix "
-        f"{weak[0]}"
+        f"tilts (planecal's observability indices O1-O5 compare pose sets), or fix "
+        f"it (option fixed={weak[0]})"
     ]

@@ -15,8 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
-from planecal.core.model import Model, std_display
-from planecal.core.problem import PlaneProblem
+from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem, std_display
 from planecal.data.ik import numerical_ik
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
 from planecal.design.poses import IntArray, select

@@ -99,7 +99,7 @@ def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, .
     """Plane labels in file order, the reference first."""
     if touches.plane is None:
         if reference is not None:
-            raise InputError(f"{touches.source}: --reference-plane {reference} given but the "
+            raise InputError(f"{touches.source}: option reference={reference} given but the "
                              "file has no 'plane' column")
         return ("reference",)
     seen: list[str] = []
@@ -108,7 +108,7 @@ def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, .
             seen.append(p)
     if reference is not None:
         if reference not in seen:
-            raise InputError(f"{touches.source}: --reference-plane {reference}: no touches "
+            raise InputError(f"{touches.source}: option reference={reference}: no touches "
                              f"on it (planes: {', '.join(seen)})")
         seen.remove(reference)
         seen.insert(0, reference)
@@ -234,7 +234,7 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
         ang = np.degrees(np.arccos(min(1.0, abs(n[2]))))
         if ang < PARALLEL_PLANES_DEG and lab not in parallel:
             notes.append(f"plane '{lab}' is within {ang:.2f} deg of parallel to the reference; "
-                         f"if it is truly parallel say --parallel {lab}")
+                         f"if it is truly parallel say so (option parallel={lab})")
         if lab in separations:
             _check_separation(lab, labels[0], separations[lab], float(e))
         specs.append(PlaneSpec(label=lab, normal=n, offset=e, parallel=lab in parallel,

@@ -202,7 +202,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
     free = problem.free
     N = len(free)
     if method == "ilm" and not problem.plane_sigma:
-        raise InputError("--method ilm needs --plane-noise-mm (the plane/probe noise sigma)")
+        raise InputError("ILM needs the plane/probe noise sigma (option plane_sigma)")
     if m <= N and method == "nls":
         raise InputError(
             f"{m} touches cannot determine {N} free parameters: NLS needs more touches than "

@@ -25,8 +25,9 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from planecal.core.model import is_length, parse_name
+from planecal.core.model import parse_name
 from planecal.core.planes import is_plane_param
+from planecal.core.problem import is_length
 from planecal.errors import IdentifiabilityError
 
 FloatArray = npt.NDArray[np.float64]
@@ -228,14 +229,14 @@ def _scale_candidates(Js: FloatArray, names: tuple[str, ...], weights: FloatArra
 def _advice(kind: str, names: tuple[str, ...], u: FloatArray, lead: str,
             scale_names: list[str]) -> str:
     if kind == "scale":
-        eg = " or ".join(f"--fix {nm}" for nm in (scale_names[:2] or [lead]))
+        eg = " or ".join(f"option fixed={nm}" for nm in (scale_names[:2] or [lead]))
         return (f"lengths are determined only up to a common scale; fix one known link "
                 f"length, e.g. {eg}, or give a known plane separation.")
     if kind == "single":
-        return (f"fix {lead} (--fix {lead}) or change the poses so that it moves the tip "
+        return (f"fix {lead} (option fixed={lead}) or change the poses so that it moves the tip "
                 "along the plane normal.")
     rows = sorted({_row(nm) for nm, w in zip(names, u, strict=True) if abs(w) >= LIST_WEIGHT})
-    return (f"only a combination is determined; fix {lead} (--fix {lead}) or add poses "
+    return (f"only a combination is determined; fix {lead} (option fixed={lead}) or add poses "
             f"that separate the effects of rows {', '.join(map(str, rows))}.")
 
 

@@ -121,7 +121,7 @@ def _with_outlier_hint(err: IdentifiabilityError, problem: PlaneProblem,
                       for i in found.index[:5])
     return IdentifiabilityError(
         f"{err} ({found.count} touch(es) look like outliers ({where}); if the rank problem "
-        "comes from them, try removing outliers (--outliers remove)", err.directions)
+        "comes from them, try removing outliers (option outliers=remove)", err.directions)
 
 
 def _check_plane_options(options: CalibrationOptions) -> None:
@@ -228,7 +228,7 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
             f"(|z| > {outliers.threshold:g}) at line(s) {lines}"
             f"{' ...' if outliers.count > 10 else ''}: "
             + ("removed from the fit" if outliers.removed else
-               "kept in the fit (remove them with --outliers remove)"))
+               "kept in the fit (remove them: option outliers=remove)"))
     return CalibrationRun(
         calibration=cal, options=options, touches=touches, test=test, problem=problem,
         assembled=prepared.assembled, auto_fixed=prepared.auto_fixed,

@@ -163,4 +163,4 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
             + "; ".join(problems[:4]) + ("; ..." if len(problems) > 4 else "")
             + ". Plane touches cannot see such changes (they fit every plane while the "
             "robot degenerates); check the nominal model, give a known length or plane "
-            "separation, or use the default tolerance-prior calibration (--method map)")
+            "separation, or use the default tolerance-prior calibration (option method=map)")

@@ -161,7 +161,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
     N = len(free)
     sig = problem.sigma_vector
     if method == "ilm" and sig is None:
-        raise InputError("--method ilm needs --point-noise-mm (the instrument noise sigma)")
+        raise InputError("ILM needs the instrument noise sigma (option point_sigma)")
     if 3 * m <= N:
         raise InputError(f"{m} points ({3 * m} equations) cannot determine {N} free "
                          f"parameters: give at least {N // 3 + 1} poses (the paper uses 60)")

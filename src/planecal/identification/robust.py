@@ -25,8 +25,7 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from planecal.core.kinematics import tip_position
-from planecal.core.model import to_display
-from planecal.core.problem import PlaneProblem
+from planecal.core.problem import PlaneProblem, to_display
 from planecal.errors import InputError
 from planecal.identification.identify import Calibration, check_identifiable, identify
 
@@ -172,7 +171,7 @@ def identify_robust(problem: PlaneProblem, *, mode: str = "report", method: str 
     calibrates without them (``Outliers.removed`` is True when any were left out).
     """
     if mode not in MODES:
-        raise InputError(f"--outliers {mode}: choose from {', '.join(MODES)}")
+        raise InputError(f"option outliers={mode}: choose from {', '.join(MODES)}")
     out = detect_outliers(problem, loss=loss, threshold=threshold)
     if mode == "remove" and out.count:
         keep = np.setdiff1d(np.arange(problem.theta.shape[0]), out.index)

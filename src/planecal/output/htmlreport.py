@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from planecal.core.model import is_length
+from planecal.core.problem import is_length
 from planecal.data.io import write_bytes, write_text
 from planecal.output.figures import all_figures
 

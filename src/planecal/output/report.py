@@ -13,8 +13,8 @@ import numpy.typing as npt
 import scipy
 
 from planecal.core.kinematics import tip_position
-from planecal.core.model import is_length, std_display, to_display
 from planecal.core.pointmodel import BASE_NAMES
+from planecal.core.problem import is_length, std_display, to_display
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration

@@ -18,8 +18,8 @@ import numpy.typing as npt
 from scipy import stats
 
 from planecal.core.kinematics import chain
-from planecal.core.model import Model, is_length
-from planecal.core.problem import PlaneProblem
+from planecal.core.model import Model
+from planecal.core.problem import PlaneProblem, is_length
 from planecal.data.ik import numerical_ik
 from planecal.data.simulate import Simulation, TouchPlan, simulate, true_robot
 from planecal.identification.identify import DEFAULT_PRIOR_STD, Calibration, identify

@@ -33,7 +33,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.model import Model, std_display, to_display
+from planecal.core.model import Model
+from planecal.core.problem import std_display, to_display
 from planecal.data.io import load_model
 from planecal.data.simulate import TABLE3_ERRORS_DISPLAY, TouchPlan
 from planecal.design.poses import pose_study
