@@ -229,5 +229,12 @@ def calibrate_with_tolerances(problem: PlaneProblem, tolerances: Tolerances | No
         ratio = cal.chi2 / cal.chi2_expected
         it += 1
         if abs(ratio - 1) < rtol or it >= sigma_iter or s <= SIGMA_FLOOR_MM:
+            if s <= SIGMA_FLOOR_MM and ratio < 1 - rtol:
+                cal = replace(cal, warnings=cal.warnings + (
+                    f"the plane noise estimate reached its floor ({SIGMA_FLOOR_MM:g} mm) with "
+                    f"chi-square {cal.chi2:.3g} still below its expectation "
+                    f"{cal.chi2_expected:g}: the touches are fitted exactly (simulated, "
+                    "noise-free data?); the reported std assume that floor and are too small "
+                    "along the directions the prior, not the data, determines",))
             return TolerancePriorFit(cal, pb, s, it, prior)
         s = max(s * float(np.sqrt(ratio)), SIGMA_FLOOR_MM)
