@@ -94,6 +94,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "URDF, in the robot's base frame (robot descriptions only); for a robot "
                         "read from a URDF, OUT.urdf is that URDF with only the chain's joint "
                         "origins corrected")
+    p.add_argument("--write-unfit", action="store_true",
+                   help="write --model-out and --export even when the fit did not fit "
+                        "(not converged, or chi-square more than 3x above its 99%% region)")
     p.add_argument("--no-guard", action="store_true",
                    help="skip the 5-fold cross-validation against the nominal model")
 
@@ -172,6 +175,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         write_json(args.out, record)
     report = write_report(record, args.report) if args.report else None
+    if result.did_not_fit and not args.write_unfit:
+        if not args.quiet:
+            for path in (args.out, report):
+                if path:
+                    print(f"wrote {path}")
+        print(f"planecal: did not fit: {cli_wording(result.did_not_fit)}; no model written "
+              "(--write-unfit writes it anyway)", file=sys.stderr)
+        return 1
     if args.model_out:
         save_model(args.model_out, result.model, header=_model_header(result, args.data))
     if args.export:
@@ -179,7 +190,10 @@ def run(args: argparse.Namespace) -> int:
         export_robot(args.export, result.assembled.conversion, result.model)
     if not args.quiet:
         _print(result, args, report)
-    return 0 if result.converged else 1
+    if not result.converged:
+        print(f"planecal: did not converge: {result.calibration.message}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _model_header(result: CalibrationRun, data: str) -> str:

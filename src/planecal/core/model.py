@@ -205,3 +205,55 @@ class Model:
         for nm, v in corrections.items():
             vec[self.index(nm)] += v
         return self.with_vector(vec, name=name)
+
+
+def _wrap(angle: FloatArray | float) -> FloatArray:
+    """Angle(s) wrapped to (-pi, pi]."""
+    return np.asarray(-(np.mod(-np.asarray(angle) + np.pi, 2 * np.pi) - np.pi))
+
+
+def canonical_vector(nominal: Model, vector: FloatArray,
+                     movable: npt.NDArray[np.bool_] | None = None
+                     ) -> tuple[FloatArray, FloatArray]:
+    """The kinematically equivalent parameter vector nearest ``nominal``, and its sign map.
+
+    Every angle (gamma, alpha, beta) is wrapped to within pi of its nominal value. Then, for
+    each joint row j = 1..n whose offset is more than pi/2 from nominal, the equivalent row
+    is used: ``gamma_j + pi`` with ``a_j, alpha_j, beta_j`` negated and ``gamma_(j+1) - pi``
+    (Rz(pi) commutes with Tz and turns Tx(a) Rx(alpha) Ry(beta) into Tx(-a) Rx(-alpha)
+    Ry(-beta) Rz(pi); the trailing Rz(pi) is a turn about the next joint's axis, which the
+    next row's offset takes back). The tip is unchanged for every joint reading. A flip is
+    made only when every parameter it changes is ``movable`` (default: all) or zero.
+
+    Returns the (N_all,) vector (mm, rad) and the (N_all,) signs (+1 or -1) by which the
+    parameters' deviations were multiplied, to transform a covariance:
+    ``C' = diag(s) C diag(s)``.
+    """
+    n_rows = nominal.params.shape[0]
+    vec = np.array(vector, dtype=float).copy()
+    nom = nominal.params.reshape(-1)
+    mov = np.ones(vec.size, dtype=bool) if movable is None else np.asarray(movable, bool)
+    sign = np.ones(vec.size)
+    angles = np.zeros((n_rows, 5), dtype=bool)
+    angles[:, [0, 3, 4]] = True
+    ang = angles.reshape(-1)[: vec.size]
+    vec[ang] = nom[ang] + _wrap(vec[ang] - nom[ang])
+    for j in range(1, n_rows):
+        g = 5 * j
+        dg = float(_wrap(vec[g] - nom[g]))
+        if abs(dg) <= np.pi / 2:
+            continue
+        flip = [g + 2, g + 3, g + 4]
+        nxt = g + 5 if j + 1 < n_rows else None
+        changed = [g] + [k for k in flip if vec[k] != 0.0] + ([nxt] if nxt is not None else [])
+        if not all(mov[k] for k in changed):
+            continue
+        step = np.pi if dg < 0 else -np.pi
+        vec[g] += step
+        vec[flip] = -vec[flip]
+        sign[flip] = -sign[flip]
+        if nxt is not None:
+            vec[nxt] -= step
+        for k in [g, g + 3, g + 4] + ([nxt] if nxt is not None else []):
+            vec[k] = nom[k] + float(_wrap(vec[k] - nom[k]))
+    return vec, sign

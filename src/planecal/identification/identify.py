@@ -10,14 +10,14 @@ satisfies p_z = 0.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
 from planecal.core.kinematics import tip_jacobian
-from planecal.core.model import Model
+from planecal.core.model import Model, canonical_vector
 from planecal.core.planes import multi_plane_loop, normal_of
 from planecal.core.problem import PlaneProblem, is_length
 from planecal.core.solver import LoopProblem, LoopSolution, solve
@@ -107,6 +107,25 @@ def chi2_region(dof: float, level: float = 0.99) -> tuple[float, float]:
     return float(stats.chi2.ppf(a, dof)), float(stats.chi2.ppf(1 - a, dof))
 
 
+DID_NOT_FIT_FACTOR = 3.0
+"""A chi-square above this many times the upper end of its 99% region is no fit at all (a
+wrong minimum, a wrong model or noise sigmas off by more than sqrt(3)): 'did not fit'."""
+
+
+def did_not_fit(cal: Calibration) -> str | None:
+    """Why ``cal`` is not a result (not converged, or chi-square far above its region), or
+    None when it is one."""
+    if not cal.converged:
+        return f"the iteration did not converge ({cal.message})"
+    if cal.chi2 is not None and cal.chi2_region is not None and \
+            cal.chi2 > DID_NOT_FIT_FACTOR * cal.chi2_region[1]:
+        return (f"chi-square {cal.chi2:.4g} is more than {DID_NOT_FIT_FACTOR:g} times the upper "
+                f"end {cal.chi2_region[1]:.4g} of its 99% region (expected "
+                f"{cal.chi2_expected:g}): a wrong minimum, a wrong nominal model, or noise "
+                "sigmas far too small")
+    return None
+
+
 def chi2_verdict(chi2: float, dof: float, level: float = 0.99) -> str:
     """One sentence judging chi-square against its two-sided region."""
     lo, hi = chi2_region(dof, level)
@@ -175,7 +194,7 @@ def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
 
 def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
              xtol: float = 1e-10, check_rank: bool = True,
-             correlation_flag: float = 0.95) -> Calibration:
+             correlation_flag: float = 0.95, start: FloatArray | None = None) -> Calibration:
     """Calibrate from plane touches.
 
     Parameters
@@ -191,9 +210,14 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         Check identifiability before solving (default). Never disable it for user data.
     correlation_flag : float
         Pairs with |rho| above this are listed in ``high_correlations``.
+    start : (N_all,) or None
+        Where NLS starts (default: the nominal ``problem.phi_bar``, against which the
+        corrections are reported). Not for ILM, whose start is its prior mean.
     """
     if method not in METHODS:
         raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
+    if start is not None and method != "nls":
+        raise InputError("a separate start is for NLS; ILM starts at its prior mean")
     model = problem.model
     theta = np.asarray(problem.theta, dtype=float)
     m, n = theta.shape
@@ -209,7 +233,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
             f"free parameters (at least {N + 1}; the paper uses 100)"
         )
     if check_rank:
-        check_identifiable(problem)
+        check_identifiable(problem, None if start is None else np.asarray(start))
     idx = np.array([problem.index(nm) for nm in free], dtype=np.intp)
 
     if method == "nls":
@@ -225,14 +249,43 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         prior = _prior_vector(problem, free)
 
     loop = LoopProblem(
-        g=problem.loop(), phi_bar=problem.phi_bar, free=idx, theta_bar=theta,
+        g=problem.loop(), phi_bar=problem.phi_bar if start is None else np.asarray(start),
+        free=idx, theta_bar=theta,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
     )
-    sol = solve(loop, max_iter=max_iter, xtol=xtol)
+    sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol), idx)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
         check_identifiable(problem, sol.phi, sigma=problem.plane_sigma or max(rms, 1e-12))
     return _result(problem, method, sol, free, idx, prior, correlation_flag)
+
+
+def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.intp],
+                       fixed_rows: tuple[int, ...] = ()) -> LoopSolution:
+    """``sol`` mapped to the kinematically equivalent parameters nearest ``nominal``.
+
+    Angles are wrapped to within pi of nominal, and a joint offset more than pi/2 away is
+    replaced by its equivalent (offset + pi, a, alpha, beta negated, next offset - pi;
+    ``core.model.canonical_vector``). The covariance and the error directions follow the
+    sign changes. ``idx`` are the free parameters' positions in the full vector (robot
+    parameters first); ``fixed_rows`` are rows never flipped (the point model's instrument
+    frame).
+    """
+    n_robot = nominal.vector.size
+    movable = np.zeros(n_robot, dtype=bool)
+    movable[idx[idx < n_robot]] = True
+    for j in fixed_rows:
+        movable[5 * j:5 * j + 5] = False
+    vec, sign = canonical_vector(nominal, sol.phi[:n_robot], movable)
+    if np.array_equal(vec, sol.phi[:n_robot]):
+        return sol
+    phi = sol.phi.copy()
+    phi[:n_robot] = vec
+    full = np.ones(sol.phi.size)
+    full[:n_robot] = sign
+    s = full[idx]
+    return replace(sol, phi=phi, covariance=sol.covariance * np.outer(s, s),
+                   D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None])
 
 
 def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],

@@ -28,7 +28,7 @@ from planecal.data.validate import check_pose_count, check_touches, conditioning
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled
 from planecal.identification.crossval import Guard, guard
-from planecal.identification.identify import Calibration, identify
+from planecal.identification.identify import Calibration, did_not_fit, identify
 from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
 from planecal.identification.points import identify_points
 from planecal.identification.robust import Outliers, detect_outliers
@@ -81,6 +81,8 @@ class CalibrationRun:
         propagated to tip positions (``identification.uncertainty``); None for points.
     scale : what sets the absolute scale, one sentence.
     prior_bound : free parameters that rest on the prior, not on the data.
+    did_not_fit : why the fit is not a result (not converged, or chi-square far above its
+        region, ``identify.did_not_fit``), or None. Such a run's model must not be used.
     """
 
     calibration: Calibration
@@ -102,6 +104,7 @@ class CalibrationRun:
     predicted_tip_std: dict[str, float | int] | None = None
     scale: str = ""
     prior_bound: tuple[str, ...] = ()
+    did_not_fit: str | None = None
 
     @property
     def converged(self) -> bool:
@@ -188,7 +191,8 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     notes = list(prepared.assembled.notes)
     guard_result = None
     kept_nominal = False
-    if options.guard and not options.outliers:
+    unfit = did_not_fit(cal)
+    if options.guard and not options.outliers and unfit is None:
         guard_opts = replace(options, fixed=problem.fixed, fixed_values={}, auto_fix=False,
                              start=None, prior_std=problem.prior_std,
                              joint_sigma=problem.joint_sigma)
@@ -203,8 +207,10 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         elif guard_result.action == "nominal":
             kept_nominal = True
             warnings.append(guard_result.note)
-    check_fit(cal.rms_after, touches)
-    check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot)
+    unfit = did_not_fit(cal)
+    if unfit is None:  # a fit that is no fit is reported as such, not judged as a robot
+        check_fit(cal.rms_after, touches)
+        check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot)
     if fitted.problem.count == problem.count:
         problem = replace(problem, plane_sigma=fitted.problem.plane_sigma,
                           prior_std=fitted.problem.prior_std)
@@ -237,7 +243,7 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         model=problem.model if kept_nominal else cal.model, kept_nominal=kept_nominal,
         notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings),
         predicted_tip_std=tip_std, scale=scale_statement(problem, cal),
-        prior_bound=tuple(prior_bound(cal)))
+        prior_bound=tuple(prior_bound(cal)), did_not_fit=unfit)
 
 
 def _calibrate_points(robot: Model | RobotDescription, touches: Touches,
@@ -267,5 +273,5 @@ def _calibrate_points(robot: Model | RobotDescription, touches: Touches,
         assembled=None, auto_fixed=(), auto_fix_reasons=(), guard=None, outliers=None,
         kept=np.ones(touches.count, dtype=bool), residuals_all_after=None, model=cal.model,
         kept_nominal=False, notes=(), warnings=tuple(cal.warnings), predicted_tip_std=None,
-        scale="3-D points determine the scale", prior_bound=())
+        scale="3-D points determine the scale", prior_bound=(), did_not_fit=did_not_fit(cal))
 

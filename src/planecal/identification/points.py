@@ -57,6 +57,7 @@ from planecal.identification.identify import (
     METHODS,
     NO_PRIOR_FACTOR,
     Calibration,
+    canonical_solution,
     fit_statistics,
 )
 from planecal.identification.observability import (
@@ -184,7 +185,8 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
     loop = LoopProblem(g=point_loop(start, T_iw), phi_bar=start.vector.copy(), free=idx,
                        theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
                        prior_std=prior)
-    sol = solve(loop, max_iter=max_iter, xtol=xtol)
+    sol = canonical_solution(start, solve(loop, max_iter=max_iter, xtol=xtol), idx,
+                             fixed_rows=(0, 1))
     return _result(problem, method, start, T_iw, sol, free, idx, prior, correlation_flag)
 
 

@@ -23,9 +23,15 @@ import numpy.typing as npt
 
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches, is_length
-from planecal.errors import InputError
+from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled, assemble
-from planecal.identification.identify import DEFAULT_PRIOR_STD, METHODS, Calibration, identify
+from planecal.identification.identify import (
+    DEFAULT_PRIOR_STD,
+    METHODS,
+    Calibration,
+    did_not_fit,
+    identify,
+)
 from planecal.identification.observability import auto_fix
 from planecal.identification.priors import Tolerances, calibrate_with_tolerances
 from planecal.identification.robust import (
@@ -317,10 +323,47 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
         cal, outliers = identify_robust(pb, mode=options.outliers, method=options.method,
                                         max_iter=options.max_iter, loss=options.outlier_loss,
                                         threshold=options.outlier_threshold)
+    elif options.method == "nls":
+        try:
+            cal = identify(pb, method="nls", max_iter=options.max_iter)
+        except IdentifiabilityError as err:  # perhaps only at a start far from the truth
+            cal = _continuation(pb, options, None, err)
+        if did_not_fit(cal):
+            cal = _continuation(pb, options, cal)
     else:
         cal = identify(pb, method=options.method, max_iter=options.max_iter)
     return Fitted(calibration=cal, assembled=prepared.assembled, problem=pb,
                   auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
+
+
+def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibration | None,
+                  error: IdentifiabilityError | None = None) -> Calibration:
+    """A second start for an NLS fit that did not fit, or that the rank check refused at a
+    start far from the truth: ILM with the default prior from the nominal model (which cannot
+    run away), then NLS from its solution (checked for identifiability there). The better NLS
+    fit (by RSS) is kept; if it still did not fit, its warnings say so. Without a first fit,
+    the rank check's error is raised again when the second start does not pass it either."""
+    sigma = options.plane_sigma if options.plane_sigma is not None else \
+        options.guard_plane_sigma
+    tries = [] if first is None else [first]
+    try:
+        ilm = identify(replace(pb, plane_sigma=sigma, prior_std=None), method="ilm",
+                       max_iter=options.max_iter, check_rank=False)
+        tries.append(identify(pb, method="nls", max_iter=options.max_iter,
+                              start=pb.solution_phi(ilm.values)))
+    except PlanecalError:
+        if first is None and error is not None:
+            raise error from None
+    if not tries:
+        assert error is not None
+        raise error
+    best = min(tries, key=lambda c: c.rms_after if c.converged else np.inf)
+    note = ("second start (continuation from an ILM fit with the default prior"
+            + (", the rank check having refused the nominal start" if first is None else "")
+            + "): " + ("it fitted" if not did_not_fit(best) else "it did not help"))
+    why = did_not_fit(best)
+    extra = (note,) + ((f"did not fit: {why}",) if why else ())
+    return replace(best, warnings=best.warnings + extra)
 
 
 def fit_touches(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,

@@ -183,6 +183,7 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
             "note": run.guard.note},
     })
+    extra["did_not_fit"] = run.did_not_fit
     if run.predicted_tip_std is not None:
         extra["predicted_tip_std_mm"] = dict(run.predicted_tip_std)
         extra["scale"] = run.scale
