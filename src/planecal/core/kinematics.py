@@ -17,6 +17,7 @@ axis u through o, dp = u x (p - o); for a translation along u, dp = u. Hence
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,7 +131,23 @@ def chain(params: FloatArray, theta: FloatArray) -> Chain:
 
 def tip_position(params: FloatArray, theta: FloatArray) -> FloatArray:
     """(m, 3) tip positions in frame -1, mm. ``theta`` is (m, n) rad."""
-    return _chain_cm(params, theta)[0][-1].T
+    params = np.asarray(params, dtype=float)
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    m, n = theta.shape
+    if params.shape != (n + 1, 5):
+        raise ValueError(f"params shape {params.shape} does not fit theta with {n} joints")
+    rots = _rx_ry_all(params)
+    tip = np.empty((3, m))  # returned as its (m, 3) transpose, the layout callers had
+    w = _work(n + 1, max(1, min(m, _BLOCK)))
+    gam = params[1:, 0][:, None]
+    for b0 in range(0, m, w.B):  # blocks of poses (cache), not poses
+        b1 = min(b0 + w.B, m)
+        if b1 - b0 != w.B:
+            w = _work(n + 1, b1 - b0)
+        psi = theta.T[:, b0:b1] + gam
+        _fk_block(params, rots, np.cos(psi), np.sin(psi), w)
+        tip[:, b0:b1] = w.R[n + 1, 3]
+    return tip.T
 
 
 @dataclass(frozen=True)
@@ -163,6 +180,153 @@ def _cross_cm(u: FloatArray, v: FloatArray, out: FloatArray) -> FloatArray:
     return out
 
 
+_BLOCK = 1024
+"""Poses per block of the blocked FK + Jacobian: the block's work arrays (every frame, ~75
+(3, B) arrays, ~1.8 MB at B = 1024) stay in a core's L2 cache."""
+
+
+def _rx_ry_all(params: FloatArray) -> FloatArray:
+    """(n+1, 3, 3) ``_rx_ry(alpha_j, beta_j)`` of every row, in one vectorised step.
+
+    The closed form of Rx Ry: each entry is the single nonzero product of the 3x3 matmul,
+    so the values are those of ``_rx_ry`` (up to the sign of a zero).
+    """
+    ab = params[:, 3:5]
+    (ca, cb), (sa, sb) = np.cos(ab).T, np.sin(ab).T
+    z = np.zeros_like(ca)
+    return np.stack([cb, z, sb, sa * sb, ca, -sa * cb, -(ca * sb), sa, ca * cb],
+                    axis=-1).reshape(-1, 3, 3)
+
+
+_WORK = threading.local()
+
+
+def _work(n1: int, B: int) -> _Work:
+    """The work arrays for (n1, B), kept per thread: fresh ones would page-fault on every
+    call (~1 MB at B = 1000, a good part of the cost of a small call)."""
+    cache = getattr(_WORK, "cache", None)
+    if cache is None:
+        cache = _WORK.cache = {}
+    w = cache.get((n1, B))
+    if w is None:
+        if len(cache) > 8:
+            cache.clear()
+        w = cache[(n1, B)] = _Work(n1, B)
+    return w
+
+
+class _Work:
+    """Preallocated work arrays of one block of B poses (reused across blocks and calls).
+
+    Every frame of the block is kept, so the Jacobian reads them in place (no copies):
+    ``R[j] = [x, y, z, o]`` of frame j-1 (R[0] the identity at 0), ``G[j] = [x', y', z]``
+    of row j after its Rz factor. Views: ``Z = R[:-1, 2]`` (z_{j-1}), ``X = G[:, 0]`` (x'_j),
+    ``Y = R[1:, 1]`` (y_j), ``O = R[:, 3]`` (o_{j-1}).
+    """
+
+    def __init__(self, n1: int, B: int):
+        self.B = B
+        self.R = np.empty((n1 + 1, 4, 3, B))
+        self.G = np.empty((n1, 3, 3, B))
+        self.R[0] = 0.0
+        self.R[0, 0, 0] = self.R[0, 1, 1] = self.R[0, 2, 2] = 1.0
+        self.t2 = np.empty((2, 3, B))
+        self.tmp = np.empty((n1, B))
+        self.D = np.empty((n1, 3, B))  # p - o_{j-1}, then p - o_j
+        self.Z, self.X, self.Y, self.O = self.R[:-1, 2], self.G[:, 0], self.R[1:, 1], self.R[:, 3]
+        R, G, t2 = self.R, self.G, self.t2
+        # per row, the views _fk_block works on (made once: indexing costs as much as a call)
+        self.views = [(R[j, 0:2], R[j, 1::-1], G[j, 0:2], G[j, 0], G[j, 1], G[j, 2], R[j, 2],
+                       R[j, 3], R[j + 1, 3], G[j].reshape(3, -1), R[j + 1, :3].reshape(3, -1))
+                      for j in range(n1)]
+        self.t20, self.t21 = t2[0], t2[1]
+
+
+def _fk_block(params: FloatArray, rots: FloatArray, c_all: FloatArray, s_all: FloatArray,
+              w: _Work) -> None:
+    """Forward kinematics of one block of B poses: every frame into ``w`` (see ``_Work``).
+
+    ``c_all``, ``s_all`` (n, B) cos/sin of theta + gamma of rows 1..n. The arithmetic is that
+    of ``_chain_cm`` operation for operation (same rounding); 10 numpy calls per row.
+    """
+    t2, t, t1 = w.t2, w.t20, w.t21
+    mul, add, sub = np.multiply, np.add, np.subtract
+    rows = params[:, :3].tolist()
+    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
+    for j, (xy, yx, gxy, xp, yp, gz, z, o_prev, o, g2, r2) in enumerate(w.views):
+        _, d, a = rows[j]
+        if j > 0:
+            c, s = c_all[j - 1], s_all[j - 1]
+        else:
+            c, s = c0, s0
+        # x' = c x + s y, y' = c y - s x
+        mul(c, xy, gxy)
+        mul(s, yx, t2)
+        add(xp, t, xp)
+        sub(yp, t1, yp)
+        gz[...] = z
+        # o_j = (o_{j-1} + a x') + d z
+        mul(a, xp, t)
+        add(o_prev, t, o)
+        mul(d, z, t)
+        add(o, t, o)
+        # R_j = [x' y' z] Rx(alpha) Ry(beta): one (3, 3) x (3, 3B) product
+        np.matmul(rots[j].T, g2, r2)
+
+
+def _cross_rows(u: FloatArray, v: FloatArray, out: FloatArray, tmp: FloatArray,
+                comps: tuple[int, ...]) -> None:
+    """Components ``comps`` of u x v for (n1, 3, B) arrays into ``out`` (n1, len(comps), B),
+    operation for operation as ``_cross_cm``."""
+    for k, c in enumerate(comps):
+        i, j = (c + 1) % 3, (c + 2) % 3
+        np.multiply(u[:, i], v[:, j], out=out[:, k])
+        np.multiply(u[:, j], v[:, i], out=tmp)
+        out[:, k] -= tmp
+
+
+def _tip_jacobian_cm(params: FloatArray, theta: FloatArray,
+                     comps: tuple[int, ...] = (0, 1, 2)) -> tuple[FloatArray, FloatArray]:
+    """Tip (3, m) and Jacobian rows ``comps``, (5(n+1), len(comps), m), component-major.
+
+    Blocked over poses (``_BLOCK``) so the work arrays stay in cache; vectorised over poses
+    within a block and over the n+1 rows for the Jacobian columns.
+    """
+    params = np.asarray(params, dtype=float)
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    m, n = theta.shape
+    if params.shape != (n + 1, 5):
+        raise ValueError(f"params shape {params.shape} does not fit theta with {n} joints")
+    n1 = n + 1
+    nc = len(comps)
+    rots = _rx_ry_all(params)
+    tip = np.empty((3, m))
+    jac = np.empty((5 * n1, nc, m))
+    J4 = jac.reshape(n1, 5, nc, m)
+    w = _work(n1, max(1, min(m, _BLOCK)))
+    psi_t = theta.T  # (n, m) view
+    gam = params[1:, 0][:, None]
+    cc = slice(None) if list(comps) == [0, 1, 2] else list(comps)
+    for b0 in range(0, m, w.B):  # blocks of poses (cache), not poses
+        b1 = min(b0 + w.B, m)
+        if b1 - b0 != w.B:  # the last, shorter block
+            w = _work(n1, b1 - b0)
+        psi = psi_t[:, b0:b1] + gam
+        _fk_block(params, rots, np.cos(psi), np.sin(psi), w)
+        O, Z, X, Y, D, t = w.O, w.Z, w.X, w.Y, w.D, w.tmp
+        p = O[n1]
+        tip[:, b0:b1] = p
+        Jb = J4[:, :, :, b0:b1]
+        Jb[:, 1] = Z[:, cc]
+        Jb[:, 2] = X[:, cc]
+        np.subtract(p, O[:n1], out=D)
+        _cross_rows(Z, D, Jb[:, 0], t, comps)
+        np.subtract(p, O[1:], out=D)
+        _cross_rows(X, D, Jb[:, 3], t, comps)
+        _cross_rows(Y, D, Jb[:, 4], t, comps)
+    return tip, jac
+
+
 def tip_jacobian(params: FloatArray, theta: FloatArray) -> TipJacobian:
     """Tip position with analytic Jacobians w.r.t. every parameter and joint.
 
@@ -175,23 +339,24 @@ def tip_jacobian(params: FloatArray, theta: FloatArray) -> TipJacobian:
 
     The arrays are computed component-major and returned as (m, 3, .) views.
     """
-    origins, rotations, x_after = _chain_cm(params, theta)
-    n1 = x_after.shape[0]
-    p = origins[-1]
-    jac = np.empty((5 * n1, 3, p.shape[1]))
-    for j in range(n1):
-        z_prev = rotations[j, 2]
-        xp = x_after[j]
-        base = 5 * j
-        _cross_cm(z_prev, p - origins[j], jac[base])
-        jac[base + 1] = z_prev
-        jac[base + 2] = xp
-        r_j = p - origins[j + 1]
-        _cross_cm(xp, r_j, jac[base + 3])
-        _cross_cm(rotations[j + 1, 1], r_j, jac[base + 4])
+    tip, jac = _tip_jacobian_cm(params, theta)
+    n1 = jac.shape[0] // 5
     d_params = jac.transpose(2, 1, 0)
     d_theta = d_params[:, :, 5 : 5 * n1 : 5]  # joint j acts like gamma_j
-    return TipJacobian(tip=p.T, d_params=d_params, d_theta=d_theta)
+    return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_theta)
+
+
+def tip_jacobian_z(params: FloatArray, theta: FloatArray) -> TipJacobian:
+    """``tip_jacobian`` with only the z row of the derivatives (the plane distance p_z).
+
+    ``tip`` is the full (m, 3) tip; ``d_params`` (m, 1, 5(n+1)) and ``d_theta`` (m, 1, n)
+    are ``tip_jacobian(...).d_params[:, 2:3]`` and ``.d_theta[:, 2:3]``, bit for bit, at a
+    third of the cost.
+    """
+    tip, jac = _tip_jacobian_cm(params, theta, (2,))
+    n1 = jac.shape[0] // 5
+    d_params = jac.transpose(2, 1, 0)
+    return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_params[:, :, 5 : 5 * n1 : 5])
 
 
 def rotation_error(r_target: FloatArray, r: FloatArray) -> FloatArray:

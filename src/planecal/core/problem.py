@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian
+from planecal.core.kinematics import tip_jacobian_z
 from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
 from planecal.core.planes import PLANE_KINDS, PlaneSpec, is_plane_param, multi_plane_loop
@@ -141,8 +141,8 @@ def plane_loop(model: Model) -> LoopFunction:
     shape = model.params.shape
 
     def g(phi: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        tj = tip_jacobian(phi.reshape(shape), theta)
-        return tj.tip[:, 2:3], tj.d_params[:, 2:3, :], tj.d_theta[:, 2:3, :]
+        tj = tip_jacobian_z(phi.reshape(shape), theta)  # the z row only (same numbers)
+        return tj.tip[:, 2:3], tj.d_params, tj.d_theta
 
     return g
 
@@ -336,8 +336,8 @@ class PlaneProblem:
             phi[self.index(nm)] = v
         return phi
 
-    def projected_jacobian(self, phi: FloatArray | None = None
-                           ) -> tuple[FloatArray, FloatArray]:
+    def projected_jacobian(self, phi: FloatArray | None = None,
+                           loop: LoopFunction | None = None) -> tuple[FloatArray, FloatArray]:
         """(J (m, N), r (m,)): the free-parameter Jacobian with its residual component removed.
 
         At ``phi`` (all parameters; default the start). The plane constraint is homogeneous
@@ -346,10 +346,11 @@ class PlaneProblem:
         current model, never through the geometry; removing the component of J along r
         removes this spurious information and nothing else worth having (one of m >> N
         dimensions). Used by the identifiability check, auto-fix and the observability
-        report.
+        report. ``loop``: this problem's loop function, when the caller holds one (e.g. a
+        ``core.solver.MemoLoop`` that has the evaluation at ``phi`` already).
         """
         phi = self.phi_bar if phi is None else np.asarray(phi, dtype=float)
-        g, K, _ = self.loop()(phi, self.theta)
+        g, K, _ = (self.loop() if loop is None else loop)(phi, self.theta)
         J = K[:, 0, self.free_index()]
         r = g[:, 0]
         nr = float(np.linalg.norm(r))

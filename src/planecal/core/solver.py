@@ -39,6 +39,38 @@ FloatArray = npt.NDArray[np.float64]
 LoopFunction = Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
 
 
+Evaluation = tuple[FloatArray, FloatArray, FloatArray]
+
+
+class MemoLoop:
+    """A loop function that remembers its evaluations: the first one (the start, used by the
+    identifiability check, the solver's first step and the "before" residuals) and the last
+    three (the solution: solver statistics, the check after the fit, the result's Jacobian).
+
+    Keyed on the bytes of (phi, theta); the cached arrays are never written to by the users,
+    so a hit returns the very arrays of the first evaluation (same numbers, no copy).
+    """
+
+    def __init__(self, g: LoopFunction):
+        self.g = g
+        self.first: tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation] | None = None
+        self.recent: list[tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation]] = []
+
+    def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
+        phi = np.asarray(phi, dtype=float)
+        theta = np.asarray(theta, dtype=float)
+        key = (phi.tobytes(), theta.shape, theta.tobytes())
+        for k, v in ([self.first] if self.first else []) + self.recent:
+            if k == key:
+                return v
+        val = self.g(phi, theta)
+        if self.first is None:
+            self.first = (key, val)
+        else:
+            self.recent = [(key, val)] + self.recent[:2]
+        return val
+
+
 @dataclass(frozen=True)
 class LoopProblem:
     """A set of loop equations with its measurements and noise model.
@@ -139,12 +171,19 @@ def _merit(pb: LoopProblem, phi: FloatArray, S: FloatArray, prior_mask: npt.NDAr
     Q_i linearised at theta_bar. It agrees with the Gauss-Helmert objective to first order.
     """
     ev = pb.g(phi, pb.theta_bar)
+    return _merit_of(pb, phi, ev, S, prior_mask, sig_t, sig_y), ev
+
+
+def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray, FloatArray],
+              S: FloatArray, prior_mask: npt.NDArray[np.bool_], sig_t: FloatArray,
+              sig_y: FloatArray) -> float:
+    """``_merit`` from an evaluation ``ev = pb.g(phi, pb.theta_bar)`` already at hand."""
     g, _, Jq = ev
     _, L = _whiten(Jq, sig_t, sig_y)
     e = _apply_winv(L, (g - pb.y_bar)[:, :, None])
     q = (phi[pb.free] - pb.phi_bar[pb.free]) / S
     val = float(np.sum(e * e) + np.sum((q * prior_mask) ** 2))
-    return (val if np.isfinite(val) else np.inf), ev
+    return val if np.isfinite(val) else np.inf
 
 
 def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> LoopSolution:
@@ -180,11 +219,19 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
     iterations = 0
     v_theta = np.zeros_like(theta)
     v_y = np.zeros_like(y)
-    cached = None  # the merit's evaluation at (phi, theta_bar): reusable when theta = theta_bar
-    exact_joints = not np.any(sig_t)
+    # every point is evaluated once: ev_bar is g at (phi, theta_bar) (the merit's evaluation,
+    # and the linearisation point whenever theta = theta_bar, e.g. with exact joints)
+    ev_bar: tuple[FloatArray, FloatArray, FloatArray] | None = None
+    theta_is_bar = True
     for it in range(1, max_iter + 1):
         iterations = it
-        g, K_all, Jq = cached if cached is not None else pb.g(phi, theta)
+        if theta_is_bar and ev_bar is not None:
+            ev = ev_bar
+        else:
+            ev = pb.g(phi, theta)
+            if theta_is_bar:
+                ev_bar = ev
+        g, K_all, Jq = ev
         K = K_all[:, :, free]
         f = g - y
         # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y)
@@ -197,7 +244,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
             norms = np.sqrt(np.einsum("mcn,mcn->n", WK, WK))
             norms[norms == 0] = 1.0
             S = np.where(prior_mask, prior, 1.0 / norms)
-            merit, _ = _merit(pb, phi, S, prior_mask, sig_t, sig_y)
+            merit = (_merit_of(pb, phi, ev_bar, S, prior_mask, sig_t, sig_y)
+                     if theta_is_bar and ev_bar is not None
+                     else _merit(pb, phi, S, prior_mask, sig_t, sig_y)[0])
         D = (WK * S).reshape(m * K.shape[1], free.size)
         b = -Ww.reshape(-1)
         q_k = (phi[free] - phi_bar_f) / S
@@ -234,8 +283,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
         v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
         v_y = (sig_y**2) * lam
         phi = phi_c
-        cached = ev_c if exact_joints else None
+        ev_bar = ev_c
         theta = pb.theta_bar + v_theta
+        theta_is_bar = not np.any(v_theta)  # exact joints: v_theta = 0, theta = theta_bar
         y = pb.y_bar + v_y
         merit = merit_c
         if not damped and np.linalg.norm(q - q_k) <= xtol * (1 + np.linalg.norm(q)):
@@ -246,7 +296,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
     assert S is not None
 
     # statistics at the converged point (one more linearisation, consistent with phi, theta)
-    g, K_all, Jq = pb.g(phi, theta)
+    g, K_all, Jq = ev_bar if theta_is_bar and ev_bar is not None else pb.g(phi, theta)
     K = K_all[:, :, free]
     Q, L = _whiten(Jq, sig_t, sig_y)
     WK = _apply_winv(L, K)
@@ -260,7 +310,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
     info = D.T @ D + P2
     cov_q = np.linalg.pinv(info, hermitian=True)
     covariance = (S[:, None] * cov_q) * S[None, :]
-    g0, _, Jq0 = pb.g(phi, pb.theta_bar)
+    g0, _, Jq0 = ev_bar if ev_bar is not None else pb.g(phi, pb.theta_bar)
     misclosure = g0 - pb.y_bar
     _, L0 = _whiten(Jq0, sig_t, sig_y)
     normalised = _apply_winv(L0, misclosure[:, :, None])[:, :, 0]

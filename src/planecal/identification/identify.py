@@ -11,6 +11,7 @@ satisfies p_z = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -20,9 +21,13 @@ from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model
 from planecal.core.planes import multi_plane_loop, normal_of
 from planecal.core.problem import PlaneProblem, is_length
-from planecal.core.solver import LoopProblem, LoopSolution, solve
+from planecal.core.solver import LoopFunction, LoopProblem, LoopSolution, MemoLoop, solve
 from planecal.errors import IdentifiabilityError, InputError
-from planecal.identification.observability import identifiability, indices
+from planecal.identification.observability import (
+    clearly_identifiable,
+    identifiability,
+    indices,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -103,6 +108,11 @@ def plane_jacobian(model: Model, theta: FloatArray, free: tuple[str, ...]) -> Fl
 
 def chi2_region(dof: float, level: float = 0.99) -> tuple[float, float]:
     """Two-sided acceptance region of a chi-square with ``dof`` degrees of freedom."""
+    return _chi2_region(float(dof), float(level))
+
+
+@lru_cache(maxsize=256)
+def _chi2_region(dof: float, level: float) -> tuple[float, float]:
     a = (1 - level) / 2
     return float(stats.chi2.ppf(a, dof)), float(stats.chi2.ppf(1 - a, dof))
 
@@ -154,7 +164,25 @@ def check_identifiable(problem: PlaneProblem, phi: FloatArray | None = None,
     Projecting r out of J removes this spurious information and nothing else worth
     having (one of m >> N dimensions).
     """
-    ident = identifiability_of(problem, phi, sigma)
+    _check_identifiable(problem, phi, sigma, None)
+
+
+def _check_identifiable(problem: PlaneProblem, phi: FloatArray | None, sigma: float | None,
+                        loop: LoopFunction | None) -> None:
+    """``check_identifiable`` with the loop function given (``identify`` passes its memo).
+
+    The full analysis (``observability.identifiability``, which names the null directions)
+    runs only when the screen ``observability.clearly_identifiable`` cannot vouch for the
+    verdict; the screen uses the same rule, with a margin, on the Gram matrix alone.
+    """
+    phi = problem.phi_bar if phi is None else phi
+    sigma = problem.plane_sigma if sigma is None else sigma
+    J, _ = problem.projected_jacobian(phi, loop)
+    lengths = problem.length_mask()
+    if clearly_identifiable(J, sigma=sigma, length_mask=lengths):
+        return
+    ident = identifiability(J, problem.free, values=phi[problem.free_index()], sigma=sigma,
+                            length_mask=lengths)
     if not ident.ok:
         raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
 
@@ -208,8 +236,9 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
             f"{m} touches cannot determine {N} free parameters: NLS needs more touches than "
             f"free parameters (at least {N + 1}; the paper uses 100)"
         )
+    g_loop = MemoLoop(problem.loop())  # each (phi, theta) evaluated once per call
     if check_rank:
-        check_identifiable(problem)
+        _check_identifiable(problem, None, None, g_loop)
     idx = np.array([problem.index(nm) for nm in free], dtype=np.intp)
 
     if method == "nls":
@@ -225,14 +254,14 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         prior = _prior_vector(problem, free)
 
     loop = LoopProblem(
-        g=problem.loop(), phi_bar=problem.phi_bar, free=idx, theta_bar=theta,
+        g=g_loop, phi_bar=problem.phi_bar, free=idx, theta_bar=theta,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
     )
     sol = solve(loop, max_iter=max_iter, xtol=xtol)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
-        check_identifiable(problem, sol.phi, sigma=problem.plane_sigma or max(rms, 1e-12))
-    return _result(problem, method, sol, free, idx, prior, correlation_flag)
+        _check_identifiable(problem, sol.phi, problem.plane_sigma or max(rms, 1e-12), g_loop)
+    return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop)
 
 
 def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
@@ -244,13 +273,12 @@ def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
     directions of the scaled Jacobian (paper section 5.3); warnings for no convergence and
     a chi-square outside its 99% region.
     """
-    N = len(free)
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     corr = np.where(np.isfinite(corr), corr, 0.0)
-    high = tuple((free[i], free[j], float(corr[i, j]))
-                 for i in range(N) for j in range(i + 1, N) if abs(corr[i, j]) > flag)
+    iu, ju = np.nonzero(np.triu(np.abs(corr) > flag, 1))  # row-major: (i, j), i < j
+    high = tuple((free[i], free[j], float(corr[i, j])) for i, j in zip(iu, ju, strict=True))
     directions: list[ErrorDirection] = []
     if method == "ilm":
         for k, s in enumerate(sol.singular_values):
@@ -282,14 +310,15 @@ def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
 
 
 def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[str, ...],
-            idx: npt.NDArray[np.intp], prior: FloatArray, flag: float) -> Calibration:
+            idx: npt.NDArray[np.intp], prior: FloatArray, flag: float,
+            loop: LoopFunction | None = None) -> Calibration:
     nominal = problem.model
     n_robot = nominal.vector.size
     phi_bar = problem.phi_bar
     model = nominal.with_vector(sol.phi[:n_robot], name=f"{nominal.name} (calibrated, {method})")
     theta = problem.theta
     m, N = theta.shape[0], len(free)
-    loop = problem.loop()
+    loop = problem.loop() if loop is None else loop
     before = loop(phi_bar, theta)[0][:, 0]
     after = sol.misclosure[:, 0]
     rss = float(after @ after)
@@ -341,9 +370,8 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         fixed=tuple(nm for nm in problem.names if nm not in free and (
             nm in problem.fixed or nm in nominal.fixed
             or any(nm in sp.held() for sp in problem.planes))),
-        values={nm: float(sol.phi[i]) for nm, i in zip(free, idx, strict=True)},
-        corrections={nm: float(sol.phi[i] - phi_bar[i])
-                     for nm, i in zip(free, idx, strict=True)},
+        values=dict(zip(free, sol.phi[idx].tolist(), strict=True)),
+        corrections=dict(zip(free, (sol.phi[idx] - phi_bar[idx]).tolist(), strict=True)),
         residuals_before=before, residuals_after=after, residuals_test=res_test,
         rms_before=float(np.sqrt(np.mean(before**2))), rms_after=float(np.sqrt(rss / m)),
         rms_test=rms_test, rms_test_before=rms_test_before,

@@ -115,7 +115,51 @@ def indices(jacobian: FloatArray, *, scaled: bool = False) -> Indices:
     J = np.asarray(jacobian, dtype=float)
     if not scaled:
         J = column_scaled(J)[0]
+    # the values of the SVD with vectors (_svd): LAPACK's values-only path rounds differently
+    # (1e-15), and published numbers (RESULT.json, the paper reproduction) stay bit-stable
     return indices_from_singular_values(_svd(J)[0], J.shape[0])
+
+
+SCREEN_RTOL = 1e-6
+"""``clearly_identifiable`` vouches only for s_N / s_1 above this (100 x the exact test's
+1e-8): the Gram-matrix singular values it uses are accurate to ~1e-9 s_1 there."""
+
+
+def clearly_identifiable(jacobian: FloatArray, *, sigma: float | None = None,
+                         length_mask: BoolArray | None = None, rtol: float = 1e-8,
+                         length_bound: float = 1000.0, angle_bound: float = 1.0,
+                         names: tuple[str, ...] | None = None) -> bool:
+    """True when ``identifiability(jacobian, ...)`` is certainly ``ok``: a cheap screen.
+
+    From the (N, N) Gram matrix of the unit-column J_s (one product and ``eigvalsh``, no SVD
+    of the (m, N) matrix): no column below ``SCREEN_RTOL`` of the largest, s_N > SCREEN_RTOL
+    s_1 (>> the exact test's ``rtol``), and, with sigma, the noise test through the bound
+    s_N(J diag(bound)) >= s_N(J_s) min(norm * bound) > sigma (with 1 % to spare). Every
+    direction then passes both tests of ``identifiability`` (and of the thin-SVD check of
+    ``points.check_identifiable_points``, whose predicted std per direction is at most
+    sigma / (s_N min(norm * bound))). False means "not certain": run the full test, which
+    also names the directions; the verdict is the same either way.
+    """
+    J = np.asarray(jacobian, dtype=float)
+    m, N = J.shape
+    if m < N or N == 0 or not rtol <= SCREEN_RTOL:
+        return False
+    if length_mask is None:
+        if names is None:
+            return False
+        length_mask = np.array([is_length(nm) for nm in names])
+    G = J.T @ J
+    norms = np.sqrt(np.diag(G))
+    if not (np.all(np.isfinite(norms)) and np.all(norms > SCREEN_RTOL * norms.max())):
+        return False
+    lam = np.linalg.eigvalsh(G / np.outer(norms, norms))
+    if not lam[0] > (SCREEN_RTOL * 10) ** 2 * lam[-1]:
+        return False
+    if sigma is None or sigma <= 0:
+        return True
+    s_low = 0.99 * np.sqrt(lam[0])
+    bound = norms * np.where(np.asarray(length_mask, dtype=bool), length_bound, angle_bound)
+    return bool(s_low * bound.min() > 1.01 * sigma)
 
 
 def parameter_std(jacobian: FloatArray, sigma: float, *, rtol: float = 1e-10) -> FloatArray:

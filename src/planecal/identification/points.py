@@ -40,6 +40,7 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import (
     BASE_NAMES,
@@ -50,7 +51,14 @@ from planecal.core.pointmodel import (
     with_identity_base,
 )
 from planecal.core.problem import PointProblem, is_length
-from planecal.core.solver import LoopProblem, LoopSolution, solve
+from planecal.core.solver import (
+    Evaluation,
+    LoopFunction,
+    LoopProblem,
+    LoopSolution,
+    MemoLoop,
+    solve,
+)
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
@@ -60,6 +68,7 @@ from planecal.identification.identify import (
     fit_statistics,
 )
 from planecal.identification.observability import (
+    clearly_identifiable,
     column_scaled,
     identifiability,
     indices_from_singular_values,
@@ -118,17 +127,22 @@ def _prior_vector(problem: PointProblem, free: tuple[str, ...]) -> FloatArray:
 
 
 def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
-                              free: tuple[str, ...], sigma: float | None) -> None:
+                              free: tuple[str, ...], sigma: float | None,
+                              loop: LoopFunction | None = None) -> None:
     """Raise ``IdentifiabilityError`` naming the directions the points cannot determine.
 
     The rule is that of ``observability.identifiability`` (relative singular value 1e-8 of
     the unit-column Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad).
-    A thin SVD checks it first (fast); ``identifiability`` then names what failed.
+    The screen ``observability.clearly_identifiable`` (Gram matrix) vouches first, then a
+    thin SVD checks it; ``identifiability`` then names what failed. ``loop``: the point
+    loop of (model, T_iw) when the caller holds one (``identify_points`` passes its memo).
     """
-
-    _, K, _ = point_loop(model, T_iw)(model.vector, theta)
+    _, K, _ = (point_loop(model, T_iw) if loop is None else loop)(model.vector, theta)
     idx = [model.index(nm) for nm in free]
     J = K[:, :, idx].reshape(-1, len(idx))
+    lengths = np.array([is_length(nm) for nm in free], dtype=bool)
+    if clearly_identifiable(J, sigma=sigma, length_mask=lengths):  # cheap, same verdict
+        return
     Js, norms = column_scaled(J, rtol=1e-8)
     _, s, vt = np.linalg.svd(Js, full_matrices=False)
     ok = s.size == len(free) and s[-1] > 1e-8 * s[0]
@@ -166,9 +180,10 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
         raise InputError(f"{m} points ({3 * m} equations) cannot determine {N} free "
                          f"parameters: give at least {N // 3 + 1} poses (the paper uses 60)")
     start, T_iw = start_model(problem)
+    g_loop = MemoLoop(point_loop(start, T_iw))  # the start is evaluated once (check, solver)
     if check_rank:
         check_identifiable_points(start, theta, T_iw, free,
-                                  None if sig is None else float(np.max(sig)))
+                                  None if sig is None else float(np.max(sig)), g_loop)
     idx = np.array([start.index(nm) for nm in free], dtype=np.intp)
     if method == "nls":
         sigma_theta = np.zeros(n)
@@ -181,11 +196,18 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
         assert sig is not None  # checked above for 'ilm'
         sigma_y = sig
         prior = _prior_vector(problem, free)
-    loop = LoopProblem(g=point_loop(start, T_iw), phi_bar=start.vector.copy(), free=idx,
+    loop = LoopProblem(g=g_loop, phi_bar=start.vector.copy(), free=idx,
                        theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
                        prior_std=prior)
     sol = solve(loop, max_iter=max_iter, xtol=xtol)
-    return _result(problem, method, start, T_iw, sol, free, idx, prior, correlation_flag)
+    return _result(problem, method, start, T_iw, sol, free, idx, prior, correlation_flag,
+                   g_loop(start.vector, theta))
+
+
+def _predict(model: Model, T_iw: FloatArray, theta: FloatArray) -> FloatArray:
+    """(m, 3) marker in the instrument frame: ``point_loop(model, T_iw)(...)[0]``, without
+    the Jacobians (same numbers)."""
+    return tip_position(model.params, theta) @ T_iw[:3, :3].T + T_iw[:3, 3]
 
 
 def _rms(r: FloatArray) -> float:
@@ -194,7 +216,8 @@ def _rms(r: FloatArray) -> float:
 
 def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
             sol: LoopSolution, free: tuple[str, ...], idx: npt.NDArray[np.intp],
-            prior: FloatArray, flag: float) -> PointCalibration:
+            prior: FloatArray, flag: float,
+            sol_start: Evaluation | None = None) -> PointCalibration:
     nominal = problem.model
     fitted = start.with_vector(sol.phi)
     m, N = problem.theta.shape[0], len(free)
@@ -207,7 +230,8 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
     T_i0 = T_iw @ base_transform(fitted) @ spin
     model = with_identity_base(fitted.with_values({"gamma1": nominal.vector[g1]}),
                                name=f"{nominal.name} (calibrated from points, {method})")
-    before = point_loop(start, T_iw)(start.vector, problem.theta)[0] - problem.points
+    before = (sol_start[0] if sol_start is not None
+              else _predict(start, T_iw, problem.theta)) - problem.points
     after = sol.misclosure
     sig = problem.sigma_vector
     whitened = after / (np.ones(3) if sig is None else sig)
@@ -233,12 +257,11 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
     Dn = sol.D / np.where((nr := np.linalg.norm(sol.D, axis=0)) > 0, nr, 1.0)
     ind = indices_from_singular_values(cast(FloatArray, np.linalg.svd(Dn, compute_uv=False)), 3 * m)
     res_test = rms_test = rms_test_before = None
-    if problem.test_theta is not None and len(problem.test_theta):
-        g_fit = point_loop(fitted, T_iw)
-        res_test = g_fit(fitted.vector, problem.test_theta)[0] - problem.test_points
+    if (problem.test_theta is not None and problem.test_points is not None
+            and len(problem.test_theta)):
+        res_test = _predict(fitted, T_iw, problem.test_theta) - problem.test_points
         rms_test = _rms(res_test)
-        rms_test_before = _rms(point_loop(start, T_iw)(start.vector, problem.test_theta)[0]
-                               - problem.test_points)
+        rms_test_before = _rms(_predict(start, T_iw, problem.test_theta) - problem.test_points)
     js = problem.joint_sigma
     return PointCalibration(
         method=method, nominal=nominal, model=model, free=free,
