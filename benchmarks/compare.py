@@ -1,13 +1,16 @@
 """Shared open-loop case side by side: planecal (in-process) and the peers (.venv-peers).
 
-    python benchmarks/compare.py [--repeat N] [--peers-python .venv-peers/bin/python]
+    python benchmarks/compare.py [--rounds 5] [--inner 5] [--peers-python .venv-peers/bin/python]
 
-Writes the shared data file if missing (``shared_case.DATA_FILE``), times planecal's point
-calibration in this process (warm-up, then median of ``repeat`` runs), runs each peer script
-in its own process with the peers' interpreter (same data file), and prints one table:
-median time, ratio to planecal NLS, RMS residual of the 700 calibration points, tip error of
-the fitted model against the true robot on the 300 test poses, and parameter error.
-planecal never imports a peer: the peers run in their own venv.
+Writes the shared data file if missing (``shared_case.DATA_FILE``). Each peer script runs as
+a server in its own process with the peers' interpreter (same data file; planecal never
+imports a peer), in two configurations: ``example`` (as the peer's own example/calibration
+class runs it) and ``expert`` (as a knowledgeable user would). Everything is warmed up once,
+then timed interleaved over ``rounds`` rounds: per round planecal NLS and ILM ``inner`` times
+each (in this process), then one run of every peer configuration. The load average is read
+before every round. One table: median time, IQR, the range of the per-round medians, ratio
+to planecal NLS, RMS residual of the 700 calibration points, tip error of the fitted model
+against the true robot on the 300 test poses, and parameter error.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import contextlib
 import json
 import subprocess
 import sys
@@ -73,14 +77,19 @@ def _robot_vector(cal) -> np.ndarray:
                                             and nm != "gamma1"]
 
 
-def run_planecal(case: dict, method: str, repeat: int) -> dict:
-    pb = planecal_problem(case)
-    cal = identify_points(pb, method=method)  # warm-up
+def time_planecal(pb: PointProblem, method: str, inner: int) -> list[float]:
     times = []
-    for _ in range(repeat):
+    for _ in range(inner):
         t = time.perf_counter()
-        cal = identify_points(pb, method=method)
+        identify_points(pb, method=method)
         times.append(time.perf_counter() - t)
+    return times
+
+
+def run_planecal(case: dict, method: str, repeat: int = 0) -> dict:
+    pb = planecal_problem(case)
+    cal = identify_points(pb, method=method)
+    times = time_planecal(pb, method, repeat)
     # truth in planecal's own parameters: the same fit on the noise-free points
     exact = identify_points(planecal_problem(case, case["p_train_true"]), method="nls")
     v, names = _robot_vector(cal)
@@ -100,56 +109,135 @@ def run_planecal(case: dict, method: str, repeat: int) -> dict:
             "p_fit_train": pred_train, "p_fit_test": pred_test}
 
 
-def run_peer(script: str, python: str, repeat: int) -> dict:
-    cmd = [python, str(HERE / "peers" / script), "--repeat", str(repeat)]
+class Peer:
+    """A peer script running as a server (``peers/_common.serve``) in the peers' venv."""
+
+    def __init__(self, script: str, python: str):
+        self.script = script
+        self.error: str | None = None
+        self.configs: list[str] = []
+        try:
+            self.proc = subprocess.Popen(
+                [python, str(HERE / "peers" / script), "--serve"], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            self.configs = self._read()["ready"]
+        except (OSError, ValueError, KeyError) as err:
+            self.error = f"{type(err).__name__}: {err}"[:120]
+            self.proc = None
+
+    def _read(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise ValueError(f"{self.script} exited (rc {self.proc.poll()})")
+        return json.loads(line)
+
+    def ask(self, cmd: str) -> dict:
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+        return self._read()
+
+    def close(self) -> None:
+        if self.proc is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self.proc.stdin.write("quit\n")
+                self.proc.stdin.close()
+            self.proc.wait(timeout=60)
+
+
+def loadavg() -> str:
     try:
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=3600)
-    except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as err:
-        tail = getattr(err, "stderr", "") or str(err)
-        return {"tool": script.split("_")[0], "error": tail.strip().splitlines()[-1][:120]}
-    return json.loads(out.stdout.strip().splitlines()[-1])
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=20, help="planecal timed runs")
-    ap.add_argument("--peer-repeat", type=int, default=3, help="peer timed runs")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    ap.add_argument("--inner", type=int, default=5, help="planecal timed runs per round")
     ap.add_argument("--peers-python", default=str(HERE.parent / ".venv-peers" / "bin" / "python"))
+    ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args(argv)
     if not sc.DATA_FILE.exists():
         sc.write_case()
     case = sc.load_case()
-    rows = [run_planecal(case, "nls", args.repeat), run_planecal(case, "ilm", args.repeat)]
-    for script in ("pybotics_case.py", "figaroh_case.py"):
-        rows.append(run_peer(script, args.peers_python, args.peer_repeat))
-    true = case["true_mdh"]
-    base = float(np.median(rows[0]["times_s"]))
     from run import machine
     print(f"machine: {machine()}")
-    print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}")
+    print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}; load average at start {loadavg()}")
+    peers = [] if args.no_peers else [Peer(s, args.peers_python)
+                                      for s in ("pybotics_case.py", "figaroh_case.py")]
+    rows = {m: run_planecal(case, m) for m in ("nls", "ilm")}  # fit, metrics, warm-up
+    problem = planecal_problem(case)
+    times: dict[str, list[float]] = {f"planecal {m.upper()}": [] for m in ("nls", "ilm")}
+    per_round: dict[str, list[float]] = {k: [] for k in times}
+    for p in peers:
+        for c in p.configs:
+            p.ask(f"run {c}")  # warm-up
+            times[f"{p.script}:{c}"], per_round[f"{p.script}:{c}"] = [], []
+    loads = []
+    for r in range(args.rounds):
+        loads.append(loadavg())
+        for m in ("nls", "ilm"):
+            t = time_planecal(problem, m, args.inner)
+            times[f"planecal {m.upper()}"] += t
+            per_round[f"planecal {m.upper()}"].append(float(np.median(t)))
+        for p in peers:
+            for c in p.configs:
+                t = p.ask(f"run {c}")["t"]
+                times[f"{p.script}:{c}"].append(t)
+                per_round[f"{p.script}:{c}"].append(t)
+        print(f"round {r + 1}/{args.rounds}: load average {loads[-1]}", flush=True)
+    table = []
+    for m in ("nls", "ilm"):
+        table.append((f"planecal {m.upper()}", rows[m]))
+    for p in peers:
+        if p.error:
+            table.append((p.script, {"tool": p.script.split("_")[0], "error": p.error}))
+        for c in p.configs:
+            table.append((f"{p.script}:{c}", p.ask(f"result {c}")))
+        p.close()
     print(f"shared case: {sc.DATA_FILE.name}, UR10 MDH, 700 calibration + 300 test poses, "
-          f"noise {case['noise_mm']} mm per axis")
-    hdr = (f"{'tool':34}{'N':>4}{'median':>11}{'IQR':>20}{'x NLS':>9}{'rms mm':>9}"
-           f"{'tip rms':>9}{'tip max':>9}{'param err mm / deg':>22}")
+          f"noise {case['noise_mm']} mm per axis; {args.rounds} interleaved rounds "
+          f"(planecal {args.inner} runs a round, each peer configuration 1); "
+          f"load average at end {loadavg()}")
+    hdr = (f"{'tool':32}{'N':>4}{'median':>10}{'IQR':>19}{'round medians':>19}{'x NLS':>8}"
+           f"{'rms mm':>8}{'tip rms':>8}{'tip max':>8}{'param err mm / deg':>20}")
     print(hdr)
-    for r in rows:
+    base = float(np.median(times["planecal NLS"]))
+    summary = {}
+    true = case["true_mdh"]
+    for key, r in table:
         if "error" in r:
-            print(f"{r['tool']:34}  cannot run this case: {r['error']}")
+            print(f"{r['tool']:32}  cannot run this case: {r['error']}")
             continue
-        t = np.asarray(r["times_s"], dtype=float)
-        med = float(np.median(t)) if t.size else float("nan")
-        q1, q3 = (np.percentile(t, [25, 75]) if t.size else (np.nan, np.nan))
+        t = np.asarray(times[key], dtype=float)
+        med = float(np.median(t))
+        q1, q3 = np.percentile(t, [25, 75])
+        rm = per_round[key]
         pm = sc.point_metrics(np.asarray(r["p_fit_train"]), case["p_train"],
                               np.asarray(r["p_fit_test"]), case["p_test_true"])
         pe = r.get("param_error") or (sc.param_error(np.asarray(r["fit_mdh"]), true)
                                       if "fit_mdh" in r else None)
         pes = "n/a" if pe is None else f"{pe['len_max_mm']:.3f} / {pe['ang_max_deg']:.4f}"
-        print(f"{r['tool'][:34]:34}{r['n_params']:>4}{_fmt(med):>11}"
-              f"{_fmt(q1) + '-' + _fmt(q3):>20}{med / base:>9.1f}{pm['rms_mm']:>9.4f}"
-              f"{pm['tip_rms_mm']:>9.4f}{pm['tip_max_mm']:>9.4f}{pes:>22}")
+        summary[key] = (med, pm["tip_rms_mm"])
+        print(f"{r['tool'][:32]:32}{r['n_params']:>4}{_fmt(med):>10}"
+              f"{_fmt(q1) + '-' + _fmt(q3):>19}{_fmt(min(rm)) + '-' + _fmt(max(rm)):>19}"
+              f"{med / base:>8.1f}{pm['rms_mm']:>8.4f}"
+              f"{pm['tip_rms_mm']:>8.4f}{pm['tip_max_mm']:>8.4f}{pes:>20}")
     print("param err: largest error of the identifiable parameters against the truth "
           "(planecal, figaroh: truth in the tool's own parameters, fitted to the noise-free "
           "points; pybotics: the 19 identifiable MDH combinations, see shared_case.py)")
+    print(f"load average per round: {'; '.join(loads)}")
+    nls_t, nls_tip = summary["planecal NLS"]
+    for key, need in (("pybotics_case.py:expert", 300.0), ("figaroh_case.py:expert", 20.0)):
+        if key not in summary:
+            continue
+        t, tip = summary[key]
+        lead = t / nls_t
+        ok = lead >= need and nls_tip <= tip
+        print(f"target: planecal NLS ahead of {key.split('_')[0]} expert by >= x{need:.0f} at "
+              f"equal or better tip error: x{lead:.0f}, tip rms {nls_tip:.4f} vs {tip:.4f} mm "
+              f"-> {'met' if ok else 'MISSED'}")
     return 0
 
 

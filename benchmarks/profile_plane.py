@@ -2,11 +2,9 @@
 
     python benchmarks/profile_plane.py [nls|ilm]
 
-Flop model (n = 6 joints, N free parameters, m poses, C = 1):
-- FK + full Jacobian: per pose and row ~ 27 (3x3 rotation product) + 9 (origin) +
-  5 x 15 (five cross products/columns), i.e. ~110 flops per row and pose, 7 rows;
-- the linear solve: QR/lstsq of the (m x N) scaled Jacobian, ~ 2 m N^2 flops;
-- per iteration ~ m (7 * 110 + 2 N^2) flops.
+Flop model: ``run.floors`` (FK + Jacobian ~108 flops per row and pose, 7 rows, + sin/cos;
+the plane fit uses the z row, ~60 %; lstsq ~2 m N^2 per iteration; final SVD + Gram), against
+the best numpy ufunc rate measured on this machine (``run.numpy_flop_rate``).
 """
 
 from __future__ import annotations
@@ -27,7 +25,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from run import _plane_problem  # noqa: E402
+from run import _plane_problem, numpy_flop_rate  # noqa: E402
 
 
 def main() -> int:
@@ -39,10 +37,14 @@ def main() -> int:
         cal = fn()
     dt = (time.perf_counter() - t) / 10
     m, N, it = 1000, len(cal.free), cal.iterations
-    flops = it * m * (7 * 110 + 2 * N * N)
+    fk_flops = 7 * 108 + 240
+    evals = it if method == "nls" else 2 * it
+    flops = evals * m * 0.6 * fk_flops + it * 2 * m * N * N + 6 * m * N * N
+    rate = numpy_flop_rate()
     print(f"plane {method.upper()} 1000 poses: {1e3 * dt:.1f} ms, {it} iterations, N = {N}")
-    print(f"flop count ~ {flops / 1e6:.1f} Mflop; at 1 Gflop/s (one core, numpy small-array "
-          f"rate) the floor is {flops / 1e6:.1f} ms -> {dt / (flops / 1e9):.1f}x the floor")
+    print(f"flop count ~ {flops / 1e6:.1f} Mflop; at {rate / 1e9:.2f} Gflop/s (best numpy "
+          f"ufunc rate, in cache, one core) the floor is {1e3 * flops / rate:.1f} ms -> "
+          f"{dt / (flops / rate):.1f}x the floor")
     pr = cProfile.Profile()
     pr.enable()
     for _ in range(5):

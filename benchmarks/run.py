@@ -1,12 +1,15 @@
-"""planecal benchmarks: in-process timings with warm-up, median and spread.
+"""planecal benchmarks: in-process timings with warm-up, median and spread over rounds.
 
     python benchmarks/run.py                 # every case
     python benchmarks/run.py fk nls          # cases whose name contains 'fk' or 'nls'
-    python benchmarks/run.py --repeat 50
+    python benchmarks/run.py --rounds 5 --repeat 4
 
-Each case runs once to warm up, then ``repeat`` times; the table gives the median, the
-interquartile range and the target where an issue sets one. Timings are wall-clock
-(time.perf_counter) on whatever else the machine is doing: run it on an idle machine.
+Each case runs once to warm up; then ``rounds`` rounds, each timing every selected case
+``repeat`` times in turn (cases interleaved, so a burst of load hits all of them). The table
+gives the median over all timings, the interquartile range, the range of the per-round
+medians and the target where an issue sets one; the load average is read before each round.
+Timings are wall-clock (time.perf_counter). After the table: the FLOP and memory-bandwidth
+floors of FK + Jacobian and of the 1000-pose plane fit (``floors``).
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ for _m in (1_000, 10_000, 100_000):
         return lambda: tip_jacobian(p, th)
 
     case(f"fk {_m} poses")(_fk)
-    case(f"fk+jacobian {_m} poses", 0.2 if _m == 100_000 else None)(_fkj)
+    case(f"fk+jacobian {_m} poses", 0.060 if _m == 100_000 else None)(_fkj)
 
 
 def _plane_problem(poses: int, method: str) -> Callable[[], object]:
@@ -80,16 +83,16 @@ def _plane_problem(poses: int, method: str) -> Callable[[], object]:
     return lambda: identify(problem, method=method)
 
 
-case("plane NLS 100 poses", 0.010)(lambda: _plane_problem(100, "nls"))
-case("plane ILM 100 poses", 0.030)(lambda: _plane_problem(100, "ilm"))
+case("plane NLS 100 poses", 0.004)(lambda: _plane_problem(100, "nls"))
+case("plane ILM 100 poses", 0.008)(lambda: _plane_problem(100, "ilm"))
 case("plane NLS 1000 poses")(lambda: _plane_problem(1000, "nls"))
 case("plane ILM 1000 poses")(lambda: _plane_problem(1000, "ilm"))
 
 
 def _sim120():
     setup = paper_setup(load_model("puma560"))
-    rng = np.random.default_rng(2)
-    return lambda: simulate(setup.true, setup.plan, rng)
+    # a fresh generator each call: every run does the same work
+    return lambda: simulate(setup.true, setup.plan, np.random.default_rng(2))
 
 
 case("simulate 120 touches (IK)")(_sim120)
@@ -149,7 +152,7 @@ def _points60():
     return lambda: identify_points(problem, method="nls")
 
 
-case("points NLS 60 (PUMA, 27 parameters)", 0.010)(_points60)
+case("points NLS 60 (PUMA, 27 parameters)", 0.004)(_points60)
 case("pose study (paper Fig. 3, defaults)", 10.0, repeat=1)(_pose_study)
 case("pose selection 120 of 5000 (O4)", 10.0, repeat=3)(_select)
 case("montecarlo --trials 500 --jobs 2", 60.0, repeat=1)(_montecarlo)
@@ -169,37 +172,128 @@ def machine() -> str:
             f"numpy {np.__version__}")
 
 
-def run(names: list[str], repeat: int) -> list[tuple[str, float, float, float, float | None]]:
-    rows = []
+def loadavg() -> str:
+    try:
+        with open("/proc/loadavg") as fh:
+            return " ".join(fh.read().split()[:3])
+    except OSError:
+        return "n/a"
+
+
+def run(names: list[str], repeat: int, rounds: int = 5) -> tuple[list, list[str]]:
+    """Rows (name, median, q1, q3, lo, hi of the round medians, target) and the load
+    average before each round."""
+    fns = {}
     for name, (setup, target, rep) in CASES.items():
         if names and not any(n.lower() in name.lower() for n in names):
             continue
-        fn = setup()
-        if not rep or rep > 1:
-            fn()  # warm-up (skipped for the single-shot studies)
-        times = []
-        for _ in range(rep or repeat):
-            t = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t)
-        q1, med, q3 = np.percentile(times, [25, 50, 75])
-        rows.append((name, med, q1, q3, target))
-    return rows
+        fns[name] = (setup(), target, rep or repeat)
+        fns[name][0]()  # warm-up
+    times: dict[str, list[float]] = {nm: [] for nm in fns}
+    medians: dict[str, list[float]] = {nm: [] for nm in fns}
+    loads = []
+    for _ in range(rounds):
+        loads.append(loadavg())
+        for name, (fn, _, rep) in fns.items():
+            ts = []
+            for _ in range(rep):
+                t = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t)
+            times[name] += ts
+            medians[name].append(float(np.median(ts)))
+    rows = []
+    for name, (_, target, _) in fns.items():
+        q1, med, q3 = np.percentile(times[name], [25, 50, 75])
+        rows.append((name, med, q1, q3, min(medians[name]), max(medians[name]), target))
+    return rows, loads
+
+
+def stream_bandwidth(nbytes: int = 84_000_000) -> tuple[float, float]:
+    """(write, write-to-fresh-memory) bandwidth in bytes/s: filling a preallocated array
+    and allocating + filling a new one (page faults and zeroing included), best of 5."""
+    a = np.empty(nbytes // 8)
+    a.fill(1.0)
+    warm, fresh = [], []
+    for _ in range(5):
+        t = time.perf_counter()
+        a.fill(2.0)
+        warm.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        np.empty(nbytes // 8).fill(2.0)
+        fresh.append(time.perf_counter() - t)
+    return nbytes / min(warm), nbytes / min(fresh)
+
+
+def numpy_flop_rate(n: int = 4096) -> float:
+    """Best flop/s of one numpy ufunc on in-cache float64 arrays (one flop per element):
+    the fastest rate at which numpy code like the kinematics can possibly run."""
+    a, b, c = np.random.default_rng(0).random((3, n))
+    best = np.inf
+    for _ in range(50):
+        t = time.perf_counter()
+        for _ in range(20):
+            np.multiply(a, b, out=c)
+        best = min(best, (time.perf_counter() - t) / 20)
+    return n / best
+
+
+def floors(rows: list) -> list[str]:
+    """FLOP and memory-bandwidth floors of FK + Jacobian (1e3, 1e5 poses) and of the
+    1000-pose plane NLS, against the measured medians in ``rows``."""
+    med = {r[0]: r[1] for r in rows}
+    bw_warm, bw_fresh = stream_bandwidth()
+    rate = numpy_flop_rate()
+    n1, N = 7, 23
+    # per pose and row: x', y' 18 flops, origin 12, the 3x3 rotation product 45, the two
+    # differences p - o 6, three cross products 27: 108; 7 rows; sin/cos of 6 angles ~240
+    fk_flops = n1 * 108 + 240
+    out = [f"floors: write bandwidth {bw_warm / 1e9:.1f} GB/s to warm memory, "
+           f"{bw_fresh / 1e9:.1f} GB/s to fresh memory (page faults + zeroing); FLOP floor "
+           f"at {rate / 1e9:.2f} Gflop/s (best numpy ufunc rate, in cache, one core)"]
+    for m in (1000, 100_000):
+        name = f"fk+jacobian {m} poses"
+        if name not in med:
+            continue
+        nbytes = (5 * n1 + 1) * 3 * 8 * m  # d_params + tip, written once
+        f_floor = fk_flops * m / rate
+        b_floor = nbytes / bw_fresh
+        out.append(f"  {name}: {fk_flops * m / 1e6:.0f} Mflop -> {1e3 * f_floor:.1f} ms; "
+                   f"{nbytes / 1e6:.0f} MB out -> {1e3 * b_floor:.1f} ms; measured "
+                   f"{1e3 * med[name]:.1f} ms = {med[name] / f_floor:.1f}x the FLOP floor, "
+                   f"{med[name] / max(f_floor, b_floor):.1f}x the larger floor")
+    name = "plane NLS 1000 poses"
+    if name in med:
+        it, m = 6, 1000
+        # per iteration: FK + z-row Jacobian (~60 % of the full one) + step-control FK,
+        # lstsq of (m + N) x N ~ 2 m N^2; statistics at the end: SVD ~ 4 m N^2 + Gram 2 m N^2
+        flops = it * (m * 0.6 * fk_flops + 2 * m * N * N) + 6 * m * N * N
+        f_floor = flops / rate
+        out.append(f"  {name}: ~{flops / 1e6:.1f} Mflop ({it} iterations) -> "
+                   f"{1e3 * f_floor:.1f} ms; measured {1e3 * med[name]:.1f} ms = "
+                   f"{med[name] / f_floor:.1f}x the FLOP floor (target: within 10x)")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="*")
-    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=4, help="timed runs per case and round")
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
-    print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}")
-    print(f"{'case':36}{'median':>12}{'IQR':>22}{'target':>10}  ok")
-    for name, med, q1, q3, target in run(args.cases, args.repeat):
+    print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}; load average at start {loadavg()}")
+    rows, loads = run(args.cases, args.repeat, args.rounds)
+    print(f"{args.rounds} rounds; load average per round: {'; '.join(loads)}; "
+          f"at end {loadavg()}")
+    print(f"{'case':38}{'median':>11}{'IQR':>21}{'round medians':>21}{'target':>9}  ok")
+    for name, med, q1, q3, lo, hi, target in rows:
         ok = "" if target is None else ("yes" if med <= target else "MISSED")
         tgt = "" if target is None else f"{1e3 * target:.0f} ms"
-        print(f"{name:36}{1e3 * med:>9.2f} ms{f'{1e3 * q1:.2f}-{1e3 * q3:.2f} ms':>22}"
-              f"{tgt:>10}  {ok}")
+        print(f"{name:38}{1e3 * med:>8.2f} ms{f'{1e3 * q1:.2f}-{1e3 * q3:.2f} ms':>21}"
+              f"{f'{1e3 * lo:.2f}-{1e3 * hi:.2f} ms':>21}{tgt:>9}  {ok}")
+    for line in floors(rows):
+        print(line)
     return 0
 
 

@@ -3,15 +3,17 @@
 numpy only: imported by the planecal side (``.venv``) and by the peer scripts
 (``.venv-peers``), so it must never import planecal or a peer.
 
-Set-up, after pybotics' own calibration example (``examples/calibration.ipynb``):
+Set-up, built on the robot of pybotics' calibration example (``examples/calibration.ipynb``)
+but not that example: the example fits the 6 joint offsets over joint readings in +-180 deg;
+this case perturbs and fits every MDH parameter, over +-60 deg:
 
 - nominal robot: pybotics' ``ur10()`` modified-DH table, rows ``[alpha, a, theta, d]``
   (Craig's convention, link k: ``Rx(alpha) Tx(a) Rz(theta + q_k) Tz(d)``), mm and rad,
   world frame and tool = identity, so the measured point is the flange origin;
 - true robot: every one of the 24 parameters perturbed, angles uniform in +-0.1 deg, lengths
   uniform in +-1 mm (``rng = default_rng(seed)``);
-- 1000 joint readings uniform in +-60 deg (the example's range), the first 700 for
-  calibration and the last 300 as a test set;
+- 1000 joint readings uniform in +-60 deg (this case's choice, not the example's +-180 deg),
+  the first 700 for calibration and the last 300 as a test set;
 - measured points: true flange positions plus N(0, 0.05 mm) on each coordinate.
 
 Parameter error of an MDH fit is reported on the 19 combinations that points on axis 6 can
