@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="puma560")
     p.add_argument("--trials", type=int, default=200)
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the trials on a dask.distributed scheduler (pip install "
+                        "'planecal[dask]'); same numbers as --jobs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S")
     p.add_argument("--joint-noise-mrad", type=float, default=0.1, metavar="S")
@@ -74,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
                                         joint_noise_rad=args.joint_noise_mrad * 1e-3))
     with progress(args.trials, "montecarlo", quiet=args.quiet, unit="trial") as update:
         mc = montecarlo(setup, args.trials, np.random.default_rng(args.seed), jobs=args.jobs,
-                        progress=update)
+                        scheduler=args.scheduler, progress=update)
     lines = [f"planecal montecarlo: {args.robot}, sigma_plane {s} mm, sigma_theta "
              f"{args.joint_noise_mrad} mrad, {args.trials} trials, seed {args.seed}", ""]
     lines += summary_lines(mc)

@@ -37,6 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX")
     p.add_argument("--tilt-max-deg", type=float)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the draws on a dask.distributed scheduler (pip install "
+                        "'planecal[dask]'); same numbers as --jobs")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
 
@@ -75,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--sizes {args.sizes}: MAX exceeds --candidates {args.candidates}")
     if args.draws < 1 or args.grid_draws < 0:
         raise InputError("--draws must be >= 1 and --grid-draws >= 0")
+    if args.jobs < 1:
+        raise InputError("--jobs must be at least 1")
     nominal = load_model(args.robot)
     fixed, nominal = parse_fix(args.fix or ["a2"], nominal)
     model = true_robot(nominal, args.errors)
@@ -89,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         study = pose_study(model, plan, np.random.default_rng(args.seed),
                            candidates=args.candidates, sizes=sizes, draws=args.draws,
                            fixed=fixed, grid_draws=args.grid_draws, jacobian_model=nominal,
-                           progress=update)
+                           progress=update, jobs=args.jobs, scheduler=args.scheduler)
     dt = time.perf_counter() - t0
     out = Path(args.out)
     write_text(out / "posestudy.csv", table_csv(study))

@@ -8,7 +8,7 @@ the table). The selection itself is ``planecal.design.poses.select``. Units: mm 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -19,6 +19,7 @@ from planecal.core.model import Model, std_display
 from planecal.core.problem import PlaneProblem
 from planecal.data.ik import numerical_ik
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
+from planecal.design.parallel import map_tasks
 from planecal.design.poses import IntArray, select
 from planecal.identification.identify import identify, plane_jacobian
 from planecal.identification.observability import indices, parameter_std
@@ -69,40 +70,51 @@ def workspace_configurations(model: Model, count: int, rng: np.random.Generator)
     return rng.uniform(lim[:, 0], lim[:, 1], size=(count, n))
 
 
-def _pose_set_mc(name: str, nominal: Model, true: Model, sim, fixed: tuple[str, ...],
-                 plan: TouchPlan, seeds: Iterable[int], Q: FloatArray,
-                 sigma: float) -> PoseSetResult:
+def _benefit_trial(args: tuple) -> tuple[FloatArray, float, float, bool]:
+    """One noise draw at fixed poses: (parameter errors, workspace RMS, plane RMS, converged)."""
+    nominal, true, sim, fixed, plan, Q, tip_true_ws, sigma, truth, seed = args
+    free = nominal.free_names(fixed)
+    m, n = sim.theta_true.shape
+    joint_sigma = np.broadcast_to(np.asarray(plan.joint_noise_rad, dtype=float), (n,))
+    r = np.random.default_rng(int(seed))
+    tip = sim.target + r.normal(size=(m, 3)) * np.asarray(plan.plane_noise_mm)
+    theta, _ = numerical_ik(true, tip, sim.tool_rotation, sim.theta_true)
+    read = theta + r.normal(size=(m, n)) * joint_sigma
+    cal = identify(PlaneProblem(model=nominal, theta=read, fixed=fixed, plane_sigma=sigma))
+    err = np.array([cal.values[nm] for nm in free]) - truth
+    d = tip_position(cal.model.params, Q) - tip_true_ws
+    return err, float(np.sqrt(np.mean(np.sum(d**2, axis=1)))), cal.rms_after, cal.converged
+
+
+def _trial_tasks(nominal: Model, true: Model, sim, fixed: tuple[str, ...], plan: TouchPlan,
+                 seeds: Iterable[int], Q: FloatArray, tip_true_ws: FloatArray,
+                 sigma: float) -> list[tuple]:
+    truth = np.array([true.value(nm) for nm in nominal.free_names(fixed)])
+    return [(nominal, true, sim, fixed, plan, Q, tip_true_ws, sigma, truth, int(seed))
+            for seed in seeds]
+
+
+def _pose_set_result(name: str, nominal: Model, sim, fixed: tuple[str, ...], sigma: float,
+                     trials: list[tuple[FloatArray, float, float, bool]]) -> PoseSetResult:
     free = nominal.free_names(fixed)
     J = plane_jacobian(nominal, sim.theta_true, free)
     ind = indices(J)
-    truth = np.array([true.value(nm) for nm in free])
-    tip_true_ws = tip_position(true.params, Q)
-    m, n = sim.theta_true.shape
-    joint_sigma = np.broadcast_to(np.asarray(plan.joint_noise_rad, dtype=float), (n,))
-    errs, ws, prms, conv = [], [], [], 0
-    for seed in seeds:
-        r = np.random.default_rng(int(seed))
-        tip = sim.target + r.normal(size=(m, 3)) * np.asarray(plan.plane_noise_mm)
-        theta, _ = numerical_ik(true, tip, sim.tool_rotation, sim.theta_true)
-        read = theta + r.normal(size=(m, n)) * joint_sigma
-        cal = identify(PlaneProblem(model=nominal, theta=read, fixed=fixed, plane_sigma=sigma))
-        errs.append(np.array([cal.values[nm] for nm in free]) - truth)
-        d = tip_position(cal.model.params, Q) - tip_true_ws
-        ws.append(float(np.sqrt(np.mean(np.sum(d**2, axis=1)))))
-        prms.append(cal.rms_after)
-        conv += int(cal.converged)
-    e = np.array(errs)
-    return PoseSetResult(name=name, count=m, indices=ind.as_dict(),
+    e = np.array([t[0] for t in trials])
+    return PoseSetResult(name=name, count=sim.theta_true.shape[0], indices=ind.as_dict(),
                          condition_number=ind.condition_number,
                          predicted_std=parameter_std(J, sigma),
-                         rms_error=np.sqrt(np.mean(e**2, axis=0)), workspace_rms=np.array(ws),
-                         plane_rms=np.array(prms), converged=conv)
+                         rms_error=np.sqrt(np.mean(e**2, axis=0)),
+                         workspace_rms=np.array([t[1] for t in trials]),
+                         plane_rms=np.array([t[2] for t in trials]),
+                         converged=int(sum(int(t[3]) for t in trials)))
 
 
 def selection_benefit(nominal: Model, true: Model, rng: np.random.Generator, *,
                       count: int = 120, candidates: int = 5000, trials: int = 100,
                       index: str = "O4", fixed: tuple[str, ...] = ("a2",),
-                      plan: TouchPlan | None = None, workspace: int = 2000) -> Benefit:
+                      plan: TouchPlan | None = None, workspace: int = 2000, jobs: int = 1,
+                      scheduler: str | None = None,
+                      progress: Callable[[int], object] | None = None) -> Benefit:
     """Selected poses against the paper's 8 x 12 grid + 24 random, in the paper's setup.
 
     Both sets are touched by ``true`` on ``plan`` (default ``TouchPlan()``: the paper's
@@ -113,6 +125,10 @@ def selection_benefit(nominal: Model, true: Model, rng: np.random.Generator, *,
     fixed poses (same per-trial seeds for both sets), NLS with ``fixed`` held at nominal
     on all ``count`` touches; the workspace error uses ``workspace`` joint configurations
     uniform within the joint limits (the whole workspace, not only the plane).
+
+    The 2 x ``trials`` noise draws are independent tasks, each with its own seed, run by
+    ``design.parallel.map_tasks`` (a dask.distributed ``scheduler`` address, else ``jobs``
+    local processes): the result does not depend on either. ``progress(1)`` after each.
     """
     plan = TouchPlan() if plan is None else plan
     if plan.count != count:
@@ -129,13 +145,18 @@ def selection_benefit(nominal: Model, true: Model, rng: np.random.Generator, *,
     Q = workspace_configurations(true, workspace, rng)
     seeds = rng.integers(0, 2**63 - 1, size=trials)
 
-    d0 = tip_position(nominal.params, Q) - tip_position(true.params, Q)
+    tip_true_ws = tip_position(true.params, Q)
+    tasks = (_trial_tasks(nominal, true, chosen, fixed, plan, seeds, Q, tip_true_ws, sigma)
+             + _trial_tasks(nominal, true, paper_sim, fixed, plan, seeds, Q, tip_true_ws,
+                            sigma))
+    done = map_tasks(_benefit_trial, tasks, jobs=jobs, scheduler=scheduler, progress=progress)
+    d0 = tip_position(nominal.params, Q) - tip_true_ws
     return Benefit(
         free=free,
-        selected=_pose_set_mc(f"selected ({index})", nominal, true, chosen, fixed, plan, seeds,
-                              Q, sigma),
-        paper=_pose_set_mc("8x12 grid + 24 random", nominal, true, paper_sim, fixed, plan,
-                           seeds, Q, sigma),
+        selected=_pose_set_result(f"selected ({index})", nominal, chosen, fixed, sigma,
+                                  done[:trials]),
+        paper=_pose_set_result("8x12 grid + 24 random", nominal, paper_sim, fixed, sigma,
+                               done[trials:]),
         nominal_workspace_rms=float(np.sqrt(np.mean(np.sum(d0**2, axis=1)))),
         trials=trials, workspace_poses=workspace)
 

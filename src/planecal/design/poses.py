@@ -29,6 +29,7 @@ from scipy.optimize import curve_fit
 
 from planecal.core.model import Model
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
+from planecal.design.parallel import map_tasks
 from planecal.errors import PlanecalError
 from planecal.identification.identify import plane_jacobian
 from planecal.identification.observability import indices_from_singular_values
@@ -175,7 +176,8 @@ def pose_study(model: Model, plan: TouchPlan, rng: np.random.Generator, *,
                draws: int = 100, fixed: tuple[str, ...] = ("a2",),
                grids: tuple[tuple[int, int], ...] = DEFAULT_GRIDS,
                grid_draws: int = 10, jacobian_model: Model | None = None,
-               progress: Callable[[int], object] | None = None) -> PoseStudy:
+               progress: Callable[[int], object] | None = None,
+               jobs: int | None = None, scheduler: str | None = None) -> PoseStudy:
     """The paper's pose study (Figure 3) with a grid-versus-random comparison.
 
     ``candidates`` random reachable touch poses of ``model`` over ``plan.region_mm`` (probe
@@ -186,6 +188,15 @@ def pose_study(model: Model, plan: TouchPlan, rng: np.random.Generator, *,
     the same region, ``grid_draws`` times each (the probe tilts are random).
     ``progress(k)`` is called after each subset size and each grid plan (``study_steps``
     calls in all).
+
+    Seeding. With ``jobs`` or ``scheduler`` given, the study is split into independent
+    tasks (one per subset size, per grid draw, per grid's random subsets, per paper-plan
+    draw), each with its own seed spawned (``np.random.SeedSequence``) from one draw of
+    ``rng`` after the candidates, and run by ``design.parallel.map_tasks`` (a
+    dask.distributed ``scheduler`` address, else ``jobs`` local processes): the result is
+    the same for every ``jobs`` and ``scheduler``. Without either, everything is drawn in
+    this process from the one stream of ``rng`` (the numbers of earlier versions, e.g. of
+    ``planecal paper``); the two seedings give different draws of the same study.
     """
     jm = model if jacobian_model is None else jacobian_model
     free = jm.free_names(fixed)
@@ -197,37 +208,100 @@ def pose_study(model: Model, plan: TouchPlan, rng: np.random.Generator, *,
     cand = candidate_poses(model, candidates, plan, rng)
     J = plane_jacobian(jm, cand.theta_read, free)
     M = J.shape[0]
-    nai = np.empty((sizes.size, draws))
-    for i, k in enumerate(sizes):
-        subsets = np.argsort(rng.random((draws, M)), axis=1)[:, :k]
-        nai[i] = subset_index(J, subsets)
-        if progress:
-            progress(1)
-    grid_nai = np.empty((len(grids), grid_draws))
-    rand_g = np.empty((len(grids), draws))
-    for g, shape in enumerate(grids):
-        gp = TouchPlan(grid=shape, random=0, region_mm=plan.region_mm,
-                       tilt_max_deg=plan.tilt_max_deg, min_wrist_deg=plan.min_wrist_deg,
-                       plane_noise_mm=plan.plane_noise_mm, joint_noise_rad=plan.joint_noise_rad)
+    if jobs is not None or scheduler is not None:
+        nai, grid_nai, rand_g, paper = _study_tasks(
+            model, jm, plan, free, J, sizes, draws, grids, grid_draws, rng,
+            jobs=1 if jobs is None else jobs, scheduler=scheduler, progress=progress)
+    else:
+        nai = np.empty((sizes.size, draws))
+        for i, k in enumerate(sizes):
+            subsets = np.argsort(rng.random((draws, M)), axis=1)[:, :k]
+            nai[i] = subset_index(J, subsets)
+            if progress:
+                progress(1)
+        grid_nai = np.empty((len(grids), grid_draws))
+        rand_g = np.empty((len(grids), draws))
+        for g, shape in enumerate(grids):
+            gp = _grid_plan(plan, shape)
+            for d in range(grid_draws):
+                grid_nai[g, d] = _plan_nai(model, jm, gp, free, rng)
+            k = shape[0] * shape[1]
+            rand_g[g] = subset_index(J, np.argsort(rng.random((draws, M)), axis=1)[:, :k])
+            if progress:
+                progress(1)
+        paper = np.empty(grid_draws)
+        pp = _paper_plan(plan)
         for d in range(grid_draws):
-            sim = simulate(model, gp, rng)
-            grid_nai[g, d] = subset_index(plane_jacobian(jm, sim.theta_read, free),
-                                          np.arange(sim.count)[None])[0]
-        k = shape[0] * shape[1]
-        rand_g[g] = subset_index(J, np.argsort(rng.random((draws, M)), axis=1)[:, :k])
-        if progress:
-            progress(1)
-    paper = np.empty(grid_draws)
-    pp = TouchPlan(grid=(8, 12), random=24, region_mm=plan.region_mm,
-                   tilt_max_deg=plan.tilt_max_deg, min_wrist_deg=plan.min_wrist_deg)
-    for d in range(grid_draws):
-        sim = simulate(model, pp, rng)
-        paper[d] = subset_index(plane_jacobian(jm, sim.theta_read, free),
-                                np.arange(sim.count)[None])[0]
+            paper[d] = _plan_nai(model, jm, pp, free, rng)
     return PoseStudy(sizes=sizes, nai=nai, trend=fit_trend(sizes, nai), grids=tuple(grids),
                      grid_nai=grid_nai, random_at_grid=rand_g, paper_nai=paper,
                      candidates=M, free=free,
                      full_nai=float(subset_index(J, np.arange(M)[None])[0]))
+
+
+def _grid_plan(plan: TouchPlan, shape: tuple[int, int]) -> TouchPlan:
+    return TouchPlan(grid=shape, random=0, region_mm=plan.region_mm,
+                     tilt_max_deg=plan.tilt_max_deg, min_wrist_deg=plan.min_wrist_deg,
+                     plane_noise_mm=plan.plane_noise_mm, joint_noise_rad=plan.joint_noise_rad)
+
+
+def _paper_plan(plan: TouchPlan) -> TouchPlan:
+    return TouchPlan(grid=(8, 12), random=24, region_mm=plan.region_mm,
+                     tilt_max_deg=plan.tilt_max_deg, min_wrist_deg=plan.min_wrist_deg)
+
+
+def _plan_nai(model: Model, jm: Model, plan: TouchPlan, free: tuple[str, ...],
+              rng: np.random.Generator) -> float:
+    """NAI of one simulated touch plan (Jacobian at ``jm``)."""
+    sim = simulate(model, plan, rng)
+    return float(subset_index(plane_jacobian(jm, sim.theta_read, free),
+                              np.arange(sim.count)[None])[0])
+
+
+def _study_task(task: tuple) -> FloatArray:
+    """One task of ``_study_tasks``: ('subsets', J, k, draws, seed) -> (draws,) NAI of random
+    k-subsets of J's rows; ('plan', model, jm, plan, free, seed) -> (1,) NAI of one plan."""
+    kind, *rest = task
+    if kind == "subsets":
+        J, k, draws, seed = rest
+        rng = np.random.default_rng(seed)
+        return subset_index(J, np.argsort(rng.random((draws, J.shape[0])), axis=1)[:, :k])
+    model, jm, plan, free, seed = rest
+    return np.array([_plan_nai(model, jm, plan, free, np.random.default_rng(seed))])
+
+
+def _study_tasks(model: Model, jm: Model, plan: TouchPlan, free: tuple[str, ...],
+                 J: FloatArray, sizes: IntArray, draws: int,
+                 grids: tuple[tuple[int, int], ...], grid_draws: int,
+                 rng: np.random.Generator, *, jobs: int, scheduler: str | None,
+                 progress: Callable[[int], object] | None
+                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``pose_study``'s draws as independent, seeded tasks (see its docstring)."""
+    tasks: list[tuple] = [("subsets", J, int(k), draws) for k in sizes]
+    tasks += [("subsets", J, g0 * g1, draws) for g0, g1 in grids]
+    tasks += [("plan", model, jm, _grid_plan(plan, shape), free)
+              for shape in grids for _ in range(grid_draws)]
+    tasks += [("plan", model, jm, _paper_plan(plan), free) for _ in range(grid_draws)]
+    seeds = np.random.SeedSequence(int(rng.integers(0, 2**63 - 1))).spawn(len(tasks))
+    tasks = [t + (s,) for t, s in zip(tasks, seeds, strict=True)]
+    # progress counts sizes and grids (``study_steps`` calls), spread over all the tasks
+    steps, total, state = sizes.size + len(grids), len(tasks), [0, 0]  # done, reported
+
+    def tick(k: int) -> None:
+        state[0] += k
+        due = state[0] * steps // total - state[1]
+        if progress is not None and due > 0:
+            state[1] += due
+            progress(due)
+
+    out = map_tasks(_study_task, tasks, jobs=jobs, scheduler=scheduler, progress=tick)
+    ns, ng = sizes.size, len(grids)
+    nai = np.array(out[:ns]).reshape(ns, draws)
+    rand_g = np.array(out[ns:ns + ng]).reshape(ng, draws)
+    plans = np.concatenate(out[ns + ng:]) if grid_draws else np.empty(0)
+    grid_nai = plans[:ng * grid_draws].reshape(ng, grid_draws)
+    paper = plans[ng * grid_draws:]
+    return nai, grid_nai, rand_g, paper
 
 
 def study_table(study: PoseStudy) -> list[dict[str, object]]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -22,6 +21,7 @@ from planecal.core.model import Model, is_length
 from planecal.core.problem import PlaneProblem
 from planecal.data.ik import numerical_ik
 from planecal.data.simulate import Simulation, TouchPlan, simulate, true_robot
+from planecal.design.parallel import map_tasks
 from planecal.identification.identify import DEFAULT_PRIOR_STD, Calibration, identify
 
 FloatArray = npt.NDArray[np.float64]
@@ -236,29 +236,22 @@ def _trial_star(args):
 
 
 def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
-               jobs: int = 1, progress: Callable[[int], object] | None = None) -> MonteCarlo:
+               jobs: int = 1, scheduler: str | None = None,
+               progress: Callable[[int], object] | None = None) -> MonteCarlo:
     """Repeat the noise draw ``trials`` times at fixed poses and compare the statistics.
 
     The poses (targets, tilts, wrist angles) and the calibration/test split are drawn once
     from ``rng``; every trial draws new endpoint and joint noise from its own seed, so the
-    result does not depend on ``jobs``. ``progress(k)`` is called after each finished trial.
+    result does not depend on ``jobs`` or ``scheduler`` (``design.parallel.map_tasks``: a
+    dask.distributed scheduler address, else ``jobs`` local processes). ``progress(k)`` is
+    called after each finished trial.
     """
     base = simulate(setup.true, setup.plan, rng, nominal=setup.nominal)
     cal_idx, test_idx = split(base.theta_read.shape[0], setup.n_test, rng)
     seeds = rng.integers(0, 2**63 - 1, size=trials)
     args = [(setup, base, cal_idx, test_idx, int(s)) for s in seeds]
-    outs: list[dict] = []
-    if jobs <= 1:
-        for a in args:
-            outs.append(_noise_trial(*a))
-            if progress:
-                progress(1)
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for o in ex.map(_trial_star, args, chunksize=max(1, trials // (8 * jobs))):
-                outs.append(o)
-                if progress:
-                    progress(1)
+    outs: list[dict] = map_tasks(_trial_star, args, jobs=jobs, scheduler=scheduler,
+                                 progress=progress)
     summaries = {}
     for meth in setup.methods:
         errs = np.array([o[meth][0] for o in outs])
