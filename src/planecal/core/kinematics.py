@@ -193,9 +193,11 @@ def _rx_ry_all(params: FloatArray) -> FloatArray:
     """
     ab = params[:, 3:5]
     (ca, cb), (sa, sb) = np.cos(ab).T, np.sin(ab).T
-    z = np.zeros_like(ca)
-    return np.stack([cb, z, sb, sa * sb, ca, -sa * cb, -(ca * sb), sa, ca * cb],
-                    axis=-1).reshape(-1, 3, 3)
+    out = np.empty((ab.shape[0], 9))  # filled column by column: no stack of 9 arrays
+    out[:, 0], out[:, 1], out[:, 2] = cb, 0.0, sb
+    out[:, 3], out[:, 4], out[:, 5] = sa * sb, ca, -sa * cb
+    out[:, 6], out[:, 7], out[:, 8] = -(ca * sb), sa, ca * cb
+    return out.reshape(-1, 3, 3)
 
 
 _WORK = threading.local()

@@ -40,6 +40,7 @@ class ModelError(PlanecalError):
     """A model description is inconsistent."""
 
 
+@functools.lru_cache(maxsize=4096)  # hot (every index, unit lookup); errors are not cached
 def parse_name(name: str) -> tuple[str, int]:
     """Split a parameter name such as ``'alpha3'`` into ``('alpha', 3)``."""
     m = _NAME_RE.match(name)

@@ -18,6 +18,7 @@ Units: mm and rad.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -262,12 +263,12 @@ class PlaneProblem:
         """Number of touches m."""
         return int(self.theta.shape[0])
 
-    @property
+    @functools.cached_property  # frozen: computed once per problem (a hot path)
     def names(self) -> tuple[str, ...]:
         """All parameter names: the robot's, then u, v, e of each extra plane."""
         return self.model.names + tuple(nm for sp in self.planes for nm in sp.names())
 
-    @property
+    @functools.cached_property  # frozen: computed once per problem (a hot path)
     def free(self) -> tuple[str, ...]:
         """The free parameters: neither defined, nor fixed, nor held by a plane spec."""
         plane_fixed = set(self.fixed) - set(self.model.names)

@@ -142,10 +142,14 @@ class LoopSolution:
 
 def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
             sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Q_i = Jq Sigma_theta Jq^T + Sigma_y and its Cholesky factor, batched (m, C, C)."""
+    """Q_i = Jq Sigma_theta Jq^T + Sigma_y and its Cholesky factor, batched (m, C, C).
+
+    With exact joints (sigma_theta = 0) Q = Sigma_y for every point: Q is (1, C, C) and L the
+    (C,) vector of its square roots."""
     C = Jq.shape[1]
-    if not np.any(sigma_theta):  # Q = Sigma_y, diagonal: L is its square root, (C,)
-        return np.broadcast_to(np.diag(sigma_y**2), (Jq.shape[0], C, C)), sigma_y.copy()
+    if not sigma_theta.any():  # Q = Sigma_y, diagonal: L is its square root, (C,)
+        # Q (1, C, C) broadcasts over the m points; callers use L in this case
+        return np.diag(sigma_y**2)[None], sigma_y.copy()
     Q = np.einsum("mcn,n,mdn->mcd", Jq, sigma_theta**2, Jq) + np.diag(sigma_y**2)
     L = np.sqrt(Q) if C == 1 else np.linalg.cholesky(Q)
     return Q, L
