@@ -24,7 +24,8 @@ from planecal import __version__  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
 
 COMMANDS = ("simulate", "calibrate", "demo", "montecarlo", "report", "crosscheck",
-            "observability", "posestudy", "select", "plan", "paper", "validate", "accuracy")
+            "observability", "posestudy", "select", "plan", "paper", "validate", "accuracy",
+            "touches-from-bag")
 
 
 class _Parser(argparse.ArgumentParser):
