@@ -7,6 +7,7 @@ import argparse
 import numpy as np
 
 from planecal.cli.select import add_common, choose, generate
+from planecal.cli.touch_program import add_program_arguments, check_program_args, write_program
 from planecal.data.io import check_not_input, load_model, write_touches
 from planecal.errors import InputError
 
@@ -19,10 +20,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--candidates", type=int, default=5000, metavar="M",
                    help="random reachable candidate poses generated (default 5000)")
     p.add_argument("--out", required=True, metavar="PLAN.csv")
+    add_program_arguments(p)  # --program, --program-out (issue 16.2)
 
 
 def run(args: argparse.Namespace) -> int:
     check_not_input(args.out, [args.robot])
+    check_program_args(args, [args.robot])  # --program (issue 16.2)
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
     model = load_model(args.robot)
@@ -40,7 +43,10 @@ def run(args: argparse.Namespace) -> int:
         "plane, frame -1 (mm). Teach the robot to touch each point; record the joint "
         "readings.",
     ))
+    program_line = write_program(args, model, plan)  # --program (issue 16.2)
     if not args.quiet:
         print("\n".join(lines))
         print(f"wrote {args.out}")
+        if program_line:  # --program (issue 16.2)
+            print(program_line)
     return 0
