@@ -70,12 +70,15 @@ def test_report_files_and_content(run_dir):
         assert raw.startswith(b"\x89PNG")
         assert base64.b64encode(raw).decode() in html  # the same image, embedded
     assert not re.search(r"(src|href)=[\"'](https?:)?//", html)  # no CDN, no network
-    assert "<script" not in html
+    # the only scripts are the inline 3-D view and its JSON data, no src
+    assert re.findall(r"<script[^>]*>", html) == [
+        '<script type="application/json" id="view3d-data">', "<script>"]
     doc = json.loads((run_dir / "RESULT.json").read_text())
     assert doc["command"] in html.replace("&#x27;", "'")
     assert f"planecal {doc['version']}" in html
-    for title in ("Model (seed Tables 3 and 4)", "Plane distance per pose", "Residuals",
-                  "Outliers", "Observability", "Correlations above 0.9", "Chi-square verdict"):
+    for title in ("Calibrated parameters (identification model)", "Plane distance per pose",
+                  "Residuals", "Outliers", "Observability", "Correlations above 0.9",
+                  "Chi-square verdict"):
         assert title in html
     assert doc["chi2_verdict"] in html
     assert doc["data"]["sha256"] in html

@@ -60,6 +60,7 @@ def plane_distance(result: dict) -> bytes | None:
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     removed = out.get("removed") and out.get("touches")
+    kept: npt.NDArray[np.bool_] | None = None
     if removed:  # the fit lists kept touches only; plot every touch with the final model
         all_after = _arr(out, "residuals_all_after_mm")
         assert all_after is not None  # written together with 'removed'
@@ -69,19 +70,34 @@ def plane_distance(result: dict) -> bytes | None:
         all_before[kept] = before
         before, after = all_before, all_after
     i = np.arange(1, after.size + 1)
-    axes[0].plot(i, before, "o", ms=3, label="calibration poses")
-    axes[1].plot(i, after, "o", ms=3, label="calibration poses")
+    plane_idx, labels = _plane_of(result, after.size, kept)
+    rms = result.get("rms_per_plane_mm") or {}
+    for k, lab in enumerate(labels):  # one colour per plane (C0, C1, ... as in the report)
+        sel = plane_idx == k
+        if not sel.any():
+            continue
+        many = len(labels) > 1
+        r = rms.get(lab, rms.get("reference") if k == 0 else None)
+        axes[0].plot(i[sel], before[sel], "o", ms=3, color=f"C{k % 10}",
+                     label=f"plane {lab}" if many else "calibration poses")
+        axes[1].plot(i[sel], after[sel], "o", ms=3, color=f"C{k % 10}",
+                     label=(f"plane {lab}: RMS {r:.3f} mm" if many and r is not None
+                            else f"plane {lab}" if many else "calibration poses"))
+    if (plane_idx < 0).any():  # removed outliers: their plane is not in the result
+        sel = plane_idx < 0
+        axes[0].plot(i[sel], before[sel], "o", ms=3, color="0.5")
+        axes[1].plot(i[sel], after[sel], "o", ms=3, color="0.5")
     test_after = _arr(result, "residuals_test_mm")
     test_before = _arr(result, "residuals_test_before_mm")
     if test_after is not None:
         j = np.arange(after.size + 1, after.size + 1 + test_after.size)
         if test_before is not None:
-            axes[0].plot(j, test_before, "s", ms=3, color="C3", label="test poses")
-        axes[1].plot(j, test_after, "s", ms=3, color="C3", label="test poses")
+            axes[0].plot(j, test_before, "s", ms=3, color="0.3", label="test poses")
+        axes[1].plot(j, test_after, "s", ms=3, color="0.3", label="test poses")
     if out.get("touches"):
-        k = np.array([t["index"] for t in out["touches"]])
+        ko = np.array([t["index"] for t in out["touches"]])
         lab = "outliers (removed)" if removed else "outliers"
-        axes[1].plot(k + 1, after[k], "x", ms=8, mew=2, color="k", label=lab)
+        axes[1].plot(ko + 1, after[ko], "x", ms=8, mew=2, color="k", label=lab)
     rb, ra = result.get("rms_before_mm"), result.get("rms_after_mm")
     axes[0].set_title(f"before: nominal model, RMS {rb:.3f} mm" if rb is not None else "before")
     axes[1].set_title(f"after: {str(result.get('method', '')).upper()} calibration, "
@@ -93,6 +109,25 @@ def plane_distance(result: dict) -> bytes | None:
     axes[1].set_xlabel("pose")
     fig.tight_layout()
     return _png(fig)
+
+
+def _plane_of(result: dict, count: int, kept: npt.NDArray[np.bool_] | None
+              ) -> tuple[npt.NDArray[np.intp], list[str]]:
+    """Plane index (-1 unknown) of each of ``count`` plotted touches and the plane labels,
+    from ``view3d`` (the kept touches; ``kept`` maps them into all touches)."""
+    v = result.get("view3d") or {}
+    labels = [str(x) for x in v.get("plane_labels") or []] or ["plane"]
+    of = np.asarray(v.get("plane_of") or [], dtype=np.intp)
+    idx = np.zeros(count, dtype=np.intp)
+    if kept is not None:
+        idx[:] = -1
+        if of.size == int(kept.sum()):
+            idx[kept] = of
+        elif of.size == 0:
+            idx[kept] = 0
+    elif of.size == count:
+        idx = of
+    return idx, labels
 
 
 def residual_histogram(result: dict) -> bytes | None:

@@ -2,15 +2,20 @@
 
 ``render(result, images)`` is pure: RESULT.json dictionary + PNG bytes -> HTML text.
 ``write_report(result, directory)`` draws the figures and writes ``report.html`` and one
-PNG per figure, each atomically. The HTML needs no network: no scripts, no fonts, no CDN;
-images are ``data:image/png;base64`` URIs. Units: mm and deg for values, mm and mrad for
-corrections and standard deviations (seed Tables 3 and 4).
+PNG per figure, each atomically. The HTML needs no network: no external scripts, fonts or
+CDN; images are ``data:image/png;base64`` URIs, and the rotatable 3-D view (robot at a few
+poses, planes, touches coloured by residual: RESULT.json ``view3d``) is an inline canvas
+with its data embedded as JSON and a small inline script. Every text taken from the
+result is escaped. Units: mm and deg for values, mm and mrad for corrections and standard
+deviations.
 """
 
 from __future__ import annotations
 
 import base64
+import datetime
 import html
+import json
 import math
 import os
 from pathlib import Path
@@ -39,7 +44,115 @@ word-break:break-all;font-size:.85em}
 img{max-width:100%;border:1px solid #ddd;margin:4px 0}
 .grid{display:flex;flex-wrap:wrap;gap:12px}.grid img{max-width:520px}
 .muted{color:#666;font-size:.85em}
+canvas{border:1px solid #ddd;cursor:grab;touch-action:none;max-width:100%}
 """
+
+_VIEW_JS = r"""(function () {
+  var c = document.getElementById("view3d");
+  var src = document.getElementById("view3d-data");
+  if (!c || !src || !c.getContext) { return; }
+  var d = JSON.parse(src.textContent);
+  var ctx = c.getContext("2d");
+  var W = c.width, H = c.height;
+  var COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+                "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+  var all = [];
+  d.tips.forEach(function (p) { all.push(p); });
+  d.chains.forEach(function (ch) { ch.forEach(function (p) { all.push(p); }); });
+  d.planes.forEach(function (pl) { pl.corners.forEach(function (p) { all.push(p); }); });
+  var lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+  all.forEach(function (p) {
+    for (var k = 0; k < 3; k++) { lo[k] = Math.min(lo[k], p[k]); hi[k] = Math.max(hi[k], p[k]); }
+  });
+  var ctr = [0, 1, 2].map(function (k) { return 0.5 * (lo[k] + hi[k]); });
+  var rad = 0;
+  all.forEach(function (p) {
+    rad = Math.max(rad, Math.hypot(p[0] - ctr[0], p[1] - ctr[1], p[2] - ctr[2]));
+  });
+  rad = rad || 1;
+  var yaw = -0.7, pitch = 0.35, zoom = 1.0;
+  var rmax = 0;
+  d.residuals_mm.forEach(function (r) { rmax = Math.max(rmax, Math.abs(r)); });
+  rmax = rmax || 1;
+  function proj(p) {
+    var x = p[0] - ctr[0], y = p[1] - ctr[1], z = p[2] - ctr[2];
+    var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);
+    var x1 = cy * x - sy * y, y1 = sy * x + cy * y;
+    var y2 = cp * y1 - sp * z, z2 = sp * y1 + cp * z;
+    var s = zoom * 0.45 * Math.min(W, H) / rad;
+    return [W / 2 + s * x1, H / 2 - s * z2, y2];
+  }
+  function resColor(r) {  // blue (below the plane) - white - red (above)
+    var t = Math.max(-1, Math.min(1, r / rmax)), a = Math.abs(t);
+    var w = Math.round(255 * (1 - a));
+    return t < 0 ? "rgb(" + w + "," + w + ",255)" : "rgb(255," + w + "," + w + ")";
+  }
+  function draw() {
+    ctx.clearRect(0, 0, W, H);
+    ctx.fillStyle = "#fbfbfb"; ctx.fillRect(0, 0, W, H);
+    d.planes.forEach(function (pl) {
+      var col = COLORS[pl.index % COLORS.length];
+      ctx.beginPath();
+      pl.corners.forEach(function (p, i) {
+        var q = proj(p); if (i === 0) { ctx.moveTo(q[0], q[1]); } else { ctx.lineTo(q[0], q[1]); }
+      });
+      ctx.closePath();
+      ctx.globalAlpha = 0.18; ctx.fillStyle = col; ctx.fill();
+      ctx.globalAlpha = 0.9; ctx.strokeStyle = col; ctx.lineWidth = 1.5; ctx.stroke();
+      ctx.globalAlpha = 1; ctx.fillStyle = col; ctx.font = "13px sans-serif";
+      var q0 = proj(pl.corners[0]); ctx.fillText(pl.label, q0[0] + 4, q0[1] - 4);
+    });
+    d.chains.forEach(function (ch) {
+      ctx.strokeStyle = "#333"; ctx.lineWidth = 3; ctx.beginPath();
+      ch.forEach(function (p, i) {
+        var q = proj(p); if (i === 0) { ctx.moveTo(q[0], q[1]); } else { ctx.lineTo(q[0], q[1]); }
+      });
+      ctx.stroke();
+      ch.forEach(function (p, i) {
+        var q = proj(p); ctx.beginPath(); ctx.arc(q[0], q[1], i === ch.length - 1 ? 4 : 3, 0, 7);
+        ctx.fillStyle = i === ch.length - 1 ? "#000" : "#888"; ctx.fill();
+      });
+    });
+    var order = d.tips.map(function (p, i) { return [proj(p), i]; });
+    order.sort(function (a, b) { return b[0][2] - a[0][2]; });
+    order.forEach(function (e) {
+      var q = e[0], r = d.residuals_mm[e[1]];
+      ctx.beginPath(); ctx.arc(q[0], q[1], 4.5, 0, 7);
+      ctx.fillStyle = resColor(r); ctx.fill();
+      ctx.strokeStyle = COLORS[(d.plane_of[e[1]] || 0) % COLORS.length]; ctx.lineWidth = 1.2;
+      ctx.stroke();
+    });
+    var gx = W - 200, gy = H - 30;
+    for (var i = 0; i <= 100; i++) {
+      ctx.fillStyle = resColor((i / 50 - 1) * rmax); ctx.fillRect(gx + i * 1.6, gy, 2, 12);
+    }
+    ctx.fillStyle = "#222"; ctx.font = "12px sans-serif";
+    ctx.fillText("-" + rmax.toFixed(3), gx - 10, gy - 4);
+    ctx.fillText("+" + rmax.toFixed(3) + " mm", gx + 130, gy - 4);
+    ctx.fillText("plane distance after calibration", gx - 10, gy + 26);
+    ctx.fillText("drag to rotate, wheel to zoom", 10, 18);
+    c.setAttribute("data-rendered", "1");
+    c.setAttribute("data-items", String(d.tips.length + d.chains.length + d.planes.length));
+  }
+  var drag = null;
+  c.addEventListener("pointerdown", function (ev) {
+    drag = [ev.clientX, ev.clientY]; if (c.setPointerCapture) { c.setPointerCapture(ev.pointerId); }
+  });
+  c.addEventListener("pointermove", function (ev) {
+    if (!drag) { return; }
+    yaw += 0.01 * (ev.clientX - drag[0]);
+    pitch = Math.max(-1.55, Math.min(1.55, pitch + 0.01 * (ev.clientY - drag[1])));
+    drag = [ev.clientX, ev.clientY]; draw();
+  });
+  c.addEventListener("pointerup", function () { drag = null; });
+  c.addEventListener("wheel", function (ev) {
+    ev.preventDefault(); zoom *= ev.deltaY < 0 ? 1.1 : 1 / 1.1; draw();
+  }, {passive: false});
+  draw();
+})();
+"""
+"""The 3-D viewer: orthographic projection, drag to rotate, wheel to zoom; it sets
+``data-rendered="1"`` on the canvas once drawn."""
 
 
 def _e(x: object) -> str:
@@ -155,19 +268,129 @@ def _outliers(result: dict) -> str:
                                "after calibration (mm)"])
 
 
-def render(result: dict, images: dict[str, bytes]) -> str:
-    """The report HTML of a RESULT.json dictionary; ``images``: figure stem -> PNG bytes."""
+def _json_script(obj: object) -> str:
+    """JSON safe inside a <script> element (no '<', '>' or '&' left to end it)."""
+    text = json.dumps(obj, allow_nan=False, default=str)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def view3d(result: dict) -> str:
+    """The rotatable 3-D view of RESULT.json ``view3d``, or a note when it is missing."""
+    v = result.get("view3d")
+    if not isinstance(v, dict) or not v.get("tips"):
+        return '<p class="muted">(3-D view: not available in this result)</p>'
+    try:
+        data = _json_script({k: v.get(k, []) for k in ("chains", "tips", "residuals_mm",
+                                                       "plane_of", "planes")})
+    except ValueError:  # NaN in the data
+        return '<p class="muted">(3-D view: the result has non-finite values)</p>'
+    return ("<p class='muted'>The robot (calibrated model) at "
+            f"{len(v.get('chains') or [])} of the touch poses, the planes and every touch, "
+            "coloured by its plane distance after calibration (blue below, red above); "
+            f"{_e(v.get('frame', ''))}. Drag to rotate, wheel to zoom.</p>"
+            '<canvas id="view3d" width="1000" height="620" data-rendered="0"></canvas>'
+            f'<script type="application/json" id="view3d-data">{data}</script>'
+            f"<script>{_VIEW_JS}</script>")
+
+
+def _generic(obj: Any) -> str:
+    """Any JSON value as HTML: a table for a dict or a list of dicts, else text."""
+    if isinstance(obj, dict) and isinstance(obj.get("columns"), list) and isinstance(
+            obj.get("rows"), list):
+        return _rows([[_cell(c) for c in (r if isinstance(r, list) else [r])]
+                      for r in obj["rows"]], [_e(c) for c in obj["columns"]])
+    if isinstance(obj, list) and obj and all(isinstance(r, dict) for r in obj):
+        cols: list[str] = []
+        for r in obj:
+            cols += [k for k in r if k not in cols]
+        return _rows([[_cell(r.get(k)) for k in cols] for r in obj], [_e(k) for k in cols])
+    if isinstance(obj, dict):
+        return _rows([[_e(k), _cell(v)] for k, v in obj.items()], ["", "value"])
+    return f"<p>{_cell(obj)}</p>"
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, bool) or v is None:
+        return _e(v)
+    if isinstance(v, int | float):
+        return _f(v, ".6g")
+    if isinstance(v, dict | list):
+        return f"<code>{_e(json.dumps(v, default=str))[:400]}</code>"
+    return _e(v)
+
+
+def _planes_table(result: dict) -> str:
+    """Per plane: touches, RMS after, normal and offset (non-reference planes)."""
+    rms = result.get("rms_per_plane_mm") or {}
+    planes = result.get("planes") or {}
+    v = result.get("view3d") or {}
+    labels = list(v.get("plane_labels") or []) or list(rms)
+    counts: dict[str, int] = {}
+    for k in v.get("plane_of") or []:
+        if 0 <= k < len(labels):
+            counts[labels[k]] = counts.get(labels[k], 0) + 1
+    if not rms and not planes:
+        return '<p class="muted">One plane: see the summary.</p>'
+    rms = dict(rms)
+    if labels and "reference" in rms and labels[0] not in rms:  # the reference plane's key
+        rms[labels[0]] = rms.pop("reference")
+    rows = []
+    for i, lab in enumerate(dict.fromkeys([*labels, *rms, *planes])):
+        p = planes.get(lab) or {}
+        normal = p.get("normal")
+        rows.append([
+            f"<span style='color:{_PLANE_COLORS[i % len(_PLANE_COLORS)]}'>&#9632;</span> "
+            + _e(lab), _e(counts.get(lab, "")), _f(rms.get(lab)),
+            "reference (z = 0)" if not p else
+            ("(" + ", ".join(_f(x, ".5f") for x in normal) + ")" if normal else "&ndash;"),
+            _f(p.get("offset_mm"), ".3f") if p else "0",
+            _f(p.get("std_offset_mm"), ".3f") if p else ""])
+    return _rows(rows, ["plane", "touches", "RMS after (mm)", "normal (frame -1)",
+                        "offset (mm)", "std offset (mm)"])
+
+
+_PLANE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+                 "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+"""Plane colours of the report (matplotlib's tab10, as in the plane-distance figure)."""
+
+
+def _guard(result: dict) -> str:
+    g = result.get("guard")
+    parts = []
+    if isinstance(g, dict):
+        action = str(g.get("action", ""))
+        cls = "bad" if "nominal" in action.lower() else "ok"
+        parts.append(f"<p class='{cls}'>Cross-validation guard ({_e(g.get('folds'))} folds): "
+                     f"{_e(action)}. Held-out RMS: nominal {_f(g.get('nominal_rms_mm'))} mm, "
+                     f"calibrated {_f(g.get('calibrated_rms_mm'))} mm.</p>")
+        if g.get("note"):
+            parts.append(f"<p>{_e(g.get('note'))}</p>")
+    for key, title in (("validation", "Validation"), ("accuracy",
+                                                      "Accuracy against external points")):
+        if result.get(key) is not None:
+            parts.append(f"<h3>{title}</h3>" + _generic(result[key]))
+    if not parts:
+        return '<p class="muted">No guard or validation was run for this result.</p>'
+    return "".join(parts)
+
+
+def render(result: dict, images: dict[str, bytes], date: str | None = None) -> str:
+    """The report HTML of a RESULT.json dictionary; ``images``: figure stem -> PNG bytes.
+
+    ``date``: shown as the report date (default: the result's ``date``, else today)."""
     method = str(result.get("method", "")).upper()
-    robot = result.get("robot", "")
+    robot = result.get("robot", "") or "robot"
+    date = date or str(result.get("date") or datetime.date.today().isoformat())
     data = result.get("data") or {}
     test = result.get("test") or {}
     P, N = result.get("poses"), len(result.get("free", []))
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-        f"<title>planecal report: {_e(robot)} {_e(method)}</title><style>{_CSS}</style>",
+        f"<title>{_e(robot)} calibration report</title><style>{_CSS}</style>",
         "</head><body>",
-        f"<h1>planecal calibration report: {_e(robot)}, {_e(method)}</h1>",
-        f"<p class='muted'>planecal {_e(result.get('version', '?'))}</p>",
+        f"<h1>{_e(robot)} calibration report</h1>",
+        f"<p class='muted'>{_e(date)} &middot; kinematic calibration from plane touches "
+        f"({_e(method)}) &middot; planecal {_e(result.get('version', '?'))}</p>",
         "<h2>Run</h2>",
         f"<pre>{_e(result.get('command', '(command line not recorded)'))}</pre>",
     ]
@@ -194,6 +417,13 @@ def render(result: dict, images: dict[str, bytes]) -> str:
     if result.get("rms_test_mm") is not None:
         summary += [["RMS test before (mm)", _f(result.get("rms_test_before_mm"))],
                     ["RMS test after (mm)", _f(result.get("rms_test_mm"))]]
+    tip = result.get("predicted_tip_std_mm")
+    if isinstance(tip, dict):
+        summary.append(["predicted 3-D tip std, mean / worst (mm)",
+                        f"{_f(tip.get('mean'))} / {_f(tip.get('max'))}"])
+    g = result.get("guard")
+    if isinstance(g, dict):
+        summary.append(["guard", _e(g.get("action"))])
     summary += [["chi-square / expected", f"{_f(result.get('chi2'), '.1f')} / "
                                           f"{_f(result.get('chi2_expected'), '.0f')}"],
                 ["iterations", f"{_e(result.get('iterations'))} ("
@@ -205,7 +435,13 @@ def render(result: dict, images: dict[str, bytes]) -> str:
     if warnings:
         parts.append("<h3>Warnings</h3>")
         parts += [f"<div class='warn'>{_e(w)}</div>" for w in warnings]
-    parts += ["<h2>Model (seed Tables 3 and 4)</h2>", model_table(result),
+    parts += ["<h2>Guard and validation</h2>", _guard(result)]
+    table = result.get("description_table")
+    if table is not None:
+        parts += ["<h2>Calibrated robot in your description's terms</h2>", _generic(table)]
+    parts += ["<h2>Robot, planes and touches (3-D)</h2>", view3d(result),
+              "<h2>Calibrated parameters (identification model)</h2>", model_table(result),
+              "<h2>Planes</h2>", _planes_table(result),
               "<h2>Plane distance per pose</h2>",
               _img(images, "plane_distance", "plane distance before and after"),
               "<h2>Residuals</h2><div class='grid'>",

@@ -19,6 +19,7 @@ from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
+from planecal.output.view3d import view_data
 
 
 def _deg(name: str, v: float) -> float:
@@ -183,6 +184,7 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
             "note": run.guard.note},
     })
+    extra["view3d"] = view_data(run)  # the report's 3-D view (output.view3d, issue 16.4)
     if run.predicted_tip_std is not None:
         extra["predicted_tip_std_mm"] = dict(run.predicted_tip_std)
         extra["scale"] = run.scale

@@ -1,0 +1,72 @@
+"""The data of the report's 3-D view: the robot at a few poses, the planes, the touches.
+
+``view_data(run)`` is the RESULT.json ``view3d`` entry: with the calibrated model, the
+kinematic chain (the origins of every frame, joined by line segments) at a few touch poses,
+the probe tip of every touch with its plane distance after calibration and its plane, and
+each plane as a rectangle around its touches. Frame -1 (the reference plane frame), mm.
+``output.htmlreport`` draws it in an embedded canvas.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planecal.core.kinematics import chain
+from planecal.core.planes import tangents
+from planecal.core.problem import PlaneProblem
+from planecal.identification.pipeline import CalibrationRun
+
+CHAIN_POSES = 4
+"""Robot poses drawn (spread over the touches)."""
+
+
+def _r(a: np.ndarray, nd: int = 2) -> list:
+    return np.round(np.asarray(a, float), nd).tolist()
+
+
+def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
+    """The ``view3d`` entry of RESULT.json, or None for point data or no touches."""
+    problem = run.problem
+    if not isinstance(problem, PlaneProblem) or problem.theta.shape[0] == 0:
+        return None
+    cal = run.calibration
+    model = cal.model
+    theta = problem.theta
+    m = theta.shape[0]
+    fk = chain(model.params, theta)
+    tips = fk.tip
+    plane_of = (np.zeros(m, dtype=int) if problem.plane_of is None
+                else np.asarray(problem.plane_of, dtype=int))
+    labels = (list(run.assembled.labels) if run.assembled is not None and run.assembled.labels
+              else ["plane"])
+    labels += [sp.label for sp in problem.planes if sp.label not in labels]
+    pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
+    chains = [_r(fk.origins[:, i, :]) for i in pick]
+    planes = []
+    for k, lab in enumerate(labels[:len(problem.planes) + 1]):
+        if k == 0:
+            n, e = np.array([0.0, 0.0, 1.0]), 0.0
+        else:
+            info = cal.planes.get(lab) or {}
+            n = np.asarray(info.get("normal", problem.planes[k - 1].normal), float)
+            e = float(info.get("offset_mm", problem.planes[k - 1].offset))
+        pts = tips[plane_of == k]
+        if pts.size == 0:
+            continue
+        t1, t2 = tangents(n / np.linalg.norm(n))
+        a, b = pts @ t1, pts @ t2
+        pad = 0.1 * max(np.ptp(a), np.ptp(b), 50.0)
+        a0, a1, b0, b1 = a.min() - pad, a.max() + pad, b.min() - pad, b.max() + pad
+        corners = [e * n + u * t1 + v * t2 for u, v in ((a0, b0), (a1, b0), (a1, b1), (a0, b1))]
+        planes.append({"label": str(lab), "index": k, "normal": _r(n, 6), "offset_mm": e,
+                       "corners": _r(np.array(corners))})
+    return {
+        "frame": "frame -1 (the reference plane frame), mm; calibrated model",
+        "chains": chains,
+        "chain_touches": [int(i) for i in pick],
+        "tips": _r(tips),
+        "residuals_mm": _r(cal.residuals_after, 5),
+        "plane_of": plane_of.tolist(),
+        "plane_labels": [str(x) for x in labels[:len(problem.planes) + 1]],
+        "planes": planes,
+    }
