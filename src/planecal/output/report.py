@@ -19,6 +19,7 @@ from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
+from planecal.output.view3d import view_data
 
 
 def _deg(name: str, v: float) -> float:
@@ -184,6 +185,7 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "note": run.guard.note},
     })
     extra["did_not_fit"] = run.did_not_fit
+    extra["view3d"] = view_data(run)  # the report's 3-D view (output.view3d, issue 16.4)
     if run.predicted_tip_std is not None:
         extra["predicted_tip_std_mm"] = dict(run.predicted_tip_std)
         extra["scale"] = run.scale
