@@ -7,40 +7,54 @@ import argparse
 import numpy as np
 
 from planecal.cli.select import add_common, choose, generate
-from planecal.data.io import check_not_input, load_model, write_touches
+from planecal.core.problem import Touches
+from planecal.data.io import check_not_input, load_robot, write_touches
 from planecal.errors import InputError
+from planecal.robot.describe import RobotDescription, description_fk
 
-HELP = ("propose N touch poses on a plane region (joint angles and probe tip points) chosen "
-        "for observability on the nominal model")
+HELP = ("propose N touch poses on one or several planes (joint angles and probe tip points) "
+        "chosen for observability on the nominal robot; any robot")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
     p.add_argument("--candidates", type=int, default=5000, metavar="M",
-                   help="random reachable candidate poses generated (default 5000)")
-    p.add_argument("--out", required=True, metavar="PLAN.csv")
+                   help="how many random reachable candidate poses to generate and choose "
+                        "from (a count; default 5000)")
+    p.add_argument("--out", required=True, metavar="PLAN.csv",
+                   help="the plan: a touch CSV (pose, plane for a description, q1..qn in "
+                        "degrees; identification model: x,y,z tip points in frame -1; "
+                        "description: tip points in the base frame as '#' comment lines)")
 
 
 def run(args: argparse.Namespace) -> int:
-    check_not_input(args.out, [args.robot])
+    check_not_input(args.out, [args.robot, args.planes])
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
-    model = load_model(args.robot)
+    robot = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
-    touches = generate(model, args.candidates, args.region_mm, args.tilt_max_deg, rng)
-    sel, lines = choose(model, args.fix, touches, args.count, args.index, rng,
+    touches = generate(robot, args.candidates, args, rng)
+    sel, lines = choose(robot, args.fix, touches, args.count, args.index, rng,
                         quiet=args.quiet)
     plan = touches.subset(sel)
-    plan = type(plan)(theta=plan.theta, pose=tuple(f"P{i + 1:03d}" for i in range(plan.count)),
-                      points=plan.points)
-    write_touches(args.out, plan, comments=(
-        f"planecal plan: {args.count} touch poses for robot {model.name}, chosen from "
-        f"{args.candidates} random reachable poses (seed {args.seed}) by {args.index}",
-        "q1..qn: joint angles (deg) of the nominal model; x,y,z: probe tip point on the "
-        "plane, frame -1 (mm). Teach the robot to touch each point; record the joint "
-        "readings.",
-    ))
+    names = tuple(f"P{i + 1:03d}" for i in range(plan.count))
+    plan = Touches(theta=plan.theta, pose=names, plane=plan.plane, points=plan.points)
+    head = (f"planecal plan: {args.count} touch poses for robot {robot.name}, chosen from "
+            f"{args.candidates} random reachable poses (seed {args.seed}) by {args.index}")
+    if isinstance(robot, RobotDescription):
+        tips = description_fk(robot, plan.theta)
+        comments = (head, "q1..qn: joint readings (deg) of the nominal robot; plane: the "
+                    "plane touched. Teach the robot to touch each tip point (below, base "
+                    "frame, mm); record the joint readings.",
+                    *(f"tip {nm} {lab}: {x:.3f}, {y:.3f}, {z:.3f}"
+                      for nm, lab, (x, y, z) in zip(names, plan.plane or (), tips,
+                                                    strict=True)))
+    else:
+        comments = (head, "q1..qn: joint angles (deg) of the nominal model; x,y,z: probe tip "
+                    "point on the plane, frame -1 (mm). Teach the robot to touch each point; "
+                    "record the joint readings.")
+    write_touches(args.out, plan, comments=comments)
     if not args.quiet:
         print("\n".join(lines))
-        print(f"wrote {args.out}")
+        print(f"wrote {args.count} poses to {args.out}")
     return 0

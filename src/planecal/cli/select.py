@@ -12,72 +12,149 @@ from planecal.cli.posestudy import parse_region
 from planecal.cli.progress import progress
 from planecal.core.model import Model
 from planecal.core.problem import Touches
-from planecal.data.io import check_not_input, load_model, read_touches, write_touches
+from planecal.data.describesim import TouchSide, robot_side
+from planecal.data.io import (
+    check_not_input,
+    load_robot,
+    read_touches,
+    split_list,
+    write_touches,
+)
+from planecal.data.planespec import planes_from_options
 from planecal.data.simulate import TouchPlan, candidate_poses
+from planecal.design.plan import candidate_touches, design_jacobian
 from planecal.design.poses import IntArray, select, subset_index
 from planecal.errors import InputError
-from planecal.identification.identify import plane_jacobian
+from planecal.identification.assemble import assemble
 from planecal.identification.observability import auto_fix, indices
+from planecal.robot.describe import RobotDescription
 
-HELP = ("choose N touch poses out of candidates (touch CSV or generated) maximising an "
-        "observability index: greedy D-optimal start + exchange")
+HELP = ("choose N touch poses out of candidates (a touch CSV, or generated) maximising an "
+        "observability index: greedy D-optimal start + exchange; any robot")
 
 INDEX_CHOICES = ("O1", "O2", "O3", "O4", "O5")
 RANDOM_REFERENCE = 200  # random subsets for the 'random choice' reference
 
 
+DESCRIPTION_TILT_DEG = 45.0
+"""Default largest probe tilt from the plane normal for a robot description (deg)."""
+
+
 def add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", required=True, help="built-in name (puma560) or model YAML")
+    p.add_argument("--robot", required=True,
+                   help="built-in name (puma560, ur5, kuka_kr16, motoman_right, puma560_dh), "
+                        "model YAML or robot description (DH/URDF YAML)")
     p.add_argument("--count", type=int, required=True, help="number of poses to choose")
     p.add_argument("--fix", action="append", metavar="NAME[=VALUE]",
                    help="parameters held (default: chosen by auto-fix, e.g. the scale)")
     p.add_argument("--index", choices=INDEX_CHOICES, default="O4",
                    help="index to maximise (default O4, the noise amplification index)")
+    p.add_argument("--planes", metavar="PLANES.yaml",
+                   help="robot description: the touch planes in the robot base frame, a YAML "
+                        "list of {label, z: MM} or {label, point: [x,y,z] mm, normal: "
+                        "[nx,ny,nz]}, optional region: [U, V] mm and center: [x,y,z] mm")
+    p.add_argument("--plane", action="append", metavar="'LABEL: z = MM'",
+                   help="robot description: one touch plane, 'LABEL: z = 150' or 'LABEL: "
+                        "point X,Y,Z normal NX,NY,NZ' (mm); repeatable")
     p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX",
-                   help="plane region of generated candidates (default the paper's)")
-    p.add_argument("--tilt-max-deg", type=float, help="maximum probe tilt of generated poses")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quiet", action="store_true")
+                   help="identification model: plane region of generated candidates in frame "
+                        "-1 (default -600,600,-500,500, the paper's); for a description give "
+                        "region in the planes file")
+    p.add_argument("--tilt-max-deg", type=float, metavar="DEG",
+                   help="maximum probe tilt from the plane normal of generated poses (default "
+                        f"60 for an identification model, {DESCRIPTION_TILT_DEG:g} for a "
+                        "description)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def touch_sides(robot: RobotDescription, args: argparse.Namespace,
+                rng: np.random.Generator) -> tuple[TouchSide, ...]:
+    """The planes of --planes/--plane as the robot touches them (a description)."""
+    planes = planes_from_options(args.planes, args.plane)
+    if not planes:
+        raise InputError(f"{robot.name} is a robot description: give the touch planes in its "
+                         "base frame, --planes PLANES.yaml or --plane 'LABEL: z = MM'")
+    if args.region_mm:
+        raise InputError("--region-mm is for an identification model (frame -1); for a robot "
+                         "description give region: [U, V] (mm) in the planes file")
+    tilt = tilt_of(args, robot)
+    return tuple(robot_side(robot, pl, tilt, rng) for pl in planes)
+
+
+def tilt_of(args: argparse.Namespace, robot: Model | RobotDescription) -> float:
+    if args.tilt_max_deg is None:
+        return DESCRIPTION_TILT_DEG if isinstance(robot, RobotDescription) else 60.0
+    if not 0.0 <= args.tilt_max_deg < 90.0:
+        raise InputError(f"--tilt-max-deg {args.tilt_max_deg:g}: must be in [0, 90)")
+    return float(args.tilt_max_deg)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--candidates", metavar="CANDIDATES.csv", help="touch CSV of candidates")
+    g.add_argument("--candidates", metavar="CANDIDATES.csv",
+                   help="the candidates: a touch CSV (q1..qn in degrees, optional plane "
+                        "column), e.g. recorded touches to thin out")
     g.add_argument("--generate", type=int, metavar="M",
-                   help="generate M random reachable candidate poses on the nominal model")
-    p.add_argument("--out", required=True, metavar="SELECTED.csv")
+                   help="the candidates: M random reachable poses generated on the nominal "
+                        "robot (a description needs --planes/--plane)")
+    p.add_argument("--out", required=True, metavar="SELECTED.csv",
+                   help="the chosen touches (touch CSV)")
 
 
-def generate(model: Model, count: int, region: str | None, tilt: float | None,
+def generate(robot: Model | RobotDescription, count: int, args: argparse.Namespace,
              rng: np.random.Generator) -> Touches:
-    """``count`` noise-free random reachable touch poses of ``model`` with their tip points."""
+    """``count`` noise-free random reachable touch poses of ``robot``.
+
+    For an identification model: on its plane p_z = 0 (with the tip points x, y, z in frame
+    -1); for a description: spread over the planes of --planes/--plane (plane column).
+    """
     if count < 1:
         raise InputError("--generate/--candidates count must be >= 1")
-    kw = parse_region(region)
-    if tilt is not None:
-        kw["tilt_max_deg"] = tilt
+    if isinstance(robot, RobotDescription):
+        return candidate_touches(robot, touch_sides(robot, args, rng), count,
+                                 tilt_of(args, robot), rng)
+    if args.planes or args.plane:
+        raise InputError("--planes/--plane are for a robot description; an identification "
+                         "model's plane is p_z = 0 of frame -1 (use --region-mm)")
+    kw = parse_region(args.region_mm)
+    kw["tilt_max_deg"] = tilt_of(args, robot)
     plan = TouchPlan(grid=(0, 0), random=count, plane_noise_mm=(0.0, 0.0, 0.0),
                      joint_noise_rad=0.0, **kw)
-    sim = candidate_poses(model, count, plan, rng)
+    sim = candidate_poses(robot, count, plan, rng)
     return Touches(theta=sim.theta_true, pose=tuple(f"c{i}" for i in range(count)),
                    points=sim.target)
 
 
-def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, index: str,
-           rng: np.random.Generator, quiet: bool = False) -> tuple[IntArray, list[str]]:
-    """Selected row numbers and the report lines."""
-    fixed, model = parse_fix(fix, model)
-    free = model.free_names(fixed)
-    J = plane_jacobian(model, touches.theta, free)
+def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touches,
+           count: int, index: str, rng: np.random.Generator, quiet: bool = False
+           ) -> tuple[IntArray, list[str]]:
+    """Selected row numbers and the report lines.
+
+    The Jacobian is that of the plane problem ``assemble`` builds (a description: the
+    reference plane fitted to the nominal tips, one more plane per label), with its
+    component along the nominal residual removed (``design.plan.design_jacobian``), so the
+    common scale of the lengths is undeterminable for recorded touches as for generated
+    ones and auto-fix holds a length.
+    """
+    if isinstance(robot, Model):
+        fixed, robot = parse_fix(fix, robot)
+    else:
+        fixed = tuple(split_list(fix))
+        if any("=" in f for f in fixed):
+            raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
+                             "description give the names only (held at the nominal value)")
+    problem = assemble(robot, touches, fixed=fixed).problem
+    J, free, values = design_jacobian(problem)
     lines: list[str] = []
     if fix is None:
-        values = np.array([model.value(nm) for nm in free])
         more, reasons = auto_fix(J, free, values=values)
         if more:
             lines.append("no --fix given; auto-fix holds: " + " ".join(reasons))
-            free = tuple(nm for nm in free if nm not in more)
-            J = plane_jacobian(model, touches.theta, free)
+            keep = [k for k, nm in enumerate(free) if nm not in more]
+            free = tuple(free[k] for k in keep)
+            J = J[:, keep]
     if not len(free) <= count <= touches.count:
         raise InputError(f"--count {count}: need {len(free)} (free parameters) <= count <= "
                          f"{touches.count} (candidates)")
@@ -101,15 +178,15 @@ def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, in
 
 
 def run(args: argparse.Namespace) -> int:
-    inputs = [args.candidates, args.robot]
+    inputs = [args.candidates, args.robot, args.planes]
     check_not_input(args.out, inputs)
-    model = load_model(args.robot)
+    model = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
     if args.candidates:
         touches = read_touches(args.candidates, model.n_joints)
         src = args.candidates
     else:
-        touches = generate(model, args.generate, args.region_mm, args.tilt_max_deg, rng)
+        touches = generate(model, args.generate, args, rng)
         src = f"{args.generate} generated poses (seed {args.seed})"
     sel, lines = choose(model, args.fix, touches, args.count, args.index, rng,
                         quiet=args.quiet)
