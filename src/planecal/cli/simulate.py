@@ -3,35 +3,50 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from planecal.cli.common import parse_floats
+from planecal.cli.posestudy import parse_region
+from planecal.cli.select import DESCRIPTION_TILT_DEG, tilt_of, touch_sides
 from planecal.core.model import Model
 from planecal.core.problem import Touches
-from planecal.data.io import check_not_input, load_model, read_touches, save_model, write_touches
+from planecal.data.describesim import ErrorStd, perturb, simulate_description, simulate_plan
+from planecal.data.io import (
+    check_not_input,
+    load_model,
+    load_robot,
+    read_touches,
+    save_model,
+    write_text,
+    write_touches,
+)
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import InputError
+from planecal.robot.describe import RobotDescription, description_to_yaml
+from planecal.robot.urdf import description_to_urdf
 
-HELP = "simulate plane touches (joint readings) of a true robot"
+HELP = ("simulate plane touches (joint readings) of a true robot, any robot: an "
+        "identification model or a description touching planes given in its base frame")
 
 
-def parse_errors(text: str) -> tuple[str, float, float]:
-    """'table3' | 'none' | 'random:STD_MM,STD_DEG'."""
-    if text in ("table3", "none"):
-        return text, 0.0, 0.0
+def parse_errors(text: str) -> tuple[str, float | None, float | None]:
+    """'table3' | 'none' | 'random' | 'random:STD_MM,STD_DEG'."""
+    if text in ("table3", "none", "random"):
+        return text, None, None
     if text.startswith("random:"):
         try:
             mm, deg = (float(v) for v in text[7:].split(","))
         except ValueError:
             raise InputError(f"--errors {text}: expected random:STD_MM,STD_DEG") from None
-        if mm < 0 or deg < 0:
-            raise InputError(f"--errors {text}: stds must be >= 0")
+        if not (mm >= 0 and deg >= 0 and math.isfinite(mm) and math.isfinite(deg)):
+            raise InputError(f"--errors {text}: stds must be finite and >= 0")
         return "random", mm, deg
-    raise InputError(f"--errors {text}: expected table3, none or random:STD_MM,STD_DEG")
+    raise InputError(f"--errors {text}: expected table3, none, random or random:STD_MM,STD_DEG")
 
 
 def parse_grid(text: str) -> tuple[int, int]:
@@ -45,80 +60,220 @@ def parse_grid(text: str) -> tuple[int, int]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", required=True, help="nominal model: built-in name or YAML")
+    p.add_argument("--robot", required=True,
+                   help="the nominal robot: built-in name (puma560, ur5, kuka_kr16, "
+                        "motoman_right, puma560_dh), model YAML or robot description "
+                        "(DH/URDF YAML)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--true", metavar="MODEL", help="the true robot as a model file")
-    g.add_argument("--errors", default="table3", metavar="table3|none|random:STD_MM,STD_DEG",
-                   help="true robot = nominal + these errors (default table3)")
-    p.add_argument("--grid", default="8x12", metavar="RxC")
-    p.add_argument("--random", type=int, default=24, metavar="K")
+    g.add_argument("--true", metavar="TRUE.yaml",
+                   help="the true robot, a file of the same kind as --robot (default: "
+                        "--robot with --errors)")
+    g.add_argument("--errors", metavar="table3|none|random|random:STD_MM,STD_DEG",
+                   help="true robot = nominal + these errors (default: table3, the seed "
+                        "paper's, for an identification model; random for a description: "
+                        f"{ErrorStd().describe()}, times --error-scale). random:STD_MM,STD_DEG "
+                        "gives the stds of every length and angle")
+    p.add_argument("--error-scale", type=float, default=1.0, metavar="F",
+                   help="description, --errors random: multiply the stated stds (default 1)")
+    p.add_argument("--planes", metavar="PLANES.yaml",
+                   help="description: the touch planes in the robot base frame, a YAML list "
+                        "of {label, z: MM} or {label, point: [x,y,z] mm, normal: [nx,ny,nz]}, "
+                        "optional region: [U, V] mm and center: [x,y,z] mm (default: what "
+                        "the robot reaches)")
+    p.add_argument("--plane", action="append", metavar="'LABEL: z = MM'",
+                   help="description: one touch plane, 'LABEL: z = 150' or 'LABEL: point "
+                        "X,Y,Z normal NX,NY,NZ' (mm); repeatable")
+    p.add_argument("--grid", metavar="RxC",
+                   help="grid touches over the region, per plane (default 8x12 for an "
+                        "identification model, none for a description)")
+    p.add_argument("--random", type=int, metavar="K",
+                   help="touches at uniform random points of the region, per plane, added to "
+                        "the grid (default 24)")
     p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX",
-                   help="plane region of the touches (default: the plan's)")
-    p.add_argument("--tilt-max-deg", type=float, help="maximum probe tilt from the normal")
-    p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S")
-    p.add_argument("--joint-noise-mrad", default="0.1", metavar="S")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, metavar="TOUCHES.csv")
-    p.add_argument("--true-out", metavar="TRUE.yaml")
+                   help="identification model: plane region in frame -1 (default "
+                        "-600,600,-500,500); a description takes region from the planes file")
+    p.add_argument("--tilt-max-deg", type=float, metavar="DEG",
+                   help="maximum probe tilt from the plane normal (default 60 for an "
+                        f"identification model, {DESCRIPTION_TILT_DEG:g} for a description)")
+    p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S",
+                   help="tip noise std per axis, added to every touch (mm; default 0.25; 0 "
+                        "for none)")
+    p.add_argument("--joint-noise-mrad", default="0.1", metavar="S",
+                   help="joint-reading noise std, one value or one per joint, added to every "
+                        "reading (mrad; default 0.1; 0 for none)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, metavar="TOUCHES.csv",
+                   help="the simulated touches (touch CSV, readings in degrees)")
+    p.add_argument("--true-out", metavar="TRUE.yaml",
+                   help="also write the true robot (a description: DH YAML, or .urdf)")
     p.add_argument("--measure", choices=("plane", "points"), default="plane",
                    help="plane touches (default) or 3-D marker points x,y,z in a random "
-                        "instrument frame (open-loop calibration)")
+                        "instrument frame (open-loop calibration; identification model only)")
     p.add_argument("--points", type=int, default=60, metavar="K",
                    help="--measure points: poses spread through the workspace (default 60)")
     p.add_argument("--poses", metavar="POSES.csv",
-                   help="--measure points: true joint readings q1..qn (deg) instead")
+                   help="poses to simulate instead of generated ones: with --measure points "
+                        "the true joint readings q1..qn (deg); for a description the output "
+                        "of 'planecal plan' (planned readings and plane column), which the true "
+                        "robot is taught to touch")
     p.add_argument("--point-noise-mm", default="0.1", metavar="S",
-                   help="--measure points: instrument noise per axis, S or SX,SY,SZ (mm)")
+                   help="--measure points: instrument noise per axis, S or SX,SY,SZ (mm; "
+                        "default 0.1)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def run(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    if isinstance(robot, RobotDescription):
+        return _run_description(args, robot)
     nominal = load_model(args.robot)
     check_not_input(args.out, [args.robot, args.true])
     check_not_input(args.true_out, [args.robot, args.true])
+    if args.planes or args.plane:
+        raise InputError("--planes/--plane are for a robot description; an identification "
+                         "model's plane is p_z = 0 of frame -1 (use --region-mm)")
     rng = np.random.default_rng(args.seed)
+    errors = args.errors or "table3"
     if args.true:
         true = true_robot(nominal, load_model(args.true))
     else:
-        kind, mm, deg = parse_errors(args.errors)
-        true = true_robot(nominal, kind, std_mm=mm, std_deg=deg, rng=rng)
-    if args.random < 0:
+        kind, mm, deg = parse_errors(errors)
+        if kind == "random" and mm is None:
+            raise InputError("--errors random: for an identification model give the stds, "
+                             "random:STD_MM,STD_DEG")
+        true = true_robot(nominal, kind, std_mm=mm or 0.0, std_deg=deg or 0.0, rng=rng)
+    random = 24 if args.random is None else args.random
+    grid_text = args.grid or "8x12"
+    if random < 0:
         raise InputError("--random must be >= 0")
     if args.plane_noise_mm < 0:
         raise InputError("--plane-noise-mm must be >= 0")
     joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints)
     assert joint is not None  # the option has a default
     if args.measure == "points":
+        args.errors = errors
         return _run_points(args, nominal, true, joint * 1e-3, rng)
-    kw: dict[str, Any] = {}  # TouchPlan keywords
-    if args.region_mm:
-        try:
-            region = tuple(float(v) for v in args.region_mm.split(","))
-        except ValueError:
-            raise InputError(
-                f"--region-mm {args.region_mm}: expected XMIN,XMAX,YMIN,YMAX") from None
-        if len(region) != 4 or region[0] >= region[1] or region[2] >= region[3]:
-            raise InputError(f"--region-mm {args.region_mm}: expected XMIN<XMAX,YMIN<YMAX")
-        kw["region_mm"] = region
+    if args.poses:
+        raise InputError("--poses with plane touches needs a robot description (the plan of "
+                         "'planecal plan --robot DESCRIPTION')")
+    kw: dict[str, Any] = parse_region(args.region_mm)  # TouchPlan keywords
     if args.tilt_max_deg is not None:
         kw["tilt_max_deg"] = args.tilt_max_deg
     s = args.plane_noise_mm
-    plan = TouchPlan(grid=parse_grid(args.grid), random=args.random, plane_noise_mm=(s, s, s),
+    plan = TouchPlan(grid=parse_grid(grid_text), random=random, plane_noise_mm=(s, s, s),
                      joint_noise_rad=tuple(joint * 1e-3), **kw)
     if plan.grid[0] * plan.grid[1] + plan.random == 0:
         raise InputError("no touches: give --grid RxC and/or --random K")
     sim = simulate(true, plan, rng, nominal=nominal)
     touches = Touches(theta=sim.theta_read)
     write_touches(args.out, touches, comments=(
-        f"planecal simulate: robot {nominal.name}, true robot {args.true or args.errors}, "
-        f"grid {args.grid}, random {args.random}, seed {args.seed}",
+        f"planecal simulate: robot {nominal.name}, true robot {args.true or errors}, "
+        f"grid {grid_text}, random {random}, seed {args.seed}",
         f"plane noise {s} mm (x, y, z), joint noise {args.joint_noise_mrad} mrad",
         "joint readings q1..qn in degrees; the touched plane is p_z = 0 of frame -1",
     ))
     if args.true_out:
         save_model(args.true_out, true, header="true robot of planecal simulate")
-    print(f"wrote {sim.theta_read.shape[0]} touches to {args.out}"
-          + (f" and the true robot to {args.true_out}" if args.true_out else ""))
+    if not args.quiet:
+        print(f"simulated {sim.count} touches of the true robot ({args.true or errors}): grid "
+              f"{plan.grid[0]}x{plan.grid[1]} ({plan.grid[0] * plan.grid[1]}) + {random} "
+              f"random, probe tilt <= {plan.tilt_max_deg:g} deg; added noise: tip {s:g} mm, "
+              f"joints {args.joint_noise_mrad} mrad")
+        print(f"wrote {sim.theta_read.shape[0]} touches to {args.out}"
+              + (f" and the true robot to {args.true_out}" if args.true_out else ""))
     return 0
+
+
+def _true_description(args: argparse.Namespace, nominal: RobotDescription,
+                      rng: np.random.Generator) -> tuple[RobotDescription, str]:
+    """The true robot of a description and how it was made (one phrase)."""
+    if args.true:
+        true = load_robot(args.true)
+        if not isinstance(true, RobotDescription) or true.n_joints != nominal.n_joints:
+            raise InputError(f"--true {args.true}: expected a robot description with "
+                             f"{nominal.n_joints} joints, like --robot {args.robot}")
+        return true, args.true
+    kind, mm, deg = parse_errors(args.errors or "random")
+    if kind == "table3":
+        raise InputError("--errors table3 is the seed paper's PUMA 560 (identification "
+                         "model); for a robot description use random or none")
+    if not (args.error_scale >= 0 and math.isfinite(args.error_scale)):
+        raise InputError(f"--error-scale {args.error_scale:g}: must be finite and >= 0")
+    if kind == "none":
+        return nominal, "none (the nominal robot)"
+    std = ErrorStd() if mm is None or deg is None else ErrorStd(deg, mm, deg, mm)
+    std = std.scaled(args.error_scale)
+    return perturb(nominal, std, rng), f"random errors: {std.describe()}, seed {args.seed}"
+
+
+def _run_description(args: argparse.Namespace, nominal: RobotDescription) -> int:
+    """Plane touches of a robot description on the planes of --planes/--plane."""
+    check_not_input(args.out, [args.robot, args.true, args.planes, args.poses])
+    check_not_input(args.true_out, [args.robot, args.true, args.planes, args.poses])
+    if args.measure == "points":
+        raise InputError("--measure points needs an identification model; simulate plane "
+                         "touches of a robot description")
+    if args.plane_noise_mm < 0 or not math.isfinite(args.plane_noise_mm):
+        raise InputError("--plane-noise-mm must be finite and >= 0")
+    joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints)
+    assert joint is not None  # the option has a default
+    rng = np.random.default_rng(args.seed)
+    true, how = _true_description(args, nominal, rng)
+    sides = touch_sides(nominal, args, rng)
+    s = args.plane_noise_mm
+    noise: dict[str, Any] = {"plane_noise_mm": (s, s, s), "joint_noise_rad": joint * 1e-3}
+    if args.poses:
+        if args.grid or args.random is not None:
+            raise InputError("give either --poses PLAN.csv or --grid/--random")
+        planned = read_touches(args.poses, nominal.n_joints)
+        if planned.plane is None:
+            if len(sides) != 1:
+                raise InputError(f"{args.poses}: no plane column, but {len(sides)} planes "
+                                 "are given; which plane does each pose touch?")
+            labels = (sides[0].plane.label,) * planned.count
+        else:
+            labels = planned.plane
+        sim = simulate_plan(true, nominal, sides, planned.theta, labels, rng, **noise)
+        what = f"the {planned.count} planned poses of {args.poses}"
+    else:
+        grid = parse_grid(args.grid or "0x0")
+        random = 24 if args.random is None else args.random
+        if random < 0:
+            raise InputError("--random must be >= 0")
+        if grid[0] * grid[1] + random == 0:
+            raise InputError("no touches: give --grid RxC and/or --random K")
+        sim = simulate_description(true, sides, rng, grid=grid, random=random,
+                                   tilt_max_deg=tilt_of(args, nominal), **noise)
+        what = (f"grid {grid[0]}x{grid[1]} + {random} random per plane, probe tilt <= "
+                f"{tilt_of(args, nominal):g} deg"
+                + (f" ({sim.replaced} unreachable random targets replaced)" if sim.replaced
+                   else ""))
+    counts = ", ".join(f"'{sd.plane.label}' {sim.plane.count(sd.plane.label)}" for sd in sides)
+    write_touches(args.out, Touches(theta=sim.theta_read, plane=sim.plane), comments=(
+        f"planecal simulate: robot {nominal.name}, true robot {how}",
+        f"{what}; seed {args.seed}",
+        f"tip noise {s:g} mm per axis, joint noise {args.joint_noise_mrad} mrad",
+        "planes (base frame): " + "; ".join(sd.describe() for sd in sides),
+        "joint readings q1..qn in degrees; plane: the plane touched",
+    ))
+    if args.true_out:
+        _write_true(args.true_out, true, f"true robot of planecal simulate ({how})")
+    if not args.quiet:
+        print(f"simulated {sim.count} touches of the true robot ({how}) on planes {counts}: "
+              f"{what}; added noise: tip {s:g} mm per axis, joints {args.joint_noise_mrad} mrad")
+        print(f"wrote {sim.count} touches to {args.out}"
+              + (f" and the true robot to {args.true_out}" if args.true_out else ""))
+    return 0
+
+
+def _write_true(path: str, true: RobotDescription, header: str) -> None:
+    if path.endswith(".urdf"):
+        write_text(path, description_to_urdf(true))
+    elif true.table is not None and true.convention in ("standard_dh", "modified_dh"):
+        write_text(path, description_to_yaml(true, header=header))
+    else:
+        raise InputError(f"--true-out {path}: this robot has no DH table; write a URDF "
+                         "(TRUE.urdf)")
 
 
 def _run_points(args: argparse.Namespace, nominal: Model, true: Model,
@@ -148,6 +303,7 @@ def _run_points(args: argparse.Namespace, nominal: Model, true: Model,
     ))
     if args.true_out:
         save_model(args.true_out, true, header="true robot of planecal simulate")
-    print(f"wrote {len(theta)} measured points to {args.out}"
-          + (f" and the true robot to {args.true_out}" if args.true_out else ""))
+    if not args.quiet:
+        print(f"wrote {len(theta)} measured points to {args.out}"
+              + (f" and the true robot to {args.true_out}" if args.true_out else ""))
     return 0

@@ -99,12 +99,14 @@ def perturb(desc: RobotDescription, std: ErrorStd, rng: np.random.Generator) -> 
         t[:, 0] += zero
         t[:, 1:3] += std.length_mm * rng.normal(size=(n, 2))
         t[:, 3] += np.radians(std.twist_deg) * rng.normal(size=n)
-        kw = dict(signs=desc.signs, base=desc.base, joint_limits=desc.joint_limits,
-                  ball_radius=desc.ball_radius, source=desc.source)
         if desc.convention == "standard_dh":
             t[:, 4] += np.radians(std.twist_deg) * rng.normal(size=n)
-            return from_standard_dh(name, t, tool, **kw)
-        return from_modified_dh(name, t[:, :4], tool, **kw)
+            return from_standard_dh(name, t, tool, signs=desc.signs, base=desc.base,
+                                    joint_limits=desc.joint_limits,
+                                    ball_radius=desc.ball_radius, source=desc.source)
+        return from_modified_dh(name, t[:, :4], tool, signs=desc.signs, base=desc.base,
+                                joint_limits=desc.joint_limits, ball_radius=desc.ball_radius,
+                                source=desc.source)
     fixed = np.array(desc.fixed)
     tw = np.radians(std.twist_deg)
     for j in range(1, n + 1):
