@@ -169,3 +169,43 @@ def test_select_candidates_csv_auto_fixes_the_scale(tmp_path: Path, capsys) -> N
     text = capsys.readouterr().out
     assert "lengths are found only up to a common scale" in text
     assert "(23 free parameters)" in text  # 24 before: the scale was left free
+
+
+def test_top_level_help_imports_no_command_module() -> None:
+    import subprocess
+    import sys
+    code = ("import sys; from planecal.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith('planecal.cli.')"
+            " or m in ('scipy', 'matplotlib')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert "Kinematic calibration of serial robots" in out and "Thin:" not in out
+    assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_every_option_help_states_its_default() -> None:
+    import argparse
+
+    from planecal.cli import COMMANDS, build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name in COMMANDS:
+        for act in sub.choices[name]._actions:
+            if act.default not in (None, False, argparse.SUPPRESS) and act.dest != "help":
+                assert "default" in (act.help or ""), (name, act.dest)
+    validate = sub.choices["validate"].parse_args(
+        ["--robot", "ur5", "--run", "a=x.csv", "--separation", "t=10", "--out", "o.json"])
+    assert validate.separation == ["t=10"] and validate.json == "o.json"
+    assert sub.choices["demo"].parse_args(["--quiet"]).quiet
+    assert sub.choices["observability"].parse_args(
+        ["--robot", "ur5", "--data", "d.csv", "--json", "o.json"]).json == "o.json"
+
+
+def test_outliers_report_says_none_found(tmp_path: Path, capsys) -> None:
+    data = tmp_path / "t.csv"
+    _cli("simulate", "--robot", "puma560", "--grid", "4x6", "--random", "12", "--seed", "1",
+         "--out", str(data))
+    assert main(["calibrate", "--robot", "puma560", "--data", str(data), "--fix", "a2",
+                 "--plane-noise-mm", "0.25", "--outliers", "report", "--no-guard"]) == 0
+    assert "no outliers found" in capsys.readouterr().out

@@ -1,8 +1,10 @@
-"""The ``planecal`` command. Thin: parses options, calls the library, prints.
+"""The ``planecal`` command line.
 
 Each subcommand lives in its own module ``planecal.cli.<name>`` with ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``. A user mistake (``PlanecalError``)
-prints one line on stderr and exits 2; Ctrl-C exits 130 and leaves earlier outputs intact.
+``add_arguments(parser)`` and ``run(args) -> int``; only the module of the command that
+runs is imported (``planecal --help`` imports none, so it stays fast). A user mistake
+(``PlanecalError``) prints one line on stderr and exits 2; Ctrl-C exits 130 and leaves
+earlier outputs intact.
 """
 
 from __future__ import annotations
@@ -23,8 +25,34 @@ from typing import NoReturn  # noqa: E402
 from planecal import __version__  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
 
-COMMANDS = ("simulate", "calibrate", "demo", "montecarlo", "report", "crosscheck",
-            "observability", "posestudy", "select", "plan", "paper", "validate", "accuracy")
+DESCRIPTION = """\
+Kinematic calibration of serial robots from plane touches (Ikits & Hollerbach 1997): the
+probe touches one or several planes, the joint readings are recorded, and the robot's
+parameters are fitted so that every touch lies on its plane. Any robot: a built-in
+(puma560, ur5, kuka_kr16, motoman_right, puma560_dh), a standard/modified DH table or a
+URDF (YAML description), or an identification model. Lengths in mm, angles in degrees.
+
+typical use:
+  planecal plan --robot ROBOT --planes planes.yaml --count 40 --out plan.csv
+  (teach the robot the planned touches, record the joint readings in touches.csv)
+  planecal calibrate --robot ROBOT --data touches.csv --out result.json --export cal.yaml
+"""
+
+COMMANDS: dict[str, str] = {  # name -> one line for 'planecal --help' (details: its HELP)
+    "simulate": "simulate plane touches of a true robot (any robot, planes in its base frame)",
+    "calibrate": "calibrate a robot from plane touches",
+    "demo": "simulate and calibrate the seed paper's PUMA 560 experiment",
+    "montecarlo": "Monte Carlo of simulate -> calibrate: bias, std, coverage per method",
+    "report": "write the HTML report (and PNGs) of a calibration RESULT.json",
+    "crosscheck": "compare two models by pairwise tip distances at the same readings",
+    "observability": "observability, identifiability and predicted std of a touch set",
+    "posestudy": "pose study (paper Figure 3): NAI of random subsets of touch poses",
+    "select": "choose N touch poses out of candidates (a touch CSV or generated)",
+    "plan": "propose N touch poses to teach, on one or several planes (any robot)",
+    "paper": "reproduce the seed paper's tables and figures in simulation",
+    "validate": "cross-validate a calibration: leave one plane out, run against run",
+    "accuracy": "3-D accuracy of robot models against external points",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,21 +60,43 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"planecal: error: {message} (see '{self.prog} --help')\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="planecal", description=__doc__.splitlines()[0])
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``command`` only that command's module is imported (and none for
+    an unknown one or ''), without it every command's."""
+    parser = _Parser(prog="planecal", description=DESCRIPTION,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"planecal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMANDS:
+    for name, line in COMMANDS.items():
+        if command is not None and name != command:
+            sub.add_parser(name, help=line)
+            continue
         mod = importlib.import_module(f"planecal.cli.{name.replace('-', '_')}")
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        p = sub.add_parser(name, help=line, description=mod.HELP)
         mod.add_arguments(p)
+        _show_defaults(p)
         p.set_defaults(_run=mod.run)
     return parser
 
 
+def _show_defaults(p: argparse.ArgumentParser) -> None:
+    """Every option's help says its default (appended where the help does not already)."""
+    for act in p._actions:
+        if (act.help == argparse.SUPPRESS or act.default is None or act.default is False
+                or act.default == argparse.SUPPRESS):
+            continue
+        if "default" not in (act.help or ""):
+            act.help = f"{act.help or ''} (default {act.default})".strip()
+
+
+def _command_of(argv: list[str]) -> str:
+    """The subcommand named in ``argv`` ('' when none is)."""
+    return next((a for a in argv if not a.startswith("-")), "") if argv else ""
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(_command_of(list(sys.argv[1:] if argv is None else argv)))
     try:
         args = parser.parse_args(argv)
     except SystemExit as err:  # argparse: --help (0) or a usage error (2, one line)

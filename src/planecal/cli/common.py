@@ -55,6 +55,21 @@ def parse_floats(text: str | None, option: str,
     return vals if count is None or vals.size == count else np.full(count, vals[0])
 
 
+def parse_separations(items: list[str] | None) -> dict[str, float]:
+    """``--separation LABEL=MM`` (repeatable) -> {label: mm}; finite values only."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        lab, eq, val = item.partition("=")
+        try:
+            v = float(val)
+        except ValueError:
+            raise InputError(f"--separation {item}: expected LABEL=MM") from None
+        if not eq or not lab.strip() or not math.isfinite(v):
+            raise InputError(f"--separation {item}: expected LABEL=MM (a finite number)")
+        out[lab.strip()] = v
+    return out
+
+
 def parse_prior(text: str | None) -> tuple[tuple[float, float] | None,
                                          dict[str, float] | None]:
     """``--prior-std LEN_MM,ANGLE_MRAD[,name=value...]`` -> ((mm, rad) for every free

@@ -22,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "mixed parameter set)")
     p.add_argument("--true", metavar="MODEL",
                    help="true robot (simulation): also each model's error after rigid fit")
-    p.add_argument("--json", metavar="OUT.json")
+    p.add_argument("--out", "--json", dest="json", metavar="OUT.json",
+                   help="write the comparison as JSON (--json is an alias)")
     p.add_argument("--quiet", action="store_true")
 
 

@@ -29,8 +29,10 @@ HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="demo_out", metavar="DIR")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", default="demo_out", metavar="DIR",
+                   help="output directory (default demo_out)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def _max_sigma_error(cal: Calibration, true: Model) -> tuple[str, float]:
@@ -116,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     write_bytes(out / "plane_distance.png", png)
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"
                + summary_text(ilm) + "\n")
+    if args.quiet:
+        return 0
     print("\n".join(lines))
     print(f"\nwrote {out}/: touches.csv test.csv true.yaml calibrated.yaml calibrated_ilm.yaml "
           f"RESULT.json RESULT_ilm.json plane_distance.png summary.txt "

@@ -25,7 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S")
     p.add_argument("--joint-noise-mrad", type=float, default=0.1, metavar="S")
     p.add_argument("--methods", default="nls,ilm")
-    p.add_argument("--json", metavar="OUT.json")
+    p.add_argument("--out", "--json", dest="json", metavar="OUT.json",
+                   help="write the summary as JSON (--json is an alias)")
     p.add_argument("--quiet", action="store_true")
 
 

@@ -36,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the plane that carries frame -1 (default: the first in the data)")
     p.add_argument("--parallel", metavar="LABEL[,LABEL...]",
                    help="planes known to be parallel to the reference plane")
-    p.add_argument("--json", metavar="OUT.json")
+    p.add_argument("--out", "--json", dest="json", metavar="OUT.json",
+                   help="write the analysis as JSON (--json is an alias)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 

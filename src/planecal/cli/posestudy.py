@@ -28,7 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="puma560", help="built-in name or model YAML")
     p.add_argument("--errors", choices=("none", "table3"), default="none",
                    help="touching robot = nominal (default) or nominal + seed Table 3")
-    p.add_argument("--candidates", type=int, default=5000)
+    p.add_argument("--candidates", type=int, default=5000, metavar="M",
+                   help="how many random reachable touch poses to generate; the subsets are "
+                        "drawn from them (a count; default 5000)")
     p.add_argument("--sizes", default="50,300,10", metavar="MIN,MAX,STEP")
     p.add_argument("--draws", type=int, default=100, help="random subsets per size")
     p.add_argument("--grid-draws", type=int, default=10, help="tilt draws per grid shape")

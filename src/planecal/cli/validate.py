@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.cli.common import parse_fix
+from planecal.cli.common import parse_fix, parse_separations
 from planecal.core.model import Model
 from planecal.data.io import load_robot, merge_touches, read_touches, write_json
 from planecal.errors import InputError
@@ -26,8 +26,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference-plane", metavar="LABEL")
     p.add_argument("--parallel", metavar="LABEL[,LABEL...]",
                    help="planes known to be parallel to the reference plane")
-    p.add_argument("--json", metavar="OUT.json")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--separation", action="append", metavar="LABEL=MM",
+                   help="known offset of a parallel plane from the reference plane (mm, "
+                        "towards the robot positive), as planecal calibrate; repeatable")
+    p.add_argument("--out", "--json", dest="json", metavar="OUT.json",
+                   help="write the splits as JSON (--json is an alias)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def _runs(items: list[str], n_joints: int | None) -> dict:
@@ -54,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             fixed, robot = parse_fix(args.fix, robot)
     opts = CalibrationOptions(fixed=fixed, auto_fix=args.auto_fix, reference=args.reference_plane,
-                      parallel=tuple(p for p in (args.parallel or "").split(",") if p))
+                      parallel=tuple(p for p in (args.parallel or "").split(",") if p),
+                      separations=parse_separations(args.separation))
     splits = validate(robot, runs, opts)
     lines = [f"{'split':40}{'nominal':>10}{'calibrated':>12}{'fit':>8}  (held-out RMS, mm; "
              "held-out planes refitted)"]

@@ -229,6 +229,9 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
             f"{' ...' if outliers.count > 10 else ''}: "
             + ("removed from the fit" if outliers.removed else
                "kept in the fit (remove them with --outliers remove)"))
+    elif outliers is not None:
+        notes.append(f"outliers: no outliers found (no touch with |z| > {outliers.threshold:g}, "
+                     f"{outliers.loss} loss)")
     return CalibrationRun(
         calibration=cal, options=options, touches=touches, test=test, problem=problem,
         assembled=prepared.assembled, auto_fixed=prepared.auto_fixed,
