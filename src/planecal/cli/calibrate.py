@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 
 from planecal import __version__
-from planecal.cli.common import cli_wording, parse_fix, parse_floats, parse_prior
+from planecal.cli import cli_wording
+from planecal.cli.common import parse_fix, parse_floats, parse_prior
 from planecal.core.model import Model
 from planecal.data.io import (
     check_not_input,

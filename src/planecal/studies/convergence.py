@@ -4,10 +4,10 @@ The simulated PUMA 560 of the paper's experiment, with random errors scaled from
 of seed Table 3 (error_k ~ N(0, (scale |T3_k|)^2) on each of its 24 parameters): touches of
 the true robot (the paper's 8 x 12 grid + 24 random, 0.25 mm and 0.1 mrad noise), ILM with
 that noise model and no prior (or NLS), a2 fixed at its true value, started at the nominal
-model (a fit that does not fit gets a second start, ``identification.stages``). A trial counts as converged to the
-truth when the fit converged and every free parameter, mapped to the parameterisation
-nearest the nominal model (``core.model.canonical_vector``), is within 4 of its reported
-std of the truth. A simulation that cannot reach the touch poses is skipped, not counted.
+model (a fit that does not fit gets a second start, ``identification.stages``). A trial
+counts as converged to the truth when the fit converged and every free parameter, mapped
+to the parameterisation nearest the nominal model (``core.model.canonical_vector``), is
+within 4 of its reported std of the truth. A simulation that cannot reach the touch poses is skipped, not counted.
 
 Every trial is seeded by its own ``SeedSequence`` child, so the result is the same whatever
 order or process runs it.
