@@ -7,6 +7,7 @@ one pipeline), prints the summary and writes the outputs.
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -34,10 +35,11 @@ from planecal.output.report import (
     environment,
     point_summary_text,
     run_result_dict,
-    summary_text,
+    run_summary_text,
 )
-from planecal.output.robotfile import export_robot
+from planecal.output.robotfile import EXPORT_FORMATS, export_robot, resolve_export_format
 from planecal.robot.describe import RobotDescription
+from planecal.robot.terms import is_entry_spec, parse_entry
 
 HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
@@ -48,7 +50,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="touch CSV (q1..qn in degrees; optional plane column); repeat or "
                         "comma-separate for several files")
     p.add_argument("--fix", action="append", metavar="NAME[=VALUE]",
-                   help="hold parameters (comma-separated; value in mm or deg), e.g. a2=432.3")
+                   help="hold parameters (comma-separated; value in mm or deg). An "
+                        "identification model: by name, e.g. a2=432.3. A robot description: "
+                        "an entry of your DH table, joint<k>.<column>[=VALUE] with k 1-based "
+                        "as in the table and column theta_offset, d, a or alpha, or "
+                        "<joint name>.<column> when the joints are named, e.g. "
+                        "joint4.d=302.7 or U.d=302.7 (the value is set in the description and "
+                        "the identification parameter it is, is held); identification-model "
+                        "names without a value also work")
     p.add_argument("--method", choices=PIPELINE_METHODS, default="auto",
                    help="auto (default): map for a robot description (a real robot), nls for "
                         "an identification model; nls: least squares on the plane distances; "
@@ -94,6 +103,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "URDF, in the robot's base frame (robot descriptions only); for a robot "
                         "read from a URDF, OUT.urdf is that URDF with only the chain's joint "
                         "origins corrected")
+    p.add_argument("--export-format", choices=EXPORT_FORMATS,
+                   help="format of --export (default: from the file name: .urdf -> urdf, "
+                        "else dh). dh: your DH table's convention, beta only on the rows that "
+                        "need it; standard_dh, modified_dh; dh_common_normal: plain DH without "
+                        "beta (exact, large d on nearly parallel axes); urdf; urdf_calibration: "
+                        "URDF with the joint offsets in <calibration rising=...> tags; ur: the "
+                        "Universal Robots kinematics YAML (needs --ur-hash)")
+    p.add_argument("--ur-hash", metavar="HASH",
+                   help="the robot's own kinematics hash (calib_...), written into the UR "
+                        "kinematics YAML (--export-format ur); it must match the robot's, "
+                        "see the README")
+    p.add_argument("--internal", action="store_true",
+                   help="also print the identification model's own parameters (frame -1 on "
+                        "the plane), besides your DH table")
     p.add_argument("--no-guard", action="store_true",
                    help="skip the 5-fold cross-validation against the nominal model")
 
@@ -102,20 +125,22 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
                       ) -> tuple[CalibrationOptions, Model | RobotDescription]:
     """``CalibrationOptions`` (and the robot with ``--fix NAME=VALUE`` applied) from the
     command line."""
+    fixed_values: dict[str, float] = {}
+    entries: dict[str, float | None] = {}
     if isinstance(robot, Model):
         fixed, robot = parse_fix(args.fix, robot)
+        given = [f.partition("=")[0].strip() for f in split_list(args.fix) if "=" in f]
+        fixed_values = {nm: robot.value(nm) for nm in given}
     else:
-        fixed = tuple(split_list(args.fix))
-        if any("=" in f for f in fixed):
-            raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
-                             "description give the names only (held at the nominal value)")
+        fixed, entries = _parse_description_fix(split_list(args.fix), robot)
     start = load_model(args.start) if args.start else None
     n = robot.n_joints
     joint_sigma = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", n)
     point_sigma = parse_floats(getattr(args, "point_noise_mm", None), "--point-noise-mm", 3)
     prior_default, prior = parse_prior(args.prior_std)
     opts = CalibrationOptions(
-        method=args.method, fixed=fixed, auto_fix=args.auto_fix,
+        method=args.method, fixed=fixed, fixed_values=fixed_values, fixed_entries=entries,
+        auto_fix=args.auto_fix,
         reference=args.reference_plane,
         parallel=tuple(split_list(args.parallel)),
         separations=_parse_separations(args.separation),
@@ -127,6 +152,34 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         outlier_threshold=args.outlier_threshold or DEFAULT_THRESHOLD,
         outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard)
     return opts, robot
+
+
+def _parse_description_fix(items: list[str], robot: RobotDescription
+                           ) -> tuple[tuple[str, ...], dict[str, float | None]]:
+    """``--fix`` for a robot description: DH-table entries (``joint4.d=302.7``, mm or deg,
+    or names only) and identification-model names (names only)."""
+    names: list[str] = []
+    entries: dict[str, float | None] = {}
+    for item in items:
+        spec, eq, val = (t.strip() for t in item.partition("="))
+        if is_entry_spec(spec):
+            entry = parse_entry(spec, robot)  # one-line error naming what is allowed
+            value = None
+            if eq:
+                try:
+                    value = float(val)
+                except ValueError:
+                    raise InputError(f"--fix {item}: '{val}' is not a number (mm or deg)") \
+                        from None
+                value = value if entry.is_length else math.radians(value)
+            entries[spec] = value
+        elif eq:
+            raise InputError(f"--fix {item}: with a robot description give identification "
+                             "names only (held at the nominal value), or an entry of your DH "
+                             "table with its value, e.g. joint4.d=302.7")
+        else:
+            names.append(spec)
+    return tuple(names), entries
 
 
 def run(args: argparse.Namespace) -> int:
@@ -151,6 +204,8 @@ def run(args: argparse.Namespace) -> int:
     if args.export and isinstance(robot, Model):
         raise InputError("--export writes the calibrated robot back in its description's "
                          "convention; --robot must be a robot description (DH/URDF YAML)")
+    export_format = resolve_export_format(args.export, args.export_format, args.ur_hash) \
+        if args.export or args.export_format or args.ur_hash else None
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
     points = touches.points is not None
@@ -176,7 +231,8 @@ def run(args: argparse.Namespace) -> int:
         save_model(args.model_out, result.model, header=_model_header(result, args.data))
     if args.export:
         assert result.assembled is not None and result.assembled.conversion is not None
-        export_robot(args.export, result.assembled.conversion, result.model)
+        export_robot(args.export, result.assembled.conversion, result.model,
+                     fmt=export_format, ur_hash=args.ur_hash)
     if not args.quiet:
         _print(result, args, report)
     return 0 if result.converged else 1
@@ -219,7 +275,7 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
         if args.auto_fix:
             print("\n".join(f"auto-fix: fixed {why}" for why in result.auto_fix_reasons)
                   or "auto-fix: nothing to fix, all free parameters are identifiable")
-        print(summary_text(result.calibration))
+        print(run_summary_text(result, internal=args.internal))
         for nt in result.notes:
             print(f"  note: {nt}")
         for w in result.warnings[len(result.calibration.warnings):]:

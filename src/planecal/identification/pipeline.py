@@ -43,8 +43,9 @@ from planecal.identification.uncertainty import (
     limits_text,
     predicted_tip_std,
     prior_bound,
-    scale_statement,
+    scale_info,
 )
+from planecal.robot.terms import HeldEntry, entry_of_parameters, entry_value
 
 if TYPE_CHECKING:  # annotations only
     from planecal.robot.describe import RobotDescription
@@ -79,8 +80,12 @@ class CalibrationRun:
     warnings : every warning of the fit and of the checks, one sentence each.
     predicted_tip_std : {'mean', 'max' (mm), 'configurations'}: the posterior covariance
         propagated to tip positions (``identification.uncertainty``); None for points.
-    scale : what sets the absolute scale, one sentence.
+    scale : what sets the absolute scale, one sentence (in the user's terms).
     prior_bound : free parameters that rest on the prior, not on the data.
+    description : the robot description as given (before ``fixed_entries`` were set), or
+        None for an identification model.
+    held_entries : the DH-table entries held in the user's terms, and what they hold.
+    scale_detail : ``uncertainty.scale_info`` (source, lengths, measured, warning).
     """
 
     calibration: Calibration
@@ -102,6 +107,9 @@ class CalibrationRun:
     predicted_tip_std: dict[str, float | int] | None = None
     scale: str = ""
     prior_bound: tuple[str, ...] = ()
+    description: RobotDescription | None = None
+    held_entries: tuple[HeldEntry, ...] = ()
+    scale_detail: dict | None = None
 
     @property
     def converged(self) -> bool:
@@ -209,7 +217,10 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         problem = replace(problem, plane_sigma=fitted.problem.plane_sigma,
                           prior_std=fitted.problem.prior_std)
     tip_std = predicted_tip_std(problem, cal)
-    notes += limits_text(problem, cal, tip_std)
+    scale = _scale(problem, cal, prepared.assembled, prepared.held_entries, options)
+    notes += limits_text(problem, cal, tip_std, scale["statement"])
+    if scale["warning"]:
+        warnings.append(scale["warning"])
     outliers = fitted.outliers
     kept = np.ones(touches.count, dtype=bool)
     if outliers is not None and outliers.removed:
@@ -236,8 +247,29 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         kept=kept, residuals_all_after=after_all,
         model=problem.model if kept_nominal else cal.model, kept_nominal=kept_nominal,
         notes=tuple(notes), warnings=tuple(cal.warnings) + tuple(warnings),
-        predicted_tip_std=tip_std, scale=scale_statement(problem, cal),
-        prior_bound=tuple(prior_bound(cal)))
+        predicted_tip_std=tip_std, scale=scale["statement"],
+        prior_bound=tuple(prior_bound(cal)),
+        description=None if isinstance(robot, Model) else robot,
+        held_entries=prepared.held_entries, scale_detail=scale)
+
+
+def _scale(problem: PlaneProblem, cal: Calibration, asm: Assembled,
+           held: tuple[HeldEntry, ...], options: CalibrationOptions) -> dict:
+    """``scale_info`` in the user's terms: held lengths named by their DH-table entry."""
+    terms: dict[str, tuple[str, float, bool]] = {}
+    for h in held:
+        if h.entry.is_length and len(h.parameters) == 1:
+            terms[h.parameters[0][0]] = (h.label, h.value, h.given)
+    conv = asm.conversion
+    if conv is not None and conv.description.table is not None:
+        rest = tuple(nm for nm in cal.fixed if nm in cal.nominal.names and nm not in terms
+                     and nm[0] in "ad" and not nm.startswith("alpha"))
+        if rest:
+            for nm, e in entry_of_parameters(conv, cal.nominal, rest).items():
+                if e.is_length:
+                    terms[nm] = (e.label, entry_value(conv.description, e),
+                                 nm in options.fixed_values)
+    return scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms)
 
 
 def _calibrate_points(robot: Model | RobotDescription, touches: Touches,

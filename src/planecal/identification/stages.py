@@ -37,6 +37,7 @@ from planecal.identification.robust import (
     identify_robust,
 )
 from planecal.robot.describe import RobotDescription
+from planecal.robot.terms import HeldEntry, hold_entries, set_entries
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -68,6 +69,11 @@ class CalibrationOptions:
         parameters ``<label>.u/.v/.e``).
     fixed_values : name -> value (mm, rad) for held parameters of an identification model
         given at another value than the model's.
+    fixed_entries : DH-table entries of a robot description to hold, in the user's terms:
+        ``'joint4.d'`` (joint k 1-based as in the table, columns theta_offset, d, a, alpha)
+        or ``'<joint name>.d'`` -> value (mm, rad) or None (its nominal value). The value is
+        set in the description before conversion, and the identification parameter the
+        entry is (``robot.terms.hold_entries``) is held.
     auto_fix : also hold the minimal set of parameters the touches cannot determine.
     reference : the plane label that carries frame -1 (None: the first in the data).
     parallel : plane labels known to be parallel to the reference plane.
@@ -94,6 +100,7 @@ class CalibrationOptions:
     tolerances: Tolerances = field(default_factory=Tolerances)
     fixed: tuple[str, ...] = ()
     fixed_values: dict[str, float] = field(default_factory=dict)
+    fixed_entries: dict[str, float | None] = field(default_factory=dict)
     auto_fix: bool = False
     reference: str | None = None
     parallel: tuple[str, ...] = ()
@@ -148,13 +155,15 @@ class Prepared:
     """The problem as it will be solved, and how it was built.
 
     ``problem`` has the options applied and the auto-fixed names held; ``auto_fixed`` and
-    ``reasons`` say which and why (one line each).
+    ``reasons`` say which and why (one line each); ``held_entries`` the DH-table entries
+    held in the user's terms (``CalibrationOptions.fixed_entries``).
     """
 
     assembled: Assembled
     problem: PlaneProblem
     auto_fixed: tuple[str, ...]
     reasons: tuple[str, ...]
+    held_entries: tuple[HeldEntry, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -253,9 +262,25 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
     options = resolve_method(robot, options)
     if isinstance(robot, Model) and options.fixed_values:
         robot = robot.with_values(options.fixed_values)
+    parsed: list = []
+    if options.fixed_entries:
+        if isinstance(robot, Model):
+            raise InputError(f"--fix {next(iter(options.fixed_entries))}: DH-table entries "
+                             "are for a robot description; an identification model's "
+                             "parameters are fixed by name (e.g. a2=432.3)")
+        robot, parsed = set_entries(robot, options.fixed_entries)
     asm = assemble(robot, touches, fixed=options.fixed, reference=options.reference,
                    parallel=options.parallel, separations=options.separations,
                    plane_sigma=options.plane_sigma)
+    held: tuple[HeldEntry, ...] = ()
+    if parsed:
+        assert asm.conversion is not None  # a description
+        model = asm.problem.model
+        candidates = tuple(nm for nm in model.free_names())
+        held = hold_entries(asm.conversion, model, parsed, candidates)
+        more = tuple(nm for h in held for nm, _ in h.parameters)
+        asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(
+            asm.problem.fixed + more))), notes=asm.notes + tuple(h.note for h in held))
     pb = asm.problem
     if not isinstance(robot, Model) and options.fixed_values:
         pb = replace(pb, model=pb.model.with_values(options.fixed_values))
@@ -282,7 +307,8 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
                                                    options.plane_sigma)
     if options.method == "ilm":
         pb = replace(pb, prior_std=resolve_prior(options, pb.free, fixed_more))
-    return Prepared(assembled=asm, problem=pb, auto_fixed=fixed_more, reasons=tuple(reasons))
+    return Prepared(assembled=asm, problem=pb, auto_fixed=fixed_more, reasons=tuple(reasons),
+                    held_entries=held)
 
 
 def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:

@@ -70,33 +70,87 @@ def prior_bound(cal: Calibration) -> list[str]:
     return out
 
 
-def scale_statement(problem: PlaneProblem, cal: Calibration) -> str:
-    """One sentence: what sets the absolute scale of this calibration."""
+SCALE_NOMINAL_WARNING = (
+    "the absolute scale rests on unmeasured nominal length(s) ({what}): plane touches "
+    "cannot see the robot's size, so every calibrated length is only as right as they are; "
+    "give a measured length (e.g. --fix joint4.d=302.7, mm) or the known separation of two "
+    "parallel planes (--separation)")
+FRAME_STATEMENT = (
+    "the base frame is not calibrated by a plane: a plane fixes 3 of its 6 degrees of "
+    "freedom, and the exported base frame is the nominal one placed by the fit of the "
+    "reference plane to the nominal tip points")
+
+
+def scale_info(problem: PlaneProblem, cal: Calibration, *, given: tuple[str, ...] = (),
+               terms: dict[str, tuple[str, float, bool]] | None = None) -> dict:
+    """What sets the absolute scale of this calibration.
+
+    Parameters
+    ----------
+    given : identification names whose held value the user gave (measured).
+    terms : identification name -> (the user's entry label, e.g. 'joint4.d', its value mm,
+        given) for held lengths that are a DH-table entry of a robot description.
+
+    Returns
+    -------
+    dict with ``statement`` (one sentence), ``source`` ('separation', 'held length',
+    'prior'), ``lengths`` [{name, entry, value_mm, given}], ``measured`` (False when the
+    scale rests on a nominal value) and ``warning`` (a sentence, or None).
+    """
+    terms = terms or {}
     seps = [sp for sp in problem.planes if sp.offset_known is not None]
     if seps:
-        return ("the scale rests on the known separation of plane(s) "
-                + ", ".join(f"'{sp.label}' ({sp.offset_known:g} mm)" for sp in seps))
+        return {"statement": "the scale rests on the known separation of plane(s) "
+                + ", ".join(f"'{sp.label}' ({sp.offset_known:g} mm)" for sp in seps),
+                "source": "separation", "lengths": [], "measured": True, "warning": None}
     values = cal.fixed_values or {}
     held = [nm for nm in cal.fixed if nm in cal.nominal.names and is_length(nm)
             and parameter_group(nm, cal.nominal) != "setup" and abs(values.get(nm, 0.0)) > 1.0]
-    if cal.method == "map":
-        return ("the scale rests on the tolerance prior of the link lengths, i.e. on the "
-                "nominal link lengths (plane touches cannot see the scale)"
-                + (f"; held: {', '.join(held)}" if held else ""))
-    if held:
-        return ("the scale rests on the held length(s) "
-                + ", ".join(f"{nm} = {values[nm]:.4g} mm" for nm in held)
-                + ": if they are nominal values, not measured ones, every length is only as "
-                "right as they are")
-    return "no length is held: the scale is determined only through the prior"
+    lengths: list[dict] = []
+    for nm in held:
+        if nm in terms:
+            label, v, was_given = terms[nm]
+        else:
+            label, v, was_given = nm, values[nm], nm in given
+        lengths.append({"name": nm, "entry": label, "value_mm": round(float(v), 6),
+                        "given": bool(was_given)})
+    text = ", ".join(f"{ln['entry']} = {ln['value_mm']:.6g} mm "
+                     f"({'given' if ln['given'] else 'nominal'})" for ln in lengths)
+    measured = any(ln["given"] for ln in lengths)
+    nominal = [str(ln["entry"]) for ln in lengths if not ln["given"]]
+    if lengths:
+        statement = f"the scale rests on the held length(s) {text}"
+        if cal.method == "map":
+            statement += " and the tolerance prior of the other link lengths"
+        source = "held length"
+    elif cal.method == "map":
+        statement = ("the scale rests on the tolerance prior of the link lengths, i.e. on the "
+                     "nominal link lengths (plane touches cannot see the scale)")
+        source = "prior"
+        nominal = ["the nominal link lengths through the tolerance prior"]
+    else:
+        statement = "no length is held: the scale is determined only through the prior"
+        source = "prior"
+        nominal = ["the prior mean of the link lengths"]
+    warning = None if measured else SCALE_NOMINAL_WARNING.format(what="; ".join(nominal))
+    return {"statement": statement, "source": source, "lengths": lengths,
+            "measured": measured, "warning": warning}
 
 
-def limits_text(problem: PlaneProblem, cal: Calibration, tip: dict[str, float | int]) -> list[str]:
-    """The 'what a plane cannot check' lines of a summary."""
+def scale_statement(problem: PlaneProblem, cal: Calibration, **kwargs) -> str:
+    """One sentence: what sets the absolute scale of this calibration (``scale_info``)."""
+    return str(scale_info(problem, cal, **kwargs)["statement"])
+
+
+def limits_text(problem: PlaneProblem, cal: Calibration, tip: dict[str, float | int],
+                scale: str | None = None) -> list[str]:
+    """The 'what a plane cannot check' lines of a summary (``scale``: the scale sentence,
+    default ``scale_statement``)."""
     lines = [f"predicted 3-D tip std over the touched workspace: mean {tip['mean']:.3f} mm, "
              f"worst {tip['max']:.3f} mm ({tip['configurations']} random configurations; "
              "robot parameters only, not the base frame)",
-             "scale: " + scale_statement(problem, cal),
+             "scale: " + (scale or scale_statement(problem, cal)),
+             "frame: " + FRAME_STATEMENT,
              "not checked by plane touches: the base frame (a plane fixes 3 of its 6 degrees "
              "of freedom) and the geometry between planes (each plane's pose is fitted); "
              "check 3-D accuracy with external points (planecal accuracy)"]

@@ -19,6 +19,37 @@ from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
+from planecal.identification.uncertainty import FRAME_STATEMENT
+from planecal.robot.export import to_description
+from planecal.robot.terms import (
+    COLUMNS,
+    calibrated_description,
+    has_table,
+    joint_names,
+    table_jacobian,
+    table_std,
+    tool_std,
+)
+
+IDENTIFICATION_NOTE = (
+    "parameters, corrections, std, std_mrad, nominal, free, fixed and fixed_values are the "
+    "identification model's parameters (frame -1 on the reference plane, rows gamma d a "
+    "alpha beta; Ikits & Hollerbach section 3.1), not the robot description's DH table: "
+    "that is description_table (the user's own rows, as written)")
+
+
+def fmt(v: float, prec: int = 4, width: int = 0) -> str:
+    """``v`` with ``prec`` decimals; a value that rounds to zero prints as 0 (never -0.0000
+    or 1e-31)."""
+    r = round(float(v), prec)
+    if r == 0:
+        r = 0.0
+    return f"{r:{width}.{prec}f}"
+
+
+def _clean(v: float, digits: int = 9) -> float:
+    r = round(float(v), digits)
+    return 0.0 if r == 0 else r
 
 
 def _deg(name: str, v: float) -> float:
@@ -118,12 +149,13 @@ def parameter_table(cal: Calibration) -> str:
         cor = _deg(nm, cal.corrections[nm])
         sd = std_display(nm, cal.std[nm])
         unit = "mm" if is_length(nm) else "deg (std mrad)"
-        lines.append(f"{nm:>8} {nom:12.4f} {val:12.4f} {cor:11.4f} {sd:9.4f}  {unit}")
+        lines.append(f"{nm:>8} {fmt(nom, 4, 12)} {fmt(val, 4, 12)} {fmt(cor, 4, 11)} "
+                     f"{fmt(sd, 4, 9)}  {unit}")
     return "\n".join(lines)
 
 
-def summary_text(cal: Calibration) -> str:
-    """A short human summary of a calibration."""
+def summary_text(cal: Calibration, table: bool = True) -> str:
+    """A short human summary of a calibration (``table``: with the parameter table)."""
     L = [
         f"planecal {cal.method.upper()} calibration of {cal.nominal.name}: {cal.poses} touches, "
         f"{len(cal.free)} free parameters",
@@ -154,7 +186,128 @@ def summary_text(cal: Calibration) -> str:
                  + (f" and {more} more" if more > 0 else ""))
     for w in cal.warnings:
         L.append(f"  WARNING: {w}")
-    L.append(parameter_table(cal))
+    if table:
+        L.append(parameter_table(cal))
+    return "\n".join(L)
+
+
+def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
+    """Summary of a ``pipeline.calibrate`` run in the user's terms.
+
+    For a robot description with a DH table: the table as the user wrote it (nominal,
+    calibrated, correction, std). The identification model's own parameters are printed
+    only with ``internal`` (or when the robot is an identification model: then they are
+    the user's terms).
+    """
+    cal = run.calibration
+    rows = description_table(run)
+    L = [summary_text(cal, table=False)]
+    if rows is not None:
+        L.append(description_table_text(rows, run))
+    if rows is None or internal:
+        if rows is not None:
+            L.append("identification-model parameters (frame -1 on the reference plane; "
+                     "not your DH table):")
+        L.append(parameter_table(cal))
+    return "\n".join(L)
+
+
+def _cell(value_si: float, is_len: bool, digits: int = 9) -> float:
+    return _clean(value_si if is_len else np.degrees(value_si), digits)
+
+
+def description_table(run: CalibrationRun) -> list[dict] | None:
+    """RESULT.json ``description_table``: the user's DH table, nominal and calibrated.
+
+    One row per joint: ``joint`` (1-based), ``name`` (the description's joint name or None),
+    ``entry`` ('joint4': the prefix of ``--fix joint4.d=...``), and per column
+    (theta_offset, d, a, alpha; ``beta`` only on a row that needs it) ``nominal``,
+    ``calibrated``, ``correction`` (mm or deg), ``std`` (mm or mrad), ``unit``,
+    ``std_unit`` and ``held`` (None, 'given' or 'nominal'). The calibrated table is
+    ``export.to_description`` of the calibrated model in the description's convention; the
+    std propagates the calibration covariance through the central-difference Jacobian of
+    that table w.r.t. the identification parameters. None when the robot has no DH table.
+    """
+    asm = run.assembled
+    if asm is None or asm.conversion is None or not has_table(asm.conversion.description):
+        return None
+    conv = asm.conversion
+    cal = run.calibration
+    calibrated, convention = calibrated_description(conv, run.model)
+    user = run.description if run.description is not None else conv.description
+    assert user.table is not None and calibrated.table is not None
+    nominal_table = np.asarray(user.table, dtype=float)
+    if convention != user.convention:  # modified DH that needs a beta: both as standard DH
+        nominal_table = np.asarray(to_description(conv, conv.model, "standard_dh",
+                                                  hayati="beta").table, dtype=float)
+    _, J = table_jacobian(conv, run.model, cal.free)
+    n = user.n_joints
+    std = table_std(J, cal.covariance, n)
+    names = joint_names(user)
+    held = {(h.entry.joint, h.entry.column): ("given" if h.given else "nominal")
+            for h in run.held_entries}
+    out = []
+    for j in range(n):
+        row: dict = {"joint": j + 1, "name": names[j] if names else None,
+                     "entry": f"joint{j + 1}", "convention": convention}
+        cols = list(COLUMNS) + (["beta"] if abs(calibrated.table[j, 4]) > 1e-12 else [])
+        for k, c in enumerate(cols):
+            is_len = c in ("d", "a")
+            nom = _cell(nominal_table[j, k] if k < nominal_table.shape[1] else 0.0, is_len)
+            val = _cell(calibrated.table[j, k], is_len)
+            h = held.get((j, c))
+            row[c] = {"nominal": nom, "calibrated": val, "correction": _clean(val - nom, 9),
+                      "std": 0.0 if h else _clean(std[j, k] * (1.0 if is_len else 1e3), 9),
+                      "unit": "mm" if is_len else "deg",
+                      "std_unit": "mm" if is_len else "mrad", "held": h}
+        out.append(row)
+    return out
+
+
+def description_tool(run: CalibrationRun) -> dict | None:
+    """RESULT.json ``description_tool``: the probe point in the last frame (x, y, z mm),
+    nominal, calibrated, correction and std, like ``description_table``."""
+    asm = run.assembled
+    if asm is None or asm.conversion is None or not has_table(asm.conversion.description):
+        return None
+    conv = asm.conversion
+    cal = run.calibration
+    calibrated, _ = calibrated_description(conv, run.model)
+    user = run.description if run.description is not None else conv.description
+    _, J = table_jacobian(conv, run.model, cal.free)
+    sd = tool_std(J, cal.covariance, user.n_joints)
+    return {ax: {"nominal": _clean(user.tool[i]), "calibrated": _clean(calibrated.tool[i]),
+                 "correction": _clean(calibrated.tool[i] - user.tool[i]),
+                 "std": _clean(sd[i]), "unit": "mm", "std_unit": "mm"}
+            for i, ax in enumerate("xyz")}
+
+
+def description_table_text(rows: list[dict], run: CalibrationRun | None = None) -> str:
+    """Text of ``description_table``: one line per entry (mm and deg; std mm and mrad)."""
+    conv = rows[0].get("convention", "") if rows else ""
+    L = [f"your DH table ({conv}; lengths mm, angles deg, std mm / mrad):",
+         f"{'entry':>22} {'nominal':>11} {'calibrated':>11} {'correction':>11} {'std':>9}"]
+    for row in rows:
+        who = row["entry"] + (f" ({row['name']})" if row.get("name") else "")
+        for c in (*COLUMNS, "beta"):
+            if c not in row:
+                continue
+            e = row[c]
+            std = {"given": "held (given)", "nominal": "held (nominal)"}.get(
+                e["held"] or "", fmt(e["std"], 4, 9))
+            L.append(f"{who + '.' + c:>22} {fmt(e['nominal'], 4, 11)} "
+                     f"{fmt(e['calibrated'], 4, 11)} {fmt(e['correction'], 4, 11)} {std:>9}"
+                     f"  {e['unit']}")
+    if any("beta" in row for row in rows):
+        L.append("  beta: Hayati's extra rotation Ry(beta) after the row (nearly parallel "
+                 "axes), rows " + ", ".join(r["entry"] for r in rows if "beta" in r))
+    if run is not None:
+        tool = description_tool(run)
+        if tool:
+            L.append("  tool point (mm): " + ", ".join(
+                f"{ax} {fmt(tool[ax]['calibrated'], 4)} (correction "
+                f"{fmt(tool[ax]['correction'], 4)}, std {fmt(tool[ax]['std'], 4)})"
+                for ax in "xyz"))
     return "\n".join(L)
 
 
@@ -183,9 +336,24 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
             "note": run.guard.note},
     })
+    rows = description_table(run)
+    extra["identification_parameters_note"] = IDENTIFICATION_NOTE
+    if rows is not None:
+        extra["description_table"] = rows
+        extra["description_tool"] = description_tool(run)
+    if run.held_entries:
+        extra["held_entries"] = [
+            {"entry": h.label, "spec": h.spec, "value": _cell(h.value, h.entry.is_length),
+             "nominal": _cell(h.nominal, h.entry.is_length),
+             "unit": "mm" if h.entry.is_length else "deg", "given": h.given,
+             "identification_parameters": [p for p, _ in h.parameters], "note": h.note}
+            for h in run.held_entries]
     if run.predicted_tip_std is not None:
         extra["predicted_tip_std_mm"] = dict(run.predicted_tip_std)
         extra["scale"] = run.scale
+        if run.scale_detail is not None:
+            extra["scale_detail"] = dict(run.scale_detail)
+        extra["frame"] = FRAME_STATEMENT
         extra["prior_bound"] = list(run.prior_bound)
         extra["not_checked_by_planes"] = [
             "the base frame (a plane fixes 3 of its 6 degrees of freedom)",

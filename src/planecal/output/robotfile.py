@@ -1,45 +1,154 @@
-"""Write a calibrated robot back as the user's own robot file (DH YAML or URDF)."""
+"""Write a calibrated robot back as the user's own robot file (DH YAML, URDF, UR kinematics).
+
+Formats (``EXPORT_FORMATS``; ``resolve_export_format`` picks one from the file name):
+
+- ``dh``: the description's own convention (standard or modified DH), in its base frame.
+  A row gets a ``beta`` key (Hayati's Ry(beta) after the row: Rz Tz Tx Rx Ry) only where
+  the calibrated axes need it (nearly parallel neighbours, a Hayati row of the
+  identification model); every other row is a plain DH row. The file header says which rows
+  need beta. Modified DH cannot hold a beta: such a calibration is written as standard DH.
+- ``standard_dh``, ``modified_dh``: that convention (``modified_dh`` refuses a beta).
+- ``dh_common_normal``: the alternative for a target without beta: plain standard DH rows
+  rebuilt from the calibrated axes with common normals (exact, but nearly parallel axes
+  give large d values, stated in the header).
+- ``urdf``: for a robot read from a URDF, that URDF with only the chain's joint origins
+  corrected; else a URDF of the chain (joint limits with placeholder effort and velocity).
+- ``urdf_calibration``: the same, with the joint offsets in ``<calibration rising=...>``
+  tags (as ROS robot_calibration writes them) instead of the origins.
+- ``ur``: the Universal Robots ``ur_description`` kinematics YAML (``robot.ur``), with the
+  robot's own hash.
+
+Lengths mm and angles deg in the DH YAML; m and rad in URDF and the UR file.
+"""
 
 from __future__ import annotations
+
+import math
+
+import numpy as np
 
 from planecal import __version__
 from planecal.core.model import Model
 from planecal.data.io import write_text
+from planecal.errors import InputError
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import description_to_yaml
-from planecal.robot.export import to_description
+from planecal.robot.export import ExportError, to_description
+from planecal.robot.ur import ur_kinematics_yaml
 from planecal.robot.urdf import description_to_urdf, patch_urdf, patched_tool
 
+EXPORT_FORMATS = ("dh", "standard_dh", "modified_dh", "dh_common_normal", "urdf",
+                  "urdf_calibration", "ur")
 
-def export_robot(path: str, conversion: Conversion, model: Model) -> None:
+BASE_NOTE = ("base: {xyz: [x, y, z] mm, rpy: [roll, pitch, yaw] deg} is the transform from "
+             "the robot base frame to frame 0 (on axis 1), R = Rz(yaw) Ry(pitch) Rx(roll) "
+             "(URDF fixed-axis rpy); a plane does not calibrate the base frame: it is the "
+             "nominal base placed by the fit of the reference plane")
+
+
+def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None) -> str:
+    """The export format from ``--export-format`` or the file name (.urdf -> urdf, else dh)."""
+    if path is None:
+        raise InputError("--export-format and --ur-hash need --export FILE")
+    if fmt is None:
+        fmt = "ur" if ur_hash else ("urdf" if path.endswith(".urdf") else "dh")
+    if fmt not in EXPORT_FORMATS:
+        raise InputError(f"--export-format {fmt}: use one of {', '.join(EXPORT_FORMATS)}")
+    if fmt == "ur" and not ur_hash:
+        raise InputError("--export-format ur needs --ur-hash HASH: the robot's own kinematics "
+                         "hash (see ur_calibration's output or the driver's log)")
+    if ur_hash and fmt != "ur":
+        raise InputError("--ur-hash is for --export-format ur")
+    if fmt.startswith("urdf") and not path.endswith(".urdf"):
+        raise InputError(f"--export {path}: a URDF export needs a .urdf file name")
+    if not fmt.startswith("urdf") and path.endswith(".urdf"):
+        raise InputError(f"--export {path}: format {fmt} is YAML; give a .yaml file name")
+    return fmt
+
+
+def _beta_rows(desc) -> list[int]:
+    return [j + 1 for j in range(desc.n_joints) if abs(desc.table[j, 4]) > 0]
+
+
+def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | None = None,
+                 ur_hash: str | None = None) -> str:
     """Write ``model`` (the identification model of ``conversion``) to ``path``.
 
-    ``.urdf``: for a robot read from a URDF, that URDF with only the chain's joint origins
-    corrected (the corrected tool point as a comment); else a URDF of the DH chain. Any other
-    name: a DH table in the description's own convention (standard or modified DH), in its
-    base frame, Hayati rows with a ``beta`` column (Rz Tz Tx Rx Ry). Lengths mm, angles deg.
+    ``fmt``: one of ``EXPORT_FORMATS`` (default: from the file name). Returns the format.
     """
+    fmt = resolve_export_format(path, fmt, ur_hash)
     conv = conversion
-    if path.endswith(".urdf"):
+    stamp = f"calibrated by planecal {__version__}"
+    if fmt.startswith("urdf"):
+        tags = fmt == "urdf_calibration"
         desc = to_description(conv, model, "general")
+        nominal = to_description(conv, conv.model, "general")
         src_desc = conv.description
         if src_desc.convention == "urdf" and src_desc.meta.get("urdf"):
             # URDF input: patch the user's own file (only the chain's joint origins change)
-            nominal = to_description(conv, conv.model, "general")
             tool = patched_tool(src_desc.meta["urdf"], src_desc, desc, desc_nominal=nominal)
-            note = (f"calibrated by planecal {__version__}: joint origins of "
+            note = (f"{stamp}: joint origins of "
                     f"{src_desc.meta['base_link']} -> {src_desc.meta['tip_link']} corrected; "
                     f"probe tool point in {src_desc.meta['tip_link']}: "
                     f"[{', '.join(f'{v:.6f}' for v in tool)}] mm (set tool: to this)")
+            if tags:
+                note += ("; joint offset corrections in <calibration rising=...> (rad): "
+                         "joint position = URDF position + rising")
             write_text(path, patch_urdf(src_desc.meta["urdf"], src_desc, desc,
-                                        desc_nominal=nominal, comment=note))
-            return
-        write_text(path, description_to_urdf(desc))
-        return
+                                        desc_nominal=nominal, comment=note,
+                                        calibration_tags=tags))
+            return fmt
+        rising = None
+        if tags:
+            d = desc.offsets - nominal.offsets
+            rising = desc.signs * np.array([(v + math.pi) % (2 * math.pi) - math.pi for v in d])
+        write_text(path, description_to_urdf(desc, rising=rising, comment=stamp))
+        return fmt
+    if fmt == "ur":
+        desc = to_description(conv, model, "standard_dh", hayati="beta")
+        assert ur_hash is not None  # resolve_export_format
+        write_text(path, ur_kinematics_yaml(desc, ur_hash, header=(
+            f"{stamp}: Universal Robots kinematics (ur_description), lengths m, angles rad.\n"
+            "Load it with the xacro argument kinematics_parameters_file (ROS 2 driver: "
+            "kinematics_params_file, ROS 1: kinematics_config).\n"
+            "Each segment: translate (x, y, z), rotate Rz(yaw) Ry(pitch) Rx(roll), then the "
+            "joint rotation about z.\n"
+            f"hash: the robot's own ({ur_hash}, given with --ur-hash); the driver compares it "
+            "with the robot's and warns when they differ.")))
+        return fmt
     convention = conv.description.convention
     if convention not in ("standard_dh", "modified_dh"):
         convention = "standard_dh"
-    desc = to_description(conv, model, convention, hayati="beta")
+    if fmt in ("standard_dh", "modified_dh"):
+        convention = fmt
+    notes = [BASE_NOTE, "lengths mm, angles deg; joint angle = sign * reading + theta_offset"]
+    if fmt == "dh_common_normal":
+        desc = to_description(conv, model, "standard_dh", hayati="common_normal")
+        convention = "standard_dh"
+        notes.append("plain DH rows without beta, rebuilt from the calibrated axes with common "
+                     "normals (exact); largest |d| "
+                     f"{desc.meta.get('max_abs_d', 0.0):.6g} mm")
+    elif convention == "modified_dh":
+        try:
+            desc = to_description(conv, model, "modified_dh")
+        except ExportError as err:  # a beta is needed
+            if fmt == "modified_dh":
+                raise InputError(f"--export-format modified_dh: {err}") from err
+            desc = to_description(conv, model, "standard_dh", hayati="beta")
+            convention = "standard_dh"
+            notes.append("written as standard DH: modified DH has no beta, which these "
+                         "calibrated axes need")
+    else:
+        desc = to_description(conv, model, "standard_dh", hayati="beta")
+    rows = _beta_rows(desc)
+    if rows:
+        notes.append(
+            f"beta (Hayati's Ry(beta) after the row: Rz Tz Tx Rx Ry) only on row(s) "
+            f"{', '.join(map(str, rows))}, whose calibrated axes are nearly parallel to the "
+            "next; every other row is plain DH. A target without beta: --export-format "
+            "dh_common_normal (plain DH, exact, large d) or urdf")
+    else:
+        notes.append("plain DH: no row needs a beta")
     write_text(path, description_to_yaml(
-        desc, header=f"calibrated by planecal {__version__}: {convention} in the base frame "
-        "(Hayati rows written with a beta column: Rz Tz Tx Rx Ry)"))
+        desc, header=f"{stamp}: {convention} in the base frame\n" + "\n".join(notes)))
+    return fmt

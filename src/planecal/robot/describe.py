@@ -397,12 +397,14 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
         out.append(f"base: {{xyz: [{', '.join(_fmt(v) for v in xyz)}], "
                    f"rpy: [{', '.join(_fmt(math.degrees(v)) for v in rpy)}]}}")
     out.append("joints:")
-    has_beta = np.any(desc.table[:, 4] != 0)
-    for row in desc.table:
+    names = desc.meta.get("joint_names")
+    for j, row in enumerate(desc.table):
         cells = [f"theta_offset: {_fmt(math.degrees(row[0]))}", f"d: {_fmt(row[1])}",
                  f"a: {_fmt(row[2])}", f"alpha: {_fmt(math.degrees(row[3]))}"]
-        if has_beta:
+        if row[4] != 0:  # only a row that needs Hayati's beta gets the key
             cells.append(f"beta: {_fmt(math.degrees(row[4]))}")
+        if names and len(names) == desc.n_joints and desc.convention != "urdf":
+            cells.append(f"name: {yaml.safe_dump(str(names[j])).splitlines()[0]}")
         out.append(f"  - {{{', '.join(cells)}}}")
     out.append(f"tool: [{', '.join(_fmt(v) for v in desc.tool)}]")
     if desc.ball_radius is not None:

@@ -153,6 +153,8 @@ def to_description(
         out = from_modified_dh(out.name, mod, tool, signs=signs, base=base,
                                joint_limits=model.joint_limits, ball_radius=desc.ball_radius,
                                source=desc.source)
+    if desc.meta.get("joint_names"):
+        meta["joint_names"] = tuple(desc.meta["joint_names"])
     object.__setattr__(out, "meta", meta)
     return out
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -76,11 +77,18 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
                          "{theta_offset: 0, d: 89.159, a: 0, alpha: 90}")
     allowed = _STD_ROW if conv == "standard_dh" else _MOD_ROW
     table = np.zeros((len(rows), 5))
+    names: list[str] = []
     for j, row in enumerate(rows):
         where = f"{source}: joints[{j}]"
         if not isinstance(row, dict):
             raise InputError(f"{where}: each row is a mapping such as {{d: 0, a: 431.8}}")
-        bad = set(row) - allowed
+        bad = set(row) - allowed - {"name"}
+        if "name" in row:
+            if not isinstance(row["name"], str | int) or isinstance(row["name"], bool) \
+                    or not str(row["name"]).strip() or "." in str(row["name"]):
+                raise InputError(f"{where}.name: a joint name is a non-empty string without "
+                                 f"'.', got {row['name']!r}")
+            names.append(str(row["name"]).strip())
         if bad:
             raise InputError(f"{where}: unknown key(s) {sorted(bad)} for {conv}; "
                              f"allowed: {sorted(allowed)}")
@@ -98,9 +106,17 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
         xyz = _vector(b.get("xyz", [0, 0, 0]), 3, f"{source}: base.xyz")
         rpy = np.radians(_vector(b.get("rpy", [0, 0, 0]), 3, f"{source}: base.rpy"))
         base = transform_from_xyz_rpy(xyz, rpy)
+    if names and len(names) != n:
+        raise InputError(f"{source}: name the joints of every row or of none "
+                         f"({len(names)} of {n} rows have a name)")
+    if len(set(names)) != len(names):
+        raise InputError(f"{source}: joint names must be unique, got {names}")
     build = from_standard_dh if conv == "standard_dh" else from_modified_dh
-    return build(name, table, tool, signs=signs, base=base, joint_limits=limits,
+    desc = build(name, table, tool, signs=signs, base=base, joint_limits=limits,
                  ball_radius=ball, source=source)
+    if names:
+        desc = replace(desc, meta={"joint_names": tuple(names)})
+    return desc
 
 
 def load_description(spec: str | os.PathLike) -> RobotDescription:

@@ -179,45 +179,107 @@ def description_from_urdf(
     )
 
 
-def description_to_urdf(desc: RobotDescription, name: str | None = None) -> str:
+DEFAULT_EFFORT = 1000.0
+"""Joint effort limit written into a generated URDF (N m). planecal does not know it: a
+placeholder that is not 0 (MoveIt and ros2_control treat effort 0 / velocity 0 as a joint
+that cannot move); replace it with the datasheet value."""
+DEFAULT_VELOCITY = math.pi
+"""Joint velocity limit written into a generated URDF (rad/s), a placeholder like
+``DEFAULT_EFFORT``."""
+GIMBAL_PITCH = math.radians(45.0)
+"""A joint origin whose rpy pitch exceeds this is turned about its joint axis (pitch 0)."""
+
+
+def _about_axis_choice(m: FloatArray) -> float:
+    """Angle phi about z with ``m @ Rz(phi)`` of rpy pitch 0, or 0 when the pitch of ``m``
+    is already below ``GIMBAL_PITCH`` (rpy far from gimbal lock)."""
+    m0, m1 = float(m[2, 0]), float(m[2, 1])
+    if abs(m0) <= math.sin(GIMBAL_PITCH) or math.hypot(m0, m1) < 1e-12:
+        return 0.0
+    phi = math.atan2(-m0, m1)
+    alt = phi - math.copysign(math.pi, phi)
+    return phi if abs(phi) <= abs(alt) else alt
+
+
+def description_to_urdf(desc: RobotDescription, name: str | None = None, *,
+                        effort: float = DEFAULT_EFFORT, velocity: float = DEFAULT_VELOCITY,
+                        rising: FloatArray | None = None, comment: str | None = None) -> str:
     """URDF text of a description: one revolute joint per joint, axis z, and a fixed
     ``probe`` link at the tool point. Lengths in m.
 
     The written joint positions are the readings: each joint origin is
-    ``F_{j-1} Rz(offset_j)`` and its axis ``(0, 0, sign_j)``. Joint, base and tip link
-    names are kept from a URDF input (``meta``); its original joint axes, link frames and
-    fixed links are not (they are folded into the origins).
+    ``Rz(-phi_{j-1}) F_{j-1} Rz(offset_j) Rz(phi_j)`` and its axis ``(0, 0, sign_j)``;
+    ``phi_j`` turns link j about its own joint axis (which changes nothing in the forward
+    kinematics, as it commutes with the joint rotation) so that no origin's rpy comes near
+    gimbal lock (pitch within 45 deg; ``phi_j = 0`` where it already is). Joint, base and
+    tip link names are kept from a URDF input (``meta``); its original joint axes, link
+    frames and fixed links are not (they are folded into the origins).
+
+    Joint limits are the description's (readings, rad) with ``effort`` (N m) and
+    ``velocity`` (rad/s), placeholders planecal cannot know (not 0: MoveIt treats a zero
+    velocity limit as a joint that cannot move). ``rising`` (n,) rad: joint offsets
+    written as ``<calibration rising="..."/>`` instead of into the origins, as ROS
+    robot_calibration does: the joint position of this URDF is then the reading plus
+    ``rising`` (the driver or robot_state_publisher input must add it).
     """
     n = desc.n_joints
+    if not (effort > 0 and velocity > 0):
+        raise InputError("URDF effort and velocity limits must be > 0")
     jn = desc.meta.get("joint_names") or tuple(f"joint_{j + 1}" for j in range(n))
     base = desc.meta.get("base_link", "base_link")
     links = [base] + [f"link_{j + 1}" for j in range(n - 1)]
     links.append(desc.meta.get("tip_link", f"link_{n}"))
     robot = name or desc.name
     out = ['<?xml version="1.0"?>', f'<robot name="{_xml(robot)}">']
+    note = (f"written by planecal: lengths m, angles rad; joint limits are those of the "
+            f"description, effort {effort:g} N m and velocity {velocity:g} rad/s are "
+            "placeholders (planecal does not know them; set your robot's values)")
+    if rising is not None:
+        note += ("; joint offsets are in <calibration rising=...> (rad): joint position = "
+                 "controller reading + rising")
+    if comment:
+        note += "; " + comment
+    out.append(f"  <!-- {note.replace('--', '- -')} -->")
     out += [f'  <link name="{_xml(lk)}"/>' for lk in links] + ['  <link name="probe"/>']
 
     def origin(t: FloatArray) -> str:
         xyz, rpy = xyz_rpy_from_transform(t)
-        return (f'<origin xyz="{" ".join(repr(float(v) / 1000.0) for v in xyz)}" '
-                f'rpy="{" ".join(repr(float(v)) for v in rpy)}"/>')
+        return (f'<origin xyz="{" ".join(repr(_zero(float(v) / 1000.0)) for v in xyz)}" '
+                f'rpy="{" ".join(repr(_zero(float(v))) for v in rpy)}"/>')
 
+    offsets = np.array(desc.offsets, dtype=float)
+    if rising is not None:
+        offsets = offsets - desc.signs * np.asarray(rising, dtype=float)
+    prev = 0.0
     for j in range(n):
         lim = ""
         if desc.joint_limits is not None:
             lo, hi = (float(v) for v in desc.joint_limits[j])
-            lim = f'\n    <limit lower="{lo!r}" upper="{hi!r}" effort="0" velocity="0"/>'
+            lim = (f'\n    <limit lower="{lo!r}" upper="{hi!r}" effort="{effort!r}" '
+                   f'velocity="{velocity!r}"/>')
+        m = rot_z(-prev) @ desc.fixed[j] @ rot_z(offsets[j])
+        phi = _about_axis_choice(m)
+        cal = ""
+        if rising is not None:
+            cal = f'\n    <calibration rising="{_zero(float(rising[j]))!r}"/>'
         out.append(
             f'  <joint name="{_xml(jn[j])}" type="revolute">\n'
             f'    <parent link="{_xml(links[j])}"/>\n    <child link="{_xml(links[j + 1])}"/>\n'
-            f'    {origin(desc.fixed[j] @ rot_z(desc.offsets[j]))}\n'
-            f'    <axis xyz="0 0 {int(desc.signs[j])}"/>{lim}\n  </joint>'
+            f'    {origin(m @ rot_z(phi))}\n'
+            f'    <axis xyz="0 0 {int(desc.signs[j])}"/>{lim}{cal}\n  </joint>'
         )
+        prev = phi
     out.append(f'  <joint name="probe_joint" type="fixed">\n    <parent link="{_xml(links[-1])}"/>'
-               f'\n    <child link="probe"/>\n    {origin(desc.fixed[n] @ trans(*desc.tool))}'
+               f'\n    <child link="probe"/>\n    '
+               f'{origin(rot_z(-prev) @ desc.fixed[n] @ trans(*desc.tool))}'
                '\n  </joint>')
     out.append("</robot>")
     return "\n".join(out) + "\n"
+
+
+def _zero(v: float) -> float:
+    """-0.0 and float noise below 1e-15 written as 0.0."""
+    return 0.0 if abs(v) < 1e-15 else v
 
 
 def _xml(s: str) -> str:
@@ -266,8 +328,10 @@ def _inv(t: FloatArray) -> FloatArray:
 
 
 def _patch_plan(source_urdf_path, desc_in: RobotDescription, desc_calibrated: RobotDescription,
-                desc_nominal: RobotDescription | None):
-    """Chain joints of the URDF, new revolute origins {name: 4x4 mm}, tool point (3,) mm."""
+                desc_nominal: RobotDescription | None, calibration_tags: bool = False):
+    """Chain joints of the URDF, new revolute origins {name: 4x4 mm}, tool point (3,) mm,
+    and the joint offset changes {name: rad} (left out of the origins when
+    ``calibration_tags``)."""
     src = str(source_urdf_path)
     meta = desc_in.meta
     if not all(k in meta for k in ("base_link", "tip_link", "joint_names")):
@@ -304,15 +368,18 @@ def _patch_plan(source_urdf_path, desc_in: RobotDescription, desc_calibrated: Ro
                       desc_in.signs)
     m_in, m_ref = _after_joints(desc_in), _after_joints(ref)
     origins: dict[str, FloatArray] = {}
+    offsets: dict[str, float] = {}
     k_inv = np.eye(4)  # (patched child frame of the previous joint)^-1 in model terms
     for k in range(n):
         z = _about_z(_inv(m_in[k]) @ m_ref[k])
         dc = cal.offsets[k] - desc_in.offsets[k]  # URDF has no joint offset: rotate the origin
-        origins[names[k]] = (_inv(pre[k]) @ k_inv @ cal.fixed[k] @ _inv(z) @ rot_z(dc)
+        offsets[names[k]] = float((dc + math.pi) % (2 * math.pi) - math.pi)
+        turn = np.eye(4) if calibration_tags else rot_z(dc)
+        origins[names[k]] = (_inv(pre[k]) @ k_inv @ cal.fixed[k] @ _inv(z) @ turn
                              @ axes[k].T)
         k_inv = axes[k] @ z
     tool = (_inv(tail) @ k_inv @ cal.fixed[n] @ np.append(cal.tool, 1.0))[:3]
-    return revolute, origins, tool
+    return revolute, origins, tool, offsets
 
 
 def patched_tool(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
@@ -330,7 +397,7 @@ def patched_tool(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
 def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
                desc_calibrated: RobotDescription, *,
                desc_nominal: RobotDescription | None = None,
-               comment: str | None = None) -> str:
+               comment: str | None = None, calibration_tags: bool = False) -> str:
     """The user's own URDF text with calibrated joint origins on ``base_link -> tip_link``.
 
     Only the ``<origin>`` of the revolute/continuous joints of the chain changes (fixed
@@ -360,9 +427,15 @@ def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
       uncalibrated model gives back the input unchanged.
 
     ``comment`` (optional) is written as an XML comment after the ``<robot>`` tag.
+
+    ``calibration_tags``: the joint offset changes are written as
+    ``<calibration rising="..."/>`` (rad; added to an existing rising) instead of rotations
+    in the origins, as ROS robot_calibration does; the joint position of the patched URDF is
+    then the URDF joint position ``s r + c`` plus ``rising`` (a driver that ignores the tag
+    misses the offsets). The origins carry the rest of the calibration.
     """
-    revolute, origins, _ = _patch_plan(source_urdf_path, desc_in, desc_calibrated,
-                                       desc_nominal)
+    revolute, origins, _, offsets = _patch_plan(source_urdf_path, desc_in, desc_calibrated,
+                                                desc_nominal, calibration_tags)
     changed = {}
     for j in revolute:
         old = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
@@ -372,7 +445,9 @@ def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
                 or np.abs(new[:3, :3] - old[:3, :3]).max() > _KEEP_RAD:
             changed[j.name] = new
     data = Path(source_urdf_path).read_bytes()
-    return _rewrite(data, str(source_urdf_path), changed, comment)
+    rising = {nm: v for nm, v in offsets.items() if abs(v) > _KEEP_RAD} \
+        if calibration_tags else {}
+    return _rewrite(data, str(source_urdf_path), changed, comment, rising)
 
 
 def _tag_end(data: bytes, start: int) -> int:
@@ -403,12 +478,16 @@ def _origin_tag(t: FloatArray, empty: bool) -> bytes:
 
 
 def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
-             comment: str | None) -> str:
-    """Replace (or insert) the ``<origin>`` of the top-level joints named in ``origins``."""
+             comment: str | None, rising: dict[str, float] | None = None) -> str:
+    """Replace (or insert) the ``<origin>`` of the top-level joints named in ``origins``,
+    and add ``rising`` (rad) to their ``<calibration>`` tags (inserted if missing)."""
+    rising = rising or {}
     parser = expat.ParserCreate()
     stack: list[str] = []
     joint: list[str | None] = [None]
     found: dict[str, list[int | None]] = {}  # name -> [joint tag start, origin tag start]
+    calib: dict[str, tuple[int, dict]] = {}  # name -> (calibration tag start, attributes)
+    joint_at: dict[str, int] = {}
     robot_tag: list[int] = []
 
     def start(tag, attrs):
@@ -417,8 +496,12 @@ def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
             robot_tag.append(here)
         if tag == "joint" and stack == ["robot"]:
             joint[0] = attrs.get("name")
+            if joint[0] is not None:
+                joint_at[joint[0]] = here
             if joint[0] in origins:
                 found[joint[0]] = [here, None]
+        elif tag == "calibration" and stack == ["robot", "joint"] and joint[0] in rising:
+            calib[joint[0]] = (here, dict(attrs))
         elif tag == "origin" and stack == ["robot", "joint"] and joint[0] in found \
                 and found[joint[0]][1] is None:
             found[joint[0]][1] = here
@@ -433,7 +516,7 @@ def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
         parser.Parse(data, True)
     except expat.ExpatError as err:
         raise InputError(f"{src}: cannot parse the URDF XML: {err}") from err
-    missing = set(origins) - set(found)
+    missing = (set(origins) - set(found)) | (set(rising) - set(joint_at))
     if missing:
         raise InputError(f"{src}: joint(s) {sorted(missing)} not found as <joint> elements")
     edits: list[tuple[int, int, bytes]] = []
@@ -446,6 +529,22 @@ def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
             stop = _tag_end(data, o_start)
             empty = data[stop - 2:stop] == b"/>"
             edits.append((o_start, stop, _origin_tag(origins[name], empty)))
+    for name, dc in rising.items():
+        if name in calib:
+            c_start, attrs = calib[name]
+            try:
+                old = float(attrs.get("rising", 0.0))
+            except ValueError:
+                raise InputError(f"{src}: joint '{name}': <calibration rising=...> is not a "
+                                 "number") from None
+            rest = "".join(f' {k}="{_xml(v)}"' for k, v in attrs.items() if k != "rising")
+            stop = _tag_end(data, c_start)
+            close = "/>" if data[stop - 2:stop] == b"/>" else ">"
+            tag = f'<calibration rising="{old + dc!r}"{rest}{close}'.encode()
+            edits.append((c_start, stop, tag))
+        else:
+            at = _tag_end(data, joint_at[name])
+            edits.append((at, at, f'\n    <calibration rising="{dc!r}"/>'.encode()))
     if comment and robot_tag:
         at = _tag_end(data, robot_tag[0])
         text = comment.replace("--", "- -")

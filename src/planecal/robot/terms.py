@@ -1,0 +1,328 @@
+"""The user's own terms: the entries of a DH description and how they relate to the
+identification model.
+
+A user writes a DH table (``theta_offset, d, a, alpha`` per joint, standard or modified
+DH, optionally joint names); planecal identifies the parameters of its own identification
+model (``core.model.Model``, frame -1 on the plane). This module goes back and forth:
+
+- ``Entry`` names one table entry: ``joint<k>.<column>`` (k 1-based, as in the table) or
+  ``<joint name>.<column>`` when the description names its joints (``U.d``).
+- ``with_entries`` sets entries in a description (before conversion).
+- ``table_jacobian`` is the numerical (central differences) Jacobian of the description
+  table written back by ``export.to_description`` with respect to the identification
+  model's parameters: it propagates the calibration covariance to the user's entries
+  (``table_std``), and tells which identification parameter(s) an entry is
+  (``entry_parameters``).
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planecal.core.model import Model
+from planecal.errors import InputError
+from planecal.robot.convert import Conversion, FloatArray
+from planecal.robot.describe import RobotDescription, from_modified_dh, from_standard_dh
+from planecal.robot.export import ExportError, to_description
+
+COLUMNS = ("theta_offset", "d", "a", "alpha")
+"""Columns of a DH table in the user's terms (modified DH: a, alpha are a_{j-1}, alpha_{j-1})."""
+LENGTH_COLUMNS = ("d", "a")
+STEP_MM = 1e-5
+STEP_RAD = 1e-7
+SUPPORT_TOL = 1e-6
+"""An identification parameter takes part in a table entry when the entry's derivative with
+respect to it exceeds this (mm/mm, rad/rad; mm/rad scaled by 1e-3, rad/mm by 1e3)."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One entry of the DH table: ``joint`` (0-based row), ``column`` (one of COLUMNS)."""
+
+    joint: int
+    column: str
+
+    @property
+    def label(self) -> str:
+        return f"joint{self.joint + 1}.{self.column}"
+
+    @property
+    def is_length(self) -> bool:
+        return self.column in LENGTH_COLUMNS
+
+
+def has_table(desc: RobotDescription) -> bool:
+    """True when the description is a DH table (standard or modified)."""
+    return desc.table is not None and desc.convention in ("standard_dh", "modified_dh")
+
+
+def joint_names(desc: RobotDescription) -> tuple[str, ...] | None:
+    """The joint names the description gives (YAML ``name`` per row, URDF joints) or None."""
+    names = desc.meta.get("joint_names")
+    if names and len(names) == desc.n_joints:
+        return tuple(str(s) for s in names)
+    return None
+
+
+def parse_entry(spec: str, desc: RobotDescription) -> Entry:
+    """``joint4.d`` or ``U.d`` -> Entry (InputError naming what is allowed)."""
+    head, dot, col = spec.strip().rpartition(".")
+    names = joint_names(desc)
+    allowed = ("joint<k>.<column> with k = 1.." f"{desc.n_joints}"
+               + (f" or <name>.<column> with name in {', '.join(names)}" if names else "")
+               + f", column one of {', '.join(COLUMNS)}")
+    if not dot or col not in COLUMNS:
+        raise InputError(f"--fix {spec}: not a DH-table entry; use {allowed}")
+    if not has_table(desc):
+        raise InputError(f"--fix {spec}: the robot '{desc.name}' has no DH table "
+                         f"(convention {desc.convention}); fix identification parameters "
+                         "by name instead")
+    if names and head in names:
+        return Entry(names.index(head), col)
+    if head.startswith("joint") and head[5:].isdigit():
+        k = int(head[5:])
+        if 1 <= k <= desc.n_joints:
+            return Entry(k - 1, col)
+    raise InputError(f"--fix {spec}: no joint '{head}'; use {allowed}")
+
+
+def is_entry_spec(spec: str) -> bool:
+    """True when ``spec`` (a --fix item without its value) looks like a table entry."""
+    head, dot, col = spec.strip().rpartition(".")
+    return bool(dot and head) and col in COLUMNS
+
+
+def table_column(entry: Entry) -> int:
+    """Column index of ``entry`` in ``RobotDescription.table``."""
+    return COLUMNS.index(entry.column)
+
+
+def with_entries(desc: RobotDescription, values: dict[Entry, float]) -> RobotDescription:
+    """The description with table entries replaced (mm, rad)."""
+    if not values:
+        return desc
+    if not has_table(desc):
+        raise InputError(f"'{desc.name}' has no DH table")
+    assert desc.table is not None  # has_table
+    table = np.array(desc.table, dtype=float)
+    for e, v in values.items():
+        table[e.joint, table_column(e)] = v
+    build = from_standard_dh if desc.convention == "standard_dh" else from_modified_dh
+    out = build(desc.name, table, desc.tool, signs=desc.signs, base=desc.base,
+                joint_limits=desc.joint_limits, ball_radius=desc.ball_radius,
+                source=desc.source)
+    return replace(out, meta=dict(desc.meta))
+
+
+def entry_value(desc: RobotDescription, entry: Entry) -> float:
+    assert desc.table is not None
+    return float(desc.table[entry.joint, table_column(entry)])
+
+
+# ---------------------------------------------------------------------------------------
+# the table written back, and its Jacobian
+# ---------------------------------------------------------------------------------------
+def calibrated_description(conv: Conversion, model: Model) -> tuple[RobotDescription, str]:
+    """``model`` written back in the description's own convention (DH tables only).
+
+    Hayati rows keep their ``beta`` (standard DH; a modified-DH table with a nonzero beta is
+    written as standard DH + beta). Returns the description and its convention.
+    """
+    convention = conv.description.convention
+    if convention == "modified_dh":
+        try:
+            return to_description(conv, model, "modified_dh"), convention
+        except ExportError:
+            convention = "standard_dh"
+    return to_description(conv, model, "standard_dh", hayati="beta"), "standard_dh"
+
+
+def _table_vector(desc: RobotDescription) -> FloatArray:
+    """(n*5 + 3,) the table (rows, 5 columns incl. beta) and the tool point."""
+    assert desc.table is not None
+    return np.concatenate([np.asarray(desc.table, dtype=float).ravel(), desc.tool])
+
+
+def table_jacobian(conv: Conversion, model: Model, names: tuple[str, ...]
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Central-difference Jacobian of the written-back table w.r.t. model parameters.
+
+    Returns (value (n*5+3,), J (n*5+3, len(names))): rows are the table entries in row-major
+    order of ``RobotDescription.table`` (theta_offset, d, a, alpha, beta per joint), then the
+    tool point x, y, z; names not in the model (plane parameters) give zero columns.
+    """
+    desc, convention = calibrated_description(conv, model)
+    value = _table_vector(desc)
+    J = np.zeros((value.size, len(names)))
+    vec = model.vector
+    for k, nm in enumerate(names):
+        if nm not in model.names:
+            continue
+        i = model.index(nm)
+        h = STEP_MM if nm[0] in "da" else STEP_RAD
+        plus, minus = vec.copy(), vec.copy()
+        plus[i] += h
+        minus[i] -= h
+        dp = _table_vector(_written(conv, model.with_vector(plus), convention))
+        dm = _table_vector(_written(conv, model.with_vector(minus), convention))
+        diff = dp - dm
+        angles = np.zeros(value.size, dtype=bool)
+        angles[:-3] = np.tile([True, False, False, True, True], desc.n_joints)
+        diff[angles] = [(d + math.pi) % (2 * math.pi) - math.pi for d in diff[angles]]
+        J[:, k] = diff / (2 * h)
+    return value, J
+
+
+def _written(conv: Conversion, model: Model, convention: str) -> RobotDescription:
+    if convention == "modified_dh":
+        return to_description(conv, model, "modified_dh")
+    return to_description(conv, model, "standard_dh", hayati="beta")
+
+
+def _is_length_name(nm: str) -> bool:
+    return nm[0] in "da" and not nm.startswith("alpha")
+
+
+def entry_parameters(conv: Conversion, model: Model, entry: Entry,
+                     names: tuple[str, ...]) -> list[tuple[str, float]]:
+    """The identification parameters (among ``names``) that the entry depends on, with the
+    derivative of the entry w.r.t. each (mm/mm, rad/rad, mm/rad or rad/mm)."""
+    _, J = table_jacobian(conv, model, names)
+    row = J[entry.joint * 5 + table_column(entry)]
+    out = []
+    for nm, w in zip(names, row, strict=True):
+        scale = 1.0
+        if entry.is_length and not _is_length_name(nm):
+            scale = 1e-3
+        elif not entry.is_length and _is_length_name(nm):
+            scale = 1e3
+        if abs(w) * scale > SUPPORT_TOL:
+            out.append((nm, float(w)))
+    return out
+
+
+def tool_std(J: FloatArray, cov: FloatArray, n: int) -> FloatArray:
+    """(3,) std of the tool point from the table Jacobian (mm)."""
+    Jt = J[5 * n:]
+    return np.sqrt(np.clip(np.einsum("ij,jk,ik->i", Jt, cov, Jt), 0.0, None))
+
+
+def table_std(J: FloatArray, cov: FloatArray, n: int) -> FloatArray:
+    """(n, 5) std of every table entry (mm, rad): sqrt(diag(J C J^T))."""
+    var = np.einsum("ij,jk,ik->i", J[:5 * n], cov, J[:5 * n])
+    return np.sqrt(np.clip(var, 0.0, None)).reshape(n, 5)
+
+
+# ---------------------------------------------------------------------------------------
+# holding entries
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HeldEntry:
+    """A DH-table entry the user holds, and what it holds in the identification model.
+
+    Attributes
+    ----------
+    label : 'joint4.d' (the spec as given is ``spec``)
+    entry : Entry
+    value : float, mm or rad: the value held (given, or the description's nominal)
+    nominal : float, mm or rad: the description's value before it was set
+    given : True when the user gave the value (a measured one), False: held at nominal
+    parameters : identification parameters held for it, with the entry's derivative
+    note : one sentence for the summary
+    """
+
+    spec: str
+    label: str
+    entry: Entry
+    value: float
+    nominal: float
+    given: bool
+    parameters: tuple[tuple[str, float], ...]
+    note: str
+
+
+def display(entry: Entry, value: float) -> str:
+    """'302.7 mm' or '-90 deg' (tiny values as 0)."""
+    if entry.is_length:
+        return f"{clean(value, 4):g} mm"
+    return f"{clean(math.degrees(value), 6):g} deg"
+
+
+def clean(v: float, digits: int = 4) -> float:
+    """``v`` rounded to ``digits`` decimals, with -0.0 and tiny values made 0.0."""
+    r = round(float(v), digits)
+    return 0.0 if r == 0 else r
+
+
+def set_entries(desc: RobotDescription, specs: dict[str, float | None]
+                ) -> tuple[RobotDescription, list[tuple[str, Entry, float, float, bool]]]:
+    """Parse ``specs`` (entry -> value mm/rad, or None for nominal) and set the values.
+
+    Returns the description with the given values and, per spec, (spec, entry, value,
+    nominal, given).
+    """
+    out = []
+    values: dict[Entry, float] = {}
+    for spec, v in specs.items():
+        e = parse_entry(spec, desc)
+        if e in values:
+            raise InputError(f"--fix {spec}: {e.label} is given twice")
+        nominal = entry_value(desc, e)
+        value = nominal if v is None else float(v)
+        if not math.isfinite(value):
+            raise InputError(f"--fix {spec}: the value must be finite")
+        values[e] = value
+        out.append((spec, e, value, nominal, v is not None))
+    return with_entries(desc, values), out
+
+
+def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple[str, ...]
+                 ) -> tuple[HeldEntry, ...]:
+    """Which identification parameters (among ``candidates``) make each entry held.
+
+    An entry whose written-back value depends on one identification parameter holds that
+    one. An entry that depends on several holds all of them (more than the entry alone:
+    said in its note). An entry on which no candidate acts cannot be held
+    (``InputError`` saying why).
+    """
+    out = []
+    for spec, e, value, nominal, given in parsed:
+        params = entry_parameters(conv, model, e, candidates)
+        what = f"{e.label} = {display(e, value)} ({'given' if given else 'nominal'})"
+        if not params:
+            raise InputError(
+                f"--fix {spec}: {e.label} cannot be held alone: no identification parameter "
+                "acts on it (it is absorbed by the base frame, by the tool point after the "
+                "last row, or it is an offset along parallel axes whose sum sits in another "
+                "row); if its value is known, write it in the description file")
+        if len(params) == 1:
+            note = f"{what}: holds the identification parameter {params[0][0]}"
+        else:
+            note = (f"{what} is a combination of the identification parameters "
+                    f"{', '.join(p for p, _ in params)}: it cannot be held alone, so all of "
+                    "them are held (more than the entry itself)")
+        out.append(HeldEntry(spec=spec, label=e.label, entry=e, value=value, nominal=nominal,
+                             given=given, parameters=tuple(params), note=note))
+    return tuple(out)
+
+
+def entry_of_parameters(conv: Conversion, model: Model, names: tuple[str, ...]
+                        ) -> dict[str, Entry]:
+    """identification name -> the table entry that is exactly that parameter (one-to-one
+    dependence), for the names that have one."""
+    _, J = table_jacobian(conv, model, names)
+    n = model.n_joints
+    out: dict[str, Entry] = {}
+    for j in range(n):
+        for c in COLUMNS:
+            e = Entry(j, c)
+            row = J[5 * j + table_column(e)]
+            big = [k for k in range(len(names)) if abs(row[k]) > SUPPORT_TOL]
+            if len(big) == 1 and names[big[0]] not in out:
+                out[names[big[0]]] = e
+    return out

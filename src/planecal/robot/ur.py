@@ -1,0 +1,105 @@
+"""The Universal Robots kinematics YAML of ``ur_description`` / ``ur_calibration``.
+
+``ur_description`` builds its URDF from a kinematics file (the xacro argument
+``kinematics_parameters_file``, the driver's ``kinematics_params_file`` / ``kinematics_config``)::
+
+    kinematics:
+      shoulder:  {x, y, z, roll, pitch, yaw}
+      upper_arm: {...}
+      forearm:   {...}
+      wrist_1:   {...}
+      wrist_2:   {...}
+      wrist_3:   {...}
+      hash: calib_...
+
+Segment j is the origin of joint j (m and rad): translate (x, y, z), rotate by the fixed-axis
+roll-pitch-yaw ``Rz(yaw) Ry(pitch) Rx(roll)``, then rotate about z by the joint angle (the
+controller's reading). The chain starts at ur_description's ``base`` frame (the controller's
+base, = ``base_link_inertia``) and ends at the ``wrist_3_link`` frame (``tool0`` of a UR
+has no further offset). ``ur_calibration`` writes the robot's factory calibration in this
+form; the ``hash`` identifies that calibration: the driver compares it with the robot's own
+and warns on a mismatch, so a file written here must carry the robot's own hash.
+
+This module writes a calibrated description in this form, laid out like the UR defaults
+(segment j = ``Tx(a_{j-1}) Rx(alpha_{j-1}) Ry(beta_{j-1}) Tz(d_j) Rz(theta_offset_j)`` of
+the standard DH table, the base transform in the shoulder segment), so that the meshes of
+``ur_description`` stay on their links.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+
+from planecal.errors import InputError
+from planecal.robot.describe import (
+    FloatArray,
+    RobotDescription,
+    rot_x,
+    rot_y,
+    rot_z,
+    trans,
+    xyz_rpy_from_transform,
+)
+
+UR_SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
+_HASH = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def ur_segments(desc: RobotDescription) -> tuple[list[FloatArray], FloatArray]:
+    """The six segment transforms (mm) and the probe point in the wrist_3 frame (mm).
+
+    ``desc`` must be a standard DH description of a 6-joint arm (``export.to_description``
+    with ``hayati='beta'``): ``desc.fixed[0] @ Rz(q_1) @ ... == S_1 Rz(r_1) ... S_6 Rz(r_6)``
+    up to the probe point, with the readings ``r``.
+    """
+    if desc.n_joints != 6:
+        raise InputError(f"the UR kinematics file has six joints; '{desc.name}' has "
+                         f"{desc.n_joints}")
+    if desc.table is None or desc.convention != "standard_dh":
+        raise InputError("the UR kinematics file is written from a standard DH table")
+    t = np.asarray(desc.table, dtype=float)
+    segs = []
+    for j in range(6):
+        if j == 0:
+            pre = np.asarray(desc.base, dtype=float)
+        else:
+            pre = trans(t[j - 1, 2], 0, 0) @ rot_x(t[j - 1, 3]) @ rot_y(t[j - 1, 4])
+        segs.append(pre @ trans(0, 0, t[j, 1]) @ rot_z(t[j, 0]))
+    tail = trans(t[5, 2], 0, 0) @ rot_x(t[5, 3]) @ rot_y(t[5, 4])
+    for j in range(6):  # a reading sign -1: Rz(-r) = Rx(pi) Rz(r) Rx(pi)
+        if desc.signs[j] < 0:
+            segs[j] = segs[j] @ rot_x(math.pi)
+            if j + 1 < 6:
+                segs[j + 1] = rot_x(math.pi) @ segs[j + 1]
+            else:
+                tail = rot_x(math.pi) @ tail
+    tool = (tail @ np.append(desc.tool, 1.0))[:3]
+    return segs, tool
+
+
+def _num(v: float) -> str:
+    r = float(v)
+    return repr(0.0 if abs(r) < 1e-15 else r)
+
+
+def ur_kinematics_yaml(desc: RobotDescription, ur_hash: str, header: str = "") -> str:
+    """The kinematics YAML text (m, rad) with the robot's own ``ur_hash``."""
+    if not isinstance(ur_hash, str) or not _HASH.match(ur_hash):
+        raise InputError(f"--ur-hash {ur_hash!r}: give the robot's own kinematics hash, e.g. "
+                         "calib_12788084448423163542 (letters, digits, _ and - only)")
+    segs, tool = ur_segments(desc)
+    out = [f"# {h}" for h in header.splitlines()]
+    out.append("kinematics:")
+    for nm, s in zip(UR_SEGMENTS, segs, strict=True):
+        xyz, rpy = xyz_rpy_from_transform(s)
+        out.append(f"  {nm}:")
+        out += [f"    {k}: {_num(v / 1000.0)}" for k, v in zip("xyz", xyz, strict=True)]
+        out += [f"    {k}: {_num(v)}" for k, v in zip(("roll", "pitch", "yaw"), rpy,
+                                                      strict=True)]
+    out.append(f"  hash: {ur_hash}")
+    out.append(f"# probe point in the wrist_3_link (tool0) frame, mm: "
+               f"[{', '.join(f'{v:.6f}' for v in tool)}]")
+    return "\n".join(out) + "\n"
