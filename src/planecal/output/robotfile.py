@@ -126,8 +126,9 @@ def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | 
         desc = to_description(conv, model, "standard_dh", hayati="common_normal")
         convention = "standard_dh"
         notes.append("plain DH rows without beta, rebuilt from the calibrated axes with common "
-                     "normals (exact); largest |d| "
-                     f"{desc.meta.get('max_abs_d', 0.0):.6g} mm")
+                     "normals (exact up to the written decimals); largest |d| "
+                     f"{desc.meta.get('max_abs_d', 0.0):.6g} mm (nearly parallel axes meet "
+                     "far away: a controller may refuse such a table; then use urdf)")
     elif convention == "modified_dh":
         try:
             desc = to_description(conv, model, "modified_dh")

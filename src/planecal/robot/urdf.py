@@ -231,8 +231,9 @@ def description_to_urdf(desc: RobotDescription, name: str | None = None, *,
     links.append(desc.meta.get("tip_link", f"link_{n}"))
     robot = name or desc.name
     out = ['<?xml version="1.0"?>', f'<robot name="{_xml(robot)}">']
+    given = "given" if desc.joint_limits is not None else "none given: one turn either way"
     note = (f"written by planecal: lengths m, angles rad; joint limits are those of the "
-            f"description, effort {effort:g} N m and velocity {velocity:g} rad/s are "
+            f"description ({given}), effort {effort:g} N m and velocity {velocity:g} rad/s are "
             "placeholders (planecal does not know them; set your robot's values)")
     if rising is not None:
         note += ("; joint offsets are in <calibration rising=...> (rad): joint position = "
@@ -252,11 +253,11 @@ def description_to_urdf(desc: RobotDescription, name: str | None = None, *,
         offsets = offsets - desc.signs * np.asarray(rising, dtype=float)
     prev = 0.0
     for j in range(n):
-        lim = ""
+        lo, hi = -2 * math.pi, 2 * math.pi  # URDF needs limits on a revolute joint
         if desc.joint_limits is not None:
             lo, hi = (float(v) for v in desc.joint_limits[j])
-            lim = (f'\n    <limit lower="{lo!r}" upper="{hi!r}" effort="{effort!r}" '
-                   f'velocity="{velocity!r}"/>')
+        lim = (f'\n    <limit lower="{lo!r}" upper="{hi!r}" effort="{effort!r}" '
+               f'velocity="{velocity!r}"/>')
         m = rot_z(-prev) @ desc.fixed[j] @ rot_z(offsets[j])
         phi = _about_axis_choice(m)
         cal = ""
