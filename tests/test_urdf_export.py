@@ -214,3 +214,35 @@ def test_cli_export_patches_the_users_urdf(tmp_path):
     r = rng.uniform(-1, 1, size=(10, 4))
     got = _urdf_fk(text, tmp_path, desc, r, np.array(TOOL))
     assert np.abs(got - description_fk(desc, r)).max() < 1e-6
+
+
+@pytest.mark.parametrize("signs,offsets", [(None, None), ([1, -1, 1, -1], [10, 0, -20, 5])])
+def test_calibration_tags_carry_the_joint_offsets(tmp_path, signs, offsets):
+    """calibration_tags: the joint offset changes go into <calibration rising> (added to an
+    existing one), the origins carry the rest; FK with position + rising is exact."""
+    urdf = URDF.replace('<axis xyz="0 1 0"/>\n    <limit lower="-2"',
+                        '<axis xyz="0 1 0"/>\n    <calibration rising="0.25"/>\n'
+                        '    <limit lower="-2"')
+    desc = _write(tmp_path, urdf=urdf, signs=signs, offsets=offsets)
+    conv = _conv(desc)
+    nominal = to_description(conv, conv.model, "general")
+    model = conv.model.with_corrections(PERTURB)
+    cal = to_description(conv, model, "general")
+    text = patch_urdf(tmp_path / "arm.urdf", desc, cal, desc_nominal=nominal,
+                      calibration_tags=True)
+    tool = patched_tool(tmp_path / "arm.urdf", desc, cal, desc_nominal=nominal)
+    (tmp_path / "tags.urdf").write_text(text)
+    robot = yourdfpy.URDF.load(str(tmp_path / "tags.urdf"), build_scene_graph=True,
+                               load_meshes=False)
+    rising = np.array([(robot.joint_map[nm].calibration.rising
+                        if robot.joint_map[nm].calibration is not None else 0.0) for nm in NAMES])
+    assert rising[1] != 0.25 and abs(rising[1] - 0.25) < 0.1  # added to the existing 0.25
+    extra = rising - np.array([0.0, 0.25, 0.0, 0.0])
+    assert np.abs(extra).max() > 1e-3  # gamma2, gamma4 were corrected
+    r = np.random.default_rng(4).uniform(-2, 2, size=(10, 4))
+    q = desc.joint_angles(r) + extra  # the old rising was not part of the description
+    for k in range(len(r)):
+        robot.update_cfg(dict(zip(NAMES, q[k], strict=True)))
+        t = robot.get_transform("flange", "base_link")
+        got = 1000.0 * t[:3, 3] + t[:3, :3] @ tool
+        np.testing.assert_allclose(got, description_fk(cal, r[k:k + 1])[0], atol=1e-9)

@@ -420,9 +420,9 @@ def auto_fix(jacobian: FloatArray, names: tuple[str, ...], *, values: FloatArray
                    f"length whose fixing leaves the best-conditioned rest (NAI O4 = {o4:.3g})")
         k = sub.index(pick)
         if sv is not None:
-            v = float(sv[k])
-            why += f"; held at {v:.6g} mm" if is_length(pick) else \
-                f"; held at {np.degrees(v):.6g} deg"
+            v = float(sv[k]) if is_length(pick) else float(np.degrees(sv[k]))
+            v = 0.0 if abs(v) < 1e-9 else v  # float noise of a zero value prints as 0
+            why += f"; held at {v:.6g} {'mm' if is_length(pick) else 'deg'}"
         fixed.append(pick)
         reasons.append(why + ".")
         keep.pop(k)

@@ -374,8 +374,10 @@ def _patch_plan(source_urdf_path, desc_in: RobotDescription, desc_calibrated: Ro
     for k in range(n):
         z = _about_z(_inv(m_in[k]) @ m_ref[k])
         dc = cal.offsets[k] - desc_in.offsets[k]  # URDF has no joint offset: rotate the origin
-        offsets[names[k]] = float((dc + math.pi) % (2 * math.pi) - math.pi)
-        turn = np.eye(4) if calibration_tags else rot_z(dc)
+        # the offset change against the reference (nominal) model: a <calibration> rising
+        rise = float((cal.offsets[k] - ref.offsets[k] + math.pi) % (2 * math.pi) - math.pi)
+        offsets[names[k]] = rise
+        turn = rot_z(dc - rise) if calibration_tags else rot_z(dc)
         origins[names[k]] = (_inv(pre[k]) @ k_inv @ cal.fixed[k] @ _inv(z) @ turn
                              @ axes[k].T)
         k_inv = axes[k] @ z
@@ -429,7 +431,7 @@ def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
 
     ``comment`` (optional) is written as an XML comment after the ``<robot>`` tag.
 
-    ``calibration_tags``: the joint offset changes are written as
+    ``calibration_tags``: the joint offset changes against ``desc_nominal`` are written as
     ``<calibration rising="..."/>`` (rad; added to an existing rising) instead of rotations
     in the origins, as ROS robot_calibration does; the joint position of the patched URDF is
     then the URDF joint position ``s r + c`` plus ``rising`` (a driver that ignores the tag
