@@ -37,7 +37,12 @@ from planecal.output.report import (
     run_result_dict,
     run_summary_text,
 )
-from planecal.output.robotfile import EXPORT_FORMATS, export_robot, resolve_export_format
+from planecal.output.robotfile import (
+    EXPORT_FORMATS,
+    check_export,
+    export_robot,
+    resolve_export_format,
+)
 from planecal.robot.describe import RobotDescription
 from planecal.robot.terms import is_entry_spec, parse_entry
 
@@ -206,6 +211,8 @@ def run(args: argparse.Namespace) -> int:
                          "convention; --robot must be a robot description (DH/URDF YAML)")
     export_format = resolve_export_format(args.export, args.export_format, args.ur_hash) \
         if args.export or args.export_format or args.ur_hash else None
+    if export_format is not None:
+        check_export(export_format, robot)
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
     points = touches.points is not None

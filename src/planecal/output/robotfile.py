@@ -66,6 +66,13 @@ def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None
     return fmt
 
 
+def check_export(fmt: str, robot) -> None:
+    """Refuse, before any work, an export the robot cannot have (InputError)."""
+    if fmt == "ur" and robot.n_joints != 6:
+        raise InputError(f"--export-format ur: the UR kinematics file has six joints; the "
+                         f"robot has {robot.n_joints}")
+
+
 def _beta_rows(desc) -> list[int]:
     return [j + 1 for j in range(desc.n_joints) if abs(desc.table[j, 4]) > 0]
 

@@ -27,7 +27,7 @@ YAML keys of a description file (mm and degrees)::
     name: Motoman right arm
     frame: base                      # marks a description (robot base frame)
     convention: standard_dh          # or modified_dh
-    joints: [{theta_offset: -90, d: -263.0, a: 0, alpha: 15}, ...]
+    joints: [{theta_offset: -90, d: -263.0, a: 0, alpha: 15}, ...]   # optional 'name' per row
     base: {xyz: [0, 0, 0], rpy: [0, 0, 0]}   # optional, mm and deg, R = Rz(y) Ry(p) Rx(r)
     tool: [0, 0, 354]                # probe point in the last frame, mm
     ball_radius: 58                  # optional, mm
