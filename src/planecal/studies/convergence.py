@@ -7,7 +7,8 @@ that noise model and no prior (or NLS), a2 fixed at its true value, started at t
 model (a fit that does not fit gets a second start, ``identification.stages``). A trial
 counts as converged to the truth when the fit converged and every free parameter, mapped
 to the parameterisation nearest the nominal model (``core.model.canonical_vector``), is
-within 4 of its reported std of the truth. A simulation that cannot reach the touch poses is skipped, not counted.
+within 4 of its reported std of the truth. A simulation that cannot reach the touch poses
+is skipped, not counted.
 
 Every trial is seeded by its own ``SeedSequence`` child, so the result is the same whatever
 order or process runs it.
