@@ -239,13 +239,12 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
     correlation_flag : float
         Pairs with |rho| above this are listed in ``high_correlations``.
     start : (N_all,) or None
-        Where NLS starts (default: the nominal ``problem.phi_bar``, against which the
-        corrections are reported). Not for ILM, whose start is its prior mean.
+        Where the iteration starts (default: the nominal ``problem.phi_bar``, against which
+        the corrections are reported). Only without a prior (NLS, or ILM with every prior
+        std infinite): with a prior the start is its mean.
     """
     if method not in METHODS:
         raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
-    if start is not None and method != "nls":
-        raise InputError("a separate start is for NLS; ILM starts at its prior mean")
     model = problem.model
     theta = np.asarray(problem.theta, dtype=float)
     m, n = theta.shape
@@ -276,6 +275,9 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         assert problem.plane_sigma is not None  # checked above for 'ilm'
         sigma_y = np.array([float(problem.plane_sigma)])
         prior = _prior_vector(problem, free)
+        if start is not None and np.any(np.isfinite(prior)):
+            raise InputError("a separate start is for a fit without a prior; with a prior, "
+                             "ILM starts at its prior mean")
 
     loop = LoopProblem(
         g=g_loop, phi_bar=problem.phi_bar if start is None else np.asarray(start),

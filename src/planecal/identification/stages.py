@@ -349,9 +349,9 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
         cal, outliers = identify_robust(pb, mode=options.outliers, method=options.method,
                                         max_iter=options.max_iter, loss=options.outlier_loss,
                                         threshold=options.outlier_threshold)
-    elif options.method == "nls":
+    elif options.method == "nls" or _no_prior(pb):
         try:
-            cal = identify(pb, method="nls", max_iter=options.max_iter)
+            cal = identify(pb, method=options.method, max_iter=options.max_iter)
         except IdentifiabilityError as err:  # perhaps only at a start far from the truth
             cal = _continuation(pb, options, None, err)
         if did_not_fit(cal):
@@ -362,12 +362,18 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                   auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
 
 
+def _no_prior(pb: PlaneProblem) -> bool:
+    """True when every free parameter's ILM prior std is infinite (no prior)."""
+    return pb.prior_std is not None and set(pb.free) <= set(pb.prior_std) and all(
+        not np.isfinite(pb.prior_std[nm]) for nm in pb.free)
+
+
 def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibration | None,
                   error: IdentifiabilityError | None = None) -> Calibration:
-    """A second start for an NLS fit that did not fit, or that the rank check refused at a
-    start far from the truth: ILM with the default prior from the nominal model (which cannot
-    run away), then NLS from its solution (checked for identifiability there). The better NLS
-    fit (by RSS) is kept; if it still did not fit, its warnings say so. Without a first fit,
+    """A second start for a fit without a prior (NLS, or ILM with infinite prior std) that did
+    not fit, or that the rank check refused at a start far from the truth: ILM with the
+    default prior from the nominal model (which cannot run away), then the same fit from its
+    solution (checked for identifiability there). The better fit (by RSS) is kept; if it still did not fit, its warnings say so. Without a first fit,
     the rank check's error is raised again when the second start does not pass it either."""
     sigma = options.plane_sigma if options.plane_sigma is not None else \
         options.guard_plane_sigma
@@ -375,7 +381,7 @@ def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibrat
     try:
         ilm = identify(replace(pb, plane_sigma=sigma, prior_std=None), method="ilm",
                        max_iter=options.max_iter, check_rank=False)
-        tries.append(identify(pb, method="nls", max_iter=options.max_iter,
+        tries.append(identify(pb, method=options.method, max_iter=options.max_iter,
                               start=pb.solution_phi(ilm.values)))
     except PlanecalError:
         if first is None and error is not None:
