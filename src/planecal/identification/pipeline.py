@@ -40,6 +40,8 @@ from planecal.identification.stages import (
     resolve_prior,
 )
 from planecal.identification.uncertainty import (
+    held_sensitivity,
+    held_text,
     limits_text,
     predicted_tip_std,
     prior_bound,
@@ -82,6 +84,8 @@ class CalibrationRun:
         propagated to tip positions (``identification.uncertainty``); None for points.
     scale : what sets the absolute scale, one sentence (in the user's terms).
     prior_bound : free parameters that rest on the prior, not on the data.
+    held_sensitivity : ``uncertainty.held_sensitivity``: the held parameters the std are
+        conditional on, and the std with their stated tolerances included.
     did_not_fit : why the fit is not a result (not converged, or chi-square far above its
         region, ``identify.did_not_fit``), or None. Such a run's model must not be used.
     description : the robot description as given (before ``fixed_entries`` were set), or
@@ -110,6 +114,7 @@ class CalibrationRun:
     scale: str = ""
     prior_bound: tuple[str, ...] = ()
     did_not_fit: str | None = None
+    held_sensitivity: dict | None = None
     description: RobotDescription | None = None
     held_entries: tuple[HeldEntry, ...] = ()
     scale_detail: dict | None = None
@@ -231,6 +236,10 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     kept = np.ones(touches.count, dtype=bool)
     if outliers is not None and outliers.removed:
         kept[outliers.index] = False
+    held = held_sensitivity(problem, cal, kept, options.tolerances)
+    line = held_text(held, options.tolerances)
+    if line:
+        notes.append(line)
     phi = problem.solution_phi(cal.values)
     after_all = loop(phi, touches.theta)[0][:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
@@ -259,7 +268,8 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         predicted_tip_std=tip_std, scale=scale["statement"],
         prior_bound=tuple(prior_bound(cal)),
         description=None if isinstance(robot, Model) else robot,
-        held_entries=prepared.held_entries, scale_detail=scale, did_not_fit=unfit)
+        held_entries=prepared.held_entries, scale_detail=scale, did_not_fit=unfit,
+        held_sensitivity=held)
 
 
 def _scale(problem: PlaneProblem, cal: Calibration, asm: Assembled,

@@ -373,8 +373,9 @@ def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibrat
     """A second start for a fit without a prior (NLS, or ILM with infinite prior std) that did
     not fit, or that the rank check refused at a start far from the truth: ILM with the
     default prior from the nominal model (which cannot run away), then the same fit from its
-    solution (checked for identifiability there). The better fit (by RSS) is kept; if it still did not fit, its warnings say so. Without a first fit,
-    the rank check's error is raised again when the second start does not pass it either."""
+    solution (checked for identifiability there). The better fit (by RSS) is kept; if it
+    still did not fit, its warnings say so. Without a first fit, the rank check's error is
+    raised again when the second start does not pass it either."""
     sigma = options.plane_sigma if options.plane_sigma is not None else \
         options.guard_plane_sigma
     tries = [] if first is None else [first]

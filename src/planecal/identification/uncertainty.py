@@ -25,7 +25,7 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_jacobian
 from planecal.core.problem import PlaneProblem, is_length
 from planecal.identification.identify import Calibration
-from planecal.identification.priors import parameter_group
+from planecal.identification.priors import Tolerances, parameter_group
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -159,3 +159,60 @@ def limits_text(problem: PlaneProblem, cal: Calibration, tip: dict[str, float | 
         lines.append(f"resting on the prior, not on the data ({len(bound)}): "
                      + ", ".join(bound[:12]) + (" ..." if len(bound) > 12 else ""))
     return lines
+
+
+def held_sensitivity(problem: PlaneProblem, cal: Calibration, kept: npt.NDArray[np.bool_],
+                     tolerances: Tolerances) -> dict:
+    """What the held parameters can cost: the std with their possible errors included.
+
+    A held (fixed, auto-fixed or frozen-joint) parameter is taken as exact, and the reported
+    std are conditional on that: if it is wrong, the free parameters absorb its error. With
+    the sensitivity G = -C J^T J_h / s^2 of the estimate to the held parameters (C the
+    reported covariance, J and J_h the Jacobians of the kept touches, s^2 the residual
+    variance the covariance uses), and the held values wrong by the stated ``tolerances``
+    (by kind: joint zeros, lengths, twists, probe; set-up parameters and structurally
+    defined ones are not counted), the honest covariance is C + G T G^T.
+
+    Returns ``{"held": [names], "tolerance": {name: std (mm, rad)}, "std": {free: std with
+    the held errors (mm, rad)}, "inflation_max": max ratio to the conditional std}``.
+    """
+    model = problem.model
+    defined = set(model.defined_names())
+    held = [nm for nm in problem.fixed if nm in model.names and nm not in defined
+            and parameter_group(nm, model) != "setup"]
+    out: dict = {"held": held, "tolerance": {}, "std": dict(cal.std), "inflation_max": 1.0}
+    if not held or not cal.free:
+        return out
+    tol = {nm: tolerances.std_of(parameter_group(nm, model)) for nm in held}
+    out["tolerance"] = tol
+    phi = problem.solution_phi(cal.values)
+    sub = problem.subset(kept)
+    K = sub.loop()(phi, sub.theta)[1][:, 0, :]
+    J = K[:, sub.free_index()]
+    Jh = K[:, [sub.index(nm) for nm in held]]
+    if cal.method == "nls":
+        s2 = float(np.sum(cal.residuals_after**2)) / max(cal.dof, 1)
+    else:
+        sigma = (cal.settings or {}).get("plane_sigma_mm") or 1.0
+        s2 = float(sigma) ** 2
+    G = -cal.covariance @ (J.T @ Jh) / s2
+    T = np.diag([tol[nm] ** 2 for nm in held])
+    total = cal.covariance + G @ T @ G.T
+    std = np.sqrt(np.clip(np.diag(total), 0.0, None))
+    base = np.array([cal.std[nm] for nm in cal.free])
+    out["std"] = {nm: float(v) for nm, v in zip(cal.free, std, strict=True)}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(base > 0, std / base, 1.0)
+    out["inflation_max"] = float(np.max(ratio))
+    return out
+
+
+def held_text(info: dict, tolerances: Tolerances) -> str | None:
+    """One line on what the std are conditional on, or None when nothing is held."""
+    if not info["held"]:
+        return None
+    return (f"the std are conditional on the held parameters ({', '.join(info['held'])}) "
+            "being exact; with them wrong by the stated tolerances (joint zeros "
+            f"{tolerances.offset_rad * 1e3:g} mrad, lengths {tolerances.length_mm:g} mm, "
+            f"twists {tolerances.twist_rad * 1e3:g} mrad, probe {tolerances.tool_mm:g} mm) the "
+            f"std grow by up to {info['inflation_max']:.3g}x (std_with_held in RESULT.json)")

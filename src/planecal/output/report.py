@@ -338,6 +338,12 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "note": run.guard.note},
     })
     extra["did_not_fit"] = run.did_not_fit
+    if run.held_sensitivity is not None:
+        hs = run.held_sensitivity
+        extra["std_conditional_on"] = list(hs["held"])
+        extra["std_with_held"] = {nm: _deg(nm, v) for nm, v in hs["std"].items()}
+        extra["std_with_held_mrad"] = {nm: std_display(nm, v) for nm, v in hs["std"].items()}
+        extra["held_tolerance"] = {nm: std_display(nm, v) for nm, v in hs["tolerance"].items()}
     extra["view3d"] = view_data(run)  # the report's 3-D view (output.view3d, issue 16.4)
     rows = description_table(run)
     extra["identification_parameters_note"] = IDENTIFICATION_NOTE
