@@ -5,6 +5,7 @@ out. A user's clone has no ../shared: then these tests skip.
 """
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -159,3 +160,34 @@ def test_outliers_remove_on_several_planes(desc, runs):
     assert run.outliers is not None
     assert run.kept.sum() == runs["run1"].count - run.outliers.count
     assert run.calibration.poses == int(run.kept.sum())
+
+
+def test_cli_refusals_exit_2_and_export_nothing(tmp_path, capsys):
+    """Issue 13: a wrong offset, two planes without a plane column and a wrong separation
+    sign each exit 2 with one line naming the cause, and write no export."""
+    text = (Path(__file__).resolve().parents[1] / "src" / "planecal" / "robot" / "builtin"
+            / "motoman_right.yaml").read_text()
+    wrong = tmp_path / "wrong.yaml"
+    wrong.write_text(text.replace("{theta_offset: -90, d: 0, a: 614, alpha: 180}",
+                                  "{theta_offset: 0, d: 0, a: 614, alpha: 180}"))
+    files = [str(DATA / f"{p}_{kind}_run1.csv") for p in PLANES for kind in ("grid", "spin")]
+    merged = tmp_path / "merged.csv"  # wall and table_high touches, no plane column
+    rows = [ln for f in files[:4] for ln in Path(f).read_text().splitlines()[1:]]
+    merged.write_text("pose,q1,q2,q3,q4,q5,q6,q7\n" + "\n".join(
+        ",".join(r.split(",")[:1] + r.split(",")[2:]) for r in rows) + "\n")
+    cases = {
+        "wrong offset": (["--robot", str(wrong), "--data", ",".join(files)],
+                         "no plausible robot|does not describe"),
+        "no plane column": (["--robot", "motoman_right", "--data", str(merged)],
+                            "without a 'plane' column"),
+        "separation sign": (["--robot", "motoman_right", "--data", ",".join(files),
+                             "--reference-plane", "table_high", "--parallel", "table_low",
+                             "--separation", "table_low=138"], "the sign is wrong"),
+    }
+    for name, (argv, pattern) in cases.items():
+        out = tmp_path / f"{name}.yaml"
+        rc = main(["calibrate", *argv, "--export", str(out), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2, (name, err)
+        assert len(err.splitlines()) == 1 and re.search(pattern, err), (name, err)
+        assert not out.exists(), name
