@@ -153,8 +153,13 @@ def chi2_verdict(chi2: float, dof: float, level: float = 0.99) -> str:
             f"(expected {dof:g}).")
 
 
-def _prior_vector(problem: PlaneProblem, free: tuple[str, ...]) -> FloatArray:
-    given = problem.prior_std or {}
+def prior_vector(free: tuple[str, ...], given: dict[str, float] | None,
+                 no_prior: tuple[str, ...] = ()) -> FloatArray:
+    """(N,) ILM prior std of the free parameters (mm, rad): ``given`` where named, else
+    infinite for ``no_prior`` names (set-up parameters a model estimates freely, e.g. the
+    point model's instrument frame) and ``DEFAULT_PRIOR_STD`` by kind. One rule for the plane
+    and the point model."""
+    given = given or {}
     unknown = set(given) - set(free)
     if unknown:
         raise InputError(
@@ -163,11 +168,30 @@ def _prior_vector(problem: PlaneProblem, free: tuple[str, ...]) -> FloatArray:
         )
     out = np.empty(len(free))
     for k, nm in enumerate(free):
-        default = DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1]
+        default = (np.inf if nm in no_prior else
+                   DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1])
         out[k] = given.get(nm, default)
     if np.any(out <= 0):
         raise InputError("every prior std must be positive (use inf for no prior)")
     return out
+
+
+def check_jacobian(J: FloatArray, free: tuple[str, ...], *, sigma: float | None,
+                   values: FloatArray | None = None,
+                   length_mask: npt.NDArray[np.bool_] | None = None) -> None:
+    """Raise ``IdentifiabilityError`` naming every direction the Jacobian ``J`` (rows,
+    len(free)) cannot determine: the one identifiability check of the plane and the point
+    model (``observability.identifiability``: relative singular value 1e-8 of the unit-column
+    Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad). The screen
+    ``observability.clearly_identifiable`` (Gram matrix, same rule with a margin) vouches
+    first; the full analysis runs only when it cannot."""
+    lengths = (np.array([is_length(nm) for nm in free], dtype=bool) if length_mask is None
+               else length_mask)
+    if clearly_identifiable(J, sigma=sigma, length_mask=lengths):
+        return
+    ident = identifiability(J, free, values=values, sigma=sigma, length_mask=lengths)
+    if not ident.ok:
+        raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
 
 
 def check_identifiable(problem: PlaneProblem, phi: FloatArray | None = None,
@@ -197,13 +221,8 @@ def _check_identifiable(problem: PlaneProblem, phi: FloatArray | None, sigma: fl
     phi = problem.phi_bar if phi is None else phi
     sigma = problem.plane_sigma if sigma is None else sigma
     J, _ = problem.projected_jacobian(phi, loop)
-    lengths = problem.length_mask()
-    if clearly_identifiable(J, sigma=sigma, length_mask=lengths):
-        return
-    ident = identifiability(J, problem.free, values=phi[problem.free_index()], sigma=sigma,
-                            length_mask=lengths)
-    if not ident.ok:
-        raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
+    check_jacobian(J, problem.free, sigma=sigma, values=phi[problem.free_index()],
+                   length_mask=problem.length_mask())
 
 
 def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
@@ -274,7 +293,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
             np.asarray(js, dtype=float), (n,)).copy()
         assert problem.plane_sigma is not None  # checked above for 'ilm'
         sigma_y = np.array([float(problem.plane_sigma)])
-        prior = _prior_vector(problem, free)
+        prior = prior_vector(free, problem.prior_std)
         if start is not None and np.any(np.isfinite(prior)):
             raise InputError("a separate start is for a fit without a prior; with a prior, "
                              "ILM starts at its prior mean")

@@ -59,19 +59,18 @@ from planecal.core.solver import (
     MemoLoop,
     solve,
 )
-from planecal.errors import IdentifiabilityError, InputError
+from planecal.errors import InputError
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
     METHODS,
     NO_PRIOR_FACTOR,
     Calibration,
     canonical_solution,
+    check_jacobian,
     fit_statistics,
+    prior_vector,
 )
 from planecal.identification.observability import (
-    clearly_identifiable,
-    column_scaled,
-    identifiability,
     indices_from_singular_values,
 )
 
@@ -111,52 +110,17 @@ def start_model(problem: PointProblem) -> tuple[Model, FloatArray]:
     return problem.model.with_vector(vec), T_iw
 
 
-def _prior_vector(problem: PointProblem, free: tuple[str, ...]) -> FloatArray:
-    given = problem.prior_std or {}
-    unknown = set(given) - set(free)
-    if unknown:
-        raise InputError(f"prior std given for {sorted(unknown)}, which are not free "
-                         f"parameters of the point model")
-    out = np.empty(len(free))
-    for k, nm in enumerate(free):
-        default = (np.inf if nm in BASE_NAMES else
-                   DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1])
-        out[k] = given.get(nm, default)
-    if np.any(out <= 0):
-        raise InputError("every prior std must be positive (use inf for no prior)")
-    return out
-
-
 def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
                               free: tuple[str, ...], sigma: float | None,
                               loop: LoopFunction | None = None) -> None:
     """Raise ``IdentifiabilityError`` naming the directions the points cannot determine.
 
-    The rule is that of ``observability.identifiability`` (relative singular value 1e-8 of
-    the unit-column Jacobian; with ``sigma`` a one-std displacement beyond 1 m or 1 rad).
-    The screen ``observability.clearly_identifiable`` (Gram matrix) vouches first, then a
-    thin SVD checks it; ``identifiability`` then names what failed. ``loop``: the point
+    The one check of the plane model too (``identify.check_jacobian``). ``loop``: the point
     loop of (model, T_iw) when the caller holds one (``identify_points`` passes its memo).
     """
     _, K, _ = (point_loop(model, T_iw) if loop is None else loop)(model.vector, theta)
     idx = [model.index(nm) for nm in free]
-    J = K[:, :, idx].reshape(-1, len(idx))
-    lengths = np.array([is_length(nm) for nm in free], dtype=bool)
-    if clearly_identifiable(J, sigma=sigma, length_mask=lengths):  # cheap, same verdict
-        return
-    Js, norms = column_scaled(J, rtol=1e-8)
-    _, s, vt = np.linalg.svd(Js, full_matrices=False)
-    ok = s.size == len(free) and s[-1] > 1e-8 * s[0]
-    if ok and sigma is not None:
-        bound = np.where([is_length(nm) for nm in free], 1000.0, 1.0)
-        safe = np.where(norms > 0, norms, 1.0)
-        ok = bool(np.all(sigma * np.linalg.norm(vt.T / (safe * bound)[:, None], axis=0) / s
-                         <= 1.0))
-    if ok:
-        return
-    ident = identifiability(J, free, sigma=sigma)
-    if not ident.ok:
-        raise IdentifiabilityError(ident.message(), [d.__dict__ for d in ident.null_directions])
+    check_jacobian(K[:, :, idx].reshape(-1, len(idx)), free, sigma=sigma)
 
 
 def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int = 50,
@@ -196,7 +160,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
             np.asarray(js, dtype=float), (n,)).copy()
         assert sig is not None  # checked above for 'ilm'
         sigma_y = sig
-        prior = _prior_vector(problem, free)
+        prior = prior_vector(free, problem.prior_std, no_prior=BASE_NAMES)
     loop = LoopProblem(g=g_loop, phi_bar=start.vector.copy(), free=idx,
                        theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
                        prior_std=prior)
