@@ -124,7 +124,7 @@ def test_bad_test_file_is_named(data, capsys):
 
 def test_binary_and_missing_files(data, capsys):
     (data / "binary.csv").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
-    check_error(calib(data, data / "binary.csv"), capsys, r"binary.csv: not a touch CSV")
+    check_error(calib(data, data / "binary.csv"), capsys, r"binary.csv:1: not a touch CSV")
     check_error(calib(data, data / "nope.csv"), capsys, r"nope.csv: cannot read")
     check_error(calib(data, data), capsys, r"is a directory")
 

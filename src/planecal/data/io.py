@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from planecal.core.limits import MAX_JOINTS, check_limit, check_touch_count, read_input_text
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError, to_display
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
@@ -35,31 +36,83 @@ _MODEL_KEYS = frozenset({"name", "links", "joint_limits", "fixed", "frame"})
 # ---------------------------------------------------------------------------------------
 # atomic output
 # ---------------------------------------------------------------------------------------
+TMP_MARK = ".planecal-tmp-"
+"""Temporary outputs are named ``.NAME.planecal-tmp-PID-XXXX`` beside ``NAME``."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. EPERM: someone else's live process
+        return True
+    return True
+
+
+def clean_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Remove temporary files of ``path`` left by killed runs (their process is gone).
+
+    A SIGKILL cannot be caught, so a killed write leaves ``.NAME.planecal-tmp-PID-XXXX``
+    behind; the next write of ``NAME`` removes it. Temp files of a live process are kept.
+    """
+    path = Path(path)
+    removed = []
+    try:
+        entries = list(path.parent.glob(f".{glob_escape(path.name)}{TMP_MARK}*"))
+    except OSError:
+        return removed
+    for tmp in entries:
+        m = re.fullmatch(re.escape(f".{path.name}{TMP_MARK}") + r"(\d+)-.*", tmp.name)
+        if m and not _pid_alive(int(m.group(1))):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+                removed.append(tmp)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
     """Open a temporary file beside ``path``; rename it over ``path`` only on success.
 
-    An interrupted or failing write leaves any earlier ``path`` untouched.
+    An interrupted or failing write leaves any earlier ``path`` untouched (old and whole or
+    new and whole; two runs writing the same path leave one of the two whole files). A
+    read-only existing ``path`` is refused, not replaced. Write errors (disk full, read-only
+    folder) are one ``InputError`` line.
     """
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory; give a file name for the output")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise InputError(f"{path}: the existing output file is read-only; make it writable "
+                         "or choose another output path")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        clean_stale_temps(path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}{os.getpid()}-",
+                                   dir=path.parent)
     except OSError as err:
-        raise InputError(f"{path}: cannot write: {err.strerror}") from err
+        raise InputError(f"{path}: cannot write: {err.strerror}; check that the folder "
+                         "exists and is writable") from err
     try:
-        with os.fdopen(fd, mode) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _mode_for(path))  # mkstemp makes 0600 files; keep the usual mode
-        os.replace(tmp, path)
-    except BaseException:
+        try:
+            with os.fdopen(fd, mode) as fh:
+                yield fh
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, _mode_for(path))  # mkstemp makes 0600 files; keep the usual mode
+            os.replace(tmp, path)
+        except OSError as err:
+            raise InputError(f"{path}: cannot write: {err.strerror or err}; the earlier file "
+                             "(if any) is unchanged; free space or choose another folder"
+                             ) from err
+    finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        raise
 
 
 def _mode_for(path: Path) -> int:
@@ -112,14 +165,82 @@ def sha256_of(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def check_not_input(out: str | os.PathLike | None, inputs: list) -> None:
-    """Refuse an output path that is one of the input files."""
-    if out is None:
-        return
-    o = Path(out).resolve()
+def _identity(p: Path) -> tuple[Path, tuple[int, int] | None]:
+    """Resolved path (symlinks, ``..``) and (st_dev, st_ino) if the file exists."""
+    r = p.expanduser().resolve()
+    try:
+        st = r.stat()
+        return r, (st.st_dev, st.st_ino)
+    except OSError:
+        return r, None
+
+
+def input_files(inputs) -> list[Path]:
+    """The files behind input options: each given path, plus the files a robot
+    description refers to (its ``urdf:``). Built-in names and missing paths are skipped."""
+    out: list[Path] = []
     for i in inputs:
-        if i is not None and Path(i).exists() and Path(i).resolve() == o:
-            raise InputError(f"{out}: this is an input file; choose another output path")
+        if i is None:
+            continue
+        for part in ([i] if isinstance(i, str | os.PathLike) else list(i)):
+            p = Path(part)
+            if not p.is_file():
+                continue
+            out.append(p)
+            if p.suffix in (".yaml", ".yml"):
+                from planecal.robot.describe import referenced_files
+
+                out.extend(referenced_files(p))
+    return out
+
+
+def check_outputs(outputs, inputs, *, folder_names: tuple[str, ...] = ()) -> None:
+    """Refuse any output that would write an input file. The one check every command uses.
+
+    Parameters
+    ----------
+    outputs : iterable of (option, path) or paths (None entries are skipped). A path is a
+        file the command writes, or a folder when ``folder_names`` lists the files it
+        writes into it.
+    inputs : iterable of paths or lists of paths (None skipped): every input option.
+    folder_names : the names written inside each folder output.
+
+    Paths are compared resolved (symlinks, ``..``) and by (st_dev, st_ino), so hard links
+    count too. Two outputs naming the same file are refused as well.
+    """
+    ins = {}
+    for p in input_files(inputs):
+        r, ident = _identity(p)
+        ins[r] = p
+        if ident is not None:
+            ins[ident] = p
+    seen: dict = {}
+    for item in outputs:
+        option, out = item if isinstance(item, tuple) else (None, item)
+        if out is None:
+            continue
+        targets = [Path(out)]
+        if folder_names:
+            targets = [Path(out) / nm for nm in folder_names]
+        for t in targets:
+            r, ident = _identity(t)
+            label = f"{option} {t}" if option else str(t)
+            for key in (r, ident):
+                if key is not None and key in ins:
+                    raise InputError(f"{label}: this is an input file "
+                                     f"({ins[key]}); choose another output path")
+            for key in (r, ident):
+                if key is not None and key in seen and seen[key] != label:
+                    raise InputError(f"{label}: the same file as {seen[key]}; give each "
+                                     "output its own path")
+            seen[r] = label
+            if ident is not None:
+                seen[ident] = label
+
+
+def check_not_input(out: str | os.PathLike | None, inputs: list) -> None:
+    """Refuse an output path that is one of the input files (``check_outputs`` for one)."""
+    check_outputs([out], inputs)
 
 
 # ---------------------------------------------------------------------------------------
@@ -184,6 +305,7 @@ def model_from_dict(doc: object, source: str, lines: dict[tuple, int] | None = N
             f"{at('links')}: 'links' must list row 0 (the base row) and one row per joint"
         )
     n = len(links) - 1
+    check_limit(MAX_JOINTS, n, f"{at('links')}: 'links' lists {n} joints")
     if isinstance(lim, list) and len(lim) == n + 1:
         raise InputError(
             f"{at('links')}: 'links' has {n + 1} rows but joint_limits lists {n + 1} joints: "
@@ -253,14 +375,8 @@ def load_yaml(path: str | os.PathLike) -> object:
 
 
 def _read_text(path: str | os.PathLike, what: str = "a text file") -> str:
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a directory, not {what}") from err
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror}") from err
-    except UnicodeDecodeError as err:
-        raise InputError(f"{path}: not {what} (it is not UTF-8 text)") from err
+    """Text of a regular input file, bounded in size; never blocks on a FIFO."""
+    return read_input_text(path, what)
 
 
 def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
@@ -285,10 +401,14 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
     except RecursionError as err:
         raise InputError(f"{source}: the YAML is nested too deeply") from err
     lines: dict[tuple, int] = {}
+    seen: set[int] = set()
 
     def walk(n, path: tuple) -> None:
-        if n is None:
+        # An alias is the same node object again: map it once, never expand it (a
+        # recursive alias or a "billion laughs" would otherwise recurse or blow up).
+        if n is None or id(n) in seen or len(seen) > _MAX_YAML_NODES:
             return
+        seen.add(id(n))
         lines.setdefault(path, n.start_mark.line + 1)
         if isinstance(n, yaml.MappingNode):
             for k, v in n.value:
@@ -299,8 +419,14 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
             for i, v in enumerate(n.value):
                 walk(v, path + (i,))
 
-    walk(node, ())
+    try:
+        walk(node, ())
+    except RecursionError as err:
+        raise InputError(f"{source}: the YAML is nested too deeply") from err
     return doc, lines
+
+
+_MAX_YAML_NODES = 1_000_000
 
 
 def load_model(spec: str | os.PathLike) -> Model:
@@ -447,6 +573,7 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
         raise InputError(f"{src}:{hline}: a measured point needs all three columns x, y, z")
     if len(rows) == 1:
         raise InputError(f"{src}: the file has a header but no touches")
+    check_touch_count(len(rows) - 1, f"{src}: {len(rows) - 1} touches")
     theta = np.zeros((len(rows) - 1, nq))
     points = np.zeros((len(rows) - 1, 3)) if all(xyz) else None
     plane: list[str] = []
@@ -460,10 +587,11 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
                 f"{src}:{lineno}: {len(cells)} values but the header has {len(cols)} columns"
             )
         for i, ci in enumerate(qidx):
-            theta[r, i] = _cell(cells[ci], src, lineno, ci, cols[ci])
+            theta[r, i] = _cell(cells[ci], src, lineno, ci, cols[ci], MAX_READING_DEG, "deg")
         if points is not None:
             for k, c in enumerate(("x", "y", "z")):
-                points[r, k] = _cell(cells[cols.index(c)], src, lineno, cols.index(c), c)
+                points[r, k] = _cell(cells[cols.index(c)], src, lineno, cols.index(c), c,
+                                     MAX_POINT_MM, "mm")
         if "plane" in cols:
             plane.append(cells[cols.index("plane")])
         if "pose" in cols:
@@ -479,7 +607,14 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
     )
 
 
-def _cell(text: str, src: str, line: int, index: int, col: str) -> float:
+MAX_READING_DEG = 1e5
+"""|joint reading| above this (deg, 278 turns) is refused when read (not a reading)."""
+MAX_POINT_MM = 1e7
+"""|x|, |y|, |z| above this (mm, 10 km) is refused when read (not a lab measurement)."""
+
+
+def _cell(text: str, src: str, line: int, index: int, col: str,
+          bound: float = math.inf, unit: str = "") -> float:
     """One numeric cell; ``index`` is the 0-based column number (messages count from 1)."""
     where = f"{src}:{line}: column {index + 1} ({col})"
     if not text:
@@ -491,6 +626,9 @@ def _cell(text: str, src: str, line: int, index: int, col: str) -> float:
     if not math.isfinite(v):
         raise InputError(f"{where}: {text[:40]!r} is not a finite number (NaN and inf are "
                          "not allowed)")
+    if abs(v) > bound:
+        raise InputError(f"{where}: {text[:40]} is out of range: |value| must be at most "
+                         f"{bound:g} {unit}")
     return v
 
 

@@ -50,6 +50,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text
 from planecal.errors import InputError, PlanecalError
 from planecal.robot.builtin import builtin_names, builtin_text
 
@@ -324,18 +325,57 @@ def from_modified_dh(
     )
 
 
+def _short(value: object, limit: int = 60) -> str:
+    """repr of ``value`` cut to ``limit`` characters (safe for huge ints, recursive lists)."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an int beyond Python's digit limit
+        text = f"<{type(value).__name__} too large to show>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _keys(keys) -> list[str]:
+    """Keys of a mapping as sorted strings (a YAML mapping may mix key types)."""
+    return sorted(_short(k) if not isinstance(k, str) else k for k in keys)
+
+
 def _num(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
+        raise InputError(f"{where}: expected a number, got {_short(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise InputError(f"{where}: {_short(value)} is too large (at most 1e308)") from None
     if not math.isfinite(v):
-        raise InputError(f"{where}: {value!r} is not a finite number")
+        raise InputError(f"{where}: {_short(value)} is not a finite number")
+    if abs(v) > MAX_VALUE:
+        raise InputError(f"{where}: {_short(value)} is out of range (|value| <= {MAX_VALUE:g}, "
+                         "mm or deg)")
     return v
+
+
+MAX_VALUE = 1e7
+"""|number| above this (mm or deg) in a description is refused."""
+
+
+def referenced_files(path: str | os.PathLike) -> list[Path]:
+    """Files a description YAML refers to (its ``urdf:``), for the output-overwrite check.
+    Anything unreadable gives an empty list (the loader reports it)."""
+    try:
+        doc = yaml.safe_load(read_input_text(path, "a YAML file"))
+    except (PlanecalError, yaml.YAMLError, ValueError, TypeError, RecursionError):
+        return []
+    if not isinstance(doc, dict) or not isinstance(doc.get("urdf"), str):
+        return []
+    u = Path(doc["urdf"])
+    if not u.is_absolute():
+        u = Path(path).parent / u
+    return [u] if u.is_file() else []
 
 
 def _vector(value, length: int, where: str) -> FloatArray:
     if not isinstance(value, list) or len(value) != length:
-        raise InputError(f"{where}: expected a list of {length} numbers, got {value!r}")
+        raise InputError(f"{where}: expected a list of {length} numbers, got {_short(value)}")
     return np.array([_num(v, f"{where}[{i}]") for i, v in enumerate(value)])
 
 
@@ -358,10 +398,11 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     unknown = set(doc) - _DESC_KEYS
     if unknown:
         raise InputError(
-            f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_DESC_KEYS)}"
+            f"{source}: unknown key(s) {_keys(unknown)}; allowed: {sorted(_DESC_KEYS)}"
         )
     if doc.get("frame", "base") != "base":
-        raise InputError(f"{source}: frame: {doc['frame']!r}; a description has frame: base")
+        raise InputError(f"{source}: frame: {_short(doc['frame'])}; a description has "
+                         "frame: base")
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise InputError(f"{source}: 'name' must be a string")
@@ -386,12 +427,13 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     conv = doc.get("convention")
     if conv not in ("standard_dh", "modified_dh"):
         raise InputError(
-            f"{source}: convention: {conv!r}; use standard_dh or modified_dh (or urdf: path)"
+            f"{source}: convention: {_short(conv)}; use standard_dh or modified_dh (or urdf: path)"
         )
     rows = doc.get("joints")
     if not isinstance(rows, list) or not rows:
         raise InputError(f"{source}: 'joints' must list one row per joint, e.g. "
                          "{theta_offset: 0, d: 89.159, a: 0, alpha: 90}")
+    check_limit(MAX_JOINTS, len(rows), f"{source}: 'joints' lists {len(rows)} joints")
     allowed = _STD_ROW if conv == "standard_dh" else _MOD_ROW
     table = np.zeros((len(rows), 5))
     for j, row in enumerate(rows):
@@ -400,7 +442,7 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
             raise InputError(f"{where}: each row is a mapping such as {{d: 0, a: 431.8}}")
         bad = set(row) - allowed
         if bad:
-            raise InputError(f"{where}: unknown key(s) {sorted(bad)} for {conv}; "
+            raise InputError(f"{where}: unknown key(s) {_keys(bad)} for {conv}; "
                              f"allowed: {sorted(allowed)}")
         for k, key in enumerate(("theta_offset", "d", "a", "alpha", "beta")):
             v = _num(row.get(key, 0), f"{where}.{key}")
@@ -426,7 +468,8 @@ def _signs(doc: dict, n: int, source: str) -> FloatArray:
         return np.ones(n)
     s = _vector(doc["joint_signs"], n, f"{source}: joint_signs")
     if not np.all(np.abs(s) == 1):
-        raise InputError(f"{source}: joint_signs must be 1 or -1, got {doc['joint_signs']}")
+        raise InputError(f"{source}: joint_signs must be 1 or -1, got "
+                         f"{_short(doc['joint_signs'])}")
     return s
 
 
@@ -457,16 +500,18 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
     if not path.exists():
         raise InputError(f"{s}: no such description file or built-in robot "
                          f"(built-ins: {', '.join(builtin_names())})")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{s}: cannot read the file: {err}") from err
+    text = read_input_text(path, "a robot description (YAML)")
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"{s}:{line} is not valid YAML: {getattr(err, 'problem', err)}") from err
+        line = f"{mark.line + 1}:" if mark is not None else ""
+        why = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise InputError(f"{s}:{line} not valid YAML: {why}") from err
+    except (ValueError, TypeError, OverflowError) as err:
+        raise InputError(f"{s}: a value cannot be read: {err}") from err
+    except RecursionError as err:
+        raise InputError(f"{s}: the YAML is nested too deeply") from err
     return description_from_dict(doc, s)
 
 

@@ -13,12 +13,16 @@ Every public name here is also importable from ``planecal.robot.describe``.
 
 from __future__ import annotations
 
+import io
+import logging
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from planecal.core.limits import MAX_JOINTS, MAX_URDF_ELEMENTS, check_limit, read_input_bytes
 from planecal.errors import InputError
 from planecal.robot.describe import (
     FloatArray,
@@ -81,8 +85,169 @@ def _from_urdf_doc(doc: dict, source: str, name: str, tool: FloatArray,
     )
 
 
+_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+_VECTORS = {  # (element, attribute): number of values
+    ("origin", "xyz"): 3, ("origin", "rpy"): 3, ("axis", "xyz"): 3, ("color", "rgba"): 4,
+    ("box", "size"): 3, ("mesh", "scale"): 3,
+}
+_SCALARS = {
+    "limit": ("lower", "upper", "effort", "velocity"), "mass": ("value",),
+    "inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), "cylinder": ("radius", "length"),
+    "sphere": ("radius",), "dynamics": ("damping", "friction"),
+    "mimic": ("multiplier", "offset"), "safety_controller": (
+        "soft_lower_limit", "soft_upper_limit", "k_position", "k_velocity"),
+}
+
+
+def check_urdf_xml(data: bytes, src: str) -> dict:
+    """Check the structure of URDF bytes before any parser builds a model from them.
+
+    Refuses (``InputError`` naming the file, the line and the element): a DOCTYPE or entity
+    declaration (entities are never expanded or resolved), more elements than
+    ``MAX_URDF_ELEMENTS``, a root other than ``<robot>``, a link or joint without a name or
+    with a repeated name, a joint without exactly one ``<parent link>`` and ``<child link>``
+    naming links of the file, a link that is the child of two joints, a cycle, an unknown
+    joint type, and vector or number attributes that are not finite numbers of the right
+    count (a zero joint axis too). Returns ``{'links': {name: line}, 'joints': {name:
+    {'type', 'parent', 'child', 'line'}}}``.
+    """
+    from xml.parsers import expat
+
+    parser = expat.ParserCreate()
+    parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
+    stack: list[str] = []
+    links: dict[str, int] = {}
+    joints: dict[str, dict] = {}
+    current: list[dict | None] = [None]
+    count = [0]
+    cap = MAX_URDF_ELEMENTS.value
+
+    def fail(msg: str, line: int | None = None) -> None:
+        raise InputError(f"{src}:{parser.CurrentLineNumber if line is None else line}: {msg}")
+
+    def refuse_dtd(*_args) -> None:
+        fail("a DOCTYPE or entity declaration; URDF needs none, and planecal never expands "
+             "or resolves XML entities: remove the <!DOCTYPE ...> block")
+
+    def start(tag: str, attrs: dict) -> None:
+        count[0] += 1
+        if count[0] > cap:
+            fail(f"more than {cap:.0f} XML elements, the limit on {MAX_URDF_ELEMENTS.what}; "
+                 f"set {MAX_URDF_ELEMENTS.env} to a larger value to go past it")
+        line = parser.CurrentLineNumber
+        where = f"<{tag}>"
+        if not stack:
+            if tag != "robot":
+                fail(f"the root element is <{tag}>; a URDF has <robot name=\"...\"> at its root")
+        elif stack == ["robot"] and tag in ("link", "joint"):
+            nm = attrs.get("name")
+            if not nm or not nm.strip():
+                fail(f"<{tag}> without a name; give it name=\"...\"")
+            if tag == "link":
+                if nm in links:
+                    fail(f"<link name=\"{nm}\">: the name is used again (first on line "
+                         f"{links[nm]}); link names must be unique")
+                links[nm] = line
+            else:
+                if nm in joints:
+                    fail(f"<joint name=\"{nm}\">: the name is used again (first on line "
+                         f"{joints[nm]['line']}); joint names must be unique")
+                jt = attrs.get("type")
+                if jt not in _JOINT_TYPES:
+                    fail(f"<joint name=\"{nm}\">: type {jt!r} is not one of "
+                         f"{', '.join(_JOINT_TYPES)}")
+                joints[nm] = {"type": jt, "parent": None, "child": None, "line": line}
+                current[0] = joints[nm]
+        elif stack == ["robot", "joint"] and tag in ("parent", "child") \
+                and current[0] is not None:
+            j = current[0]
+            jn = next(k for k, v in joints.items() if v is j)
+            lk = attrs.get("link")
+            if not lk:
+                fail(f"<joint name=\"{jn}\">: <{tag}> without link=\"...\"")
+            if j[tag] is not None:
+                fail(f"<joint name=\"{jn}\">: a second <{tag}>; a joint has one {tag} link")
+            j[tag] = lk
+        for (el, attr), k in _VECTORS.items():
+            if tag == el and attr in attrs:
+                vals = attrs[attr].split()
+                try:
+                    nums = [float(v) for v in vals]
+                except ValueError:
+                    nums = None
+                if nums is None or len(nums) != k or not all(math.isfinite(v) for v in nums):
+                    fail(f"{where} {attr}=\"{attrs[attr][:40]}\": expected {k} finite numbers "
+                         f"separated by spaces")
+                if el == "axis" and max(abs(v) for v in nums) < 1e-12:
+                    fail(f"{where} xyz=\"{attrs[attr][:40]}\": a zero joint axis; give the "
+                         "axis direction, e.g. xyz=\"0 0 1\"")
+        for attr in _SCALARS.get(tag, ()):
+            if attr in attrs:
+                try:
+                    v = float(attrs[attr])
+                except ValueError:
+                    v = math.nan
+                if not math.isfinite(v):
+                    fail(f"{where} {attr}=\"{attrs[attr][:40]}\": expected a finite number")
+        if tag == "limit" and "lower" in attrs and "upper" in attrs \
+                and float(attrs["lower"]) > float(attrs["upper"]):
+            fail(f"{where}: lower {attrs['lower']} is above upper {attrs['upper']}")
+        stack.append(tag)
+
+    def end(tag: str) -> None:
+        stack.pop()
+        if tag == "joint" and stack == ["robot"]:
+            current[0] = None
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = end
+    parser.StartDoctypeDeclHandler = refuse_dtd
+    parser.EntityDeclHandler = refuse_dtd
+    parser.ExternalEntityRefHandler = lambda *a: refuse_dtd() or 0
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as err:
+        why = expat.ErrorString(err.code)
+        raise InputError(f"{src}:{err.lineno}: not valid XML: {why} (column {err.offset + 1})"
+                         ) from err
+    except RecursionError as err:  # pragma: no cover - expat is not recursive
+        raise InputError(f"{src}: the XML is nested too deeply") from err
+    if not links:
+        raise InputError(f"{src}: no <link> elements; a URDF lists its links and joints")
+    child_of: dict[str, str] = {}
+    for jn, j in joints.items():
+        for key in ("parent", "child"):
+            if j[key] is None:
+                raise InputError(f"{src}:{j['line']}: <joint name=\"{jn}\"> has no <{key} "
+                                 f"link=\"...\">")
+            if j[key] not in links:
+                raise InputError(f"{src}:{j['line']}: <joint name=\"{jn}\">: {key} link "
+                                 f"'{j[key]}' is not a <link> of the file")
+        if j["child"] in child_of:
+            raise InputError(f"{src}:{j['line']}: <joint name=\"{jn}\">: link '{j['child']}' "
+                             f"is already the child of joint '{child_of[j['child']]}'; a URDF "
+                             "is a tree (each link has one parent joint)")
+        child_of[j["child"]] = jn
+    parent_of = {j["child"]: j["parent"] for j in joints.values()}
+    for start_link in parent_of:
+        seen = {start_link}
+        lk = start_link
+        while lk in parent_of:
+            lk = parent_of[lk]
+            if lk in seen:
+                jn = child_of[lk]
+                raise InputError(f"{src}:{joints[jn]['line']}: <joint name=\"{jn}\">: the "
+                                 f"joints form a cycle through link '{lk}'; a URDF is a tree")
+            seen.add(lk)
+    return {"links": links, "joints": joints}
+
+
 def _load_urdf(path: str | os.PathLike):
-    """yourdfpy URDF of ``path`` without scene graph or meshes (InputError if unreadable)."""
+    """yourdfpy URDF of ``path`` without scene graph or meshes (InputError if unreadable).
+
+    The bytes are checked by ``check_urdf_xml`` first; yourdfpy's log lines and any
+    numpy/lxml warnings are kept from the user (the check above says what is wrong).
+    """
     try:
         import yourdfpy
     except ImportError as err:  # pragma: no cover - optional dependency
@@ -90,11 +255,23 @@ def _load_urdf(path: str | os.PathLike):
     src = str(path)
     if not Path(path).exists():
         raise InputError(f"{src}: no such URDF file")
+    data = read_input_bytes(path, "a URDF file")
+    check_urdf_xml(data, src)
+    logger = logging.getLogger("yourdfpy")
+    was = logger.disabled
+    logger.disabled = True
     try:
-        return yourdfpy.URDF.load(src, build_scene_graph=False, load_meshes=False,
-                                  load_collision_meshes=False)
-    except (ValueError, TypeError, AttributeError, KeyError, OSError, SyntaxError) as err:
-        raise InputError(f"{src}: cannot parse the URDF: {err}") from err
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            return yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False,
+                                      load_meshes=False, load_collision_meshes=False,
+                                      mesh_dir=str(Path(src).parent))
+    except Exception as err:  # yourdfpy raises whatever its parsing hits
+        raise InputError(f"{src}: cannot read the URDF ({type(err).__name__}: "
+                         f"{' '.join(str(err).split())[:120]}); check its <link> and <joint> "
+                         "elements") from err
+    finally:
+        logger.disabled = was
 
 
 def _chain_joints(urdf, src: str, base_link: str, tip_link: str) -> list:
@@ -103,9 +280,11 @@ def _chain_joints(urdf, src: str, base_link: str, tip_link: str) -> list:
     links = {lk.name for lk in urdf.robot.links}
     for key, lk in (("base_link", base_link), ("tip_link", tip_link)):
         if lk not in links:
+            shown = ", ".join(sorted(links)[:20]) + (", ..." if len(links) > 20 else "")
             raise InputError(f"{src}: {key} '{lk}' is not a link of the URDF "
-                             f"(links: {', '.join(sorted(links))})")
+                             f"(links: {shown})")
     chain = []
+    seen = {tip_link}
     link = tip_link
     while link != base_link:
         if link not in by_child:
@@ -114,6 +293,11 @@ def _chain_joints(urdf, src: str, base_link: str, tip_link: str) -> list:
         j = by_child[link]
         chain.append(j)
         link = j.parent
+        if link in seen:  # check_urdf_xml refuses cycles; a safety net for other callers
+            raise InputError(f"{src}: joint '{j.name}': the joints form a cycle through link "
+                             f"'{link}'; a URDF is a tree")
+        seen.add(link)
+    check_limit(MAX_JOINTS, len(chain), f"{src}: the chain {base_link} -> {tip_link}")
     chain.reverse()
     return chain
 
@@ -370,7 +554,7 @@ def patch_urdf(source_urdf_path: str | os.PathLike, desc_in: RobotDescription,
         if np.abs(new[:3, 3] - old[:3, 3]).max() > _KEEP_MM \
                 or np.abs(new[:3, :3] - old[:3, :3]).max() > _KEEP_RAD:
             changed[j.name] = new
-    data = Path(source_urdf_path).read_bytes()
+    data = read_input_bytes(source_urdf_path, "a URDF file")
     return _rewrite(data, str(source_urdf_path), changed, comment)
 
 

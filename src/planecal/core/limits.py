@@ -1,0 +1,195 @@
+"""Resource limits and range checks for everything a user hands planecal.
+
+Every count, size and number from a user has a stated range, checked before anything is
+allocated or computed. Sizes that cost memory or time have a default limit that an
+environment variable raises (the message says which). See RESOURCE_LIMITS.md.
+
+This module sits just above ``planecal.errors`` so that every layer can use it; it never
+prints.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+from dataclasses import dataclass
+
+from planecal.errors import InputError
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A resource limit: default value, the environment variable that overrides it."""
+
+    name: str
+    default: float
+    env: str
+    unit: str
+    what: str
+
+    @property
+    def value(self) -> float:
+        raw = os.environ.get(self.env)
+        if raw is None or not raw.strip():
+            return self.default
+        try:
+            v = float(raw)
+        except ValueError:
+            raise InputError(f"{self.env}={raw!r}: expected a positive number ({self.unit})"
+                             ) from None
+        if not (v > 0 and math.isfinite(v)):
+            raise InputError(f"{self.env}={raw!r}: expected a positive number ({self.unit})")
+        return v
+
+
+MAX_INPUT_MB = Limit("input file size", 64, "PLANECAL_MAX_INPUT_MB", "MB",
+                     "the size of one input file")
+MAX_TOUCHES = Limit("touches", 200_000, "PLANECAL_MAX_TOUCHES", "touches",
+                    "touches in one run (read, simulated or planned)")
+MAX_JOINTS = Limit("joints", 64, "PLANECAL_MAX_JOINTS", "joints",
+                   "the joints of one serial chain")
+MAX_MEMORY_MB = Limit("working memory", 2048, "PLANECAL_MAX_MEMORY_MB", "MB",
+                      "the estimated working memory of one step")
+MAX_URDF_ELEMENTS = Limit("URDF elements", 100_000, "PLANECAL_MAX_URDF_ELEMENTS", "elements",
+                          "the XML elements of one URDF")
+
+LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS)
+
+BYTES_PER_TOUCH = 8192
+"""Working memory of one touch in calibration (Jacobians, residuals, copies): measured
+about 5 KB per touch for a 6-joint arm, rounded up."""
+BYTES_PER_SIMULATED_TOUCH = 16384
+"""Working memory of one simulated touch (IK batches of 16 tilts, rotations)."""
+SEED_MAX = 2**63 - 1
+
+
+def _over(limit: Limit, amount: float, what: str) -> InputError:
+    return InputError(
+        f"{what}: {amount:.6g} {limit.unit} is above the limit of {limit.value:.6g} "
+        f"{limit.unit} on {limit.what}; set {limit.env} to a larger value to go past it"
+    )
+
+
+def check_limit(limit: Limit, amount: float, what: str) -> None:
+    """``InputError`` when ``amount`` exceeds ``limit`` (message names the env var)."""
+    if amount > limit.value:
+        raise _over(limit, amount, what)
+
+
+def check_memory(nbytes: float, what: str) -> None:
+    """Refuse a step whose estimated working memory is above ``MAX_MEMORY_MB``."""
+    mb = nbytes / 2**20
+    if mb > MAX_MEMORY_MB.value:
+        raise InputError(
+            f"{what}: needs about {mb:.0f} MB of memory, above the limit of "
+            f"{MAX_MEMORY_MB.value:.0f} MB; set {MAX_MEMORY_MB.env} to a larger value "
+            "to go past it, or use fewer touches"
+        )
+
+
+def check_touch_count(count: int, what: str, bytes_per_touch: int = BYTES_PER_TOUCH) -> None:
+    """Refuse more touches than ``MAX_TOUCHES`` or than the memory limit allows."""
+    check_limit(MAX_TOUCHES, count, what)
+    check_memory(count * bytes_per_touch, what)
+
+
+# ---------------------------------------------------------------------------------------
+# option values
+# ---------------------------------------------------------------------------------------
+def int_option(value: object, option: str, low: int, high: int) -> int:
+    """An integer option in ``[low, high]``; ``InputError`` saying the range otherwise."""
+    if isinstance(value, bool):
+        raise InputError(f"{option} {value}: expected an integer in [{low}, {high}]")
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            v = int(text, 10) if len(text) <= 40 else None
+        except ValueError:
+            v = None
+        if v is None:
+            raise InputError(f"{option} {value[:40]}: expected an integer in [{low}, {high}]")
+    elif isinstance(value, int):
+        v = value
+    else:
+        raise InputError(f"{option}: expected an integer in [{low}, {high}]")
+    if not low <= v <= high:
+        shown = str(v) if abs(v) < 10**30 else f"{str(v)[:20]}..."
+        raise InputError(f"{option} {shown}: must be an integer in [{low}, {high}]")
+    return v
+
+
+def float_option(value: object, option: str, low: float, high: float, *,
+                 low_open: bool = False) -> float:
+    """A finite float option in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{option} {str(value)[:40]}: expected a number") from None
+    ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        raise InputError(f"{option} {str(value)[:40]}: must be a finite number in "
+                         f"{bracket}{low:g}, {high:g}]")
+    return v
+
+
+def seed_option(value: object, option: str = "--seed") -> int:
+    """A random seed: an integer in [0, 2**63 - 1]."""
+    return int_option(value, option, 0, SEED_MAX)
+
+
+# ---------------------------------------------------------------------------------------
+# reading input files
+# ---------------------------------------------------------------------------------------
+def read_input_bytes(path: str | os.PathLike, what: str = "a file") -> bytes:
+    """The bytes of a regular file, at most ``MAX_INPUT_MB``; never blocks on a FIFO.
+
+    A FIFO, a device (``/dev/zero``), a socket or a directory is refused with one
+    ``InputError`` line, and so is a file above the size limit.
+    """
+    src = str(path)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(src, flags)
+    except IsADirectoryError as err:
+        raise InputError(f"{src}: is a directory, not {what}") from err
+    except OSError as err:
+        raise InputError(f"{src}: cannot read: {err.strerror}") from err
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{src}: is a directory, not {what}")
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{src}: not a regular file (a pipe, device or socket); "
+                             f"give {what} on disk")
+        cap = int(MAX_INPUT_MB.value * 2**20)
+        if st.st_size > cap:
+            raise _over(MAX_INPUT_MB, st.st_size / 2**20, src)
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        chunks = []
+        total = 0
+        while True:
+            chunk = os.read(fd, min(1 << 20, cap + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > cap:  # the file grew while reading
+                raise _over(MAX_INPUT_MB, total / 2**20, src)
+        return b"".join(chunks)
+    except OSError as err:
+        raise InputError(f"{src}: cannot read: {err.strerror}") from err
+    finally:
+        os.close(fd)
+
+
+def read_input_text(path: str | os.PathLike, what: str = "a text file") -> str:
+    """``read_input_bytes`` decoded as UTF-8 (InputError if it is not)."""
+    data = read_input_bytes(path, what)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise InputError(f"{path}:{line}: not {what} (it is not UTF-8 text)") from err
