@@ -18,6 +18,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import importlib  # noqa: E402
 import sys  # noqa: E402
+import warnings  # noqa: E402
 
 from planecal import __version__  # noqa: E402
 from planecal.errors import PlanecalError  # noqa: E402
@@ -51,14 +52,37 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as err:  # argparse: --help (0) or a usage error (2, one line)
         return int(err.code or 0) if isinstance(err.code, int | None) else 2
     args._argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        return int(args._run(args) or 0)
-    except PlanecalError as err:
-        print(f"planecal: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line
-        return 2
-    except KeyboardInterrupt:
-        print("planecal: interrupted; earlier outputs are left as they were", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            rc = int(args._run(args) or 0)
+        except PlanecalError as err:
+            print(f"planecal: error: {' '.join(str(err).split())}", file=sys.stderr)  # one line
+            return 2  # exactly one line: warnings of a refused run are not shown
+        except KeyboardInterrupt:
+            print("planecal: interrupted; earlier outputs are left as they were",
+                  file=sys.stderr)
+            return 130
+    for line in user_warnings(caught):
+        print(line, file=sys.stderr)
+    return rc
+
+
+def user_warnings(caught: list) -> list[str]:
+    """Python warnings of a finished run (numpy, matplotlib, yourdfpy, ...) as one
+    ``planecal: warning:`` line per kind, in words a user can act on."""
+    kinds: dict[str, int] = {}
+    for w in caught:
+        if issubclass(w.category, DeprecationWarning | PendingDeprecationWarning):
+            continue
+        msg = " ".join(str(w.message).split())[:160]
+        if issubclass(w.category, RuntimeWarning) and any(
+                k in msg for k in ("overflow", "invalid value", "divide by zero", "underflow")):
+            msg = ("a numeric step met values out of range (" + msg + "); the numbers "
+                   "of this run may be unreliable: check the inputs for extreme values")
+        kinds[msg] = kinds.get(msg, 0) + 1
+    return [f"planecal: warning: {m}" + (f" ({n} times)" if n > 1 else "")
+            for m, n in kinds.items()]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,6 +10,14 @@ from planecal.core.model import Model, ModelError, from_display
 from planecal.errors import InputError
 
 
+def check_dir_output(option: str, path: str | None) -> None:
+    """A folder output must not be an existing file (refused, never replaced)."""
+    from pathlib import Path
+
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise InputError(f"{option} {path}: exists and is not a directory; give a folder")
+
+
 def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], Model]:
     """``--fix a2`` / ``--fix a2=432.3,d4`` (mm, deg) -> (names, model with the given values)."""
     names: list[str] = []
@@ -37,16 +45,22 @@ def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], M
     return tuple(names), (model.with_values(values) if values else model)
 
 
-def parse_floats(text: str | None, option: str, count: int | None = None) -> np.ndarray | None:
-    """'0.1' or '0.1,0.2,...' -> array; ``count`` values or one value broadcast."""
+def parse_floats(text: str | None, option: str, count: int | None = None, *,
+                 high: float = math.inf) -> np.ndarray | None:
+    """'0.1' or '0.1,0.2,...' -> array; ``count`` values or one value broadcast.
+
+    Every value must be finite and in [0, ``high``]."""
     if text is None:
         return None
     try:
         vals = np.array([float(t) for t in text.split(",")])
     except ValueError:
-        raise InputError(f"{option} {text}: expected a number or a comma-separated list") from None
+        raise InputError(f"{option} {text[:60]}: expected a number or a comma-separated "
+                         "list") from None
     if np.any(~np.isfinite(vals)) or np.any(vals < 0):
-        raise InputError(f"{option} {text}: values must be finite and >= 0")
+        raise InputError(f"{option} {text[:60]}: values must be finite and >= 0")
+    if np.any(vals > high):
+        raise InputError(f"{option} {text[:60]}: values must be in [0, {high:g}]")
     if count is not None and vals.size not in (1, count):
         raise InputError(f"{option} {text}: give one value or {count} (one per joint)")
     return vals if count is None or vals.size == count else np.full(count, vals[0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from planecal import __version__
-from planecal.data.io import check_not_input, load_model, read_touches, sha256_of, write_json
+from planecal.data.io import check_outputs, load_model, read_touches, sha256_of, write_json
 from planecal.errors import InputError
 from planecal.identification.crosscheck import crosscheck, internal_names, mixed_model
 
@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if len(args.model) != 2:
         raise InputError(f"--model given {len(args.model)} times; give exactly two models")
-    check_not_input(args.json, [args.data, *args.model, args.true])
+    check_outputs([("--json", args.json)], [args.data, *args.model, args.true])
     a, b = (load_model(m) for m in args.model)
     if args.mixed:
         a = mixed_model(a, b, name=f"{b.name} with internal parameters of {a.name}")

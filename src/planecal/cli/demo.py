@@ -31,6 +31,11 @@ def _max_sigma_error(cal, true) -> tuple[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
+    from planecal.cli.common import check_dir_output
+    from planecal.core.limits import seed_option
+
+    seed_option(args.seed)
+    check_dir_output("--out", args.out)
     out = Path(args.out)
     nominal = load_model("puma560")
     setup = paper_setup(nominal)

@@ -9,12 +9,17 @@ import numpy as np
 
 from planecal.cli.progress import progress
 from planecal.core.model import std_display
-from planecal.data.io import check_not_input, load_model, write_json
+from planecal.data.io import check_outputs, load_model, write_json
 from planecal.errors import InputError
 from planecal.identification.identify import chi2_region
 from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
 
 HELP = "Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method"
+
+
+MAX_TRIALS, MAX_JOBS = 100_000, 256
+SECONDS_PER_TRIAL = 0.5
+"""Measured wall time of one trial (NLS and ILM, 120 touches), rounded up."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,14 +64,19 @@ def summary_lines(mc) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.trials < 2:
-        raise InputError("--trials must be at least 2")
-    if args.jobs < 1:
-        raise InputError("--jobs must be at least 1")
+    from planecal.core.limits import MAX_SECONDS, check_limit, float_option, int_option, seed_option
+
+    int_option(args.trials, "--trials", 2, MAX_TRIALS)
+    int_option(args.jobs, "--jobs", 1, MAX_JOBS)
+    seed_option(args.seed)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, 100.0, low_open=True)
+    float_option(args.joint_noise_mrad, "--joint-noise-mrad", 0.0, 100.0)
+    check_limit(MAX_SECONDS, args.trials * SECONDS_PER_TRIAL / args.jobs,
+                f"--trials {args.trials} --jobs {args.jobs} (estimated time)")
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     if not methods or set(methods) - {"nls", "ilm"}:
         raise InputError(f"--methods {args.methods}: choose from nls, ilm")
-    check_not_input(args.json, [args.robot])
+    check_outputs([("--json", args.json)], [args.robot])
     nominal = load_model(args.robot)
     setup = paper_setup(nominal, methods=methods)
     s = args.plane_noise_mm

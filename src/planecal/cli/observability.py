@@ -8,9 +8,8 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.core.model import Model, is_length, std_display
-from planecal.data.io import check_not_input, write_json
+from planecal.data.io import check_outputs, write_json
 from planecal.data.validate import check_touches
-from planecal.errors import InputError
 from planecal.identification.identify import PlaneProblem
 from planecal.identification.observability import identifiability, indices, parameter_std
 
@@ -125,9 +124,11 @@ def report_lines(res: dict) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_not_input(args.json, [args.data, args.robot])
-    if not args.plane_noise_mm > 0:
-        raise InputError("--plane-noise-mm must be > 0")
+    from planecal.core.limits import float_option, seed_option
+
+    seed_option(args.seed)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, 100.0, low_open=True)
+    check_outputs([("--json", args.json)], [args.data, args.robot])
     from planecal.cli.calibrate import load_data, load_robot
     from planecal.data.assemble import assemble
 
@@ -137,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         fixed = tuple(p.strip() for f in args.fix or [] for p in f.split(",") if p.strip())
     touches, _ = load_data([args.data], robot.n_joints)
+    check_touches(touches, robot)  # validate first: units, joint limits, duplicated poses
     asm = assemble(robot, touches, fixed=fixed, reference=args.reference_plane,
                    parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                    plane_sigma=args.plane_noise_mm)

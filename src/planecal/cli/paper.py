@@ -25,6 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
+    from planecal.cli.common import check_dir_output
+    from planecal.core.limits import seed_option
+
+    seed_option(args.seed)
+    check_dir_output("--out", args.out)
     from planecal.cli.progress import progress
     from planecal.studies.paper import RUNS
 

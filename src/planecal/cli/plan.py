@@ -7,7 +7,7 @@ import argparse
 import numpy as np
 
 from planecal.cli.select import add_common, choose, generate
-from planecal.data.io import check_not_input, load_model, write_touches
+from planecal.data.io import check_outputs, load_model, write_touches
 from planecal.errors import InputError
 
 HELP = ("propose N touch poses on a plane region (joint angles and probe tip points) chosen "
@@ -22,7 +22,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_not_input(args.out, [args.robot])
+    from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
+
+    int_option(args.count, "--count", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    int_option(args.candidates, "--candidates", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    seed_option(args.seed)
+    check_outputs([("--out", args.out)], [args.robot])
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
     model = load_model(args.robot)

@@ -64,6 +64,17 @@ def table_csv(study: PoseStudy) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from planecal.cli.common import check_dir_output
+    from planecal.core.limits import MAX_SECONDS, MAX_TOUCHES, check_limit, int_option, seed_option
+    from planecal.data.io import check_outputs
+
+    seed_option(args.seed)
+    int_option(args.candidates, "--candidates", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    int_option(args.draws, "--draws", 1, 100_000)
+    int_option(args.grid_draws, "--grid-draws", 0, 100_000)
+    check_dir_output("--out", args.out)
+    check_outputs([("--out", args.out)], [args.robot],
+                  folder_names=("posestudy.csv", "posestudy.png"))
     try:
         lo, hi, step = (int(v) for v in args.sizes.split(","))
     except ValueError:
@@ -72,8 +83,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--sizes {args.sizes}: need 0 < MIN <= MAX and STEP > 0")
     if hi > args.candidates:
         raise InputError(f"--sizes {args.sizes}: MAX exceeds --candidates {args.candidates}")
-    if args.draws < 1 or args.grid_draws < 0:
-        raise InputError("--draws must be >= 1 and --grid-draws >= 0")
+    n_sizes = (hi - lo) // step + 1
+    check_limit(MAX_SECONDS, 0.005 * args.candidates + 1e-5 * n_sizes * args.draws * hi,
+                f"--candidates {args.candidates} --sizes {args.sizes} --draws {args.draws} "
+                "(estimated time)")
     nominal = load_model(args.robot)
     fixed, nominal = parse_fix(args.fix or ["a2"], nominal)
     model = true_robot(nominal, args.errors)

@@ -6,9 +6,10 @@ import argparse
 import json
 from pathlib import Path
 
-from planecal.data.io import check_not_input
+from planecal.core.limits import read_input_text
+from planecal.data.io import check_outputs
 from planecal.errors import InputError
-from planecal.output.htmlreport import write_report
+from planecal.output.htmlreport import report_files, write_report
 
 HELP = "write the self-contained HTML report (and PNGs) of a calibration RESULT.json"
 
@@ -24,19 +25,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_result(path: str) -> dict:
     """Read and check a RESULT.json; errors are one ``InputError`` line."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a directory, not a RESULT.json") from err
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror}") from err
-    except UnicodeDecodeError as err:
-        raise InputError(f"{path}: not a RESULT.json (not UTF-8 text)") from err
+    text = read_input_text(path, "a RESULT.json")
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as err:
         raise InputError(f"{path}:{err.lineno}: column {err.colno}: not valid JSON: "
                          f"{err.msg}") from err
+    except ValueError as err:  # an integer beyond Python's digit limit
+        raise InputError(f"{path}: not a RESULT.json: {err}") from err
     except RecursionError as err:
         raise InputError(f"{path}: not a RESULT.json (nested too deeply)") from err
     if not isinstance(doc, dict):
@@ -53,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.result).resolve().parent
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a directory")
-    check_not_input(out / "report.html", [args.result])
+    check_outputs([("--out", out)], [args.result], folder_names=report_files())
     try:
         path = write_report(doc, out)
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:

@@ -10,7 +10,7 @@ import numpy as np
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
 from planecal.core.model import Model
-from planecal.data.io import Touches, check_not_input, load_model, read_touches, write_touches
+from planecal.data.io import Touches, check_outputs, load_model, read_touches, write_touches
 from planecal.data.simulate import TouchPlan, candidate_poses
 from planecal.design.poses import select, subset_index
 from planecal.errors import InputError
@@ -101,8 +101,15 @@ def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, in
 
 
 def run(args: argparse.Namespace) -> int:
+    from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
+
+    top = int(MAX_TOUCHES.value)
+    int_option(args.count, "--count", 1, top, MAX_TOUCHES)
+    if args.generate is not None:
+        int_option(args.generate, "--generate", 1, top, MAX_TOUCHES)
+    seed_option(args.seed)
     inputs = [args.candidates, args.robot]
-    check_not_input(args.out, inputs)
+    check_outputs([("--out", args.out)], inputs)
     model = load_model(args.robot)
     rng = np.random.default_rng(args.seed)
     if args.candidates:

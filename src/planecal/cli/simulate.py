@@ -7,8 +7,9 @@ import argparse
 import numpy as np
 
 from planecal.cli.common import parse_floats
-from planecal.data.io import Touches, check_not_input, load_model, save_model, write_touches
-from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.core.limits import MAX_TOUCHES, float_option, int_option, seed_option
+from planecal.data.io import Touches, check_outputs, load_model, save_model, write_touches
+from planecal.data.simulate import TouchPlan, check_simulation_size, simulate, true_robot
 from planecal.errors import InputError
 
 HELP = "simulate plane touches (joint readings) of a true robot"
@@ -23,20 +24,50 @@ def parse_errors(text: str) -> tuple[str, float, float]:
             mm, deg = (float(v) for v in text[7:].split(","))
         except ValueError:
             raise InputError(f"--errors {text}: expected random:STD_MM,STD_DEG") from None
-        if mm < 0 or deg < 0:
-            raise InputError(f"--errors {text}: stds must be >= 0")
+        if not (0 <= mm <= MAX_ERROR_MM and 0 <= deg <= MAX_ERROR_DEG):
+            raise InputError(f"--errors {text}: stds must be finite, STD_MM in [0, "
+                             f"{MAX_ERROR_MM:g}] and STD_DEG in [0, {MAX_ERROR_DEG:g}]")
         return "random", mm, deg
     raise InputError(f"--errors {text}: expected table3, none or random:STD_MM,STD_DEG")
 
 
+MAX_NOISE_MM = 100.0
+"""--plane-noise-mm, --point-noise-mm: at most this (mm)."""
+MAX_NOISE_MRAD = 100.0
+"""--joint-noise-mrad: at most this (mrad)."""
+MAX_ERROR_MM, MAX_ERROR_DEG = 1000.0, 90.0
+"""--errors random:STD_MM,STD_DEG: at most these."""
+MAX_REGION_MM = 1e5
+
+
 def parse_grid(text: str) -> tuple[int, int]:
-    try:
-        r, c = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--grid {text}: expected RxC, e.g. 8x12") from None
-    if r < 0 or c < 0:
-        raise InputError(f"--grid {text}: rows and columns must be >= 0")
+    parts = text.lower().split("x")
+    if len(parts) != 2 or len(text) > 40:
+        raise InputError(f"--grid {text[:40]}: expected RxC, e.g. 8x12")
+    r, c = (int_option(v, "--grid", 0, int(MAX_TOUCHES.value), MAX_TOUCHES) for v in parts)
     return r, c
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Every number of the command line in its stated range, before anything is read."""
+    seed_option(args.seed)
+    top = int(MAX_TOUCHES.value)
+    int_option(args.random, "--random", 0, top, MAX_TOUCHES)
+    int_option(args.points, "--points", 1, top, MAX_TOUCHES)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, MAX_NOISE_MM)
+    if args.tilt_max_deg is not None and not 0 <= args.tilt_max_deg < 90:
+        raise InputError(f"--tilt-max-deg {args.tilt_max_deg}: must be in [0, 90)")
+    parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", high=MAX_NOISE_MRAD)
+    parse_floats(args.point_noise_mm, "--point-noise-mm", high=MAX_NOISE_MM)
+    if not args.true:
+        parse_errors(args.errors)
+    if args.measure == "plane":
+        r, c = parse_grid(args.grid)
+        if r * c + args.random == 0:
+            raise InputError("no touches: give --grid RxC and/or --random K")
+        check_simulation_size(r * c + args.random, "plane")
+    elif not args.poses:
+        check_simulation_size(args.points, "points")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,20 +98,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args)
+    check_outputs([("--out", args.out), ("--true-out", args.true_out)],
+                  [args.robot, args.true, args.poses])
     nominal = load_model(args.robot)
-    check_not_input(args.out, [args.robot, args.true])
-    check_not_input(args.true_out, [args.robot, args.true])
     rng = np.random.default_rng(args.seed)
     if args.true:
         true = true_robot(nominal, load_model(args.true))
     else:
         kind, mm, deg = parse_errors(args.errors)
         true = true_robot(nominal, kind, std_mm=mm, std_deg=deg, rng=rng)
-    if args.random < 0:
-        raise InputError("--random must be >= 0")
-    if args.plane_noise_mm < 0:
-        raise InputError("--plane-noise-mm must be >= 0")
-    joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints)
+    joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints,
+                         high=MAX_NOISE_MRAD)
     if args.measure == "points":
         return _run_points(args, nominal, true, joint * 1e-3, rng)
     kw = {}
@@ -90,7 +119,10 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError(
                 f"--region-mm {args.region_mm}: expected XMIN,XMAX,YMIN,YMAX") from None
-        if len(region) != 4 or region[0] >= region[1] or region[2] >= region[3]:
+        if len(region) != 4 or not all(abs(v) <= MAX_REGION_MM for v in region):
+            raise InputError(f"--region-mm {args.region_mm}: expected four finite numbers "
+                             f"XMIN,XMAX,YMIN,YMAX within +-{MAX_REGION_MM:g} mm")
+        if region[0] >= region[1] or region[2] >= region[3]:
             raise InputError(f"--region-mm {args.region_mm}: expected XMIN<XMAX,YMIN<YMAX")
         kw["region_mm"] = region
     if args.tilt_max_deg is not None:
@@ -120,13 +152,10 @@ def _run_points(args: argparse.Namespace, nominal, true, joint, rng) -> int:
     from planecal.data.io import read_touches
     from planecal.data.pointsim import simulate_points, workspace_poses
 
-    check_not_input(args.out, [args.poses])
-    noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
+    noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3, high=MAX_NOISE_MM)
     if args.poses:
         theta = read_touches(args.poses, nominal.n_joints).theta
     else:
-        if args.points < 1:
-            raise InputError("--points must be >= 1")
         theta = workspace_poses(true, args.points, rng)
     sim = simulate_points(true, theta, rng, noise_mm=tuple(noise), joint_noise_rad=joint)
     t = sim.instrument_from_base[:3, 3]

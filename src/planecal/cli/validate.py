@@ -6,7 +6,7 @@ import argparse
 
 from planecal.cli.common import parse_fix
 from planecal.data.assemble import merge_touches
-from planecal.data.io import read_touches, write_json
+from planecal.data.io import check_outputs, read_touches, write_json
 from planecal.errors import InputError
 from planecal.identification.crossval import FitOptions, validate
 
@@ -45,6 +45,9 @@ def _runs(items: list[str], n_joints: int | None) -> dict:
 def run(args: argparse.Namespace) -> int:
     from planecal.cli.calibrate import load_robot
 
+    files = [f.strip() for item in args.run for f in item.partition("=")[2].split(",")
+             if f.strip()]
+    check_outputs([("--json", args.json)], [args.robot, *files])
     robot = load_robot(args.robot)
     n = robot.n_joints
     runs = _runs(args.run, n)

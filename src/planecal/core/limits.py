@@ -53,8 +53,11 @@ MAX_MEMORY_MB = Limit("working memory", 2048, "PLANECAL_MAX_MEMORY_MB", "MB",
                       "the estimated working memory of one step")
 MAX_URDF_ELEMENTS = Limit("URDF elements", 100_000, "PLANECAL_MAX_URDF_ELEMENTS", "elements",
                           "the XML elements of one URDF")
+MAX_SECONDS = Limit("estimated time", 300, "PLANECAL_MAX_SECONDS", "s",
+                    "the estimated wall time of one step (simulations, studies)")
 
-LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS)
+LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS,
+          MAX_SECONDS)
 
 BYTES_PER_TOUCH = 8192
 """Working memory of one touch in calibration (Jacobians, residuals, copies): measured
@@ -97,8 +100,10 @@ def check_touch_count(count: int, what: str, bytes_per_touch: int = BYTES_PER_TO
 # ---------------------------------------------------------------------------------------
 # option values
 # ---------------------------------------------------------------------------------------
-def int_option(value: object, option: str, low: int, high: int) -> int:
-    """An integer option in ``[low, high]``; ``InputError`` saying the range otherwise."""
+def int_option(value: object, option: str, low: int, high: int,
+               limit: Limit | None = None) -> int:
+    """An integer option in ``[low, high]``; ``InputError`` saying the range otherwise
+    (and, when ``high`` comes from ``limit``, the environment variable that raises it)."""
     if isinstance(value, bool):
         raise InputError(f"{option} {value}: expected an integer in [{low}, {high}]")
     if isinstance(value, str):
@@ -115,7 +120,9 @@ def int_option(value: object, option: str, low: int, high: int) -> int:
         raise InputError(f"{option}: expected an integer in [{low}, {high}]")
     if not low <= v <= high:
         shown = str(v) if abs(v) < 10**30 else f"{str(v)[:20]}..."
-        raise InputError(f"{option} {shown}: must be an integer in [{low}, {high}]")
+        hint = (f"; set {limit.env} to a larger value to go past {high}"
+                if limit is not None and v > high else "")
+        raise InputError(f"{option} {shown}: must be an integer in [{low}, {high}]{hint}")
     return v
 
 

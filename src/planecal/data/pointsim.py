@@ -14,6 +14,7 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
+from planecal.errors import PlanecalError
 from planecal.identification.points import with_identity_base
 
 FloatArray = npt.NDArray[np.float64]
@@ -60,13 +61,22 @@ def workspace_poses(model: Model, count: int, rng: np.random.Generator, *,
                                                                              (n, 1))
     lo = lim[:, 0]
     hi = np.minimum(lim[:, 1], lo + 2 * np.pi)
+    from planecal.data.simulate import check_simulation_size
+
+    check_simulation_size(count, "points")
     out = np.empty((0, n))
-    while len(out) < count:
+    for _ in range(100):  # bounded: a wrist range inside the singular band never fills
+        if len(out) >= count:
+            break
         th = rng.uniform(lo, hi, size=(2 * count, n))
         if n == 6:
             th = th[np.abs(np.sin(th[:, 4] + model.params[5, 0])) >= np.sin(
                 np.radians(min_wrist_deg))]
         out = np.vstack([out, th])
+    if len(out) < count:
+        raise PlanecalError(
+            f"'{model.name}': the joint-5 range keeps the wrist within {min_wrist_deg:g} deg "
+            "of its singularity; widen joint_limits of joint 5")
     return out[:count]
 
 

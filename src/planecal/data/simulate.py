@@ -353,6 +353,7 @@ def simulate(
         Model whose closed-form IK starts the Newton refinement; default the true robot with
         its non-structural parameters snapped to the PUMA structure (the closer start).
     """
+    check_plane_simulation(true, plan, nominal)
     start = _structural_start(true) if nominal is None else nominal
     targets, is_grid = touch_targets(plan, rng)
     tips = _noisy(plan, targets, rng)
@@ -379,6 +380,45 @@ def simulate(
             f"or tilt_max_deg {plan.tilt_max_deg}"
         )
     return _finish(theta, tips, is_grid, targets, rot, plan, rng)
+
+
+def check_plane_simulation(true: Model, plan: TouchPlan, nominal: Model | None = None) -> None:
+    """Refuse, before any computing, a plane simulation planecal cannot do.
+
+    The plane touches are solved with the PUMA's closed-form IK (6 joints, PUMA structure),
+    and the plan's size is bounded by ``MAX_TOUCHES``, the memory and the time limit.
+    """
+    from planecal.data.ik import _puma_signs
+
+    for m in (true, nominal):
+        if m is not None:
+            if m.n_joints != 6:
+                raise SimulationError(
+                    f"model '{m.name}' has {m.n_joints} joints; plane touches are simulated "
+                    "for a 6-joint PUMA-structure arm only (use --measure points, or "
+                    "planecal plan / select for other robots)")
+            _puma_signs(m)
+    check_simulation_size(plan.count, "plane")
+
+
+SECONDS_PER_PLANE_TOUCH = 0.005
+"""Measured wall time of one simulated plane touch (IK, retries), rounded up."""
+SECONDS_PER_POINT_POSE = 0.001
+
+
+def check_simulation_size(count: int, kind: str = "plane") -> None:
+    """Refuse a simulation beyond the touch, memory or time limits (before allocating)."""
+    from planecal.core.limits import (
+        BYTES_PER_SIMULATED_TOUCH,
+        MAX_SECONDS,
+        check_limit,
+        check_touch_count,
+    )
+
+    what = f"{count} simulated {'touches' if kind == 'plane' else 'poses'}"
+    check_touch_count(count, what, BYTES_PER_SIMULATED_TOUCH)
+    per = SECONDS_PER_PLANE_TOUCH if kind == "plane" else SECONDS_PER_POINT_POSE
+    check_limit(MAX_SECONDS, count * per, f"{what} (estimated time)")
 
 
 def _finish(

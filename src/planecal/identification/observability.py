@@ -99,8 +99,9 @@ def indices_from_singular_values(s: FloatArray, m: int) -> Indices:
         cond = np.inf
     else:
         o1 = float(np.exp(np.mean(np.log(s)))) / np.sqrt(m)
-        o5 = float(1.0 / np.sum(1.0 / s))
-        a_opt = float(1.0 / np.sum(s**-2))
+        r = sl / s  # in (0, 1]: no overflow for a near-singular pose set
+        o5 = float(sl / np.sum(r))
+        a_opt = float(sl * (sl / np.sum(r * r)))
         cond = s1 / sl
     return Indices(O1=o1, O2=sl / s1 if s1 > 0 else 0.0, O3=sl, O4=sl**2 / s1 if s1 > 0 else 0.0,
                    O5=o5, A_optimality=a_opt, condition_number=cond, singular_values=s)

@@ -122,13 +122,13 @@ def _outliers(result: dict) -> str:
                 "or --outliers remove).</p>")
     head = (f"<p>Robust first pass ({_e(out.get('loss'))} loss), robust residual std "
             f"{_f(out.get('scale_mm'))} mm, threshold |z| &gt; {_f(out.get('threshold'), 'g')}."
-            f" <b>{out.get('count', 0)} outlier(s)</b>"
+            f" <b>{_e(out.get('count', 0))} outlier(s)</b>"
             + (", <b>removed</b> from the final fit." if out.get("removed") else
                ", kept in the final fit (--outliers report).") + "</p>")
     touches = out.get("touches") or []
     if not touches:
         return head
-    rows = [[str(t["index"] + 1), _e(t.get("line") if t.get("line") is not None else "-"),
+    rows = [[_e(t["index"] + 1), _e(t.get("line") if t.get("line") is not None else "-"),
              _f(t.get("residual_mm")), _f(t.get("normalised"), ".2f"), _f(t.get("after_mm"))]
             for t in touches]
     return head + _rows(rows, ["touch", "file line", "robust residual (mm)", "z",
@@ -211,12 +211,38 @@ def render(result: dict, images: dict[str, bytes]) -> str:
     return "\n".join(parts)
 
 
+def report_files() -> tuple[str, ...]:
+    """Every file name ``write_report`` may write into its folder (for output checks)."""
+    from planecal.output.figures import FIGURES
+
+    return ("report.html", *(f"{name}.png" for name in FIGURES))
+
+
 def write_report(result: dict, directory: str | os.PathLike) -> Path:
-    """Write ``report.html`` and the figure PNGs into ``directory``; return the HTML path."""
+    """Write ``report.html`` and the figure PNGs into ``directory``; return the HTML path.
+
+    Everything is rendered in memory first (numpy/matplotlib warnings on odd values are
+    not passed on: a figure of non-finite data is simply empty). ``report.html`` embeds its
+    figures, so it is the report; an old one is removed before the new PNGs are written and
+    the new one is written last, so a killed run never leaves an old report.html beside new
+    PNGs (each file is old-and-whole or new-and-whole).
+    """
+    import warnings
+
     d = Path(directory)
-    images = all_figures(result)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        images = all_figures(result)
+        text = render(result, images)
+    path = d / "report.html"
+    if images and path.exists():
+        try:
+            path.unlink()
+        except OSError as err:
+            from planecal.errors import InputError
+
+            raise InputError(f"{path}: cannot replace the old report: {err.strerror}") from err
     for name, png in images.items():
         write_bytes(d / f"{name}.png", png)
-    path = d / "report.html"
-    write_text(path, render(result, images))
+    write_text(path, text)
     return path
