@@ -68,6 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     return rc
 
 
+_NUMERIC = {"overflow": "a number too large (overflow)",
+            "invalid value": "an undefined value (NaN)",
+            "divide by zero": "a division by zero", "underflow": "a number too small"}
+
+
 def user_warnings(caught: list) -> list[str]:
     """Python warnings of a finished run (numpy, matplotlib, yourdfpy, ...) as one
     ``planecal: warning:`` line per kind, in words a user can act on."""
@@ -76,10 +81,12 @@ def user_warnings(caught: list) -> list[str]:
         if issubclass(w.category, DeprecationWarning | PendingDeprecationWarning):
             continue
         msg = " ".join(str(w.message).split())[:160]
-        if issubclass(w.category, RuntimeWarning) and any(
-                k in msg for k in ("overflow", "invalid value", "divide by zero", "underflow")):
-            msg = ("a numeric step met values out of range (" + msg + "); the numbers "
-                   "of this run may be unreliable: check the inputs for extreme values")
+        kind = next((k for k in _NUMERIC if k in msg), None)
+        if issubclass(w.category, RuntimeWarning) and kind:
+            msg = (f"a numeric step met {_NUMERIC[kind]}; the numbers of this run may be "
+                   "unreliable: check the inputs for extreme or repeated values")
+        else:  # another library's warning: its text, without the Python warning class
+            msg = f"{w.category.__name__.removesuffix('Warning').lower() or 'note'}: {msg}"
         kinds[msg] = kinds.get(msg, 0) + 1
     return [f"planecal: warning: {m}" + (f" ({n} times)" if n > 1 else "")
             for m, n in kinds.items()]

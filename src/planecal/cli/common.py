@@ -10,6 +10,10 @@ from planecal.core.model import Model, ModelError, from_display
 from planecal.errors import InputError
 
 
+MAX_FIX_VALUE = 1e7
+"""--fix NAME=VALUE: |VALUE| at most this (mm or deg)."""
+
+
 def check_dir_output(option: str, path: str | None) -> None:
     """A folder output must not be an existing file (refused, never replaced)."""
     from pathlib import Path
@@ -37,9 +41,13 @@ def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], M
                 )
             if val:
                 try:
-                    values[nm] = from_display(nm, float(val))
+                    v = float(val)
                 except ValueError:
                     raise InputError(f"--fix {part}: '{val}' is not a number (mm or deg)") from None
+                if not (math.isfinite(v) and abs(v) <= MAX_FIX_VALUE):
+                    raise InputError(f"--fix {part}: the value must be a finite number with "
+                                     f"|value| <= {MAX_FIX_VALUE:g} (mm or deg)")
+                values[nm] = from_display(nm, v)
             if nm not in names:
                 names.append(nm)
     return tuple(names), (model.with_values(values) if values else model)

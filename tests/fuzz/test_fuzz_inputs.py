@@ -1,0 +1,206 @@
+"""Fuzzing the CLI with every input format and hostile option values (issue 17, item 4).
+
+Each example runs ``planecal`` in-process (``harness.run_cli``) and checks: exit 0 or 2
+(1 only where documented), no traceback, one line on exit 2, no Python warning text,
+bounded wall time and traced memory, inputs unchanged. ``make test`` runs a fixed budget
+(derandomized, about 250 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from harness import EXAMPLES, examples, run_cli
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from strategies import (
+    FLOAT_VALUES,
+    GRID_VALUES,
+    INT_VALUES,
+    mutated_lines,
+    result_docs,
+    urdf_texts,
+    yaml_texts,
+)
+
+from planecal.data.io import Touches, load_model, touches_to_csv
+from planecal.robot.builtin import builtin_text
+
+MAX_SECONDS = 30.0
+MAX_MB = 600.0  # traced Python + numpy memory of one run
+
+
+def fuzz(n: int):
+    return settings(max_examples=examples(n), deadline=None, derandomize=not EXAMPLES,
+                    database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                           HealthCheck.filter_too_much,
+                                           HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    from planecal.data.simulate import TouchPlan, simulate, true_robot
+    from planecal.robot.describe import load_description
+    from planecal.robot.urdf import description_to_urdf
+
+    d = tmp_path_factory.mktemp("fuzzbase")
+    nom = load_model("puma560")
+    sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
+                   np.random.default_rng(7), nominal=nom)
+    (d / "touches.csv").write_text(touches_to_csv(Touches(theta=sim.theta_read)))
+    (d / "model.yaml").write_text(builtin_text("puma560"))
+    (d / "ur5.yaml").write_text(builtin_text("ur5"))
+    (d / "robot.urdf").write_text(description_to_urdf(load_description("ur5")))
+    (d / "urdf.yaml").write_text("name: ur5 urdf\nframe: base\nurdf: robot.urdf\n"
+                                 "base_link: base_link\ntip_link: link_6\ntool: [15, 0, 100]\n")
+    o = run_cli(["calibrate", "--robot", "puma560", "--data", d / "touches.csv", "--fix", "a2",
+                 "--plane-noise-mm", "0.25", "--outliers", "report", "--out",
+                 d / "RESULT.json"], [d / "touches.csv"])
+    assert o.code == 0, o.err
+    return d
+
+
+def _case(base_dir: Path, name: str, text: str) -> Path:
+    d = Path(tempfile.mkdtemp(prefix="case_", dir=base_dir))
+    p = d / name
+    p.write_bytes(text.encode("utf-8", errors="surrogatepass"))
+    return p
+
+
+def test_fuzz_touch_csv(base):
+    text = (base / "touches.csv").read_text()
+
+    @fuzz(50)
+    @given(mutated_lines(text), st.sampled_from(["calibrate", "observability"]))
+    def check(csv, command):
+        p = _case(base, "t.csv", csv)
+        argv = ([command, "--robot", "puma560", "--data", p, "--fix", "a2"]
+                + (["--plane-noise-mm", "0.25", "--out", p.parent / "R.json"]
+                   if command == "calibrate" else ["--quiet"]))
+        run_cli(argv, [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_model_yaml(base):
+    text = (base / "model.yaml").read_text()
+
+    @fuzz(40)
+    @given(yaml_texts(text), st.sampled_from(["observability", "simulate"]))
+    def check(yml, command):
+        p = _case(base, "m.yaml", yml)
+        if command == "simulate":
+            argv = ["simulate", "--robot", p, "--errors", "none", "--grid", "2x2", "--random",
+                    "2", "--out", p.parent / "s.csv"]
+        else:
+            argv = ["observability", "--robot", p, "--data", base / "touches.csv", "--fix",
+                    "a2", "--quiet"]
+        run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_description_yaml(base):
+    text = (base / "ur5.yaml").read_text()
+
+    @fuzz(30)
+    @given(yaml_texts(text))
+    def check(yml):
+        p = _case(base, "d.yaml", yml)
+        run_cli(["observability", "--robot", p, "--data", base / "touches.csv", "--quiet"],
+                [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_urdf(base):
+    text = (base / "robot.urdf").read_text()
+    desc = (base / "urdf.yaml").read_text()
+
+    @fuzz(40)
+    @given(urdf_texts(text), st.sampled_from(["observability", "calibrate"]))
+    def check(xml, command):
+        u = _case(base, "robot.urdf", xml)
+        y = u.parent / "urdf.yaml"
+        y.write_text(desc)
+        argv = [command, "--robot", y, "--data", base / "touches.csv"]
+        argv += (["--quiet"] if command == "observability" else
+                 ["--out", u.parent / "R.json", "--export", u.parent / "out.urdf"])
+        run_cli(argv, [u, y, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_result_json(base):
+    doc = json.loads((base / "RESULT.json").read_text())
+
+    @fuzz(6)
+    @given(result_docs(doc))
+    def check(text):
+        p = _case(base, "RESULT.json", text)
+        run_cli(["report", p, "--out", p.parent / "rep", "--quiet"], [p],
+                max_seconds=MAX_SECONDS, max_mb=MAX_MB, trace=False)
+
+    check()
+
+
+OPTIONS = {
+    "simulate": [("--seed", INT_VALUES), ("--random", INT_VALUES), ("--grid", GRID_VALUES),
+                 ("--plane-noise-mm", FLOAT_VALUES), ("--joint-noise-mrad", FLOAT_VALUES),
+                 ("--points", INT_VALUES), ("--tilt-max-deg", FLOAT_VALUES),
+                 ("--region-mm", ["-100,100,-100,100", "1,0,0,1", "nan,1,0,1", "1e300,2e300,0,1",
+                                  "a", "1,2,3"]),
+                 ("--errors", ["none", "table3", "random:1,1", "random:inf,1", "random:-1,1",
+                               "random:", "bogus"]),
+                 ("--measure", ["plane", "points", "x"])],
+    "calibrate": [("--fix", ["a2", "a2=inf", "a2=nan", "a2=1e308", "a2=432.3", "zz", "a2=",
+                             "d1", ",,,", "a2,a2"]),
+                  ("--plane-noise-mm", FLOAT_VALUES), ("--method", ["nls", "ilm", "x"]),
+                  ("--joint-noise-mrad", FLOAT_VALUES),
+                  ("--prior-std", ["2,2", "inf,inf", "nan,1", "-1,2", "0,0", "1", "a2=0"])],
+    "observability": [("--plane-noise-mm", FLOAT_VALUES), ("--seed", INT_VALUES),
+                      ("--fix", ["a2", "a2=inf", "bogus"])],
+    "plan": [("--count", INT_VALUES), ("--candidates", INT_VALUES), ("--seed", INT_VALUES)],
+    "montecarlo": [("--trials", INT_VALUES), ("--jobs", INT_VALUES), ("--seed", INT_VALUES),
+                   ("--plane-noise-mm", FLOAT_VALUES), ("--methods", ["nls", "x", ""])],
+}
+SMALL = {  # cheap settings so that a valid run stays short
+    "simulate": ["--robot", "puma560", "--grid", "2x2", "--random", "1", "--points", "5"],
+    "calibrate": ["--robot", "puma560", "--fix", "a2"],
+    "observability": ["--robot", "puma560", "--quiet"],
+    "plan": ["--robot", "puma560", "--count", "30", "--candidates", "60", "--quiet"],
+    "montecarlo": ["--trials", "2", "--jobs", "1", "--methods", "nls", "--quiet"],
+}
+
+
+@st.composite
+def option_runs(draw):
+    cmd = draw(st.sampled_from(sorted(OPTIONS)))
+    chosen = draw(st.lists(st.sampled_from(OPTIONS[cmd]), min_size=1, max_size=3,
+                           unique_by=lambda o: o[0]))
+    argv = [cmd, *SMALL[cmd]]
+    for opt, values in chosen:
+        argv += [opt, draw(st.sampled_from(values))]
+    return argv
+
+
+def test_fuzz_option_values(base):
+    @fuzz(50)
+    @given(option_runs())
+    def check(argv):
+        d = Path(tempfile.mkdtemp(prefix="opt_", dir=base))
+        cmd = argv[0]
+        if cmd in ("calibrate", "observability"):
+            argv = [*argv, "--data", base / "touches.csv"]
+        if cmd in ("simulate", "plan"):
+            argv = [*argv, "--out", d / "out.csv"]
+        if cmd == "calibrate":
+            argv = [*argv, "--out", d / "R.json"]
+        run_cli(argv, [base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
