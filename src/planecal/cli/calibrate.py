@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.cli.common import check_calibrate_options, parse_fix, parse_floats, parse_prior
 from planecal.data.io import (
     check_not_input,
     load_model,
@@ -128,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     paths = [p.strip() for item in args.data for p in item.split(",") if p.strip()]
     if not paths:
         raise InputError("--data: give a touch CSV file")
+    check_calibrate_options(args)  # issue 17: every option and output checked first
     args.data_paths = paths
     args.data = paths[0] if len(paths) == 1 else ",".join(paths)
     robot = load_robot(args.robot)
@@ -162,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
                          "convention; --robot must be a robot description (DH/URDF YAML)")
     touches, _ = load_data(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
+    check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     if touches.points is not None:  # x,y,z columns: open-loop point model (issue 5)
         if not is_model:
             raise InputError(f"{args.data}: point data (x,y,z) need an identification model")

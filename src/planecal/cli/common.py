@@ -22,6 +22,36 @@ def check_dir_output(option: str, path: str | None) -> None:
         raise InputError(f"{option} {path}: exists and is not a directory; give a folder")
 
 
+PLANE_NOISE_MM = (1e-6, 100.0)
+"""--plane-noise-mm: the range accepted (mm); below 1 nm the chi-square is meaningless."""
+NOISE_MAX = 100.0
+"""--joint-noise-mrad (mrad) and --point-noise-mm (mm): at most this."""
+
+
+def check_calibrate_options(args) -> None:
+    """Every option of ``planecal calibrate`` checked before anything is read or computed:
+    numbers in their stated ranges, and no output (``--out``, ``--model-out``, ``--export``,
+    the ``--report`` folder) writing an input (``--data``, ``--test``, ``--robot`` with the
+    URDF it names, ``--start``)."""
+    from planecal.core.limits import float_option
+    from planecal.data.io import check_outputs
+    from planecal.output.htmlreport import report_files
+
+    if args.plane_noise_mm is not None:
+        float_option(args.plane_noise_mm, "--plane-noise-mm", *PLANE_NOISE_MM)
+    parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", high=NOISE_MAX)
+    parse_floats(args.point_noise_mm, "--point-noise-mm", high=NOISE_MAX)
+    if getattr(args, "outlier_threshold", None) is not None:
+        float_option(args.outlier_threshold, "--outlier-threshold", 0.0, 1e6, low_open=True)
+    paths = [p.strip() for item in args.data for p in str(item).split(",") if p.strip()]
+    inputs = [*paths, args.test, args.robot, args.start]
+    check_outputs([("--out", args.out), ("--model-out", args.model_out),
+                   ("--export", args.export)], inputs)
+    if args.report:
+        check_dir_output("--report", args.report)
+        check_outputs([("--report", args.report)], inputs, folder_names=report_files())
+
+
 def parse_fix(items: list[str] | None, model: Model) -> tuple[tuple[str, ...], Model]:
     """``--fix a2`` / ``--fix a2=432.3,d4`` (mm, deg) -> (names, model with the given values)."""
     names: list[str] = []
@@ -104,6 +134,7 @@ def parse_prior(text: str | None, free: tuple[str, ...]) -> dict[str, float] | N
             raise InputError(f"--prior-std {p}: '{val}' is not a number") from None
         out[nm] = v if is_length(nm) or math.isinf(v) else v * 1e-3
     for nm, v in out.items():
-        if not v > 0:
-            raise InputError(f"--prior-std: the std of {nm} must be > 0 (inf for no prior)")
+        if not (v >= 1e-9 and (math.isinf(v) or v <= 1e6)):
+            raise InputError(f"--prior-std: the std of {nm} must be in [1e-9, 1e6] (mm or "
+                             "mrad; inf for no prior)")
     return out

@@ -87,7 +87,7 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory; give a file name for the output")
-    if path.exists() and not os.access(path, os.W_OK):
+    if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
         raise InputError(f"{path}: the existing output file is read-only; make it writable "
                          "or choose another output path")
     try:
@@ -230,12 +230,12 @@ def check_outputs(outputs, inputs, *, folder_names: tuple[str, ...] = ()) -> Non
                     raise InputError(f"{label}: this is an input file "
                                      f"({ins[key]}); choose another output path")
             for key in (r, ident):
-                if key is not None and key in seen and seen[key] != label:
-                    raise InputError(f"{label}: the same file as {seen[key]}; give each "
-                                     "output its own path")
-            seen[r] = label
+                if key is not None and key in seen and seen[key] != option:
+                    raise InputError(f"{seen[key] or 'an output'} and {option or 'another'} "
+                                     f"both name {t}; give each output its own path")
+            seen[r] = option
             if ident is not None:
-                seen[ident] = label
+                seen[ident] = option
 
 
 def check_not_input(out: str | os.PathLike | None, inputs: list) -> None:
@@ -385,8 +385,12 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
     The line map is keyed by the path of the entry, e.g. ``("links", 3, "d")``.
     """
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        doc = yaml.safe_load(text)
+        loader = _LOADER(text)  # one pass: the node graph, then the document from it
+        try:
+            node = loader.get_single_node()
+            doc = loader.construct_document(node) if node is not None else None
+        finally:
+            loader.dispose()
     except yaml.reader.ReaderError as err:  # a control character or bad encoding
         line = text.count("\n", 0, max(err.position, 0)) + 1
         raise InputError(f"{source}:{line}: not valid YAML: character {err.character!r} is "
@@ -427,6 +431,7 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
 
 
 _MAX_YAML_NODES = 1_000_000
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when available (10x)
 
 
 def load_model(spec: str | os.PathLike) -> Model:

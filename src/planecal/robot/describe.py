@@ -502,7 +502,7 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
                          f"(built-ins: {', '.join(builtin_names())})")
     text = read_input_text(path, "a robot description (YAML)")
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         line = f"{mark.line + 1}:" if mark is not None else ""

@@ -248,15 +248,15 @@ def _load_urdf(path: str | os.PathLike):
     The bytes are checked by ``check_urdf_xml`` first; yourdfpy's log lines and any
     numpy/lxml warnings are kept from the user (the check above says what is wrong).
     """
-    try:
-        import yourdfpy
-    except ImportError as err:  # pragma: no cover - optional dependency
-        raise InputError(f"{path}: reading a URDF needs yourdfpy (pip install yourdfpy)") from err
     src = str(path)
     if not Path(path).exists():
         raise InputError(f"{src}: no such URDF file")
     data = read_input_bytes(path, "a URDF file")
-    check_urdf_xml(data, src)
+    check_urdf_xml(data, src)  # validate first, before the (slow) yourdfpy import
+    try:
+        import yourdfpy
+    except ImportError as err:  # pragma: no cover - optional dependency
+        raise InputError(f"{path}: reading a URDF needs yourdfpy (pip install yourdfpy)") from err
     logger = logging.getLogger("yourdfpy")
     was = logger.disabled
     logger.disabled = True
