@@ -361,13 +361,17 @@ MAX_VALUE = 1e7
 def referenced_files(path: str | os.PathLike) -> list[Path]:
     """Files a description YAML refers to (its ``urdf:``), for the output-overwrite check.
     Anything unreadable gives an empty list (the loader reports it)."""
-    try:
-        doc = yaml.safe_load(read_input_text(path, "a YAML file"))
+    import re
+
+    try:  # a top-level "urdf: PATH" line; no YAML parse of the whole file (it may be huge)
+        m = re.search(r"(?m)^urdf[ \t]*:[ \t]*(\S.*?)[ \t]*$",
+                      read_input_text(path, "a YAML file"))
+        value = yaml.safe_load(m.group(1)) if m else None
     except (PlanecalError, yaml.YAMLError, ValueError, TypeError, RecursionError):
         return []
-    if not isinstance(doc, dict) or not isinstance(doc.get("urdf"), str):
+    if not isinstance(value, str):
         return []
-    u = Path(doc["urdf"])
+    u = Path(value)
     if not u.is_absolute():
         u = Path(path).parent / u
     return [u] if u.is_file() else []
