@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-peers clean
+.PHONY: demo test fuzz lint bench bench-peers clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -17,6 +17,14 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest
+
+# The fuzz suite with a large budget: FUZZ_EXAMPLES examples per input format and
+# FAULT_KILLS kill moments (make test runs tests/fuzz with a fixed small budget).
+FUZZ_EXAMPLES ?= 2000
+FAULT_KILLS ?= 40
+fuzz: $(STAMP)
+	PLANECAL_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) PLANECAL_FAULT_KILLS=$(FAULT_KILLS) \
+		$(BIN)/python -m pytest -q tests/fuzz -p no:cacheprovider
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

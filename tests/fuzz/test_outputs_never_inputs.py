@@ -149,7 +149,7 @@ def test_every_command_with_outputs_is_walked():
         if cmd in ("demo", "paper"):  # no input files: --out only has to be a folder
             continue
         assert not writes or cmd in walked, f"{cmd} writes {writes} but is not walked"
-        for name, argv, outs, _ in commands(Path("/")):
+        for _name, argv, outs, _ in commands(Path("/")):
             if argv[0] == cmd:
                 writes -= set(outs)
         assert not writes, f"{cmd}: output options {writes} are not walked"

@@ -75,7 +75,7 @@ def test_touch_cell_nan_overflow(data, tmp_path, cell, what):
     p = tmp_path / "t.csv"
     p.write_text("\n".join(lines) + "\n")
     err = refused(["calibrate", "--robot", "puma560", "--data", p, "--fix", "a2"], [p],
-                  f"t.csv:4: column 2 (q2)")
+                  "t.csv:4: column 2 (q2)")
     assert what in err
 
 
@@ -174,7 +174,8 @@ def test_report_of_nan_residuals_has_no_warning(data, tmp_path):
     ('<child link="link_2"/>', '<child link="link_1"/>', "already the child of joint"),
     ('<parent link="link_2"/>', '<parent link="link_4"/>', "cycle"),
     ('type="revolute"', 'type="bogus"', "type 'bogus' is not one of"),
-    ('<robot name="', '<!DOCTYPE robot [<!ENTITY x SYSTEM "file:///etc/passwd">]>\n<robot a="&x;" name="',
+    ('<robot name="',
+     '<!DOCTYPE robot [<!ENTITY x SYSTEM "file:///etc/passwd">]>\n<robot a="&x;" name="',
      "never expands or resolves XML entities"),
     ('<robot name="', '<!DOCTYPE r [<!ENTITY a "aaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;">'
      '<!ENTITY c "&b;&b;&b;&b;&b;&b;&b;&b;">]>\n<robot a="&c;" name="',

@@ -9,7 +9,6 @@ import numpy as np
 from planecal.core.model import Model, ModelError, from_display
 from planecal.errors import InputError
 
-
 MAX_FIX_VALUE = 1e7
 """--fix NAME=VALUE: |VALUE| at most this (mm or deg)."""
 

@@ -1,0 +1,177 @@
+"""Faults: killed runs, concurrent runs, hostile report fields (issue 17, item 7).
+
+- A run killed with SIGKILL at many moments leaves each output old-and-whole or
+  new-and-whole (byte-identical to the previous file or to an uninterrupted run with the
+  same seed). SIGKILL cannot be caught: a temp file ``.NAME.planecal-tmp-PID-XXXX`` may
+  remain, and the next write of NAME removes it (checked here).
+- Two runs writing the same --out leave one of the two whole files, never a mix.
+- Every text of a RESULT.json is HTML-escaped in the report.
+
+``PLANECAL_FAULT_KILLS`` sets the number of kill moments (``make fuzz`` raises it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+KILLS = int(os.environ.get("PLANECAL_FAULT_KILLS", "6"))
+SRC = str(Path(__file__).resolve().parents[2] / "src")
+OUTPUTS = ("t.csv", "true.yaml")
+
+
+def _argv(d: Path, seed: int) -> list[str]:
+    return [sys.executable, "-c", "import sys; from planecal.cli import main; sys.exit(main())",
+            "simulate", "--robot", "puma560", "--grid", "6x8", "--random", "10", "--seed",
+            str(seed), "--out", str(d / "t.csv"), "--true-out", str(d / "true.yaml")]
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _run(d: Path, seed: int) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(_argv(d, seed), env=_env(), check=True, capture_output=True, timeout=120)
+    return time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """Old outputs (seed 1) and new outputs (seed 2) of uninterrupted runs, and the time."""
+    old, new = tmp_path_factory.mktemp("old"), tmp_path_factory.mktemp("new")
+    _run(old, 1)
+    seconds = _run(new, 2)
+    return ({n: (old / n).read_bytes() for n in OUTPUTS},
+            {n: (new / n).read_bytes() for n in OUTPUTS}, seconds)
+
+
+def test_killed_runs_leave_old_or_new_whole_outputs(reference, tmp_path):
+    old, new, seconds = reference
+    d = tmp_path / "out"
+    d.mkdir()
+    seen = set()
+    for k in range(KILLS):
+        for n in OUTPUTS:
+            (d / n).write_bytes(old[n])
+        proc = subprocess.Popen(_argv(d, 2), env=_env(), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        time.sleep(seconds * (0.3 + 0.9 * k / max(KILLS - 1, 1)))  # 30%..120% of a run
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        for n in OUTPUTS:
+            got = (d / n).read_bytes()
+            assert got in (old[n], new[n]), f"kill {k}: {n} is neither old nor new (mixed)"
+            seen.add((n, got == new[n]))
+    if KILLS >= 4:  # the kill moments straddle the writes: both states were seen
+        assert {new_state for _, new_state in seen} == {True, False}, seen
+    # the next run removes the temp files the killed runs left behind
+    _run(d, 2)
+    left = [p.name for p in d.iterdir() if p.name not in OUTPUTS]
+    assert left == [], left
+    assert all((d / n).read_bytes() == new[n] for n in OUTPUTS)
+
+
+def test_concurrent_runs_never_mix(reference, tmp_path):
+    _, new, _ = reference
+    d = tmp_path / "out"
+    d.mkdir()
+    procs = [subprocess.Popen(_argv(d, seed), env=_env(), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE) for seed in (2, 3)]
+    for p in procs:
+        assert p.wait(timeout=120) == 0, p.stderr.read()
+    other = tmp_path / "three"
+    other.mkdir()
+    _run(other, 3)
+    for n in OUTPUTS:
+        got = (d / n).read_bytes()
+        assert got in (new[n], (other / n).read_bytes()), f"{n} mixes two runs"
+    assert sorted(p.name for p in d.iterdir()) == sorted(OUTPUTS)  # no temp files
+
+
+def test_stale_temp_of_a_dead_process_is_removed_and_live_one_kept(tmp_path):
+    from planecal.data.io import TMP_MARK, write_text
+
+    out = tmp_path / "o.txt"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".o.txt{TMP_MARK}{dead.pid}-abc"
+    live = tmp_path / f".o.txt{TMP_MARK}{os.getpid()}-xyz"
+    stale.write_text("half")
+    live.write_text("in progress")
+    write_text(out, "new\n")
+    assert out.read_text() == "new\n"
+    assert not stale.exists() and live.exists()
+
+
+HOSTILE = '<script>alert("count")</script>'
+
+
+def _walk_replace(doc, path=()):
+    """Every (path) to a str/number leaf or container of a JSON document."""
+    yield path
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _walk_replace(v, path + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc[:3]):
+            yield from _walk_replace(v, path + (i,))
+
+
+def _set(doc, path, value):
+    doc = json.loads(json.dumps(doc))
+    if not path:
+        return doc
+    cur = doc
+    for p in path[:-1]:
+        cur = cur[p]
+    cur[path[-1]] = value
+    return doc
+
+
+def test_every_result_field_is_escaped_in_the_report(tmp_path):
+    """Was: <script>alert("count")</script> written unescaped into the outlier line."""
+    from harness import run_cli
+
+    from planecal.errors import PlanecalError
+    from planecal.output.htmlreport import render
+
+    d = tmp_path
+    sim = run_cli(["simulate", "--robot", "puma560", "--grid", "4x5", "--random", "10",
+                   "--out", d / "t.csv"])
+    assert sim.code == 0
+    o = run_cli(["calibrate", "--robot", "puma560", "--data", d / "t.csv", "--fix", "a2",
+                 "--plane-noise-mm", "0.25", "--outliers", "report", "--out", d / "R.json"],
+                [d / "t.csv"])
+    assert o.code == 0, o.err
+    doc = json.loads((d / "R.json").read_text())
+    doc.setdefault("outliers", {}).update({"count": 1, "touches": [
+        {"index": 0, "line": 3, "residual_mm": 1.0, "normalised": 9.0, "after_mm": 0.5}]})
+    doc["robot"] = "PUMA"
+    paths = list(_walk_replace(doc))[1:]
+    assert len(paths) > 100
+    rendered = 0
+    for path in paths:
+        for value in (HOSTILE, {HOSTILE: HOSTILE}, [HOSTILE]):
+            bad = _set(doc, path, value)
+            try:
+                html = render(bad, {})
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError,
+                    PlanecalError):
+                continue  # the CLI turns these into one InputError line
+            rendered += 1
+            assert "<script" not in html, f"unescaped at {path}"
+    assert rendered > len(paths)  # most fields render with a hostile value
+    # the outlier count and a touch line in particular
+    html = render(_set(_set(doc, ("outliers", "count"), HOSTILE),
+                       ("outliers", "touches", 0, "line"), HOSTILE), {})
+    assert "&lt;script&gt;alert(&quot;count&quot;)&lt;/script&gt;" in html
