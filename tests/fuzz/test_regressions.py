@@ -227,11 +227,12 @@ def test_description_mixed_key_types_and_huge_int(data, tmp_path):
 
 
 def test_100k_row_model_is_refused_fast(data, tmp_path):
-    """Was: > 400 s (quadratic membership in model.defined_names)."""
+    """Was: > 400 s (quadratic membership in model.defined_names). Now about 6 s (two
+    libyaml parses of a 1.1 MB file), untraced: tracemalloc would triple the time."""
     m = tmp_path / "m.yaml"
     m.write_text("name: long\nlinks:\n" + "  - {d: 1}\n" * 100_000)
     refused(["observability", "--robot", m, "--data", data / "t.csv"], [m],
-            "PLANECAL_MAX_JOINTS", max_seconds=30.0, max_mb=600.0)
+            "PLANECAL_MAX_JOINTS", max_seconds=20.0, max_mb=600.0, trace=False)
 
 
 def test_dev_zero_and_fifo_as_data(tmp_path):
