@@ -41,7 +41,16 @@ def check_calibrate_options(args) -> None:
     parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", high=NOISE_MAX)
     parse_floats(args.point_noise_mm, "--point-noise-mm", high=NOISE_MAX)
     if getattr(args, "outlier_threshold", None) is not None:
-        float_option(args.outlier_threshold, "--outlier-threshold", 0.0, 1e6, low_open=True)
+        float_option(args.outlier_threshold, "--outlier-threshold", 1.0, 1000.0)
+    for item in getattr(args, "separation", None) or []:
+        val = item.partition("=")[2]
+        try:
+            v = float(val)
+        except ValueError:
+            continue  # the LABEL=MM syntax is checked where it is parsed
+        if not (math.isfinite(v) and abs(v) <= MAX_FIX_VALUE):
+            raise InputError(f"--separation {item[:60]}: MM must be a finite number with "
+                             f"|MM| <= {MAX_FIX_VALUE:g}")
     paths = [p.strip() for item in args.data for p in str(item).split(",") if p.strip()]
     inputs = [*paths, args.test, args.robot, args.start]
     check_outputs([("--out", args.out), ("--model-out", args.model_out),

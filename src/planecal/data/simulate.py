@@ -164,6 +164,9 @@ class TouchPlan:
 
     def __post_init__(self) -> None:
         x0, x1, y0, y1 = self.region_mm
+        if not all(abs(v) <= 1e5 for v in self.region_mm):
+            raise PlanecalError(f"region_mm {self.region_mm}: give finite values within "
+                                "+-1e5 mm")
         if not (x0 < x1 and y0 < y1):
             raise PlanecalError(f"region_mm {self.region_mm}: need xmin < xmax and ymin < ymax")
         if min(self.grid) < 0 or self.random < 0:
