@@ -169,6 +169,7 @@ def test_report_of_nan_residuals_has_no_warning(data, tmp_path):
     ('<joint name="joint_2" type="revolute">', '<joint type="revolute">',
      "<joint> without a name"),
     ('<origin xyz="', '<origin xyz="1 2" a="', '<origin> xyz="1 2'),
+    ('<origin xyz="', '<origin xyz="1e300 0 0" a="', "out of range (|value| <= 10000"),
     ('<child link="link_2"/>', '<child link="nowhere"/>',
      "child link 'nowhere' is not a <link>"),
     ('<child link="link_2"/>', '<child link="link_1"/>', "already the child of joint"),

@@ -85,6 +85,8 @@ def _from_urdf_doc(doc: dict, source: str, name: str, tool: FloatArray,
     )
 
 
+URDF_MAX_VALUE = 1e4
+"""|origin xyz| (m), |rpy|, |axis| and |limit| (rad) above this are refused."""
 _JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 _VECTORS = {  # (element, attribute): number of values
     ("origin", "xyz"): 3, ("origin", "rpy"): 3, ("axis", "xyz"): 3, ("color", "rgba"): 4,
@@ -178,6 +180,9 @@ def check_urdf_xml(data: bytes, src: str) -> dict:
                 if nums is None or len(nums) != k or not all(math.isfinite(v) for v in nums):
                     fail(f"{where} {attr}=\"{attrs[attr][:40]}\": expected {k} finite numbers "
                          f"separated by spaces")
+                if el in ("origin", "axis") and max(abs(v) for v in nums) > URDF_MAX_VALUE:
+                    fail(f"{where} {attr}=\"{attrs[attr][:40]}\": out of range (|value| <= "
+                         f"{URDF_MAX_VALUE:g}, m or rad)")
                 if el == "axis" and max(abs(v) for v in nums) < 1e-12:
                     fail(f"{where} xyz=\"{attrs[attr][:40]}\": a zero joint axis; give the "
                          "axis direction, e.g. xyz=\"0 0 1\"")
@@ -189,6 +194,9 @@ def check_urdf_xml(data: bytes, src: str) -> dict:
                     v = math.nan
                 if not math.isfinite(v):
                     fail(f"{where} {attr}=\"{attrs[attr][:40]}\": expected a finite number")
+                if tag == "limit" and attr in ("lower", "upper") and abs(v) > URDF_MAX_VALUE:
+                    fail(f"{where} {attr}=\"{attrs[attr][:40]}\": out of range (|value| <= "
+                         f"{URDF_MAX_VALUE:g} rad)")
         if tag == "limit" and "lower" in attrs and "upper" in attrs \
                 and float(attrs["lower"]) > float(attrs["upper"]):
             fail(f"{where}: lower {attrs['lower']} is above upper {attrs['upper']}")
