@@ -29,6 +29,21 @@ _WARNING_TEXT = re.compile(r"\b[A-Z]\w*Warning\b|warnings\.warn|^\s*warn\(|Using
                            r"parsing approach|lxml|encountered in", re.M)
 
 
+def warm() -> None:
+    """Import what the commands import lazily, so that the time and memory bounds of a run
+    measure the run, not the first import of scipy, yourdfpy or matplotlib."""
+    import importlib
+
+    from planecal.cli import build_parser
+
+    build_parser()
+    for mod in ("planecal.identification.identify", "planecal.identification.crossval",
+                "planecal.data.assemble", "planecal.output.htmlreport", "yourdfpy",
+                "matplotlib.pyplot"):
+        with contextlib.suppress(ImportError):
+            importlib.import_module(mod)
+
+
 def examples(default: int) -> int:
     return EXAMPLES or default
 

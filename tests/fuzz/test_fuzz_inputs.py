@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import EXAMPLES, examples, run_cli
+from harness import EXAMPLES, examples, run_cli, warm
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import (
@@ -48,6 +48,7 @@ def base(tmp_path_factory):
     from planecal.robot.describe import load_description
     from planecal.robot.urdf import description_to_urdf
 
+    warm()
     d = tmp_path_factory.mktemp("fuzzbase")
     nom = load_model("puma560")
     sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import run_cli
+from harness import run_cli, warm
 
 from planecal.data.io import Touches, load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
@@ -29,6 +29,7 @@ def files(tmp_path_factory):
     from planecal.robot.describe import load_description
     from planecal.robot.urdf import description_to_urdf
 
+    warm()
     d = tmp_path_factory.mktemp("walk")
     nom = load_model("puma560")
     sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
