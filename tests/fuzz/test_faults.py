@@ -175,3 +175,21 @@ def test_every_result_field_is_escaped_in_the_report(tmp_path):
     html = render(_set(_set(doc, ("outliers", "count"), HOSTILE),
                        ("outliers", "touches", 0, "line"), HOSTILE), {})
     assert "&lt;script&gt;alert(&quot;count&quot;)&lt;/script&gt;" in html
+
+
+def test_sigterm_removes_its_temp_files(reference, tmp_path):
+    """SIGTERM unwinds like Ctrl-C: outputs old or new and whole, no temp file left."""
+    old, new, seconds = reference
+    d = tmp_path / "out"
+    d.mkdir()
+    for k in range(3):
+        for n in OUTPUTS:
+            (d / n).write_bytes(old[n])
+        proc = subprocess.Popen(_argv(d, 2), env=_env(), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        time.sleep(seconds * (0.5 + 0.25 * k))
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) in (0, 130, -signal.SIGTERM)
+        for n in OUTPUTS:
+            assert (d / n).read_bytes() in (old[n], new[n])
+        assert sorted(p.name for p in d.iterdir()) == sorted(OUTPUTS)

@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as err:  # argparse: --help (0) or a usage error (2, one line)
         return int(err.code or 0) if isinstance(err.code, int | None) else 2
     args._argv = list(sys.argv[1:] if argv is None else argv)
+    if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
+        _terminate_as_interrupt()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -71,6 +73,17 @@ def main(argv: list[str] | None = None) -> int:
 _NUMERIC = {"overflow": "a number too large (overflow)",
             "invalid value": "an undefined value (NaN)",
             "divide by zero": "a division by zero", "underflow": "a number too small"}
+
+
+def _terminate_as_interrupt() -> None:
+    import signal
+    import threading
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
 
 
 def user_warnings(caught: list) -> list[str]:
