@@ -72,7 +72,7 @@ def _digest(paths) -> dict[str, str | None]:
 
 
 def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
-            max_mb: float = 500.0, trace: bool = True) -> Outcome:
+            max_mb: float = 500.0, trace: bool = True, extra_codes=()) -> Outcome:
     """Run ``planecal ARGV`` in-process; return what it did (checks in ``check``).
 
     ``trace``: measure the peak memory with tracemalloc (numpy arrays included); off for
@@ -104,13 +104,13 @@ def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
     after = _digest(before.keys())
     changed = [p for p, h in before.items() if after.get(p) != h]
     assert not changed, f"inputs changed: {changed} by {argv}"
-    check(o, max_seconds=max_seconds, max_mb=max_mb)
+    check(o, max_seconds=max_seconds, max_mb=max_mb, extra_codes=extra_codes)
     return o
 
 
-def check(o: Outcome, *, max_seconds: float, max_mb: float) -> None:
+def check(o: Outcome, *, max_seconds: float, max_mb: float, extra_codes=()) -> None:
     what = f"planecal {' '.join(a[:80] for a in o.argv)}"
-    allowed = {0, 2} | ({1} if o.argv and o.argv[0] in EXIT_1_ALLOWED else set())
+    allowed = {0, 2, *extra_codes} | ({1} if o.argv and o.argv[0] in EXIT_1_ALLOWED else set())
     assert o.code in allowed, f"{what}: exit {o.code}\n{o.err[-3000:]}"
     assert "Traceback" not in o.err and "Traceback" not in o.out, f"{what}:\n{o.err[-3000:]}"
     if o.code == 2:

@@ -323,3 +323,47 @@ def test_read_only_folder_is_one_line(tmp_path):
                  "--out", d / "o.csv"], pattern="cannot write")
     finally:
         d.chmod(0o755)
+
+
+def test_measured_points_1e300(tmp_path):
+    """Was: x,y,z = 1e300 gave exit 0 "converged", parameters ~1e270, std NaN."""
+    o = run_cli(["simulate", "--robot", "puma560", "--measure", "points", "--points", "30",
+                 "--out", tmp_path / "p.csv"])
+    assert o.code == 0
+    lines = (tmp_path / "p.csv").read_text().splitlines()
+    header = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    cells = lines[header + 2].split(",")
+    cells[-3:] = ["1e300"] * 3
+    lines[header + 2] = ",".join(cells)
+    (tmp_path / "p.csv").write_text("\n".join(lines) + "\n")
+    err = refused(["calibrate", "--robot", "puma560", "--data", tmp_path / "p.csv"],
+                  [tmp_path / "p.csv"], f"p.csv:{header + 3}: column")
+    assert "out of range" in err and "1e+07 mm" in err
+
+
+def test_calibrate_plane_noise_inf(data):
+    refused(["calibrate", "--robot", "puma560", "--data", data / "t.csv", "--fix", "a2",
+             "--plane-noise-mm", "inf"], [data / "t.csv"], "must be a finite number")
+
+
+def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
+    """Was: a report folder could mix new PNGs with an old report.html. A run that dies
+    after the PNGs leaves no report.html at all (the old one is removed first)."""
+    import planecal.output.htmlreport as hr
+
+    o = run_cli(["calibrate", "--robot", "puma560", "--data", data / "t.csv", "--fix", "a2",
+                 "--out", tmp_path / "R.json"], [data / "t.csv"])
+    assert o.code == 0
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    (rep / "report.html").write_text("old report")
+
+    def dies(path, text):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hr, "write_text", dies)
+    o = run_cli(["report", tmp_path / "R.json", "--out", rep], [tmp_path / "R.json"],
+                max_seconds=30, max_mb=800, trace=False, extra_codes=(130,))
+    assert o.code == 130
+    assert not (rep / "report.html").exists()
+    assert any(p.suffix == ".png" for p in rep.iterdir())
