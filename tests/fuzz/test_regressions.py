@@ -367,3 +367,26 @@ def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
     assert o.code == 130
     assert not (rep / "report.html").exists()
     assert any(p.suffix == ".png" for p in rep.iterdir())
+
+
+def test_python_warnings_become_planecal_warnings():
+    """numpy/matplotlib/yourdfpy warnings of a finished run: one planecal line per kind,
+    no Python warning class or numpy wording."""
+    from planecal.cli import user_warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            np.power(np.array([1e300]), 10)
+        np.array([0.0]) / np.array([0.0])
+        warnings.warn("Using different parsing approach.", UserWarning, stacklevel=1)
+        warnings.warn("old", DeprecationWarning, stacklevel=1)
+    lines = user_warnings(caught)
+    assert lines == [
+        "planecal: warning: a numeric step met a number too large (overflow); the numbers "
+        "of this run may be unreliable: check the inputs for extreme or repeated values "
+        "(3 times)",
+        "planecal: warning: a numeric step met an undefined value (NaN); the numbers of this "
+        "run may be unreliable: check the inputs for extreme or repeated values",
+        "planecal: warning: user: Using different parsing approach.",
+    ]
