@@ -390,3 +390,25 @@ def test_python_warnings_become_planecal_warnings():
         "run may be unreliable: check the inputs for extreme or repeated values",
         "planecal: warning: user: Using different parsing approach.",
     ]
+
+
+def test_found_by_make_fuzz(data, tmp_path):
+    """Found by ``make fuzz`` (400 examples per format): ``montecarlo --plane-noise-mm
+    1e-320`` reached LAPACK (LinAlgError), and a RESULT.json with a 400-digit chi2 gave an
+    OverflowError in the report."""
+    import json
+
+    refused(["montecarlo", "--trials", "2", "--jobs", "1", "--methods", "nls",
+             "--plane-noise-mm", "1e-320"], pattern="[1e-06, 100]")
+    refused(["observability", "--robot", "puma560", "--data", data / "t.csv",
+             "--plane-noise-mm", "1e-320"], [data / "t.csv"], "[1e-06, 100]")
+    o = run_cli(["calibrate", "--robot", "puma560", "--data", data / "t.csv", "--fix", "a2",
+                 "--out", tmp_path / "R.json"], [data / "t.csv"])
+    assert o.code == 0
+    text = (tmp_path / "R.json").read_text()
+    doc = json.loads(text)
+    assert "chi2" in doc
+    (tmp_path / "R.json").write_text(text.replace('"chi2": ', '"chi2": 1' + "0" * 400
+                                                   + ', "chi2_was": ', 1))
+    refused(["report", tmp_path / "R.json", "--out", tmp_path / "rep"], [tmp_path / "R.json"],
+            "is too large; numbers must be within +-1e308")

@@ -64,12 +64,13 @@ def summary_lines(mc) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from planecal.cli.common import PLANE_NOISE_MM
     from planecal.core.limits import MAX_SECONDS, check_limit, float_option, int_option, seed_option
 
     int_option(args.trials, "--trials", 2, MAX_TRIALS)
     int_option(args.jobs, "--jobs", 1, MAX_JOBS)
     seed_option(args.seed)
-    float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, 100.0, low_open=True)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", *PLANE_NOISE_MM)
     float_option(args.joint_noise_mrad, "--joint-noise-mrad", 0.0, 100.0)
     check_limit(MAX_SECONDS, args.trials * SECONDS_PER_TRIAL / args.jobs,
                 f"--trials {args.trials} --jobs {args.jobs} (estimated time)")

@@ -124,10 +124,11 @@ def report_lines(res: dict) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from planecal.cli.common import PLANE_NOISE_MM
     from planecal.core.limits import float_option, seed_option
 
     seed_option(args.seed)
-    float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, 100.0, low_open=True)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", *PLANE_NOISE_MM)
     check_outputs([("--json", args.json)], [args.data, args.robot])
     from planecal.cli.calibrate import load_data, load_robot
     from planecal.data.assemble import assemble

@@ -23,16 +23,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true")
 
 
+def _int(text: str) -> int:
+    if len(text.lstrip("-")) > 308:
+        raise ValueError(f"the integer {text[:12]}... is too large")
+    return int(text)
+
+
 def load_result(path: str) -> dict:
     """Read and check a RESULT.json; errors are one ``InputError`` line."""
     text = read_input_text(path, "a RESULT.json")
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, parse_int=_int)
     except json.JSONDecodeError as err:
         raise InputError(f"{path}:{err.lineno}: column {err.colno}: not valid JSON: "
                          f"{err.msg}") from err
-    except ValueError as err:  # an integer beyond Python's digit limit
-        raise InputError(f"{path}: not a RESULT.json: {err}") from err
+    except ValueError as err:  # an integer beyond the float range
+        raise InputError(f"{path}: not a RESULT.json: {err}; numbers must be within "
+                         "+-1e308") from err
     except RecursionError as err:
         raise InputError(f"{path}: not a RESULT.json (nested too deeply)") from err
     if not isinstance(doc, dict):
@@ -52,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs([("--out", out)], [args.result], folder_names=report_files())
     try:
         path = write_report(doc, out)
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError,
+            OverflowError) as err:
         raise InputError(f"{args.result}: a key has the wrong shape or type for a "
                          f"report ({type(err).__name__}: {err})") from err
     if not args.quiet:
