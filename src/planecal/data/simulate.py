@@ -443,6 +443,9 @@ def candidate_poses(
     Unreachable random points are replaced by new ones, so the poses are uniform over the
     reachable part of the region. Noise as in ``plan``.
     """
+    check_plane_simulation(true, TouchPlan(grid=(0, 0), random=count,
+                                           region_mm=plan.region_mm,
+                                           tilt_max_deg=plan.tilt_max_deg))
     start = _structural_start(true)
     targets = np.zeros((0, 3))
     tips = np.zeros((0, 3))
