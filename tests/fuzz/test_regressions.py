@@ -412,3 +412,13 @@ def test_found_by_make_fuzz(data, tmp_path):
                                                    + ', "chi2_was": ', 1))
     refused(["report", tmp_path / "R.json", "--out", tmp_path / "rep"], [tmp_path / "R.json"],
             "is too large; numbers must be within +-1e308")
+
+
+def test_plan_with_one_candidate(tmp_path):
+    """Found by ``make fuzz``: ``plan --count 1 --candidates 1`` gave an IndexError in the
+    observability indices of a one-row Jacobian. Now refused before any computing."""
+    from planecal.identification.observability import indices_from_singular_values
+
+    refused(["plan", "--robot", "puma560", "--count", "1", "--candidates", "1", "--out",
+             tmp_path / "p.csv"], pattern="at least 24 candidates (free parameters)")
+    assert indices_from_singular_values(np.zeros(0), 1).O4 == 0.0

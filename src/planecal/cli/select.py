@@ -67,6 +67,10 @@ def choose(model: Model, fix: list[str] | None, touches: Touches, count: int, in
     """Selected row numbers and the report lines."""
     fixed, model = parse_fix(fix, model)
     free = model.free_names(fixed)
+    if not (1 <= count <= touches.count and touches.count >= len(free)):
+        raise InputError(f"--count {count}: need count <= {touches.count} (the candidate "
+                         f"poses), and at least {len(free)} candidates (free parameters); "
+                         "give more candidates")
     J = plane_jacobian(model, touches.theta, free)
     lines: list[str] = []
     if fix is None:

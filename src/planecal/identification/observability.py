@@ -93,6 +93,9 @@ class Indices:
 def indices_from_singular_values(s: FloatArray, m: int) -> Indices:
     """Indices from the (L,) singular values (descending, zeros allowed) of m rows."""
     s = np.asarray(s, dtype=float)
+    if s.size == 0:  # no column or no row: nothing is observable
+        return Indices(O1=0.0, O2=0.0, O3=0.0, O4=0.0, O5=0.0, A_optimality=0.0,
+                       condition_number=np.inf, singular_values=s)
     s1, sl = float(s[0]), float(s[-1])
     if sl <= 0.0:
         o1 = o5 = a_opt = 0.0
