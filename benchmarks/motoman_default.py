@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 
 from planecal.data.io import load_robot, read_touch_files
-from planecal.identification.pipeline import CalibrationOptions, calibrate
+from planecal.identification.pipeline import calibrate
+from planecal.identification.stages import CalibrationOptions
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "motoman"
 

@@ -125,7 +125,7 @@ def test_bad_test_file_is_named(data, capsys):
 
 def test_binary_and_missing_files(data, capsys):
     (data / "binary.csv").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
-    check_error(calib(data, data / "binary.csv"), capsys, r"binary.csv: not a touch CSV")
+    check_error(calib(data, data / "binary.csv"), capsys, r"binary.csv:1: not a touch CSV")
     check_error(calib(data, data / "nope.csv"), capsys, r"nope.csv: cannot read")
     check_error(calib(data, data), capsys, r"is a directory")
 
@@ -182,7 +182,8 @@ OPTION_CASES = {
                             r"--prior-std and --start are ILM options; add --method ilm"),
     "ILM without sigma": (["--method", "ilm"],
                           r"ILM needs the plane/probe noise sigma \(--plane-noise-mm\)"),
-    "negative sigma": (["--plane-noise-mm", "-1"], r"--plane-noise-mm must be > 0"),
+    "negative sigma": (["--plane-noise-mm", "-1"],
+                       r"--plane-noise-mm -1.0: must be a finite number in \[1e-06, 100\]"),
     "threshold without outliers": (["--outlier-threshold", "3"],
                                    r"--outlier-threshold and --outlier-loss need --outliers"),
     "bad outlier mode": (["--outliers", "drop"], r"argument --outliers: invalid choice"),

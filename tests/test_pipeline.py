@@ -11,7 +11,8 @@ from planecal.cli import main
 from planecal.core.problem import Touches
 from planecal.data.io import read_touches, write_touches
 from planecal.data.simulate import TouchPlan, simulate
-from planecal.identification.pipeline import CalibrationOptions, calibrate
+from planecal.identification.pipeline import calibrate
+from planecal.identification.stages import CalibrationOptions
 from planecal.output.report import run_result_dict
 
 KEYS = ("parameters", "corrections", "std", "std_mrad", "rms_before_mm", "rms_after_mm",

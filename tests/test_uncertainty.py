@@ -7,8 +7,9 @@ import numpy as np
 
 from planecal.core.problem import Touches
 from planecal.data.simulate import TouchPlan, simulate
-from planecal.identification.pipeline import CalibrationOptions, calibrate
+from planecal.identification.pipeline import calibrate
 from planecal.identification.priors import Tolerances
+from planecal.identification.stages import CalibrationOptions
 
 
 def test_std_with_held_covers_a_held_error_within_its_tolerance(puma):

@@ -17,7 +17,8 @@ from planecal.core.kinematics import tip_position
 from planecal.core.problem import Touches
 from planecal.data.io import write_touches
 from planecal.errors import InputError
-from planecal.identification.pipeline import CalibrationOptions, calibrate
+from planecal.identification.pipeline import calibrate
+from planecal.identification.stages import CalibrationOptions
 from planecal.output.report import description_table, run_result_dict, run_summary_text
 from planecal.output.robotfile import export_robot
 from planecal.robot.convert import to_identification

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from planecal import __version__
 from planecal.cli import cli_wording
-from planecal.cli.common import parse_fix, parse_floats, parse_prior
+from planecal.cli.common import check_calibrate_options, parse_fix, parse_floats, parse_prior
 from planecal.core.model import Model
 from planecal.data.io import (
     check_not_input,
@@ -27,6 +27,7 @@ from planecal.data.io import (
     split_list,
     write_json,
 )
+from planecal.data.validate import check_touches
 from planecal.errors import InputError
 from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
@@ -195,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
     paths = split_list(args.data)
     if not paths:
         raise InputError("--data: give a touch CSV file")
+    check_calibrate_options(args)  # issue 17: every option and output checked first
     args.data_paths = paths
     args.data = ",".join(paths)
     robot = load_robot(args.robot)
@@ -219,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
         check_export(export_format, robot)
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
+    check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     points = touches.points is not None
     if points:
         if args.report:

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
+from planecal.cli.common import check_dir_output
+from planecal.core.limits import seed_option
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches, std_display
 from planecal.data.io import (
@@ -43,6 +45,9 @@ def _max_sigma_error(cal: Calibration, true: Model) -> tuple[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
+
+    seed_option(args.seed)
+    check_dir_output("--out", args.out)
     out = Path(args.out)
     nominal = load_model("puma560")
     setup = paper_setup(nominal)

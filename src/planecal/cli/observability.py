@@ -6,12 +6,17 @@ import argparse
 
 import numpy as np
 
-from planecal.cli.common import parse_fix
+from planecal.cli.common import PLANE_NOISE_MM, parse_fix
+from planecal.core.limits import float_option, seed_option
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, is_length, std_display
-from planecal.data.io import check_not_input, load_robot, read_touch_files, write_json
+from planecal.data.io import (
+    check_outputs,
+    load_robot,
+    read_touch_files,
+    write_json,
+)
 from planecal.data.validate import check_touches
-from planecal.errors import InputError
 from planecal.identification.assemble import assemble
 from planecal.identification.observability import identifiability, indices, parameter_std
 
@@ -127,9 +132,9 @@ def report_lines(res: dict) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_not_input(args.json, [args.data, args.robot])
-    if not args.plane_noise_mm > 0:
-        raise InputError("--plane-noise-mm must be > 0")
+    seed_option(args.seed)
+    float_option(args.plane_noise_mm, "--plane-noise-mm", *PLANE_NOISE_MM)
+    check_outputs([("--json", args.json)], [args.data, args.robot])
 
     robot = load_robot(args.robot)
     if isinstance(robot, Model):
@@ -137,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         fixed = tuple(p.strip() for f in args.fix or [] for p in f.split(",") if p.strip())
     touches, _ = read_touch_files(args.data, robot.n_joints)
+    check_touches(touches, robot)  # validate first: units, joint limits, duplicated poses
     asm = assemble(robot, touches, fixed=fixed, reference=args.reference_plane,
                    parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                    plane_sigma=args.plane_noise_mm)

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from planecal.cli.common import check_dir_output
 from planecal.cli.progress import progress
+from planecal.core.limits import seed_option
 from planecal.output.paper_report import HEADLINE, write_report
 from planecal.studies.paper import RUNS, reproduce
 
@@ -26,6 +28,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
+
+    seed_option(args.seed)
+    check_dir_output("--out", args.out)
+
     with progress(RUNS[args.quick] + 1, "paper", quiet=args.quiet, unit="step") as update:
         repro = reproduce(np.random.default_rng(args.seed), quick=args.quick, progress=update)
     index = write_report(repro, Path(args.out))

@@ -8,8 +8,9 @@ import numpy as np
 
 from planecal.cli.select import add_common, choose, generate
 from planecal.cli.touch_program import add_program_arguments, check_program_args, write_program
+from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
 from planecal.core.problem import Touches
-from planecal.data.io import check_not_input, load_robot, write_touches
+from planecal.data.io import check_outputs, load_robot, write_touches
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription, description_fk
 
@@ -30,7 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_not_input(args.out, [args.robot, args.planes])
+    int_option(args.count, "--count", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    int_option(args.candidates, "--candidates", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    seed_option(args.seed)
+    check_outputs([("--out", args.out)], [args.robot, args.planes])
     check_program_args(args, [args.robot, args.planes])  # --program (issue 16.2)
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.cli.common import parse_fix
+from planecal.cli.common import check_dir_output, parse_fix
 from planecal.cli.progress import progress
-from planecal.data.io import load_model, write_text
+from planecal.core.limits import MAX_SECONDS, MAX_TOUCHES, check_limit, int_option, seed_option
+from planecal.data.io import check_outputs, load_model, write_text
 from planecal.data.simulate import TouchPlan, true_robot
 from planecal.design.poses import DEFAULT_GRIDS, PoseStudy, pose_study, study_steps, study_table
 from planecal.errors import InputError
@@ -71,6 +72,13 @@ def table_csv(study: PoseStudy) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    seed_option(args.seed)
+    int_option(args.candidates, "--candidates", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
+    int_option(args.draws, "--draws", 1, 100_000)
+    int_option(args.grid_draws, "--grid-draws", 0, 100_000)
+    check_dir_output("--out", args.out)
+    check_outputs([("--out", args.out)], [args.robot],
+                  folder_names=("posestudy.csv", "posestudy.png"))
     try:
         lo, hi, step = (int(v) for v in args.sizes.split(","))
     except ValueError:
@@ -83,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--draws must be >= 1 and --grid-draws >= 0")
     if args.jobs < 1:
         raise InputError("--jobs must be at least 1")
+    n_sizes = (hi - lo) // step + 1
+    check_limit(MAX_SECONDS, 0.005 * args.candidates + 1e-5 * n_sizes * args.draws * hi,
+                f"--candidates {args.candidates} --sizes {args.sizes} --draws {args.draws} "
+                "(estimated time)")
     nominal = load_model(args.robot)
     fixed, nominal = parse_fix(args.fix or ["a2"], nominal)
     model = true_robot(nominal, args.errors)

@@ -10,11 +10,12 @@ import numpy as np
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
 from planecal.cli.progress import progress
+from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.describesim import TouchSide, robot_side
 from planecal.data.io import (
-    check_not_input,
+    check_outputs,
     load_robot,
     read_touches,
     split_list,
@@ -178,8 +179,13 @@ def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touc
 
 
 def run(args: argparse.Namespace) -> int:
+    top = int(MAX_TOUCHES.value)
+    int_option(args.count, "--count", 1, top, MAX_TOUCHES)
+    if args.generate is not None:
+        int_option(args.generate, "--generate", 1, top, MAX_TOUCHES)
+    seed_option(args.seed)
     inputs = [args.candidates, args.robot, args.planes]
-    check_not_input(args.out, inputs)
+    check_outputs([("--out", args.out)], inputs)
     model = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
     if args.candidates:

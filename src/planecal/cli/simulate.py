@@ -12,11 +12,13 @@ import numpy.typing as npt
 from planecal.cli.common import parse_floats
 from planecal.cli.posestudy import parse_region
 from planecal.cli.select import DESCRIPTION_TILT_DEG, tilt_of, touch_sides
+from planecal.core.limits import MAX_TOUCHES, float_option, int_option, seed_option
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.describesim import ErrorStd, perturb, simulate_description, simulate_plan
 from planecal.data.io import (
     check_not_input,
+    check_outputs,
     load_model,
     load_robot,
     read_touches,
@@ -25,7 +27,7 @@ from planecal.data.io import (
     write_touches,
 )
 from planecal.data.pointsim import simulate_points, workspace_poses
-from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.data.simulate import TouchPlan, check_simulation_size, simulate, true_robot
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription, description_to_yaml
 from planecal.robot.urdf import description_to_urdf
@@ -43,20 +45,53 @@ def parse_errors(text: str) -> tuple[str, float | None, float | None]:
             mm, deg = (float(v) for v in text[7:].split(","))
         except ValueError:
             raise InputError(f"--errors {text}: expected random:STD_MM,STD_DEG") from None
-        if not (mm >= 0 and deg >= 0 and math.isfinite(mm) and math.isfinite(deg)):
-            raise InputError(f"--errors {text}: stds must be finite and >= 0")
+        if not (0 <= mm <= MAX_ERROR_MM and 0 <= deg <= MAX_ERROR_DEG):
+            raise InputError(f"--errors {text}: stds must be finite, STD_MM in [0, "
+                             f"{MAX_ERROR_MM:g}] and STD_DEG in [0, {MAX_ERROR_DEG:g}]")
         return "random", mm, deg
     raise InputError(f"--errors {text}: expected table3, none, random or random:STD_MM,STD_DEG")
 
 
+MAX_NOISE_MM = 100.0
+"""--plane-noise-mm, --point-noise-mm: at most this (mm)."""
+MAX_NOISE_MRAD = 100.0
+"""--joint-noise-mrad: at most this (mrad)."""
+MAX_ERROR_MM, MAX_ERROR_DEG = 1000.0, 90.0
+"""--errors random:STD_MM,STD_DEG: at most these."""
+MAX_REGION_MM = 1e5
+
+
 def parse_grid(text: str) -> tuple[int, int]:
-    try:
-        r, c = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--grid {text}: expected RxC, e.g. 8x12") from None
-    if r < 0 or c < 0:
-        raise InputError(f"--grid {text}: rows and columns must be >= 0")
+    parts = text.lower().split("x")
+    if len(parts) != 2 or len(text) > 40:
+        raise InputError(f"--grid {text[:40]}: expected RxC, e.g. 8x12")
+    r, c = (int_option(v, "--grid", 0, int(MAX_TOUCHES.value), MAX_TOUCHES) for v in parts)
     return r, c
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Every number of the command line in its stated range, before anything is read."""
+    seed_option(args.seed)
+    top = int(MAX_TOUCHES.value)
+    if args.random is not None:
+        int_option(args.random, "--random", 0, top, MAX_TOUCHES)
+    if args.points is not None:
+        int_option(args.points, "--points", 1, top, MAX_TOUCHES)
+    if args.plane_noise_mm is not None:
+        float_option(args.plane_noise_mm, "--plane-noise-mm", 0.0, MAX_NOISE_MM)
+    if args.tilt_max_deg is not None and not 0 <= args.tilt_max_deg < 90:
+        raise InputError(f"--tilt-max-deg {args.tilt_max_deg}: must be in [0, 90)")
+    parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", high=MAX_NOISE_MRAD)
+    parse_floats(args.point_noise_mm, "--point-noise-mm", high=MAX_NOISE_MM)
+    if not args.true and args.errors:
+        parse_errors(args.errors)
+    if args.measure == "plane" and not args.poses:
+        r, c = parse_grid(args.grid) if args.grid else (0, 0)
+        if args.grid is not None and r * c + (args.random or 0) == 0:
+            raise InputError("no touches: give --grid RxC and/or --random K")
+        check_simulation_size(r * c + (args.random or 0), "plane")
+    elif not args.poses and args.points is not None:
+        check_simulation_size(args.points, "points")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -123,12 +158,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args)
     robot = load_robot(args.robot)
     if isinstance(robot, RobotDescription):
         return _run_description(args, robot)
     nominal = load_model(args.robot)
-    check_not_input(args.out, [args.robot, args.true])
-    check_not_input(args.true_out, [args.robot, args.true])
+    check_outputs([("--out", args.out), ("--true-out", args.true_out)],
+                  [args.robot, args.true, args.poses])
     if args.planes or args.plane:
         raise InputError("--planes/--plane are for a robot description; an identification "
                          "model's plane is p_z = 0 of frame -1 (use --region-mm)")
@@ -148,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--random must be >= 0")
     if args.plane_noise_mm < 0:
         raise InputError("--plane-noise-mm must be >= 0")
-    joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints)
+    joint = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", nominal.n_joints,
+                         high=MAX_NOISE_MRAD)
     assert joint is not None  # the option has a default
     if args.measure == "points":
         args.errors = errors
@@ -281,13 +318,11 @@ def _run_points(args: argparse.Namespace, nominal: Model, true: Model,
     """--measure points: marker points x,y,z (mm) in a random instrument frame."""
 
     check_not_input(args.out, [args.poses])
-    noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3)
+    noise = parse_floats(args.point_noise_mm, "--point-noise-mm", 3, high=MAX_NOISE_MM)
     assert noise is not None  # the option has a default
     if args.poses:
         theta = read_touches(args.poses, nominal.n_joints).theta
     else:
-        if args.points < 1:
-            raise InputError("--points must be >= 1")
         theta = workspace_poses(true, args.points, rng)
     sim = simulate_points(true, theta, rng, noise_mm=tuple(noise), joint_noise_rad=joint)
     t = sim.instrument_from_base[:3, 3]

@@ -6,7 +6,7 @@ import argparse
 
 from planecal.cli.common import parse_fix, parse_separations
 from planecal.core.model import Model
-from planecal.data.io import load_robot, merge_touches, read_touches, write_json
+from planecal.data.io import check_outputs, load_robot, merge_touches, read_touches, write_json
 from planecal.errors import InputError
 from planecal.identification.crossval import validate
 from planecal.identification.stages import CalibrationOptions
@@ -48,6 +48,9 @@ def _runs(items: list[str], n_joints: int | None) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    files = [f.strip() for item in args.run for f in item.partition("=")[2].split(",")
+             if f.strip()]
+    check_outputs([("--json", args.json)], [args.robot, *files])
     robot = load_robot(args.robot)
     n = robot.n_joints
     runs = _runs(args.run, n)

@@ -31,9 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.limits import (
+    BYTES_PER_SIMULATED_TOUCH,
+    MAX_SECONDS,
+    check_limit,
+    check_touch_count,
+)
 from planecal.core.model import Model
 from planecal.core.problem import from_display
-from planecal.data.ik import _wrap, numerical_ik, puma_ik
+from planecal.data.ik import _puma_signs, _wrap, numerical_ik, puma_ik
 from planecal.errors import PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
@@ -165,6 +171,9 @@ class TouchPlan:
 
     def __post_init__(self) -> None:
         x0, x1, y0, y1 = self.region_mm
+        if not all(abs(v) <= 1e5 for v in self.region_mm):
+            raise PlanecalError(f"region_mm {self.region_mm}: give finite values within "
+                                "+-1e5 mm")
         if not (x0 < x1 and y0 < y1):
             raise PlanecalError(f"region_mm {self.region_mm}: need xmin < xmax and ymin < ymax")
         if min(self.grid) < 0 or self.random < 0:
@@ -354,6 +363,7 @@ def simulate(
         Model whose closed-form IK starts the Newton refinement; default the true robot with
         its non-structural parameters snapped to the PUMA structure (the closer start).
     """
+    check_plane_simulation(true, plan, nominal)
     start = _structural_start(true) if nominal is None else nominal
     targets, is_grid = touch_targets(plan, rng)
     tips = _noisy(plan, targets, rng)
@@ -382,6 +392,38 @@ def simulate(
     return _finish(theta, tips, is_grid, targets, rot, plan, rng)
 
 
+def check_plane_simulation(true: Model, plan: TouchPlan, nominal: Model | None = None) -> None:
+    """Refuse, before any computing, a plane simulation planecal cannot do.
+
+    The plane touches are solved with the PUMA's closed-form IK (6 joints, PUMA structure),
+    and the plan's size is bounded by ``MAX_TOUCHES``, the memory and the time limit.
+    """
+
+    for m in (true, nominal):
+        if m is not None:
+            if m.n_joints != 6:
+                raise SimulationError(
+                    f"model '{m.name}' has {m.n_joints} joints; plane touches are simulated "
+                    "for a 6-joint PUMA-structure arm only (use --measure points, or "
+                    "planecal plan / select for other robots)")
+            _puma_signs(m)
+    check_simulation_size(plan.count, "plane")
+
+
+SECONDS_PER_PLANE_TOUCH = 0.005
+"""Measured wall time of one simulated plane touch (IK, retries), rounded up."""
+SECONDS_PER_POINT_POSE = 0.001
+
+
+def check_simulation_size(count: int, kind: str = "plane") -> None:
+    """Refuse a simulation beyond the touch, memory or time limits (before allocating)."""
+
+    what = f"{count} simulated {'touches' if kind == 'plane' else 'poses'}"
+    check_touch_count(count, what, BYTES_PER_SIMULATED_TOUCH)
+    per = SECONDS_PER_PLANE_TOUCH if kind == "plane" else SECONDS_PER_POINT_POSE
+    check_limit(MAX_SECONDS, count * per, f"{what} (estimated time)")
+
+
 def _finish(
     theta: FloatArray, tips: FloatArray, is_grid: BoolArray, targets: FloatArray,
     rot: FloatArray, plan: TouchPlan, rng: np.random.Generator,
@@ -401,6 +443,9 @@ def candidate_poses(
     Unreachable random points are replaced by new ones, so the poses are uniform over the
     reachable part of the region. Noise as in ``plan``.
     """
+    check_plane_simulation(true, TouchPlan(grid=(0, 0), random=count,
+                                           region_mm=plan.region_mm,
+                                           tilt_max_deg=plan.tilt_max_deg))
     start = _structural_start(true)
     targets = np.zeros((0, 3))
     tips = np.zeros((0, 3))

@@ -16,6 +16,7 @@ import numpy.typing as npt
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.errors import InputError
+from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -41,13 +42,13 @@ def _line(touches: Touches, r: int) -> str:
         f"{touches.source}: touch {r + 1}"
 
 
-def check_touches(touches: Touches, model: Model) -> None:
+def check_touches(touches: Touches, model: Model | RobotDescription) -> None:
     """Raise ``InputError`` on readings in the wrong unit, outside the limits, or repeated.
 
     Parameters
     ----------
     touches : Touches with theta (m, n), rad, n = model.n_joints
-    model : Model (its ``joint_limits``, rad, if any)
+    model : Model or RobotDescription (its ``joint_limits``, rad, if any)
     """
     deg = np.degrees(touches.theta)
     m, n = deg.shape

@@ -42,12 +42,16 @@ or, for a URDF, ``urdf: path`` (relative to the YAML file), ``base_link``, ``tip
 from __future__ import annotations
 
 import math
+import os
+import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import yaml
 
+from planecal.core.limits import read_input_text
 from planecal.errors import InputError, PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
@@ -321,18 +325,61 @@ def from_modified_dh(
     )
 
 
+def _short(value: object, limit: int = 60) -> str:
+    """repr of ``value`` cut to ``limit`` characters (safe for huge ints, recursive lists)."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an int beyond Python's digit limit
+        text = f"<{type(value).__name__} too large to show>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _keys(keys) -> list[str]:
+    """Keys of a mapping as sorted strings (a YAML mapping may mix key types)."""
+    return sorted(_short(k) if not isinstance(k, str) else k for k in keys)
+
+
 def _num(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
+        raise InputError(f"{where}: expected a number, got {_short(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise InputError(f"{where}: {_short(value)} is too large (at most 1e308)") from None
     if not math.isfinite(v):
-        raise InputError(f"{where}: {value!r} is not a finite number")
+        raise InputError(f"{where}: {_short(value)} is not a finite number")
+    if abs(v) > MAX_VALUE:
+        raise InputError(f"{where}: {_short(value)} is out of range (|value| <= {MAX_VALUE:g}, "
+                         "mm or deg)")
     return v
+
+
+MAX_VALUE = 1e9
+"""|number| above this (mm or deg) in a description is refused. Far above any robot, but
+the plain-DH (common normal) form of nearly parallel axes reaches 1e7-1e8 mm
+(``export.to_description(..., hayati='common_normal')``)."""
+
+
+def referenced_files(path: str | os.PathLike) -> list[Path]:
+    """Files a description YAML refers to (its ``urdf:``), for the output-overwrite check.
+    Anything unreadable gives an empty list (the loader reports it)."""
+    try:  # a top-level "urdf: PATH" line; no YAML parse of the whole file (it may be huge)
+        m = re.search(r"(?m)^urdf[ \t]*:[ \t]*(\S.*?)[ \t]*$",
+                      read_input_text(path, "a YAML file"))
+        value = yaml.safe_load(m.group(1)) if m else None
+    except (PlanecalError, yaml.YAMLError, ValueError, TypeError, RecursionError):
+        return []
+    if not isinstance(value, str):
+        return []
+    u = Path(value)
+    if not u.is_absolute():
+        u = Path(path).parent / u
+    return [u] if u.is_file() else []
 
 
 def _vector(value, length: int, where: str) -> FloatArray:
     if not isinstance(value, list) or len(value) != length:
-        raise InputError(f"{where}: expected a list of {length} numbers, got {value!r}")
+        raise InputError(f"{where}: expected a list of {length} numbers, got {_short(value)}")
     return np.array([_num(v, f"{where}[{i}]") for i, v in enumerate(value)])
 
 
@@ -349,7 +396,8 @@ def _signs(doc: dict, n: int, source: str) -> FloatArray:
         return np.ones(n)
     s = _vector(doc["joint_signs"], n, f"{source}: joint_signs")
     if not np.all(np.abs(s) == 1):
-        raise InputError(f"{source}: joint_signs must be 1 or -1, got {doc['joint_signs']}")
+        raise InputError(f"{source}: joint_signs must be 1 or -1, got "
+                         f"{_short(doc['joint_signs'])}")
     return s
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import (
@@ -20,8 +21,10 @@ from planecal.robot.describe import (
     _MOD_ROW,
     _STD_ROW,
     RobotDescription,
+    _keys,
     _limits,
     _num,
+    _short,
     _signs,
     _vector,
     from_modified_dh,
@@ -43,10 +46,11 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     unknown = set(doc) - _DESC_KEYS
     if unknown:
         raise InputError(
-            f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_DESC_KEYS)}"
+            f"{source}: unknown key(s) {_keys(unknown)}; allowed: {sorted(_DESC_KEYS)}"
         )
     if doc.get("frame", "base") != "base":
-        raise InputError(f"{source}: frame: {doc['frame']!r}; a description has frame: base")
+        raise InputError(f"{source}: frame: {_short(doc['frame'])}; a description has "
+                         "frame: base")
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise InputError(f"{source}: 'name' must be a string")
@@ -69,12 +73,14 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     conv = doc.get("convention")
     if conv not in ("standard_dh", "modified_dh"):
         raise InputError(
-            f"{source}: convention: {conv!r}; use standard_dh or modified_dh (or urdf: path)"
+            f"{source}: convention: {_short(conv)}; use standard_dh or modified_dh "
+            "(or urdf: path)"
         )
     rows = doc.get("joints")
     if not isinstance(rows, list) or not rows:
         raise InputError(f"{source}: 'joints' must list one row per joint, e.g. "
                          "{theta_offset: 0, d: 89.159, a: 0, alpha: 90}")
+    check_limit(MAX_JOINTS, len(rows), f"{source}: 'joints' lists {len(rows)} joints")
     allowed = _STD_ROW if conv == "standard_dh" else _MOD_ROW
     table = np.zeros((len(rows), 5))
     names: list[str] = []
@@ -90,7 +96,7 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
                                  f"'.', got {row['name']!r}")
             names.append(str(row["name"]).strip())
         if bad:
-            raise InputError(f"{where}: unknown key(s) {sorted(bad)} for {conv}; "
+            raise InputError(f"{where}: unknown key(s) {_keys(bad)} for {conv}; "
                              f"allowed: {sorted(allowed)}")
         for k, key in enumerate(("theta_offset", "d", "a", "alpha", "beta")):
             v = _num(row.get(key, 0), f"{where}.{key}")
@@ -132,14 +138,16 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
     if not path.exists():
         raise InputError(f"{s}: no such description file or built-in robot "
                          f"(built-ins: {', '.join(builtin_names())})")
+    text = read_input_text(path, "a robot description (YAML)")
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{s}: cannot read the file: {err}") from err
-    try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"{s}:{line} is not valid YAML: {getattr(err, 'problem', err)}") from err
+        line = f"{mark.line + 1}:" if mark is not None else ""
+        why = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise InputError(f"{s}:{line} not valid YAML: {why}") from err
+    except (ValueError, TypeError, OverflowError) as err:
+        raise InputError(f"{s}: a value cannot be read: {err}") from err
+    except RecursionError as err:
+        raise InputError(f"{s}: the YAML is nested too deeply") from err
     return description_from_dict(doc, s)
