@@ -353,6 +353,18 @@ class PlaneProblem:
             phi[self.index(nm)] = v
         return phi
 
+    def jacobian(self, phi: FloatArray | None = None,
+                 loop: LoopFunction | None = None) -> tuple[FloatArray, FloatArray]:
+        """(J (m, N), r (m,)): d (plane distance) / d (free parameters), and the distances.
+
+        At ``phi`` (all parameters; default the start), as it is: the Jacobian the
+        observability indices of a calibration are computed on. ``loop`` as in
+        ``projected_jacobian``.
+        """
+        phi = self.phi_bar if phi is None else np.asarray(phi, dtype=float)
+        g, K, _ = (self.loop() if loop is None else loop)(phi, self.theta)
+        return K[:, 0, self.free_index()], g[:, 0]
+
     def projected_jacobian(self, phi: FloatArray | None = None,
                            loop: LoopFunction | None = None) -> tuple[FloatArray, FloatArray]:
         """(J (m, N), r (m,)): the free-parameter Jacobian with its residual component removed.
@@ -366,10 +378,7 @@ class PlaneProblem:
         report. ``loop``: this problem's loop function, when the caller holds one (e.g. a
         ``core.solver.MemoLoop`` that has the evaluation at ``phi`` already).
         """
-        phi = self.phi_bar if phi is None else np.asarray(phi, dtype=float)
-        g, K, _ = (self.loop() if loop is None else loop)(phi, self.theta)
-        J = K[:, 0, self.free_index()]
-        r = g[:, 0]
+        J, r = self.jacobian(phi, loop)
         nr = float(np.linalg.norm(r))
         if nr > 0:
             rhat = r / nr

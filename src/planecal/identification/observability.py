@@ -27,7 +27,7 @@ import scipy.linalg
 
 from planecal.core.model import parse_name
 from planecal.core.planes import is_plane_param
-from planecal.core.problem import is_length
+from planecal.core.problem import PlaneProblem, is_length, std_display
 from planecal.errors import IdentifiabilityError
 
 FloatArray = npt.NDArray[np.float64]
@@ -498,3 +498,85 @@ def _scale_pick(J: FloatArray, names: tuple[str, ...], ident: Identifiability,
             f"({', '.join(protect)}). " + ident.message(),
             [d.__dict__ for d in ident.null_directions])
     return cand[0]
+
+
+HALVES = 8
+"""Random halves of the touches averaged (median) for the 'half the poses' predicted std."""
+
+
+@dataclass(frozen=True)
+class ObservabilityReport:
+    """How well a set of touches determines the parameters (``observability_report``).
+
+    ``indices`` are those of the plain Jacobian at the start (what a calibration reports);
+    ``identifiability`` and the predicted std are of the Jacobian with its component along
+    the nominal residual removed (``PlaneProblem.projected_jacobian``). Std in mm and rad,
+    one per free parameter: ``std`` for these m touches, ``half_std`` the median over
+    ``halves`` random halves (m // 2 touches; inf when m // 2 < N), ``double_std`` for 2 m
+    touches of the same kind (std / sqrt 2).
+    """
+
+    robot: str
+    poses: int
+    free: tuple[str, ...]
+    fixed: tuple[str, ...]
+    sigma: float
+    indices: Indices
+    identifiability: Identifiability
+    std: FloatArray
+    half_std: FloatArray
+    double_std: FloatArray
+    halves: int = HALVES
+
+    @property
+    def singular_values(self) -> FloatArray:
+        """(N,) singular values of the column-scaled plain Jacobian (of ``indices``)."""
+        return self.indices.singular_values
+
+    def as_dict(self) -> dict:
+        """JSON-ready data (mm; std of angles in mrad), as ``planecal observability --out``."""
+        def direction(d: NullDirection) -> dict:
+            return {"kind": d.kind, "parameters": list(d.parameters), "weights": list(d.weights),
+                    "singular_value": d.singular_value, "predicted_std": d.predicted_std,
+                    "advice": d.advice}
+
+        ind, ident = self.indices, self.identifiability
+        return {
+            "robot": self.robot, "poses": self.poses, "free": list(self.free),
+            "fixed": list(self.fixed), "sigma_plane_mm": self.sigma,
+            "observability": ind.as_dict(), "condition_number": ind.condition_number,
+            "singular_values": ind.singular_values.tolist(),
+            "identifiability": {"ok": ident.ok, "rank": ident.rank, "message": ident.message(),
+                                "null_directions": [direction(d) for d in ident.null_directions],
+                                "weak_directions": [direction(d) for d in ident.weak_directions]},
+            "predicted_std_mm_mrad": {
+                nm: {"std": std_display(nm, self.std[k]),
+                     "half_poses": std_display(nm, self.half_std[k]),
+                     "double_poses": std_display(nm, self.double_std[k])}
+                for k, nm in enumerate(self.free)},
+        }
+
+
+def observability_report(problem: PlaneProblem, sigma: float, rng: np.random.Generator, *,
+                         halves: int = HALVES) -> ObservabilityReport:
+    """Indices, identifiability and predicted std of ``problem``'s touches at its start.
+
+    ``sigma``: the plane/probe noise std (mm) of the identifiability noise test and of the
+    predicted std. ``rng`` draws the random halves.
+    """
+    J, _ = problem.jacobian()
+    Jp, _ = problem.projected_jacobian()
+    free = problem.free
+    m = problem.count
+    ident = identifiability(Jp, free, values=problem.phi_bar[problem.free_index()],
+                            sigma=sigma, length_mask=problem.length_mask())
+    std = parameter_std(Jp, sigma)
+    half = np.full((halves, len(free)), np.inf)
+    if m // 2 >= len(free):
+        for h in range(halves):
+            idx = rng.choice(m, m // 2, replace=False)
+            half[h] = parameter_std(Jp[idx], sigma)
+    return ObservabilityReport(
+        robot=problem.model.name, poses=m, free=free, fixed=tuple(problem.fixed),
+        sigma=float(sigma), indices=indices(J), identifiability=ident, std=std,
+        half_std=np.median(half, axis=0), double_std=std / np.sqrt(2.0), halves=halves)
