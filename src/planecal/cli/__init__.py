@@ -58,7 +58,8 @@ COMMANDS: dict[str, str] = {  # name -> one line for 'planecal --help' (details:
 
 
 _FLAGS = {"fixed": "--fix", "reference": "--reference-plane", "parallel": "--parallel",
-          "outliers": "--outliers", "method": "--method", "separations": "--separation"}
+          "outliers": "--outliers", "method": "--method", "separations": "--separation",
+          "count": "--count", "index": "--index"}
 _PLAIN = {"plane_sigma": "--plane-noise-mm", "point_sigma": "--point-noise-mm",
           "joint_sigma": "--joint-noise-mrad", "prior_std": "--prior-std"}
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
@@ -21,23 +20,16 @@ from planecal.data.io import (
     write_touches,
 )
 from planecal.data.planespec import planes_from_options
-from planecal.data.simulate import TouchPlan, candidate_poses
-from planecal.design.plan import candidate_touches, design_jacobian
-from planecal.design.poses import IntArray, select, subset_index
+from planecal.design.plan import DESCRIPTION_TILT_DEG, default_tilt, generate_candidates
+from planecal.design.poses import IntArray
+from planecal.design.select import INDEX_CHOICES, select_touches
 from planecal.errors import InputError
-from planecal.identification.assemble import assemble
-from planecal.identification.observability import auto_fix, indices
+from planecal.output.text import selection_lines
 from planecal.robot.describe import RobotDescription
 
 HELP = ("choose N touch poses out of candidates (a touch CSV, or generated) maximising an "
         "observability index: greedy D-optimal start + exchange; any robot")
 
-INDEX_CHOICES = ("O1", "O2", "O3", "O4", "O5")
-RANDOM_REFERENCE = 200  # random subsets for the 'random choice' reference
-
-
-DESCRIPTION_TILT_DEG = 45.0
-"""Default largest probe tilt from the plane normal for a robot description (deg)."""
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -84,7 +76,7 @@ def touch_sides(robot: RobotDescription, args: argparse.Namespace,
 
 def tilt_of(args: argparse.Namespace, robot: Model | RobotDescription) -> float:
     if args.tilt_max_deg is None:
-        return DESCRIPTION_TILT_DEG if isinstance(robot, RobotDescription) else 60.0
+        return default_tilt(robot)
     if not 0.0 <= args.tilt_max_deg < 90.0:
         raise InputError(f"--tilt-max-deg {args.tilt_max_deg:g}: must be in [0, 90)")
     return float(args.tilt_max_deg)
@@ -105,39 +97,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def generate(robot: Model | RobotDescription, count: int, args: argparse.Namespace,
              rng: np.random.Generator) -> Touches:
-    """``count`` noise-free random reachable touch poses of ``robot``.
-
-    For an identification model: on its plane p_z = 0 (with the tip points x, y, z in frame
-    -1); for a description: spread over the planes of --planes/--plane (plane column).
-    """
+    """``design.plan.generate_candidates`` with the planes, region and tilt of the options."""
     if count < 1:
         raise InputError("--generate/--candidates count must be >= 1")
     if isinstance(robot, RobotDescription):
-        return candidate_touches(robot, touch_sides(robot, args, rng), count,
-                                 tilt_of(args, robot), rng)
+        return generate_candidates(robot, count, rng, sides=touch_sides(robot, args, rng),
+                                   tilt_max_deg=tilt_of(args, robot))
     if args.planes or args.plane:
         raise InputError("--planes/--plane are for a robot description; an identification "
                          "model's plane is p_z = 0 of frame -1 (use --region-mm)")
-    kw = parse_region(args.region_mm)
-    kw["tilt_max_deg"] = tilt_of(args, robot)
-    plan = TouchPlan(grid=(0, 0), random=count, plane_noise_mm=(0.0, 0.0, 0.0),
-                     joint_noise_rad=0.0, **kw)
-    sim = candidate_poses(robot, count, plan, rng)
-    return Touches(theta=sim.theta_true, pose=tuple(f"c{i}" for i in range(count)),
-                   points=sim.target)
+    return generate_candidates(robot, count, rng, tilt_max_deg=tilt_of(args, robot),
+                               region_mm=parse_region(args.region_mm).get("region_mm"))
 
 
 def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touches,
            count: int, index: str, rng: np.random.Generator, quiet: bool = False
            ) -> tuple[IntArray, list[str]]:
-    """Selected row numbers and the report lines.
-
-    The Jacobian is that of the plane problem ``assemble`` builds (a description: the
-    reference plane fitted to the nominal tips, one more plane per label), with its
-    component along the nominal residual removed (``design.plan.design_jacobian``), so the
-    common scale of the lengths is undeterminable for recorded touches as for generated
-    ones and auto-fix holds a length.
-    """
+    """Selected row numbers and the report lines (``design.select.select_touches``)."""
     if isinstance(robot, Model):
         fixed, robot = parse_fix(fix, robot)
     else:
@@ -145,36 +121,10 @@ def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touc
         if any("=" in f for f in fixed):
             raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
                              "description give the names only (held at the nominal value)")
-    problem = assemble(robot, touches, fixed=fixed).problem
-    J, free, values = design_jacobian(problem)
-    lines: list[str] = []
-    if fix is None:
-        more, reasons = auto_fix(J, free, values=values)
-        if more:
-            lines.append("no --fix given; auto-fix holds: " + " ".join(reasons))
-            keep = [k for k, nm in enumerate(free) if nm not in more]
-            free = tuple(free[k] for k in keep)
-            J = J[:, keep]
-    if not len(free) <= count <= touches.count:
-        raise InputError(f"--count {count}: need {len(free)} (free parameters) <= count <= "
-                         f"{touches.count} (candidates)")
-    t0 = time.perf_counter()
     with progress(None, "select", quiet=quiet, unit="round") as update:
-        res = select(J, count, index=index, progress=update)
-    dt = time.perf_counter() - t0
-    ref = subset_index(J, np.argsort(rng.random((RANDOM_REFERENCE, touches.count)),
-                                     axis=1)[:, :count], index)
-    ind = indices(J[res.indices])
-    lines += [
-        f"selected {count} of {touches.count} candidates maximising {index} "
-        f"({len(free)} free parameters) in {dt:.2f} s: greedy start {res.start_value:.4g}, "
-        f"after {res.swaps} exchanges {res.value:.4g}",
-        f"random choice of {count} ({RANDOM_REFERENCE} draws): median {np.median(ref):.4g}, "
-        f"best {ref.max():.4g}; selected / median = {res.value / np.median(ref):.2f}",
-        "selected set: " + ", ".join(f"{k}={v:.4g}" for k, v in ind.as_dict().items())
-        + f", condition number {ind.condition_number:.2f}",
-    ]
-    return res.indices, lines
+        sel = select_touches(robot, touches, count, index, None if fix is None else fixed, rng,
+                             progress=update)
+    return sel.indices, selection_lines(sel)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from planecal.cli.common import parse_floats
 from planecal.cli.posestudy import parse_region
-from planecal.cli.select import DESCRIPTION_TILT_DEG, tilt_of, touch_sides
+from planecal.cli.select import tilt_of, touch_sides
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.describesim import ErrorStd, perturb, simulate_description, simulate_plan
@@ -26,6 +26,7 @@ from planecal.data.io import (
 )
 from planecal.data.pointsim import simulate_points, workspace_poses
 from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.design.plan import DESCRIPTION_TILT_DEG
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription, description_to_yaml
 from planecal.robot.urdf import description_to_urdf

@@ -5,7 +5,10 @@ Units as printed: lengths mm, std of angles mrad (``core.problem.std_display``).
 
 from __future__ import annotations
 
+import numpy as np
+
 from planecal.core.problem import std_display
+from planecal.design.select import RANDOM_REFERENCE, TouchSelection
 from planecal.identification.observability import ObservabilityReport
 
 
@@ -40,3 +43,23 @@ def observability_lines(report: ObservabilityReport) -> list[str]:
                    f"{std_display(nm, report.std[k]):>12.4g}"
                    f"{std_display(nm, report.double_std[k]):>12.4g}")
     return out
+
+
+def selection_lines(selection: TouchSelection) -> list[str]:
+    """The printed report of ``design.select.select_touches``."""
+    sel, res, ind = selection, selection.exchange, selection.selected
+    lines: list[str] = []
+    if sel.auto_fixed:
+        lines.append("no --fix given; auto-fix holds: " + " ".join(sel.reasons))
+    ref = sel.reference
+    lines += [
+        f"selected {sel.count} of {sel.candidates} candidates maximising {sel.index} "
+        f"({len(sel.free)} free parameters) in {sel.seconds:.2f} s: greedy start "
+        f"{res.start_value:.4g}, after {res.swaps} exchanges {res.value:.4g}",
+        f"random choice of {sel.count} ({RANDOM_REFERENCE} draws): median "
+        f"{np.median(ref):.4g}, best {ref.max():.4g}; selected / median = "
+        f"{res.value / np.median(ref):.2f}",
+        "selected set: " + ", ".join(f"{k}={v:.4g}" for k, v in ind.as_dict().items())
+        + f", condition number {ind.condition_number:.2f}",
+    ]
+    return lines
