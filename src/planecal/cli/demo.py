@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.core.model import Model
-from planecal.core.problem import PlaneProblem, Touches, std_display
+from planecal.core.problem import Touches, std_display
 from planecal.data.io import (
     load_model,
     save_model,
@@ -19,10 +18,17 @@ from planecal.data.io import (
     write_text,
     write_touches,
 )
-from planecal.identification.identify import Calibration, identify
+from planecal.identification.identify import identify
 from planecal.output.figures import plane_distance
 from planecal.output.report import result_dict, summary_text
-from planecal.studies.experiment import PAPER, TABLE4, paper_setup, run_experiment
+from planecal.studies.experiment import (
+    PAPER,
+    TABLE4,
+    ilm_problem,
+    largest_error,
+    paper_setup,
+    run_experiment,
+)
 from planecal.studies.scalestudy import scale_length_study, scale_study_text
 
 HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
@@ -33,12 +39,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (default demo_out)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-
-
-def _max_sigma_error(cal: Calibration, true: Model) -> tuple[str, float]:
-    z = {nm: abs(cal.values[nm] - true.value(nm)) / cal.std[nm] for nm in cal.free}
-    nm = max(z, key=z.__getitem__)
-    return nm, z[nm]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         f"{f'{ilm.chi2:.1f}/{ilm.chi2_expected:.0f}':>14}",
     ]
     for label, cal in (("NLS", nls), ("ILM", ilm)):
-        nm, z = _max_sigma_error(cal, setup.true)
+        nm, z = largest_error(cal, setup.true)
         lines.append(f"{'largest error / its std, ' + label:34}{'':>12}{f'{z:.2f} ({nm})':>14}")
     lines += ["", "chi-square verdicts:", f"  NLS: {nls.chi2_verdict}",
               f"  ILM: {ilm.chi2_verdict}"]
@@ -84,9 +84,7 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"ILM error directions: best {100 * b.remaining:.2f}%, worst "
                      f"{100 * w.remaining:.2f}% of the prior std remain (paper: 0.77%, 69.63%)")
     # the paper's Table 3 start with a 2 mrad prior: the standard case of a false prior
-    from dataclasses import replace
-
-    bad = identify(replace(exp_problem(exp), model=nominal), method="ilm")
+    bad = identify(ilm_problem(exp, nominal), method="ilm")
     lines.append(f"ILM started at the nominal model with a 2 mm/2 mrad prior (false: gamma6 is "
                  f"off by 14 deg): {bad.chi2_verdict}")
 
@@ -126,13 +124,3 @@ def run(args: argparse.Namespace) -> int:
           f"({time.perf_counter() - t0:.1f} s)")
     return 0
 
-
-def exp_problem(exp):
-    """The ILM problem of an experiment (for re-running it with another start)."""
-
-    s = exp.setup
-    theta = exp.simulation.theta_read
-    return PlaneProblem(model=s.nominal, theta=theta[exp.calibration_index], fixed=s.fixed,
-                        plane_sigma=s.plane_sigma,
-                        joint_sigma=np.full(theta.shape[1], s.joint_sigma),
-                        prior_std=exp.results["ilm"].settings["prior_std"])

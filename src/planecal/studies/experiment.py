@@ -278,3 +278,26 @@ def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
 
 def default_jobs() -> int:
     return max(1, os.cpu_count() or 1)
+
+
+def ilm_problem(exp: Experiment, start: Model | None = None) -> PlaneProblem:
+    """The ILM problem of ``exp``'s calibration touches, started at ``start``.
+
+    As the experiment's ILM (noise, fixed names and prior of its calibration), without the
+    test touches; ``start`` (the prior mean) defaults to the nominal model: e.g. to show
+    what a false prior does.
+    """
+    s = exp.setup
+    theta = exp.simulation.theta_read
+    return PlaneProblem(model=s.nominal if start is None else start,
+                        theta=theta[exp.calibration_index], fixed=s.fixed,
+                        plane_sigma=s.plane_sigma,
+                        joint_sigma=np.full(theta.shape[1], s.joint_sigma),
+                        prior_std=exp.results["ilm"].settings["prior_std"])
+
+
+def largest_error(cal: Calibration, true: Model) -> tuple[str, float]:
+    """The free parameter with the largest |calibrated - true| / std, and that ratio."""
+    z = {nm: abs(cal.values[nm] - true.value(nm)) / cal.std[nm] for nm in cal.free}
+    nm = max(z, key=z.__getitem__)
+    return nm, z[nm]
