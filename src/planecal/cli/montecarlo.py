@@ -8,10 +8,9 @@ from dataclasses import replace
 import numpy as np
 
 from planecal.cli.progress import progress
-from planecal.core.problem import std_display
 from planecal.data.io import check_not_input, load_model, write_json
 from planecal.errors import InputError
-from planecal.identification.identify import chi2_region
+from planecal.output.text import montecarlo_lines
 from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
 
 HELP = "Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method"
@@ -33,35 +32,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true")
 
 
-def summary_lines(mc) -> list[str]:
-    out = []
-    for meth, s in mc.summaries.items():
-        lo, hi = chi2_region(s.chi2_expected)
-        inside = float(np.mean((s.chi2 >= lo) & (s.chi2 <= hi)))
-        out += [
-            f"{meth.upper()}: {s.trials} trials, {s.converged} converged; chi-square mean "
-            f"{s.chi2_mean:.1f} against expected {s.chi2_expected:.0f} "
-            f"({100 * (s.chi2_mean / s.chi2_expected - 1):+.1f}%), sd {np.std(s.chi2):.1f} "
-            f"against {np.sqrt(2 * s.chi2_expected):.1f}; {100 * inside:.1f}% inside the 99% "
-            f"region; KS p = {s.chi2_ks_pvalue():.3f}",
-            f"{'param':>8}{'bias':>10}{'emp std':>10}{'rep std':>10}{'rep/emp':>9}"
-            f"{'bias/std':>9}{'cover95':>9}   (mm / mrad)",
-        ]
-        for r in s.rows:
-            ratio = r.mean_reported_std / r.empirical_std if r.empirical_std > 0 else np.nan
-            out.append(
-                f"{r.name:>8}{std_display(r.name, r.bias):>10.4f}"
-                f"{std_display(r.name, r.empirical_std):>10.4f}"
-                f"{std_display(r.name, r.mean_reported_std):>10.4f}{ratio:>9.3f}"
-                f"{r.bias / r.empirical_std:>9.2f}{100 * r.coverage95:>8.1f}%")
-        cov = np.array([r.coverage95 for r in s.rows])
-        rat = np.array([r.mean_reported_std / r.empirical_std for r in s.rows])
-        out.append(f"  coverage range {100 * cov.min():.1f}-{100 * cov.max():.1f}%, reported/"
-                   f"empirical std range {rat.min():.3f}-{rat.max():.3f}")
-        out.append("")
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     if args.trials < 2:
         raise InputError("--trials must be at least 2")
@@ -81,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                         scheduler=args.scheduler, progress=update)
     lines = [f"planecal montecarlo: {args.robot}, sigma_plane {s} mm, sigma_theta "
              f"{args.joint_noise_mrad} mrad, {args.trials} trials, seed {args.seed}", ""]
-    lines += summary_lines(mc)
+    lines += montecarlo_lines(mc)
     if args.json:
         write_json(args.json, {
             meth: {"trials": sm.trials, "chi2_mean": sm.chi2_mean,

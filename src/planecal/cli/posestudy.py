@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import time
 from pathlib import Path
 
@@ -14,15 +12,12 @@ from planecal.cli.common import parse_fix
 from planecal.cli.progress import progress
 from planecal.data.io import load_model, write_text
 from planecal.data.simulate import TouchPlan, true_robot
-from planecal.design.poses import DEFAULT_GRIDS, PoseStudy, pose_study, study_steps, study_table
+from planecal.design.poses import DEFAULT_GRIDS, pose_study, study_steps
 from planecal.errors import InputError
 from planecal.output.posefigures import plot_study
+from planecal.output.text import pose_study_csv
 
 HELP = "pose study (paper Figure 3): NAI of random subsets of random touch poses; PNG + CSV"
-
-CSV_COLUMNS = ("kind", "size", "draws", "mean", "min", "p10", "p25", "median", "p75", "p90",
-               "max", "trend")
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="puma560", help="built-in name or model YAML")
@@ -60,16 +55,6 @@ def parse_region(text: str | None) -> dict:
     return {"region_mm": region}
 
 
-def table_csv(study: PoseStudy) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
-    w.writeheader()
-    for row in study_table(study):
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    return (f"# planecal posestudy: NAI (O4) of random subsets; trend {study.trend.model}, "
-            f"a={study.trend.a:.6g}, b={study.trend.b:.6g}\n" + buf.getvalue())
-
-
 def run(args: argparse.Namespace) -> int:
     try:
         lo, hi, step = (int(v) for v in args.sizes.split(","))
@@ -100,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
                            progress=update, jobs=args.jobs, scheduler=args.scheduler)
     dt = time.perf_counter() - t0
     out = Path(args.out)
-    write_text(out / "posestudy.csv", table_csv(study))
+    write_text(out / "posestudy.csv", pose_study_csv(study))
     plot_study(study, out / "posestudy.png")
     if not args.quiet:
         med = np.median(study.nai, axis=1)

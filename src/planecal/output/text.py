@@ -5,11 +5,17 @@ Units as printed: lengths mm, std of angles mrad (``core.problem.std_display``).
 
 from __future__ import annotations
 
+import csv
+import io
+
 import numpy as np
 
 from planecal.core.problem import std_display
+from planecal.design.poses import PoseStudy, study_table
 from planecal.design.select import RANDOM_REFERENCE, TouchSelection
+from planecal.identification.identify import chi2_region
 from planecal.identification.observability import ObservabilityReport
+from planecal.studies.experiment import MonteCarlo
 
 
 def observability_lines(report: ObservabilityReport) -> list[str]:
@@ -63,3 +69,48 @@ def selection_lines(selection: TouchSelection) -> list[str]:
         + f", condition number {ind.condition_number:.2f}",
     ]
     return lines
+
+
+def montecarlo_lines(mc: MonteCarlo) -> list[str]:
+    """The printed table of ``studies.experiment.montecarlo``, per method (mm / mrad)."""
+    out = []
+    for meth, s in mc.summaries.items():
+        lo, hi = chi2_region(s.chi2_expected)
+        inside = float(np.mean((s.chi2 >= lo) & (s.chi2 <= hi)))
+        out += [
+            f"{meth.upper()}: {s.trials} trials, {s.converged} converged; chi-square mean "
+            f"{s.chi2_mean:.1f} against expected {s.chi2_expected:.0f} "
+            f"({100 * (s.chi2_mean / s.chi2_expected - 1):+.1f}%), sd {np.std(s.chi2):.1f} "
+            f"against {np.sqrt(2 * s.chi2_expected):.1f}; {100 * inside:.1f}% inside the 99% "
+            f"region; KS p = {s.chi2_ks_pvalue():.3f}",
+            f"{'param':>8}{'bias':>10}{'emp std':>10}{'rep std':>10}{'rep/emp':>9}"
+            f"{'bias/std':>9}{'cover95':>9}   (mm / mrad)",
+        ]
+        for r in s.rows:
+            ratio = r.mean_reported_std / r.empirical_std if r.empirical_std > 0 else np.nan
+            out.append(
+                f"{r.name:>8}{std_display(r.name, r.bias):>10.4f}"
+                f"{std_display(r.name, r.empirical_std):>10.4f}"
+                f"{std_display(r.name, r.mean_reported_std):>10.4f}{ratio:>9.3f}"
+                f"{r.bias / r.empirical_std:>9.2f}{100 * r.coverage95:>8.1f}%")
+        cov = np.array([r.coverage95 for r in s.rows])
+        rat = np.array([r.mean_reported_std / r.empirical_std for r in s.rows])
+        out.append(f"  coverage range {100 * cov.min():.1f}-{100 * cov.max():.1f}%, reported/"
+                   f"empirical std range {rat.min():.3f}-{rat.max():.3f}")
+        out.append("")
+    return out
+
+
+POSE_STUDY_COLUMNS = ("kind", "size", "draws", "mean", "min", "p10", "p25", "median", "p75",
+                      "p90", "max", "trend")
+
+
+def pose_study_csv(study: PoseStudy) -> str:
+    """posestudy.csv of ``design.poses.pose_study``: a comment line, then ``study_table``."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=POSE_STUDY_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for row in study_table(study):
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    return (f"# planecal posestudy: NAI (O4) of random subsets; trend {study.trend.model}, "
+            f"a={study.trend.a:.6g}, b={study.trend.b:.6g}\n" + buf.getvalue())
