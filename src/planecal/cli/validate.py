@@ -10,6 +10,7 @@ from planecal.data.io import load_robot, merge_touches, read_touches, write_json
 from planecal.errors import InputError
 from planecal.identification.crossval import validate
 from planecal.identification.stages import CalibrationOptions
+from planecal.output.text import validation_lines
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
         "RMS of the nominal and the calibrated model")
@@ -61,19 +62,8 @@ def run(args: argparse.Namespace) -> int:
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                       separations=parse_separations(args.separation))
     splits = validate(robot, runs, opts)
-    lines = [f"{'split':40}{'nominal':>10}{'calibrated':>12}{'fit':>8}  (held-out RMS, mm; "
-             "held-out planes refitted)"]
-    for s in splits:
-        if s.error:
-            lines.append(f"{s.name:40}  not calibrated: {s.error}")
-        else:
-            lines.append(f"{s.name:40}{s.nominal_rms:>10.4f}{s.calibrated_rms:>12.4f}"
-                         f"{s.fit_rms:>8.4f}  {'better' if s.better else 'WORSE than nominal'}")
+    lines = validation_lines(splits)
     worse = [s for s in splits if s.error is None and not s.better]
-    lines.append(f"{len(splits) - len(worse)} of {len(splits)} splits predict held-out touches at "
-                 "least as well as the nominal model" if not worse else
-                 f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
-                 "overfits; fix more parameters or add touches")
     if args.json:
         write_json(args.json, {"splits": [
             {"name": s.name, "train": s.train, "test": s.test, "nominal_rms_mm": s.nominal_rms,

@@ -13,6 +13,7 @@ import numpy as np
 from planecal.core.problem import std_display
 from planecal.design.poses import PoseStudy, study_table
 from planecal.design.select import RANDOM_REFERENCE, TouchSelection
+from planecal.identification.crossval import Split
 from planecal.identification.identify import chi2_region
 from planecal.identification.observability import ObservabilityReport
 from planecal.studies.experiment import MonteCarlo
@@ -114,3 +115,21 @@ def pose_study_csv(study: PoseStudy) -> str:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
     return (f"# planecal posestudy: NAI (O4) of random subsets; trend {study.trend.model}, "
             f"a={study.trend.a:.6g}, b={study.trend.b:.6g}\n" + buf.getvalue())
+
+
+def validation_lines(splits: list[Split]) -> list[str]:
+    """The printed table of ``identification.crossval.validate`` and its verdict."""
+    lines = [f"{'split':40}{'nominal':>10}{'calibrated':>12}{'fit':>8}  (held-out RMS, mm; "
+             "held-out planes refitted)"]
+    for s in splits:
+        if s.error:
+            lines.append(f"{s.name:40}  not calibrated: {s.error}")
+        else:
+            lines.append(f"{s.name:40}{s.nominal_rms:>10.4f}{s.calibrated_rms:>12.4f}"
+                         f"{s.fit_rms:>8.4f}  {'better' if s.better else 'WORSE than nominal'}")
+    worse = [s for s in splits if s.error is None and not s.better]
+    lines.append(f"{len(splits) - len(worse)} of {len(splits)} splits predict held-out touches at "
+                 "least as well as the nominal model" if not worse else
+                 f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
+                 "overfits; fix more parameters or add touches")
+    return lines
