@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from planecal.data.io import check_not_input
 from planecal.errors import InputError
-from planecal.output.htmlreport import write_report
+from planecal.output.htmlreport import load_result, write_report
 
 HELP = "write the self-contained HTML report (and PNGs) of a calibration RESULT.json"
-
-_REQUIRED = ("method", "parameters", "free", "residuals_after_mm")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,32 +17,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR",
                    help="directory for report.html and the PNGs (default: beside RESULT.json)")
     p.add_argument("--quiet", action="store_true")
-
-
-def load_result(path: str) -> dict:
-    """Read and check a RESULT.json; errors are one ``InputError`` line."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a directory, not a RESULT.json") from err
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror}") from err
-    except UnicodeDecodeError as err:
-        raise InputError(f"{path}: not a RESULT.json (not UTF-8 text)") from err
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputError(f"{path}:{err.lineno}: column {err.colno}: not valid JSON: "
-                         f"{err.msg}") from err
-    except RecursionError as err:
-        raise InputError(f"{path}: not a RESULT.json (nested too deeply)") from err
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: not a RESULT.json (expected a JSON object)")
-    missing = [k for k in _REQUIRED if k not in doc]
-    if missing:
-        raise InputError(f"{path}: not a planecal calibrate result: key '{missing[0]}' is "
-                         "missing (write one with planecal calibrate --out RESULT.json)")
-    return doc
 
 
 def run(args: argparse.Namespace) -> int:

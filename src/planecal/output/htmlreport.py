@@ -25,6 +25,7 @@ import numpy as np
 
 from planecal.core.problem import is_length
 from planecal.data.io import write_bytes, write_text
+from planecal.errors import InputError
 from planecal.output.figures import all_figures
 
 CORRELATION_LIMIT = 0.9
@@ -477,3 +478,33 @@ def write_report(result: dict, directory: str | os.PathLike) -> Path:
     path = d / "report.html"
     write_text(path, render(result, images))
     return path
+
+
+RESULT_REQUIRED = ("method", "parameters", "free", "residuals_after_mm")
+"""Keys every RESULT.json of ``planecal calibrate --out`` has (``load_result`` checks)."""
+
+
+def load_result(path: str) -> dict:
+    """Read and check a RESULT.json; errors are one ``InputError`` line."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except IsADirectoryError as err:
+        raise InputError(f"{path}: is a directory, not a RESULT.json") from err
+    except OSError as err:
+        raise InputError(f"{path}: cannot read: {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: not a RESULT.json (not UTF-8 text)") from err
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}:{err.lineno}: column {err.colno}: not valid JSON: "
+                         f"{err.msg}") from err
+    except RecursionError as err:
+        raise InputError(f"{path}: not a RESULT.json (nested too deeply)") from err
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: not a RESULT.json (expected a JSON object)")
+    missing = [k for k in RESULT_REQUIRED if k not in doc]
+    if missing:
+        raise InputError(f"{path}: not a planecal calibrate result: key '{missing[0]}' is "
+                         "missing (write one with planecal calibrate --out RESULT.json)")
+    return doc
