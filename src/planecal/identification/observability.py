@@ -15,6 +15,10 @@ Identifiability rule (``identifiability``). A parameter combination is *undeterm
 
 A column whose norm is at most ``rtol`` times the largest column norm is treated as zero
 (round-off, e.g. gamma6 when the probe stays normal to the plane).
+
+``observability_report`` puts it together for a plane problem (``planecal observability``):
+the indices of its Jacobian, the identifiability and predicted std of its projected Jacobian
+(``PlaneProblem.projected_jacobian``).
 """
 
 from __future__ import annotations
