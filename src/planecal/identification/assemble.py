@@ -95,11 +95,16 @@ def _check_separation(label: str, reference: str, given: float, nominal: float) 
            f"; check the plane label and the value (limit {limit:.0f} mm)"))
 
 
+def _src(touches: Touches) -> str:
+    """The touches' file for messages."""
+    return touches.source or "the touches"
+
+
 def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, ...]:
     """Plane labels in file order, the reference first."""
     if touches.plane is None:
         if reference is not None:
-            raise InputError(f"{touches.source or 'the touches'}: option reference={reference} given but the "
+            raise InputError(f"{_src(touches)}: option reference={reference} given but the "
                              "file has no 'plane' column")
         return ("reference",)
     seen: list[str] = []
@@ -108,7 +113,7 @@ def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, .
             seen.append(p)
     if reference is not None:
         if reference not in seen:
-            raise InputError(f"{touches.source or 'the touches'}: option reference={reference}: no touches "
+            raise InputError(f"{_src(touches)}: option reference={reference}: no touches "
                              f"on it (planes: {', '.join(seen)})")
         seen.remove(reference)
         seen.insert(0, reference)
@@ -195,18 +200,18 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
     if isinstance(robot, Model):
         model = robot
         if touches.theta.shape[1] != model.n_joints:
-            raise InputError(f"{touches.source or 'the touches'}: {touches.theta.shape[1]} joints but the model "
+            raise InputError(f"{_src(touches)}: {touches.theta.shape[1]} joints but the model "
                              f"has {model.n_joints}")
         tips = tip_position(model.params, touches.theta)
     else:
         desc = robot
         if touches.theta.shape[1] != desc.n_joints:
-            raise InputError(f"{touches.source or 'the touches'}: {touches.theta.shape[1]} joints but the robot "
+            raise InputError(f"{_src(touches)}: {touches.theta.shape[1]} joints but the robot "
                              f"description has {desc.n_joints}")
         tips_base = description_fk(desc, touches.theta)
         ref = tips_base[plane_of == 0]
         if len(ref) < 3:
-            raise InputError(f"{touches.source or 'the touches'}: the reference plane '{labels[0]}' needs at "
+            raise InputError(f"{_src(touches)}: the reference plane '{labels[0]}' needs at "
                              "least 3 touches to fit it")
         n_ref, e_ref, rms_ref = fit_plane_points(ref)
         if towards is None:  # the flange lies on the robot's side of the plane
@@ -223,7 +228,7 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
     for k, lab in enumerate(labels):
         pts = tips[plane_of == k]
         if len(pts) < 3:
-            raise InputError(f"{touches.source or 'the touches'}: plane '{lab}' has {len(pts)} touches; at least "
+            raise InputError(f"{_src(touches)}: plane '{lab}' has {len(pts)} touches; at least "
                              "3 are needed")
         n, e, rms = fit_plane_points(pts)
         if n[2] < 0:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from planecal.core.limits import read_input_text
 from planecal.core.problem import is_length
 from planecal.data.io import write_bytes, write_text
 from planecal.errors import InputError
@@ -501,3 +502,35 @@ def write_report(result: dict, directory: str | os.PathLike) -> Path:
         write_bytes(d / f"{name}.png", png)
     write_text(path, text)
     return path
+
+
+RESULT_REQUIRED = ("method", "parameters", "free", "residuals_after_mm")
+"""Keys every RESULT.json of ``planecal calibrate --out`` has (``load_result`` checks)."""
+
+
+def _int(text: str) -> int:
+    if len(text.lstrip("-")) > 308:
+        raise ValueError(f"the integer {text[:12]}... is too large")
+    return int(text)
+
+
+def load_result(path: str) -> dict:
+    """Read and check a RESULT.json; errors are one ``InputError`` line."""
+    text = read_input_text(path, "a RESULT.json")
+    try:
+        doc = json.loads(text, parse_int=_int)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}:{err.lineno}: column {err.colno}: not valid JSON: "
+                         f"{err.msg}") from err
+    except ValueError as err:  # an integer beyond the float range
+        raise InputError(f"{path}: not a RESULT.json: {err}; numbers must be within "
+                         "+-1e308") from err
+    except RecursionError as err:
+        raise InputError(f"{path}: not a RESULT.json (nested too deeply)") from err
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: not a RESULT.json (expected a JSON object)")
+    missing = [k for k in RESULT_REQUIRED if k not in doc]
+    if missing:
+        raise InputError(f"{path}: not a planecal calibrate result: key '{missing[0]}' is "
+                         "missing (write one with planecal calibrate --out RESULT.json)")
+    return doc
