@@ -62,9 +62,11 @@ COMMANDS: dict[str, str] = {  # name -> one line for 'planecal --help' (details:
 
 _FLAGS = {"fixed": "--fix", "reference": "--reference-plane", "parallel": "--parallel",
           "outliers": "--outliers", "method": "--method", "separations": "--separation",
+          "ur_hash": "--ur-hash",
           "count": "--count", "index": "--index"}
-_PLAIN = {"plane_sigma": "--plane-noise-mm", "point_sigma": "--point-noise-mm",
-          "joint_sigma": "--joint-noise-mrad", "prior_std": "--prior-std"}
+_PLAIN = {"separations": "--separation", "plane_sigma": "--plane-noise-mm",
+          "point_sigma": "--point-noise-mm", "joint_sigma": "--joint-noise-mrad",
+          "prior_std": "--prior-std"}
 
 
 def cli_wording(message: str) -> str:

@@ -191,8 +191,8 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
                              f"(planes: {', '.join(labels)})")
     for lab in separations:
         if lab not in parallel:
-            raise InputError(f"a known separation needs a parallel plane: add '{lab}' to "
-                             "--parallel")
+            raise InputError(f"a known separation needs a parallel plane: declare it "
+                             f"parallel (option parallel={lab})")
     plane_of = (np.zeros(touches.count, dtype=np.intp) if touches.plane is None else
                 np.array([labels.index(p) for p in touches.plane], dtype=np.intp))
     notes: list[str] = []

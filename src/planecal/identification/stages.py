@@ -271,7 +271,7 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
     parsed: list = []
     if options.fixed_entries:
         if isinstance(robot, Model):
-            raise InputError(f"--fix {next(iter(options.fixed_entries))}: DH-table entries "
+            raise InputError(f"option fixed={next(iter(options.fixed_entries))}: DH-table entries "
                              "are for a robot description; an identification model's "
                              "parameters are fixed by name (e.g. a2=432.3)")
         robot, parsed = set_entries(robot, options.fixed_entries)

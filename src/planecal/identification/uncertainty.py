@@ -73,8 +73,8 @@ def prior_bound(cal: Calibration) -> list[str]:
 SCALE_NOMINAL_WARNING = (
     "the absolute scale rests on unmeasured nominal length(s) ({what}): plane touches "
     "cannot see the robot's size, so every calibrated length is only as right as they are; "
-    "give a measured length (e.g. --fix joint4.d=302.7, mm) or the known separation of two "
-    "parallel planes (--separation)")
+    "give a measured length (e.g. option fixed=joint4.d=302.7, in mm) or the known "
+    "separation of two parallel planes (option separations)")
 FRAME_STATEMENT = (
     "the base frame is not calibrated by a plane: a plane fixes 3 of its 6 degrees of "
     "freedom, and the exported base frame is the nominal one placed by the fit of the "

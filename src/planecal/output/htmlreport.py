@@ -166,9 +166,43 @@ def _f(v: Any, fmt: str = ".4f") -> str:  # any RESULT.json value
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "&ndash;"
     try:
-        return format(float(v), fmt)
+        text = format(float(v), fmt)
     except (TypeError, ValueError):
         return _e(v)
+    return text[1:] if text.startswith("-") and float(text) == 0 else text  # no -0.0000
+
+
+_DH_COLUMNS = ("theta_offset", "d", "a", "alpha", "beta")
+
+
+def _description_table(rows: Any, tool: Any) -> str:
+    """The user's DH table: one row per joint and entry, nominal / calibrated / correction
+    (mm, deg) and std (mm, mrad); held entries marked."""
+    if not isinstance(rows, list):
+        return _generic(rows)
+    body: list[list[str]] = []
+    for row in rows:
+        if not isinstance(row, dict):
+            continue
+        joint = _e(row.get("name") or row.get("entry") or row.get("joint"))
+        for col in _DH_COLUMNS:
+            cell = row.get(col)
+            if not isinstance(cell, dict):
+                continue
+            held = cell.get("held")
+            body.append([joint, _e(col), _e(cell.get("unit")), _f(cell.get("nominal")),
+                         _f(cell.get("calibrated")), _f(cell.get("correction")),
+                         "held" if held else _f(cell.get("std")),
+                         _e(cell.get("std_unit")), _e(held or "")])
+    if isinstance(tool, dict):
+        for axis in ("x", "y", "z"):
+            cell = tool.get(axis)
+            if isinstance(cell, dict):
+                body.append([_e("tool"), _e(axis), "mm", _f(cell.get("nominal")),
+                             _f(cell.get("calibrated")), _f(cell.get("correction")),
+                             _f(cell.get("std")), "mm", ""])
+    return _rows(body, ["joint", "entry", "unit", "nominal", "calibrated", "correction",
+                        "std", "std unit", "held"])
 
 
 def _img(images: dict[str, bytes], name: str, alt: str) -> str:
@@ -441,7 +475,8 @@ def render(result: dict, images: dict[str, bytes], date: str | None = None) -> s
     parts += ["<h2>Guard and validation</h2>", _guard(result)]
     table = result.get("description_table")
     if table is not None:
-        parts += ["<h2>Calibrated robot in your description's terms</h2>", _generic(table)]
+        parts += ["<h2>Calibrated robot in your description's terms</h2>",
+                  _description_table(table, result.get("description_tool"))]
     parts += ["<h2>Robot, planes and touches (3-D)</h2>", view3d(result),
               "<h2>Calibrated parameters (identification model)</h2>", model_table(result),
               "<h2>Planes</h2>", _planes_table(result),

@@ -174,7 +174,7 @@ def summary_text(cal: Calibration, table: bool = True) -> str:
         L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} "
                  f"+- {cal.chi2_std:.1f}: {cal.chi2_verdict}")
     else:
-        L.append("  chi-square: not computed (give --plane-noise-mm to judge the fit)")
+        L.append("  chi-square: not computed (give the plane noise, option plane_sigma, to judge the fit)")
     if cal.error_directions:
         best, worst = cal.error_directions[0], cal.error_directions[-1]
         L.append(f"  error directions: best reduced to {100 * best.remaining:.2f}% of its prior "
@@ -425,7 +425,7 @@ def point_summary_text(cal: PointCalibration) -> str:
         L.append(f"  chi-square {cal.chi2:.1f}, expected {cal.chi2_expected:.0f} +- "
                  f"{cal.chi2_std:.1f}: {cal.chi2_verdict}")
     else:
-        L.append("  chi-square: not computed (give --point-noise-mm to judge the fit)")
+        L.append("  chi-square: not computed (give the point noise, option point_sigma, to judge the fit)")
     for w in cal.warnings:
         L.append(f"  WARNING: {w}")
     L.append(f"{'param':>8} {'calibrated':>12} {'std':>9}  unit")

@@ -77,9 +77,9 @@ def parse_entry(spec: str, desc: RobotDescription) -> Entry:
                + (f" or <name>.<column> with name in {', '.join(names)}" if names else "")
                + f", column one of {', '.join(COLUMNS)}")
     if not dot or col not in COLUMNS:
-        raise InputError(f"--fix {spec}: not a DH-table entry; use {allowed}")
+        raise InputError(f"option fixed={spec}: not a DH-table entry; use {allowed}")
     if not has_table(desc):
-        raise InputError(f"--fix {spec}: the robot '{desc.name}' has no DH table "
+        raise InputError(f"option fixed={spec}: the robot '{desc.name}' has no DH table "
                          f"(convention {desc.convention}); fix identification parameters "
                          "by name instead")
     if names and head in names:
@@ -88,7 +88,7 @@ def parse_entry(spec: str, desc: RobotDescription) -> Entry:
         k = int(head[5:])
         if 1 <= k <= desc.n_joints:
             return Entry(k - 1, col)
-    raise InputError(f"--fix {spec}: no joint '{head}'; use {allowed}")
+    raise InputError(f"option fixed={spec}: no joint '{head}'; use {allowed}")
 
 
 def is_entry_spec(spec: str) -> bool:
@@ -271,11 +271,11 @@ def set_entries(desc: RobotDescription, specs: dict[str, float | None]
     for spec, v in specs.items():
         e = parse_entry(spec, desc)
         if e in values:
-            raise InputError(f"--fix {spec}: {e.label} is given twice")
+            raise InputError(f"option fixed={spec}: {e.label} is given twice")
         nominal = entry_value(desc, e)
         value = nominal if v is None else float(v)
         if not math.isfinite(value):
-            raise InputError(f"--fix {spec}: the value must be finite")
+            raise InputError(f"option fixed={spec}: the value must be finite")
         values[e] = value
         out.append((spec, e, value, nominal, v is not None))
     return with_entries(desc, values), out
@@ -296,7 +296,7 @@ def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple
         what = f"{e.label} = {display(e, value)} ({'given' if given else 'nominal'})"
         if not params:
             raise InputError(
-                f"--fix {spec}: {e.label} cannot be held alone: no identification parameter "
+                f"option fixed={spec}: {e.label} cannot be held alone: no identification parameter "
                 "acts on it (it is absorbed by the base frame, by the tool point after the "
                 "last row, or it is an offset along parallel axes whose sum sits in another "
                 "row); if its value is known, write it in the description file")

@@ -88,7 +88,7 @@ def _num(v: float) -> str:
 def ur_kinematics_yaml(desc: RobotDescription, ur_hash: str, header: str = "") -> str:
     """The kinematics YAML text (m, rad) with the robot's own ``ur_hash``."""
     if not isinstance(ur_hash, str) or not _HASH.match(ur_hash):
-        raise InputError(f"--ur-hash {ur_hash!r}: give the robot's own kinematics hash, e.g. "
+        raise InputError(f"option ur_hash={ur_hash!r}: give the robot's own kinematics hash, e.g. "
                          "calib_12788084448423163542 (letters, digits, _ and - only)")
     segs, tool = ur_segments(desc)
     out = [f"# {h}" for h in header.splitlines()]
