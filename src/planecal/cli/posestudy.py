@@ -12,32 +12,67 @@ import numpy as np
 
 from planecal.cli.common import parse_fix
 from planecal.cli.progress import progress
-from planecal.data.io import load_model, write_text
+from planecal.data.describesim import TouchSide, robot_side
+from planecal.data.io import check_not_input, load_model, load_robot, split_list, write_text
+from planecal.data.planespec import planes_from_options
 from planecal.data.simulate import TouchPlan, true_robot
+from planecal.design.plan import description_pose_study
 from planecal.design.poses import DEFAULT_GRIDS, PoseStudy, pose_study, study_steps, study_table
 from planecal.errors import InputError
 from planecal.output.posefigures import plot_study
+from planecal.robot.describe import RobotDescription
 
-HELP = "pose study (paper Figure 3): NAI of random subsets of random touch poses; PNG + CSV"
+HELP = ("pose study (paper Figure 3): NAI of random subsets of random touch poses; PNG + CSV; "
+        "any robot")
+
+CANDIDATES = 5000
+"""Default candidate count of an identification model (the paper's study)."""
+DESCRIPTION_CANDIDATES = 1000
+"""Default candidate count of a robot description (numerical IK per candidate: slower)."""
+SIZES = "50,300,10"
+DESCRIPTION_SIZES = "30,200,10"
+DESCRIPTION_TILT_DEG = 45.0
 
 CSV_COLUMNS = ("kind", "size", "draws", "mean", "min", "p10", "p25", "median", "p75", "p90",
                "max", "trend")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="puma560", help="built-in name or model YAML")
+    p.add_argument("--robot", default="puma560",
+                   help="built-in name (default puma560; descriptions ur5, kuka_kr16, "
+                        "motoman_right, puma560_dh), model YAML or robot description (DH/URDF "
+                        "YAML, with --planes/--plane)")
     p.add_argument("--errors", choices=("none", "table3"), default="none",
-                   help="touching robot = nominal (default) or nominal + seed Table 3")
-    p.add_argument("--candidates", type=int, default=5000, metavar="M",
+                   help="identification model: touching robot = nominal (default) or nominal "
+                        "+ seed Table 3; a description touches with its nominal robot")
+    p.add_argument("--planes", metavar="PLANES.yaml",
+                   help="robot description: the touch planes in the robot base frame (YAML "
+                        "list, as for 'planecal plan'); the candidates are spread over them")
+    p.add_argument("--plane", action="append", metavar="'LABEL: z = MM'",
+                   help="robot description: one touch plane, 'LABEL: z = 150' or 'LABEL: "
+                        "point X,Y,Z normal NX,NY,NZ' (mm); repeatable")
+    p.add_argument("--candidates", type=int, default=None, metavar="M",
                    help="how many random reachable touch poses to generate; the subsets are "
-                        "drawn from them (a count; default 5000)")
-    p.add_argument("--sizes", default="50,300,10", metavar="MIN,MAX,STEP")
-    p.add_argument("--draws", type=int, default=100, help="random subsets per size")
-    p.add_argument("--grid-draws", type=int, default=10, help="tilt draws per grid shape")
+                        f"drawn from them (a count; default {CANDIDATES}, "
+                        f"{DESCRIPTION_CANDIDATES} for a description, whose poses need "
+                        "numerical IK)")
+    p.add_argument("--sizes", default=None, metavar="MIN,MAX,STEP",
+                   help=f"subset sizes (default {SIZES}; {DESCRIPTION_SIZES} for a "
+                        "description)")
+    p.add_argument("--draws", type=int, default=100,
+                   help="random subsets per size (default 100)")
+    p.add_argument("--grid-draws", type=int, default=10,
+                   help="identification model: tilt draws per grid shape (default 10; a "
+                        "description has no grid comparison)")
     p.add_argument("--fix", action="append", metavar="NAME", default=None,
-                   help="parameters held (default a2)")
-    p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX")
-    p.add_argument("--tilt-max-deg", type=float)
+                   help="parameters held (default a2; for a description: chosen by "
+                        "auto-fix, e.g. the scale; identification names, e.g. a3)")
+    p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX",
+                   help="identification model: plane region in frame -1 (default "
+                        "-600,600,-500,500); a description takes region from the planes file")
+    p.add_argument("--tilt-max-deg", type=float,
+                   help="largest probe tilt from the plane normal (default 60 for an "
+                        f"identification model, {DESCRIPTION_TILT_DEG:g} for a description)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -71,6 +106,12 @@ def table_csv(study: PoseStudy) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    is_desc = isinstance(robot, RobotDescription)
+    if args.candidates is None:
+        args.candidates = DESCRIPTION_CANDIDATES if is_desc else CANDIDATES
+    if args.sizes is None:
+        args.sizes = DESCRIPTION_SIZES if is_desc else SIZES
     try:
         lo, hi, step = (int(v) for v in args.sizes.split(","))
     except ValueError:
@@ -83,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--draws must be >= 1 and --grid-draws >= 0")
     if args.jobs < 1:
         raise InputError("--jobs must be at least 1")
+    if isinstance(robot, RobotDescription):
+        return _run_description(args, robot, (lo, hi, step))
+    if args.planes or args.plane:
+        raise InputError("--planes/--plane are for a robot description; an identification "
+                         "model's plane is p_z = 0 of frame -1 (use --region-mm)")
     nominal = load_model(args.robot)
     fixed, nominal = parse_fix(args.fix or ["a2"], nominal)
     model = true_robot(nominal, args.errors)
@@ -99,10 +145,18 @@ def run(args: argparse.Namespace) -> int:
                            fixed=fixed, grid_draws=args.grid_draws, jacobian_model=nominal,
                            progress=update, jobs=args.jobs, scheduler=args.scheduler)
     dt = time.perf_counter() - t0
+    _write(args, study, dt, lo, hi)
+    return 0
+
+
+def _write(args: argparse.Namespace, study: PoseStudy, dt: float, lo: int, hi: int,
+           lines: tuple[str, ...] = ()) -> None:
     out = Path(args.out)
     write_text(out / "posestudy.csv", table_csv(study))
     plot_study(study, out / "posestudy.png")
     if not args.quiet:
+        for line in lines:
+            print(line)
         med = np.median(study.nai, axis=1)
         t = study.trend
         print(f"planecal posestudy: {study.candidates} candidate poses, "
@@ -119,4 +173,48 @@ def run(args: argparse.Namespace) -> int:
         if study.paper_nai.size:
             print(f"  8x12 grid + 24 random: median NAI {np.median(study.paper_nai):.3g}")
         print(f"wrote {out / 'posestudy.csv'} and {out / 'posestudy.png'}")
+
+
+def _sides(robot: RobotDescription, args: argparse.Namespace, tilt: float,
+           rng: np.random.Generator) -> tuple[TouchSide, ...]:
+    planes = planes_from_options(args.planes, args.plane)
+    if not planes:
+        raise InputError(f"{robot.name} is a robot description: give the touch planes in its "
+                         "base frame, --planes PLANES.yaml or --plane 'LABEL: z = MM'")
+    return tuple(robot_side(robot, pl, tilt, rng) for pl in planes)
+
+
+def _run_description(args: argparse.Namespace, robot: RobotDescription,
+                     sizes_spec: tuple[int, int, int]) -> int:
+    """The pose study of a robot description: candidates on its planes (numerical IK)."""
+    check_not_input(args.out, [args.robot, args.planes])
+    if args.region_mm:
+        raise InputError("--region-mm is for an identification model (frame -1); for a robot "
+                         "description give region: [U, V] (mm) in the planes file")
+    if args.errors != "none":
+        raise InputError("--errors table3 is the seed paper's PUMA 560 (identification "
+                         "model); a description's candidates are poses of its nominal robot")
+    tilt = DESCRIPTION_TILT_DEG if args.tilt_max_deg is None else float(args.tilt_max_deg)
+    if not 0.0 <= tilt < 90.0:
+        raise InputError(f"--tilt-max-deg {tilt:g}: must be in [0, 90)")
+    fixed = None if args.fix is None else tuple(split_list(args.fix))
+    if fixed is not None and any("=" in f for f in fixed):
+        raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
+                         "description give the names only (held at the nominal value)")
+    lo, hi, step = sizes_spec
+    rng = np.random.default_rng(args.seed)
+    sides = _sides(robot, args, tilt, rng)
+    sizes = range(lo, hi + 1, step)
+    t0 = time.perf_counter()
+    with progress(len(sizes), "posestudy", quiet=args.quiet, unit="size") as update:
+        study, reasons = description_pose_study(
+            robot, sides, rng, candidates=args.candidates, sizes=sizes, draws=args.draws,
+            fixed=fixed, tilt_max_deg=tilt, progress=update,
+            jobs=args.jobs,
+            scheduler=args.scheduler)
+    dt = time.perf_counter() - t0
+    lines = [f"robot {robot.name} on planes " + "; ".join(s.describe() for s in sides),
+             f"{len(study.free)} free parameters"
+             + (("; auto-fix holds: " + " ".join(reasons)) if reasons else "")]
+    _write(args, study, dt, lo, hi, tuple(lines))
     return 0

@@ -11,11 +11,18 @@ noise-free candidates, and auto-fix holds a length.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
+
 import numpy as np
 import numpy.typing as npt
 
 from planecal.core.problem import PlaneProblem, Touches, is_length
 from planecal.data.describesim import TouchSide, simulate_description
+from planecal.design.parallel import map_tasks
+from planecal.design.poses import PoseStudy, fit_trend, subset_index
+from planecal.errors import PlanecalError
+from planecal.identification.assemble import assemble
+from planecal.identification.observability import auto_fix
 from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -53,3 +60,78 @@ def candidate_touches(desc: RobotDescription, sides: tuple[TouchSide, ...], coun
     labels = tuple(lab for p in parts for lab in p.plane)
     return Touches(theta=theta, plane=labels, pose=tuple(f"c{i}" for i in range(len(theta))),
                    points=None)
+
+
+def design_problem_jacobian(desc: RobotDescription, touches: Touches,
+                            fixed: tuple[str, ...] | None
+                            ) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
+    """The design Jacobian of ``touches`` on ``desc`` with ``fixed`` held (None: auto-fix).
+
+    Returns J (m, N), the N free names and one line per parameter auto-fix held (empty when
+    ``fixed`` is given). The problem is the one ``assemble`` builds (reference plane fitted
+    to the nominal tips, one more plane per label).
+    """
+    problem = assemble(desc, touches, fixed=tuple(fixed or ())).problem
+    J, free, values = design_jacobian(problem)
+    reasons: tuple[str, ...] = ()
+    if fixed is None:
+        more, why = auto_fix(J, free, values=values)
+        if more:
+            keep = [k for k, nm in enumerate(free) if nm not in more]
+            free = tuple(free[k] for k in keep)
+            J = J[:, keep]
+            reasons = tuple(why)
+    return J, free, reasons
+
+
+def description_pose_study(desc: RobotDescription, sides: tuple[TouchSide, ...],
+                           rng: np.random.Generator, *, candidates: int = 1000,
+                           sizes: Iterable[int] = range(30, 201, 10), draws: int = 100,
+                           fixed: tuple[str, ...] | None = None, tilt_max_deg: float = 45.0,
+                           progress: Callable[[int], object] | None = None,
+                           jobs: int | None = None, scheduler: str | None = None
+                           ) -> tuple[PoseStudy, tuple[str, ...]]:
+    """The pose study (paper Figure 3) for a robot description on its planes.
+
+    ``candidates`` random reachable noise-free touch poses spread over the planes
+    (``candidate_touches``, nominal IK); the design Jacobian of all of them once
+    (``design_problem_jacobian``, auto-fix when ``fixed`` is None); ``draws`` random subsets
+    per size and the NAI (O4) of each. No grid plans (the grid comparison is the PUMA's).
+    With ``jobs`` or ``scheduler`` the sizes are independent tasks with their own seeds
+    (``design.parallel.map_tasks``), as in ``design.poses.pose_study``; the result is the
+    same for every ``jobs`` and ``scheduler``. ``progress(1)`` after each size.
+
+    Returns the study and the auto-fix reasons (one line per held parameter).
+    """
+    sizes_arr = np.asarray(list(sizes), dtype=np.intp)
+    if sizes_arr.size == 0 or sizes_arr.min() < 1 or sizes_arr.max() > candidates:
+        raise PlanecalError(f"subset sizes must be in 1..{candidates}")
+    if draws < 1:
+        raise PlanecalError("draws must be >= 1")
+    cand = candidate_touches(desc, sides, candidates, tilt_max_deg, rng)
+    J, free, reasons = design_problem_jacobian(desc, cand, fixed)
+    M = J.shape[0]
+    if jobs is not None or scheduler is not None:
+        seeds = np.random.SeedSequence(int(rng.integers(0, 2**63 - 1))).spawn(sizes_arr.size)
+        tasks = [(J, int(k), draws, s) for k, s in zip(sizes_arr, seeds, strict=True)]
+        out = map_tasks(_subsets_task, tasks, jobs=1 if jobs is None else jobs,
+                        scheduler=scheduler, progress=progress)
+        nai = np.array(out).reshape(sizes_arr.size, draws)
+    else:
+        nai = np.empty((sizes_arr.size, draws))
+        for i, k in enumerate(sizes_arr):
+            nai[i] = subset_index(J, np.argsort(rng.random((draws, M)), axis=1)[:, :k])
+            if progress:
+                progress(1)
+    study = PoseStudy(sizes=sizes_arr, nai=nai, trend=fit_trend(sizes_arr, nai), grids=(),
+                      grid_nai=np.empty((0, 0)), random_at_grid=np.empty((0, draws)),
+                      paper_nai=np.empty(0), candidates=M, free=free,
+                      full_nai=float(subset_index(J, np.arange(M)[None])[0]))
+    return study, reasons
+
+
+def _subsets_task(task: tuple) -> FloatArray:
+    """(J, k, draws, seed) -> (draws,) NAI of random k-subsets of J's rows."""
+    J, k, draws, seed = task
+    rng = np.random.default_rng(seed)
+    return subset_index(J, np.argsort(rng.random((draws, J.shape[0])), axis=1)[:, :k])
