@@ -9,32 +9,82 @@ import numpy as np
 
 from planecal.cli.progress import progress
 from planecal.core.problem import std_display
-from planecal.data.io import check_not_input, load_model, write_json
+from planecal.data.describesim import ErrorStd, robot_side
+from planecal.data.io import check_not_input, load_model, load_robot, write_json
+from planecal.data.planespec import planes_from_options
 from planecal.errors import InputError
 from planecal.identification.identify import chi2_region
-from planecal.studies.experiment import default_jobs, montecarlo, paper_setup
+from planecal.robot.describe import RobotDescription
+from planecal.studies.descmc import (
+    DESCRIPTION_METHODS,
+    DescriptionMonteCarlo,
+    description_montecarlo,
+    description_setup,
+)
+from planecal.studies.experiment import MonteCarlo, default_jobs, montecarlo, paper_setup
 
-HELP = "Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method"
+HELP = ("Monte Carlo of simulate -> calibrate: bias, std, coverage and chi-square per method; "
+        "the paper's PUMA 560 or any robot description on its planes")
+
+TRIALS = 200
+DESCRIPTION_TRIALS = 50
+"""Default trials of a robot description (each simulates a new true robot by numerical IK
+and calibrates it with 'map': about 0.2-0.5 s a trial)."""
+DESCRIPTION_TOUCHES = 30
+DESCRIPTION_TILT_DEG = 45.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="puma560")
-    p.add_argument("--trials", type=int, default=200)
-    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
+    p.add_argument("--robot", default="puma560",
+                   help="built-in name (default puma560, the paper's experiment; descriptions "
+                        "ur5, kuka_kr16, motoman_right, puma560_dh), model YAML or robot "
+                        "description (DH/URDF YAML, with --planes/--plane)")
+    p.add_argument("--planes", metavar="PLANES.yaml",
+                   help="robot description: the touch planes in the robot base frame (YAML "
+                        "list, as for 'planecal plan')")
+    p.add_argument("--plane", action="append", metavar="'LABEL: z = MM'",
+                   help="robot description: one touch plane, 'LABEL: z = 150' or 'LABEL: "
+                        "point X,Y,Z normal NX,NY,NZ' (mm); repeatable")
+    p.add_argument("--touches", type=int, default=DESCRIPTION_TOUCHES, metavar="K",
+                   help="robot description: planned touch poses per plane, drawn once "
+                        f"(random reachable poses of the nominal robot; default "
+                        f"{DESCRIPTION_TOUCHES})")
+    p.add_argument("--error-scale", type=float, default=1.0, metavar="F",
+                   help="robot description: the true robot of every trial is the description "
+                        f"with random errors ({ErrorStd().describe()}, the 'map' prior's "
+                        "tolerances) times F (default 1)")
+    p.add_argument("--tilt-max-deg", type=float, default=DESCRIPTION_TILT_DEG, metavar="DEG",
+                   help="robot description: largest probe tilt of the planned poses (default "
+                        f"{DESCRIPTION_TILT_DEG:g})")
+    p.add_argument("--trials", type=int, default=None,
+                   help=f"number of trials (default {TRIALS}; {DESCRIPTION_TRIALS} for a "
+                        "description, whose trials are slower)")
+    p.add_argument("--jobs", type=int, default=default_jobs(),
+                   help="worker processes (default: the CPU count)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the trials on a dask.distributed scheduler (pip install "
                         "'planecal[dask]'); same numbers as --jobs")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S")
-    p.add_argument("--joint-noise-mrad", type=float, default=0.1, metavar="S")
-    p.add_argument("--methods", default="nls,ilm")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S",
+                   help="simulated tip noise per axis, mm (default 0.25)")
+    p.add_argument("--joint-noise-mrad", type=float, default=0.1, metavar="S",
+                   help="simulated joint-reading noise, mrad (default 0.1)")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated (default nls,ilm for an identification model; map "
+                        "for a description, which also takes ilm, nls: 'map' estimates the "
+                        "plane noise as 'planecal calibrate' does; 'ilm' and 'nls' are told "
+                        "it and hold the scale by auto-fix)")
     p.add_argument("--out", "--json", dest="json", metavar="OUT.json",
                    help="write the summary as JSON (--json is an alias)")
     p.add_argument("--quiet", action="store_true")
 
 
-def summary_lines(mc) -> list[str]:
+def summary_lines(mc: MonteCarlo | DescriptionMonteCarlo) -> list[str]:
     out = []
+    for meth, failed in getattr(mc, "failed", {}).items():
+        if failed:
+            out.append(f"{meth.upper()}: {failed} trials left out (a planned pose out of the "
+                       "true robot's reach, or the calibration refused)")
     for meth, s in mc.summaries.items():
         lo, hi = chi2_region(s.chi2_expected)
         inside = float(np.mean((s.chi2 >= lo) & (s.chi2 <= hi)))
@@ -54,6 +104,9 @@ def summary_lines(mc) -> list[str]:
                 f"{std_display(r.name, r.empirical_std):>10.4f}"
                 f"{std_display(r.name, r.mean_reported_std):>10.4f}{ratio:>9.3f}"
                 f"{r.bias / r.empirical_std:>9.2f}{100 * r.coverage95:>8.1f}%")
+        if meth == "map":
+            out.append("  (map estimates the plane noise from the touches, so its chi-square "
+                       "equals the expectation by construction: judge the coverage)")
         cov = np.array([r.coverage95 for r in s.rows])
         rat = np.array([r.mean_reported_std / r.empirical_std for r in s.rows])
         out.append(f"  coverage range {100 * cov.min():.1f}-{100 * cov.max():.1f}%, reported/"
@@ -63,14 +116,25 @@ def summary_lines(mc) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    is_desc = isinstance(robot, RobotDescription)
+    if args.trials is None:
+        args.trials = DESCRIPTION_TRIALS if is_desc else TRIALS
     if args.trials < 2:
         raise InputError("--trials must be at least 2")
     if args.jobs < 1:
         raise InputError("--jobs must be at least 1")
-    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-    if not methods or set(methods) - {"nls", "ilm"}:
-        raise InputError(f"--methods {args.methods}: choose from nls, ilm")
-    check_not_input(args.json, [args.robot])
+    allowed = DESCRIPTION_METHODS if is_desc else ("nls", "ilm")
+    text = args.methods or ("map" if is_desc else "nls,ilm")
+    methods = tuple(m.strip() for m in text.split(",") if m.strip())
+    if not methods or set(methods) - set(allowed):
+        raise InputError(f"--methods {text}: choose from {', '.join(allowed)}")
+    check_not_input(args.json, [args.robot, args.planes])
+    if isinstance(robot, RobotDescription):
+        return _run_description(args, robot, methods)
+    if args.planes or args.plane:
+        raise InputError("--planes/--plane are for a robot description; an identification "
+                         "model's plane is p_z = 0 of frame -1")
     nominal = load_model(args.robot)
     setup = paper_setup(nominal, methods=methods)
     s = args.plane_noise_mm
@@ -82,6 +146,12 @@ def run(args: argparse.Namespace) -> int:
     lines = [f"planecal montecarlo: {args.robot}, sigma_plane {s} mm, sigma_theta "
              f"{args.joint_noise_mrad} mrad, {args.trials} trials, seed {args.seed}", ""]
     lines += summary_lines(mc)
+    _write(args, mc, lines)
+    return 0
+
+
+def _write(args: argparse.Namespace, mc: MonteCarlo | DescriptionMonteCarlo,
+           lines: list[str]) -> None:
     if args.json:
         write_json(args.json, {
             meth: {"trials": sm.trials, "chi2_mean": sm.chi2_mean,
@@ -92,4 +162,45 @@ def run(args: argparse.Namespace) -> int:
             for meth, sm in mc.summaries.items()})
     if not args.quiet:
         print("\n".join(lines))
+
+
+def _run_description(args: argparse.Namespace, robot: RobotDescription,
+                     methods: tuple[str, ...]) -> int:
+    """Every trial: a new true robot (description + random errors), the planned touches
+    simulated on the planes, calibrated (``studies.descmc``)."""
+    if args.touches < 1:
+        raise InputError("--touches must be at least 1")
+    if not (args.error_scale >= 0 and np.isfinite(args.error_scale)):
+        raise InputError(f"--error-scale {args.error_scale:g}: must be finite and >= 0")
+    if not 0.0 <= args.tilt_max_deg < 90.0:
+        raise InputError(f"--tilt-max-deg {args.tilt_max_deg:g}: must be in [0, 90)")
+    if not (args.plane_noise_mm > 0 and np.isfinite(args.plane_noise_mm)):
+        raise InputError("--plane-noise-mm must be a finite number > 0 for a description")
+    if not (args.joint_noise_mrad >= 0 and np.isfinite(args.joint_noise_mrad)):
+        raise InputError("--joint-noise-mrad must be finite and >= 0")
+    planes = planes_from_options(args.planes, args.plane)
+    if not planes:
+        raise InputError(f"{robot.name} is a robot description: give the touch planes in its "
+                         "base frame, --planes PLANES.yaml or --plane 'LABEL: z = MM'")
+    rng = np.random.default_rng(args.seed)
+    sides = tuple(robot_side(robot, pl, args.tilt_max_deg, rng) for pl in planes)
+    errors = ErrorStd().scaled(args.error_scale)
+    setup = description_setup(robot, sides, args.touches, args.tilt_max_deg, rng,
+                              errors=errors, plane_noise_mm=args.plane_noise_mm,
+                              joint_noise_rad=args.joint_noise_mrad * 1e-3, methods=methods)
+    with progress(args.trials, "montecarlo", quiet=args.quiet, unit="trial") as update:
+        mc = description_montecarlo(setup, args.trials, rng, jobs=args.jobs,
+                                    scheduler=args.scheduler, progress=update)
+    lines = [f"planecal montecarlo: {robot.name}, {len(setup.labels)} planned touches on "
+             f"planes {', '.join(s.plane.label for s in sides)} ({args.touches} per plane), "
+             f"true robot per trial = description + random errors ({errors.describe()}), "
+             f"sigma_plane {args.plane_noise_mm} mm, sigma_theta {args.joint_noise_mrad} mrad, "
+             f"{args.trials} trials, seed {args.seed}",
+             "errors against the true robot's identification parameters (the plane set-up "
+             "parameters are not listed)", ""]
+    if not mc.summaries:
+        raise InputError("no trial gave a calibration: every planned pose set was out of "
+                         "reach or refused; try other planes or fewer --touches")
+    lines += summary_lines(mc)
+    _write(args, mc, lines)
     return 0
