@@ -13,7 +13,9 @@ import pytest
 from planecal.cli import main
 from planecal.data.describesim import robot_side
 from planecal.data.io import load_robot
+from planecal.data.numik import pose
 from planecal.data.planespec import parse_plane_option
+from planecal.robot.describe import description_fk
 from planecal.studies.descmc import align_branch, description_montecarlo, description_setup
 
 PLANES = ["--plane", "wall: x = 450", "--plane", "floor: z = -100"]
@@ -100,3 +102,58 @@ def test_montecarlo_description_methods(tmp_path: Path, methods: str, capsys) ->
                  "3", "--touches", "25", "--jobs", "1", "--methods", methods]) == 0
     text = capsys.readouterr().out
     assert "MAP:" in text and "ILM:" in text and "NLS:" in text
+
+
+def _tips_of_plan(path: Path) -> dict[str, np.ndarray]:
+    tips = {}
+    for line in path.read_text().splitlines():
+        m = re.match(r"# tip (P\d+) (\w+): (\S+), (\S+), (\S+)$", line)
+        if m:
+            tips[m.group(1)] = np.array([float(m.group(k)) for k in (3, 4, 5)])
+    return tips
+
+
+def test_plan_program_of_a_description(tmp_path: Path, capsys) -> None:
+    desc = load_robot("ur5")
+    plan, script, js = tmp_path / "plan.csv", tmp_path / "t.script", tmp_path / "t.json"
+    base = ["plan", "--robot", "ur5", *PLANES, "--count", "30", "--candidates", "300",
+            "--out", str(plan)]
+    assert main([*base, "--program", "urscript", "--program-out", str(script)]) == 0
+    text = script.read_text()
+    tips = _tips_of_plan(plan)
+    normal = {"wall": np.array([-1.0, 0, 0]), "floor": np.array([0, 0, 1.0])}  # robot side
+    blocks = text.split("  # --- touch ")[1:]
+    assert len(blocks) >= 25
+    vec = r"\[([^\]]+)\]"
+    for block in blocks:
+        name = re.match(r"\d+/\d+ (P\d+)", block).group(1)
+        lines = block.splitlines()
+        assert "movej(" in lines[1] and "planecal_guarded(" in lines[2]
+        assert f'planecal_record("{name}"' in lines[3] and "movel(" in lines[4]
+        q_above = np.array([float(v) for v in re.search(vec, lines[1]).group(1).split(",")])
+        q_beyond = np.array([float(v) for v in re.search(vec, lines[2]).group(1).split(",")])
+        lab = "wall" if abs(tips[name][0] - 450) < 1e-6 else "floor"
+        n = normal[lab]
+        above = description_fk(desc, q_above[None])[0]
+        beyond = description_fk(desc, q_beyond[None])[0]
+        assert np.linalg.norm(above - (tips[name] + 50 * n)) < 0.01
+        assert np.linalg.norm(beyond - (tips[name] - 10 * n)) < 0.01
+        assert lines[4].split("(")[1].split("]")[0] == lines[1].split("(")[1].split("]")[0]
+    # JSON: the same targets, base frame, round trip
+    capsys.readouterr()
+    js2 = tmp_path / "plan2.csv"
+    assert main([*base[:-1], str(js2), "--program", "json", "--program-out", str(js)]) == 0
+    doc = json.loads(js.read_text())
+    assert doc["frame"] == "base" and "base frame" in doc["units"]["tip_mm"]
+    assert json.loads(json.dumps(doc)) == doc
+    for t in doc["touches"]:
+        tip, n = np.array(t["tip_mm"]), np.array(t["plane_normal"])
+        assert np.allclose(n, normal[t["plane"]], atol=1e-12)
+        assert np.allclose(np.array(t["approach_vector"]), -n)
+        above = description_fk(desc, np.array(t["approach_joints_rad"])[None])[0]
+        assert np.linalg.norm(above - (tip + 50 * n)) < 1e-6
+        pa, pt = pose(desc, np.array([t["approach_joints_rad"], t["joints_rad"]])).axis
+        assert np.allclose(pa, pt, atol=1e-9)  # the probe orientation is kept
+        at = description_fk(desc, np.array(t["joints_rad"])[None])[0]
+        assert np.linalg.norm(at - tip) < 1e-9
+        assert np.allclose(np.degrees(t["joints_rad"]), t["joints_deg"])

@@ -35,9 +35,6 @@ def run(args: argparse.Namespace) -> int:
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
     robot = load_robot(args.robot)
-    if args.program and isinstance(robot, RobotDescription):
-        raise InputError("--program: touch programmes are written for identification models "
-                         "only in this version; for a robot description use the plan CSV")
     rng = np.random.default_rng(args.seed)
     touches = generate(robot, args.candidates, args, rng)
     sel, lines = choose(robot, args.fix, touches, args.count, args.index, rng,
@@ -60,8 +57,7 @@ def run(args: argparse.Namespace) -> int:
                     "point on the plane, frame -1 (mm). Teach the robot to touch each point; "
                     "record the joint readings.")
     write_touches(args.out, plan, comments=comments)
-    program_line = "" if isinstance(robot, RobotDescription) else \
-        write_program(args, robot, plan)  # --program (issue 16.2)
+    program_line = write_program(args, robot, plan)  # --program (issue 16.2)
     if not args.quiet:
         print("\n".join(lines))
         print(f"wrote {args.count} poses to {args.out}")

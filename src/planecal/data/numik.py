@@ -40,6 +40,7 @@ class Pose:
     axis: FloatArray
     joint_axes: FloatArray  # (m, n, 3), reading direction (signs applied)
     joint_origins: FloatArray  # (m, n, 3)
+    xaxis: FloatArray | None = None  # (m, 3), x axis of the last link frame
 
 
 def limits_of(desc: RobotDescription) -> tuple[FloatArray, FloatArray]:
@@ -57,39 +58,57 @@ def pose(desc: RobotDescription, readings: FloatArray) -> Pose:
     tip = np.einsum("mij,j->mi", last[:, :3, :3], desc.tool) + last[:, :3, 3]
     axes = np.moveaxis(fr[:-1, :, :3, 2], 0, 1) * desc.signs[None, :, None]
     origins = np.moveaxis(fr[:-1, :, :3, 3], 0, 1)
-    return Pose(tip=tip, axis=last[:, :3, 2].copy(), joint_axes=axes, joint_origins=origins)
+    return Pose(tip=tip, axis=last[:, :3, 2].copy(), joint_axes=axes, joint_origins=origins,
+                xaxis=last[:, :3, 0].copy())
 
 
-def _error(p: Pose, tip: FloatArray, axis: FloatArray | None) -> FloatArray:
+def _error(p: Pose, tip: FloatArray, axis: FloatArray | None,
+           xaxis: FloatArray | None = None) -> FloatArray:
     e = tip - p.tip
     if axis is None:
         return e
-    return np.concatenate([e, AXIS_WEIGHT_MM * (axis - p.axis)], axis=1)
+    parts = [e, AXIS_WEIGHT_MM * (axis - p.axis)]
+    if xaxis is not None:
+        assert p.xaxis is not None
+        parts.append(AXIS_WEIGHT_MM * (xaxis - p.xaxis))
+    return np.concatenate(parts, axis=1)
 
 
-def _jacobian(p: Pose, with_axis: bool) -> FloatArray:
-    """(m, 3 or 6, n): d tip / d reading and AXIS_WEIGHT_MM * d axis / d reading."""
+def _jacobian(p: Pose, with_axis: bool, with_x: bool = False) -> FloatArray:
+    """(m, 3, 6 or 9, n): d tip / d reading and AXIS_WEIGHT_MM * d axis (and d x axis) /
+    d reading."""
     jp = np.cross(p.joint_axes, p.tip[:, None, :] - p.joint_origins)  # (m, n, 3)
     if with_axis:
         jz = np.cross(p.joint_axes, p.axis[:, None, :])
         jp = np.concatenate([jp, AXIS_WEIGHT_MM * jz], axis=2)
+    if with_x:
+        assert p.xaxis is not None
+        jx = np.cross(p.joint_axes, p.xaxis[:, None, :])
+        jp = np.concatenate([jp, AXIS_WEIGHT_MM * jx], axis=2)
     return np.swapaxes(jp, 1, 2)
 
 
 def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: FloatArray,
-          *, max_iter: int = 100, tol_mm: float = TOL_MM) -> tuple[FloatArray, BoolArray]:
+          *, max_iter: int = 100, tol_mm: float = TOL_MM, xaxis: FloatArray | None = None
+          ) -> tuple[FloatArray, BoolArray]:
     """Batched damped least squares from ``q0`` (m, n) to the targets, within the limits.
 
     Step dq = J^T (J J^T + mu s I)^-1 e (minimum-norm for a redundant target), clipped to
     the joint limits, accepted when it lowers the error (mu shrinks) and rejected otherwise
-    (mu grows). At most ``max_iter`` iterations.
+    (mu grows). At most ``max_iter`` iterations. With ``xaxis`` (m, 3) (and ``axis``) the
+    whole orientation of the last link frame is a target (its x and z axes), so the spin
+    about the probe axis is held too.
 
     Returns readings (m, n) rad and converged (m,) bool.
     """
+    if xaxis is not None and axis is None:
+        raise ValueError("xaxis needs axis")
     lo, hi = limits_of(desc)
     tip = np.atleast_2d(np.asarray(tip, float))
+    if xaxis is not None:
+        xaxis = np.atleast_2d(np.asarray(xaxis, float))
     q = np.clip(np.array(q0, dtype=float).reshape(tip.shape[0], -1), lo, hi)
-    err = _error(pose(desc, q), tip, axis)
+    err = _error(pose(desc, q), tip, axis, xaxis)
     norm = np.linalg.norm(err, axis=1)
     mu = np.full(tip.shape[0], 1e-4)
     for _ in range(max_iter):
@@ -97,7 +116,7 @@ def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: 
         if act.size == 0:
             break
         p = pose(desc, q[act])
-        jac = _jacobian(p, axis is not None)
+        jac = _jacobian(p, axis is not None, xaxis is not None)
         jjt = jac @ np.swapaxes(jac, 1, 2)
         scale = np.trace(jjt, axis1=1, axis2=2) / jjt.shape[1]
         jjt += (mu[act] * scale)[:, None, None] * np.eye(jjt.shape[1])
@@ -105,7 +124,8 @@ def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: 
         big = np.abs(step).max(axis=1, initial=0.0)
         step *= np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))[:, None]  # <= 0.3 rad a step
         trial = np.clip(q[act] + step, lo, hi)
-        e_t = _error(pose(desc, trial), tip[act], None if axis is None else axis[act])
+        e_t = _error(pose(desc, trial), tip[act], None if axis is None else axis[act],
+                     None if xaxis is None else xaxis[act])
         n_t = np.linalg.norm(e_t, axis=1)
         better = n_t < norm[act]
         acc = act[better]

@@ -26,7 +26,9 @@ import numpy.typing as npt
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
 from planecal.data.ik import numerical_ik
+from planecal.data.numik import limits_of, pose, solve
 from planecal.errors import InputError
+from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -120,8 +122,52 @@ def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
     return out[0], out[1], ok
 
 
+def description_approach_targets(desc: RobotDescription, theta: FloatArray,
+                                 normals: FloatArray, settings: ProgramSettings
+                                 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """``approach_targets`` for a robot description (base frame, numerical IK).
+
+    ``normals`` (m, 3) are unit plane normals in the base frame pointing to the robot's
+    side. The targets put the probe point ``settings.approach_mm`` above the planned tip
+    along the normal and ``settings.overshoot_mm`` beyond it, with the whole orientation of
+    the last link frame of the planned touch (probe axis and spin), by damped least squares
+    from the planned readings within the joint limits (``data.numik.solve``).
+    """
+    theta = np.atleast_2d(np.asarray(theta, float))
+    n = np.asarray(normals, float).reshape(-1, 3)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    p = pose(desc, theta)
+    assert p.xaxis is not None
+    xaxis = p.xaxis
+    lo, hi = limits_of(desc)
+    # the whole-turn equivalent nearest the middle of the range, for a joint that the
+    # planned reading puts near a limit of a multi-turn range (UR: +-360 deg)
+    turned = theta - 2 * np.pi * np.round((theta - (lo + hi) / 2) / (2 * np.pi))
+    turned = np.where((turned >= lo) & (turned <= hi), turned, theta)
+    ok = np.ones(theta.shape[0], bool)
+    out = []
+    for dist in (settings.approach_mm, -settings.overshoot_mm):
+        target = p.tip + dist * n
+        q, conv = solve(desc, target, p.axis, theta, xaxis=xaxis, max_iter=200,
+                        tol_mm=1e-8)
+        bad = np.flatnonzero(~conv)
+        if bad.size:  # a limit in the way: from the turned reading
+            q2, c2 = solve(desc, target[bad], p.axis[bad], turned[bad], xaxis=xaxis[bad],
+                           max_iter=200, tol_mm=1e-8)
+            q[bad[c2]], conv[bad[c2]] = q2[c2], True
+        ok &= conv
+        out.append(q)
+    return out[0], out[1], ok
+
+
 def _vec(v: FloatArray, fmt: str = ".6f") -> str:
     return "[" + ", ".join(f"{x:{fmt}}" for x in v) + "]"
+
+
+def _frame_name(frame: str) -> str:
+    if frame not in ("plane", "base"):
+        raise InputError(f"programme frame '{frame}': 'plane' or 'base'")
+    return "plane frame" if frame == "plane" else "base frame"
 
 
 def _label(text: str) -> str:
@@ -131,11 +177,13 @@ def _label(text: str) -> str:
 
 def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
              q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
-             robot: str = "", settings: ProgramSettings | None = None) -> str:
+             robot: str = "", settings: ProgramSettings | None = None,
+             frame: str = "plane") -> str:
     """A URScript programme touching each point: approach, guarded move, record, retract.
 
-    ``q_*`` (m, 6) rad; ``tips_mm`` (m, 3) and ``normals`` (m, 3) in the plane frame (for
-    the comments). The joint positions at each contact are written to the controller log
+    ``q_*`` (m, 6) rad; ``tips_mm`` (m, 3) and ``normals`` (m, 3) in the plane frame -1
+    (``frame='plane'``) or the robot base frame (``frame='base'``, a robot description), for
+    the comments. The joint positions at each contact are written to the controller log
     as ``planecal,<name>,[q1, ..., q6]`` (rad); collect them into a touch CSV (degrees).
     """
     s = settings or ProgramSettings()
@@ -199,11 +247,12 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
     ]
     tips = np.asarray(tips_mm, float).reshape(-1, 3)
     nrm = np.asarray(normals, float).reshape(-1, 3)
+    where = _frame_name(frame)
     for i in range(m):
         nm = _label(names[i])
         body += [
             f"  # --- touch {i + 1}/{m} {nm}: tip {_vec(tips[i], '.2f')} mm, plane normal "
-            f"{_vec(nrm[i], '.4f')} ---",
+            f"{_vec(nrm[i], '.4f')} ({where}) ---",
             f"  movej({_vec(q_above[i])}, a=JOINT_A, v=JOINT_V)  # approach: "
             f"{s.approach_mm:g} mm above the point",
             f"  step_back = planecal_guarded({_vec(q_beyond[i])})  # guarded move along the "
@@ -223,11 +272,13 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
 def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
                  q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
                  robot: str = "", planes: tuple[str, ...] | None = None,
-                 settings: ProgramSettings | None = None) -> str:
+                 settings: ProgramSettings | None = None, frame: str = "plane") -> str:
     """The touches as JSON for any controller or MoveIt: joint targets (rad and deg) of the
     approach, the planned touch and the end of the guarded move, the tip point (mm, plane
-    frame), the plane normal and the approach vector (the direction of the guarded move)."""
+    frame -1 or, ``frame='base'``, the robot base frame), the plane normal and the approach
+    vector (the direction of the guarded move)."""
     s = settings or ProgramSettings()
+    where = _frame_name(frame)
     q_touch, q_above, q_beyond = (np.atleast_2d(np.asarray(a, float))
                                   for a in (q_touch, q_above, q_beyond))
     tips = np.asarray(tips_mm, float).reshape(-1, 3)
@@ -252,10 +303,13 @@ def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArra
         "format": JSON_FORMAT,
         "robot": str(robot),
         "safety": safety_lines(s),
-        "units": {"joints": "rad (joints_deg: deg)", "tip_mm": "mm, plane frame -1 of the "
-                  "model (the plane is z = 0)", "plane_normal": "unit, plane frame, towards "
-                  "the robot", "approach_vector": "unit, plane frame: the direction of the "
-                  "guarded move (into the plane)"},
+        "frame": frame,
+        "units": {"joints": "rad (joints_deg: deg)",
+                  "tip_mm": ("mm, plane frame -1 of the model (the plane is z = 0)"
+                             if frame == "plane" else "mm, robot base frame"),
+                  "plane_normal": f"unit, {where}, towards the robot",
+                  "approach_vector": f"unit, {where}: the direction of the guarded move "
+                                     "(into the plane)"},
         "sequence": ["move to approach_joints_rad (free joint move)",
                      "guarded linear move towards guarded_end_joints_rad, stop on contact",
                      "record the joint positions at contact",
