@@ -141,7 +141,7 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         given = [f.partition("=")[0].strip() for f in split_list(args.fix) if "=" in f]
         fixed_values = {nm: robot.value(nm) for nm in given}
     else:
-        fixed, entries = _parse_description_fix(split_list(args.fix), robot)
+        fixed, entries = parse_description_fix(split_list(args.fix), robot)
     start = load_model(args.start) if args.start else None
     n = robot.n_joints
     joint_sigma = parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", n)
@@ -163,7 +163,7 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
     return opts, robot
 
 
-def _parse_description_fix(items: list[str], robot: RobotDescription
+def parse_description_fix(items: list[str], robot: RobotDescription
                            ) -> tuple[tuple[str, ...], dict[str, float | None]]:
     """``--fix`` for a robot description: DH-table entries (``joint4.d=302.7``, mm or deg,
     or names only) and identification-model names (names only)."""

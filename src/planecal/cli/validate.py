@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from planecal.cli.calibrate import parse_description_fix
 from planecal.cli.common import parse_fix, parse_separations
 from planecal.core.model import Model
-from planecal.data.io import load_robot, merge_touches, read_touches, write_json
+from planecal.data.io import load_robot, merge_touches, read_touches, split_list, write_json
 from planecal.errors import InputError
 from planecal.identification.crossval import validate
 from planecal.identification.stages import CalibrationOptions
@@ -52,12 +53,14 @@ def run(args: argparse.Namespace) -> int:
     n = robot.n_joints
     runs = _runs(args.run, n)
     fixed: tuple[str, ...] = ()
+    entries: dict[str, float | None] = {}
     if args.fix:
-        if not isinstance(robot, Model):
-            fixed = tuple(p.strip() for f in args.fix for p in f.split(",") if p.strip())
+        if not isinstance(robot, Model):  # DH-table entries (joint4.d=302.7) or names
+            fixed, entries = parse_description_fix(split_list(args.fix), robot)
         else:
             fixed, robot = parse_fix(args.fix, robot)
-    opts = CalibrationOptions(fixed=fixed, auto_fix=args.auto_fix, reference=args.reference_plane,
+    opts = CalibrationOptions(fixed=fixed, fixed_entries=entries, auto_fix=args.auto_fix,
+                              reference=args.reference_plane,
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                       separations=parse_separations(args.separation))
     splits = validate(robot, runs, opts)
@@ -70,10 +73,14 @@ def run(args: argparse.Namespace) -> int:
             lines.append(f"{s.name:40}{s.nominal_rms:>10.4f}{s.calibrated_rms:>12.4f}"
                          f"{s.fit_rms:>8.4f}  {'better' if s.better else 'WORSE than nominal'}")
     worse = [s for s in splits if s.error is None and not s.better]
-    lines.append(f"{len(splits) - len(worse)} of {len(splits)} splits predict held-out touches at "
+    failed = [s for s in splits if s.error is not None]
+    good = len(splits) - len(worse) - len(failed)
+    lines.append(f"{good} of {len(splits)} splits predict held-out touches at "
                  "least as well as the nominal model" if not worse else
                  f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
                  "overfits; fix more parameters or add touches")
+    if failed:
+        lines.append(f"{len(failed)} split(s) not calibrated (the reason is on their line)")
     if args.json:
         write_json(args.json, {"splits": [
             {"name": s.name, "train": s.train, "test": s.test, "nominal_rms_mm": s.nominal_rms,
@@ -83,4 +90,4 @@ def run(args: argparse.Namespace) -> int:
              "fixed": list(s.fixed), "error": s.error} for s in splits]})
     if not args.quiet:
         print("\n".join(lines))
-    return 0 if not worse else 1
+    return 0 if not worse and not failed else 1

@@ -1,0 +1,150 @@
+"""The shell blocks of README.md and docs/tutorial.md run as written.
+
+Every ```sh block is a command a reader can paste: here it runs under ``bash`` with ``set
+-euo pipefail``, with the directory of the ``planecal`` script next to ``sys.executable``
+(the venv's bin) first on ``PATH``, a timeout, and must exit 0. Blocks that are not meant
+to run are fenced ```text (commands that need your own data, ``make``, ``pip``) or
+```yaml (file contents) in the docs themselves, visibly.
+
+- README.md: its blocks are independent; each runs in a fresh temporary directory
+  ``<tmp>/work`` next to a link ``<tmp>/shared`` to the repository's ``../shared``, so that a
+  block with the real data (``D=../shared/data/motoman``, written for the repository root)
+  finds it. Without ``../shared/data/motoman`` next to the repository, such a block is
+  skipped with the reason.
+- docs/tutorial.md: one walk-through; its blocks run in order in one shell (one script) in
+  one fresh temporary directory (the tutorial's first block makes and enters ``tut``).
+
+SUBSTITUTIONS maps a slow option in a block to a small one, so that ``make test`` stays
+within about a minute; the ``slow`` test runs the README blocks with no substitution.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+REAL_DATA = SHARED / "data" / "motoman"
+BIN = Path(sys.executable).parent
+TIMEOUT_S = 300
+
+SUBSTITUTIONS: tuple[tuple[str, str, str], ...] = (
+    ("planecal montecarlo --trials 500", "planecal montecarlo --trials 20",
+     "the README's 500 PUMA trials take about a minute on 2 cores; 20 run the same code"),
+    ("planecal paper --out paper_out", "planecal paper --quick --out paper_out",
+     "the full reproduction (10 runs, 'less than 2 min') is the slow test's; --quick runs "
+     "every part of it on fewer runs"),
+)
+"""(text in the block, its replacement, why): the only changes made to a block."""
+
+_FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```", re.S | re.M)
+
+
+def blocks(doc: str, lang: str = "sh") -> list[tuple[int, str]]:
+    """(line number, text) of every ```lang block of ``doc`` (a path below the repo)."""
+    text = (REPO / doc).read_text(encoding="utf-8")
+    return [(text.count("\n", 0, m.start()) + 1, m.group(2))
+            for m in _FENCE.finditer(text) if m.group(1) == lang]
+
+
+def substitute(script: str) -> str:
+    for old, new, _ in SUBSTITUTIONS:
+        script = script.replace(old, new)
+    return script
+
+
+def _env() -> dict[str, str]:
+    if not (BIN / "planecal").exists():
+        pytest.skip(f"no planecal script next to {sys.executable} (install the package)")
+    env = dict(os.environ)
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    # the package under test, also when the venv's planecal was installed from elsewhere
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "src"),
+                                                      env.get("PYTHONPATH")]))
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+def run_bash(script: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", "-c", "set -euo pipefail\n" + script], cwd=cwd,
+                          env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+
+
+def _check(res: subprocess.CompletedProcess, where: str) -> None:
+    assert res.returncode == 0, (f"{where}: exit {res.returncode}\n--- stdout (end)\n"
+                                 f"{res.stdout[-3000:]}\n--- stderr (end)\n{res.stderr[-3000:]}")
+
+
+def _readme_block(tmp_path: Path, line: int, text: str, subst: bool) -> None:
+    if "../shared/data/motoman" in text and not REAL_DATA.is_dir():
+        pytest.skip(f"README.md:{line} needs the real data {REAL_DATA}, which is not there")
+    work = tmp_path / "work"
+    work.mkdir()
+    if SHARED.is_dir():
+        (tmp_path / "shared").symlink_to(SHARED, target_is_directory=True)
+    _check(run_bash(substitute(text) if subst else text, work), f"README.md:{line}")
+
+
+README_BLOCKS = blocks("README.md")
+
+
+@pytest.mark.parametrize(("line", "text"), README_BLOCKS,
+                         ids=[f"README.md:{ln}" for ln, _ in README_BLOCKS])
+def test_readme_block_runs(tmp_path: Path, line: int, text: str) -> None:
+    _readme_block(tmp_path, line, text, subst=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("line", "text"),
+                         [b for b in README_BLOCKS if substitute(b[1]) != b[1]],
+                         ids=[f"README.md:{ln}" for ln, t in README_BLOCKS
+                              if substitute(t) != t])
+def test_readme_block_runs_unsubstituted(tmp_path: Path, line: int, text: str) -> None:
+    _readme_block(tmp_path, line, text, subst=False)
+
+
+def test_tutorial_runs(tmp_path: Path) -> None:
+    parts = [f'echo "### docs/tutorial.md:{ln}"\n{substitute(t)}'
+             for ln, t in blocks("docs/tutorial.md")]
+    assert len(parts) >= 8
+    res = run_bash("\n".join(parts), tmp_path)
+    _check(res, "docs/tutorial.md (the last '###' line in stdout is the failing block)")
+    tut = tmp_path / "tut"
+    for name in ("plan.csv", "plan.json", "run1.csv", "result.json", "result_fixed.json",
+                 "calibrated.yaml", "calibrated.urdf", "ur5_touches.script",
+                 "ur5_calibration.yaml", "report", "posestudy/posestudy.csv", "mc.json"):
+        assert (tut / name).exists(), name
+    assert "joint4.d = 302.7 mm (given)" in res.stdout
+    assert "refused, as it should be" in res.stdout
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/tutorial.md"])
+def test_docs_mark_what_does_not_run(doc: str) -> None:
+    """Every fence names its language, and no ```sh block holds make, pip or a '...'."""
+    text = (REPO / doc).read_text(encoding="utf-8")
+    fences = re.findall(r"^```(\w*)", text, re.M)
+    assert len(fences) % 2 == 0
+    openers = fences[0::2]
+    layout = [k for k, lang in enumerate(openers) if not lang]
+    assert len(layout) <= 1, f"{doc}: fences without a language: {len(layout)}"  # Layout
+    for line, block in blocks(doc):
+        for cmd in block.splitlines():
+            assert not re.match(r"\s*(make|pip|\$ )\b", cmd), f"{doc}:{line}: {cmd}"
+            assert "..." not in cmd, f"{doc}:{line}: {cmd}"
+
+
+def test_readme_links_the_tutorial() -> None:
+    assert "(docs/tutorial.md)" in (REPO / "README.md").read_text(encoding="utf-8")
+
+
+def test_substitutions_all_apply() -> None:
+    """Each substitution still matches a README or tutorial block (no stale entries)."""
+    texts = [t for doc in ("README.md", "docs/tutorial.md") for _, t in blocks(doc)]
+    for old, _, why in SUBSTITUTIONS:
+        assert any(old in t for t in texts), (old, why)
