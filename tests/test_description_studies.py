@@ -89,6 +89,15 @@ def test_align_branch_turns_a_flipped_frame_back() -> None:
     flipped = model.with_vector(p.ravel())
     back = align_branch(flipped, model)
     assert np.allclose(back.params, model.params, atol=1e-12)
+    # frames 0 and 1 turned together (the perpendicular case, x_0 = x'_1, frame -1 along):
+    # rows 0 and 1 keep gamma and negate a, alpha, beta; row 2 gets gamma - pi; plus 2 pi
+    perp = to_identification(nom, np.array([0, 0, 1.0]), np.array([0, 0, -100.0])).model
+    p = np.array(perp.params)
+    p[0:2, 2:5] *= -1
+    p[2, 0] -= np.pi
+    p[3, 3] += 2 * np.pi
+    back = align_branch(perp.with_vector(p.ravel()), perp)
+    assert np.allclose(back.params, perp.params, atol=1e-12)
 
 
 def test_montecarlo_puma_refuses_planes(capsys) -> None:

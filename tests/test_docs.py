@@ -14,6 +14,9 @@ to run are fenced ```text (commands that need your own data, ``make``, ``pip``) 
 - docs/tutorial.md: one walk-through; its blocks run in order in one shell (one script) in
   one fresh temporary directory (the tutorial's first block makes and enters ``tut``).
 
+All of them are started at once (``started``, module scope) and each test waits for its own,
+so that the docs cost the wall time of the longest script, not the sum, on several cores.
+
 SUBSTITUTIONS maps a slow option in a block to a small one, so that ``make test`` stays
 within about a minute; the ``slow`` test runs the README blocks with no substitution.
 """
@@ -24,6 +27,8 @@ import os
 import re
 import subprocess
 import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -81,23 +86,82 @@ def _check(res: subprocess.CompletedProcess, where: str) -> None:
                                  f"{res.stdout[-3000:]}\n--- stderr (end)\n{res.stderr[-3000:]}")
 
 
-def _readme_block(tmp_path: Path, line: int, text: str, subst: bool) -> None:
-    if "../shared/data/motoman" in text and not REAL_DATA.is_dir():
-        pytest.skip(f"README.md:{line} needs the real data {REAL_DATA}, which is not there")
-    work = tmp_path / "work"
-    work.mkdir()
-    if SHARED.is_dir():
-        (tmp_path / "shared").symlink_to(SHARED, target_is_directory=True)
-    _check(run_bash(substitute(text) if subst else text, work), f"README.md:{line}")
+@dataclass
+class Job:
+    """A docs script running in the background (``Popen``), its output in files."""
+
+    proc: subprocess.Popen
+    cwd: Path
+    out: Path
+    err: Path
+    started: float
+
+    def result(self) -> subprocess.CompletedProcess:
+        try:
+            self.proc.wait(timeout=max(1.0, TIMEOUT_S - (time.monotonic() - self.started)))
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            pytest.fail(f"timed out after {TIMEOUT_S} s")
+        return subprocess.CompletedProcess(self.proc.args, self.proc.returncode,
+                                           self.out.read_text(), self.err.read_text())
+
+
+def start_bash(script: str, cwd: Path) -> Job:
+    out, err = cwd.parent / f"{cwd.name}.stdout", cwd.parent / f"{cwd.name}.stderr"
+    with out.open("w") as fo, err.open("w") as fe:
+        proc = subprocess.Popen(["bash", "-c", "set -euo pipefail\n" + script], cwd=cwd,
+                                env=_env(), stdout=fo, stderr=fe, text=True)
+    return Job(proc=proc, cwd=cwd, out=out, err=err, started=time.monotonic())
 
 
 README_BLOCKS = blocks("README.md")
 
 
+def _needs_missing_data(text: str) -> bool:
+    return "../shared/data/motoman" in text and not REAL_DATA.is_dir()
+
+
+def _readme_dir(base: Path) -> Path:
+    base.mkdir(parents=True)
+    work = base / "work"
+    work.mkdir()
+    if SHARED.is_dir():
+        (base / "shared").symlink_to(SHARED, target_is_directory=True)
+    return work
+
+
+def _tutorial_script() -> str:
+    return "\n".join(f'echo "### docs/tutorial.md:{ln}"\n{substitute(t)}'
+                     for ln, t in blocks("docs/tutorial.md"))
+
+
+@pytest.fixture(scope="module")
+def started(tmp_path_factory: pytest.TempPathFactory):
+    """Every README block and the tutorial, started at once: {key: Job}."""
+    _env()  # skips the module's runs when there is no planecal script
+    root = tmp_path_factory.mktemp("docs")
+    jobs: dict[str, Job] = {}
+    for line, text in README_BLOCKS:
+        if not _needs_missing_data(text):
+            jobs[f"README.md:{line}"] = start_bash(substitute(text),
+                                                   _readme_dir(root / f"readme{line}"))
+    tut = root / "tutorial"
+    tut.mkdir()
+    jobs["tutorial"] = start_bash(_tutorial_script(), tut)
+    yield jobs
+    for job in jobs.values():
+        if job.proc.poll() is None:
+            job.proc.kill()
+            job.proc.wait()
+
+
 @pytest.mark.parametrize(("line", "text"), README_BLOCKS,
                          ids=[f"README.md:{ln}" for ln, _ in README_BLOCKS])
-def test_readme_block_runs(tmp_path: Path, line: int, text: str) -> None:
-    _readme_block(tmp_path, line, text, subst=True)
+def test_readme_block_runs(started: dict[str, Job], line: int, text: str) -> None:
+    if _needs_missing_data(text):
+        pytest.skip(f"README.md:{line} needs the real data {REAL_DATA}, which is not there")
+    _check(started[f"README.md:{line}"].result(), f"README.md:{line}")
 
 
 @pytest.mark.slow
@@ -106,16 +170,17 @@ def test_readme_block_runs(tmp_path: Path, line: int, text: str) -> None:
                          ids=[f"README.md:{ln}" for ln, t in README_BLOCKS
                               if substitute(t) != t])
 def test_readme_block_runs_unsubstituted(tmp_path: Path, line: int, text: str) -> None:
-    _readme_block(tmp_path, line, text, subst=False)
+    if _needs_missing_data(text):
+        pytest.skip(f"README.md:{line} needs the real data {REAL_DATA}, which is not there")
+    _check(run_bash(text, _readme_dir(tmp_path / "b")), f"README.md:{line}")
 
 
-def test_tutorial_runs(tmp_path: Path) -> None:
-    parts = [f'echo "### docs/tutorial.md:{ln}"\n{substitute(t)}'
-             for ln, t in blocks("docs/tutorial.md")]
-    assert len(parts) >= 8
-    res = run_bash("\n".join(parts), tmp_path)
+def test_tutorial_runs(started: dict[str, Job]) -> None:
+    assert len(blocks("docs/tutorial.md")) >= 8
+    job = started["tutorial"]
+    res = job.result()
     _check(res, "docs/tutorial.md (the last '###' line in stdout is the failing block)")
-    tut = tmp_path / "tut"
+    tut = job.cwd / "tut"
     for name in ("plan.csv", "plan.json", "run1.csv", "result.json", "result_fixed.json",
                  "calibrated.yaml", "calibrated.urdf", "ur5_touches.script",
                  "ur5_calibration.yaml", "report", "posestudy/posestudy.csv", "mc.json"):

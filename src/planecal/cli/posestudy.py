@@ -74,7 +74,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="largest probe tilt from the plane normal (default 60 for an "
                         f"identification model, {DESCRIPTION_TILT_DEG:g} for a description)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the draws on a dask.distributed scheduler (pip install "
                         "'planecal[dask]'); same numbers as --jobs")

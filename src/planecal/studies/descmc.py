@@ -190,19 +190,32 @@ def align_branch(truth: Model, like: Model) -> Model:
 
     Where neighbouring axes (nearly) intersect, the direction of the common normal x_j is
     set by the sign of a tiny offset, so a converted true robot can have frame j turned by
-    pi about z_j: the same kinematics with gamma_j + pi, a_j, alpha_j, beta_j negated and
-    gamma_{j+1} - pi. Row by row (j = 1..n), that turn is applied where it brings gamma_j
-    within pi/2 of ``like``'s. Angles are wrapped to (-pi, pi].
+    pi about its z axis (and with it frame -1, whose x axis follows x_0): the same
+    kinematics, with row j (frame j-1 -> j) right-multiplied by Rz(pi) (gamma_j + pi; a_j,
+    alpha_j, beta_j negated) and row j+1 left-multiplied by Rz(-pi) (gamma_{j+1} - pi).
+    Every subset of turned frames 0..n is tried (2^(n+1), n <= 8 or so), and the one
+    closest to ``like`` (wrapped angles in rad plus lengths per 100 mm) is applied. Angles
+    are then wrapped to within pi of ``like``'s.
     """
-    p = np.array(truth.params, dtype=float)
+    p0 = np.array(truth.params, dtype=float)
     ref = like.params
     g, a, al, be = (KINDS.index(k) for k in ("gamma", "a", "alpha", "beta"))
-    for j in range(1, p.shape[0]):
-        if abs(_wrap(p[j, g] - ref[j, g])) > np.pi / 2:
-            p[j, g] += np.pi
-            p[j, [a, al, be]] *= -1.0
-            if j + 1 < p.shape[0]:
-                p[j + 1, g] -= np.pi
+    rows = p0.shape[0]
+    best: tuple[float, FloatArray] | None = None
+    for bits in range(2 ** rows):
+        flip = [(bits >> j) & 1 for j in range(rows)]
+        p = p0.copy()
+        for j in range(rows):
+            before = flip[j - 1] if j > 0 else flip[0]  # frame -1 turns with frame 0
+            p[j, g] += np.pi * (flip[j] - before)
+            if flip[j]:
+                p[j, [a, al, be]] *= -1.0
+        cost = float(np.abs(_wrap(p[:, [g, al, be]] - ref[:, [g, al, be]])).sum()
+                     + np.abs(p[:, a] - ref[:, a]).sum() / 100.0)
+        if best is None or cost < best[0]:
+            best = (cost, p)
+    assert best is not None
+    p = best[1]
     for k in (g, al, be):
         p[:, k] = ref[:, k] + _wrap(p[:, k] - ref[:, k])
     return truth.with_vector(p.ravel())
