@@ -153,13 +153,17 @@ def run(args: argparse.Namespace) -> int:
 def _write(args: argparse.Namespace, mc: MonteCarlo | DescriptionMonteCarlo,
            lines: list[str]) -> None:
     if args.json:
-        write_json(args.json, {
+        doc = {
             meth: {"trials": sm.trials, "chi2_mean": sm.chi2_mean,
                    "chi2_expected": sm.chi2_expected, "chi2": sm.chi2.tolist(),
                    "parameters": {r.name: {"bias": r.bias, "empirical_std": r.empirical_std,
                                            "mean_reported_std": r.mean_reported_std,
                                            "coverage95": r.coverage95} for r in sm.rows}}
-            for meth, sm in mc.summaries.items()})
+            for meth, sm in mc.summaries.items()}
+        if isinstance(mc, DescriptionMonteCarlo):  # trials left out (unreachable, refused)
+            for meth, sm in doc.items():
+                sm["left_out"] = mc.failed.get(meth, 0)
+        write_json(args.json, doc)
     if not args.quiet:
         print("\n".join(lines))
 
