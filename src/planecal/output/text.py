@@ -16,6 +16,7 @@ from planecal.design.select import RANDOM_REFERENCE, TouchSelection
 from planecal.identification.crossval import Split
 from planecal.identification.identify import chi2_region
 from planecal.identification.observability import ObservabilityReport
+from planecal.studies.descmc import DescriptionMonteCarlo
 from planecal.studies.experiment import MonteCarlo
 
 
@@ -72,9 +73,14 @@ def selection_lines(selection: TouchSelection) -> list[str]:
     return lines
 
 
-def montecarlo_lines(mc: MonteCarlo) -> list[str]:
-    """The printed table of ``studies.experiment.montecarlo``, per method (mm / mrad)."""
+def montecarlo_lines(mc: MonteCarlo | DescriptionMonteCarlo) -> list[str]:
+    """The printed table of a Monte Carlo (``studies.experiment.montecarlo`` or, for a robot
+    description, ``studies.descmc.description_montecarlo``), per method (mm / mrad)."""
     out = []
+    for meth, failed in getattr(mc, "failed", {}).items():
+        if failed:
+            out.append(f"{meth.upper()}: {failed} trials left out (a planned pose out of the "
+                       "true robot's reach, or the calibration refused)")
     for meth, s in mc.summaries.items():
         lo, hi = chi2_region(s.chi2_expected)
         inside = float(np.mean((s.chi2 >= lo) & (s.chi2 <= hi)))
@@ -94,6 +100,9 @@ def montecarlo_lines(mc: MonteCarlo) -> list[str]:
                 f"{std_display(r.name, r.empirical_std):>10.4f}"
                 f"{std_display(r.name, r.mean_reported_std):>10.4f}{ratio:>9.3f}"
                 f"{r.bias / r.empirical_std:>9.2f}{100 * r.coverage95:>8.1f}%")
+        if meth == "map":
+            out.append("  (map estimates the plane noise from the touches, so its chi-square "
+                       "equals the expectation by construction: judge the coverage)")
         cov = np.array([r.coverage95 for r in s.rows])
         rat = np.array([r.mean_reported_std / r.empirical_std for r in s.rows])
         out.append(f"  coverage range {100 * cov.min():.1f}-{100 * cov.max():.1f}%, reported/"
