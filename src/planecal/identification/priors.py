@@ -15,7 +15,9 @@ Parameter groups of an identification model (``core.model``) and of a plane prob
   of frame 0 about axis 1: the plane's orientation about it, plus joint 1's zero), and every
   extra plane's ``u, v, e``. The set-up is unknown, so these parameters get no prior (inf).
 - ``offset``: ``gamma_j``, j = 2..n: joint zeros (``gamma_n`` also holds the tool point's
-  angle about the last axis).
+  angle about the last axis: with the probe ``a_n`` off that axis its std is the joint
+  zero's and ``tool_mm / |a_n|`` in quadrature). In the perpendicular base case ``d1``
+  carries the reference plane's height and is a set-up parameter.
 - ``length``: ``d_j``, ``a_j``, j = 1..n-1: machined link lengths.
 - ``twist``: ``alpha_j``, ``beta_j``, j = 1..n-1: machined axis angles.
 - ``tool``: ``d_n``, ``a_n``: the probe (ball centre) on the last link, a part made and
@@ -85,6 +87,8 @@ def parameter_group(name: str, model: Model) -> str:
     n = model.n_joints
     if j == 0 or (j == 1 and k == "gamma"):
         return "setup"
+    if j == 1 and k == "d" and model.conventions[0] == "hayati":
+        return "setup"  # perpendicular case: d1 carries the reference plane's height
     if k == "gamma":
         return "offset"
     if j == n:
@@ -105,8 +109,14 @@ def tolerance_prior(model: Model, free: tuple[str, ...],
     """
     tol = Tolerances() if tolerances is None else tolerances
     out = {}
+    n = model.n_joints
+    a_n = abs(float(model.params[n, 2]))
     for nm in free:
         v = tol.std_of(parameter_group(nm, model))
+        if nm == f"gamma{n}" and a_n > 1.0:
+            # the probe off the last axis by a_n: its angle about the axis is the joint zero
+            # and the probe's own placement (tool_mm over its lever a_n), in quadrature
+            v = math.hypot(v, tol.tool_mm / a_n)
         if wide_setup and math.isinf(v):
             v = NO_PRIOR_FACTOR * DEFAULT_PRIOR_STD[0 if is_length(nm) else 1]
         out[nm] = v
