@@ -196,3 +196,76 @@ def test_sigterm_removes_its_temp_files(reference, tmp_path):
         for n in OUTPUTS:
             assert (d / n).read_bytes() in (old[n], new[n])
         assert sorted(p.name for p in d.iterdir()) == sorted(OUTPUTS)
+
+
+# --- calibrate --out and paper, killed at many moments (issue 17: 100 each in make fuzz) ---
+def _cli(*args: object) -> list[str]:
+    return [sys.executable, "-c", "import sys; from planecal.cli import main; sys.exit(main())",
+            *map(str, args)]
+
+
+def _whole(path: Path) -> bool:
+    """A complete file of its kind: JSON that parses, a PNG with its end chunk, YAML or text
+    ending in a newline."""
+    data = path.read_bytes()
+    if path.suffix == ".json":
+        try:
+            json.loads(data)
+        except ValueError:
+            return False
+        return True
+    if path.suffix == ".png":
+        return data.startswith(b"\x89PNG") and data.endswith(b"IEND\xaeB`\x82")
+    return data.endswith(b"\n")
+
+
+def _kill_runs(argv: list[str], folder: Path, old: dict[str, bytes], seconds: float,
+               kills: int) -> None:
+    """Run ``argv`` ``kills`` times, each killed (SIGKILL) at another moment between 30% and
+    120% of an uninterrupted run; after each, every output is the old file or a whole one."""
+    for k in range(kills):
+        for n, b in old.items():
+            (folder / n).write_bytes(b)
+        proc = subprocess.Popen(argv, env=_env(), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        time.sleep(seconds * (0.3 + 0.9 * k / max(kills - 1, 1)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        for n, b in old.items():
+            got = (folder / n).read_bytes() if (folder / n).exists() else b""
+            assert got == b or _whole(folder / n), f"kill {k}: {n} is neither old nor whole"
+
+
+def test_killed_calibrate_leaves_old_or_whole_outputs(tmp_path):
+    d = tmp_path
+    for seed in (1, 2):
+        subprocess.run(_cli("simulate", "--robot", "puma560", "--seed", seed, "--out",
+                            d / f"t{seed}.csv"), env=_env(), check=True, capture_output=True)
+    out = d / "out"
+    out.mkdir()
+    base = ["calibrate", "--robot", "puma560", "--fix", "a2", "--plane-noise-mm", "0.25",
+            "--no-guard", "--out", out / "R.json", "--model-out", out / "M.yaml"]
+    subprocess.run(_cli(*base, "--data", d / "t1.csv"), env=_env(), check=True,
+                   capture_output=True)
+    old = {n: (out / n).read_bytes() for n in ("R.json", "M.yaml")}
+    t0 = time.perf_counter()
+    subprocess.run(_cli(*base, "--data", d / "t2.csv"), env=_env(), check=True,
+                   capture_output=True)
+    seconds = time.perf_counter() - t0
+    _kill_runs(_cli(*base, "--data", d / "t2.csv"), out, old, seconds, KILLS)
+
+
+@pytest.mark.slow
+def test_killed_paper_leaves_old_or_whole_outputs(tmp_path):
+    """``planecal paper --quick`` killed at KILLS moments (``make fuzz``: 100)."""
+    out = tmp_path / "paper"
+    subprocess.run(_cli("paper", "--quick", "--seed", 1, "--out", out, "--quiet"), env=_env(),
+                   check=True, capture_output=True)
+    old = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert "index.md" in old and "reproduction.json" in old
+    t0 = time.perf_counter()
+    subprocess.run(_cli("paper", "--quick", "--seed", 2, "--out", out, "--quiet"),
+                   env=_env(), check=True, capture_output=True)
+    seconds = time.perf_counter() - t0
+    _kill_runs(_cli("paper", "--quick", "--seed", 2, "--out", out, "--quiet"), out, old,
+               seconds, KILLS)
