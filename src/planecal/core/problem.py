@@ -317,8 +317,14 @@ class PlaneProblem:
         return self.names.index(name)
 
     def free_index(self) -> IntArray:
-        """(N,) positions of the free parameters in ``names``."""
-        return np.array([self.index(nm) for nm in self.free], dtype=np.intp)
+        """(N,) positions of the free parameters in ``names`` (read-only, computed once)."""
+        return self._free_index
+
+    @functools.cached_property  # frozen: computed once per problem (a hot path)
+    def _free_index(self) -> IntArray:
+        idx = np.array([self.index(nm) for nm in self.free], dtype=np.intp)
+        idx.setflags(write=False)
+        return idx
 
     def length_mask(self, names: tuple[str, ...] | None = None) -> npt.NDArray[np.bool_]:
         """(N,) True where a parameter (default: the free ones) is a length (mm)."""

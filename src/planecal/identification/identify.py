@@ -281,7 +281,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
     g_loop = MemoLoop(problem.loop())  # each (phi, theta) evaluated once per call
     if check_rank:
         _check_identifiable(problem, None if start is None else np.asarray(start), None, g_loop)
-    idx = np.array([problem.index(nm) for nm in free], dtype=np.intp)
+    idx = problem.free_index()
 
     if method == "nls":
         sigma_theta = np.zeros(n)
