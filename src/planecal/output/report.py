@@ -7,6 +7,7 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 from __future__ import annotations
 
 import platform
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -21,6 +22,8 @@ from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
 from planecal.identification.uncertainty import FRAME_STATEMENT
 from planecal.output.view3d import view_data
+from planecal.robot.convert import Conversion
+from planecal.robot.describe import RobotDescription
 from planecal.robot.export import to_description
 from planecal.robot.terms import (
     COLUMNS,
@@ -31,6 +34,8 @@ from planecal.robot.terms import (
     table_std,
     tool_std,
 )
+
+FloatArray = npt.NDArray[np.float64]
 
 IDENTIFICATION_NOTE = (
     "parameters, corrections, std, std_mrad, nominal, free, fixed and fixed_values are the "
@@ -202,10 +207,11 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     the user's terms).
     """
     cal = run.calibration
-    rows = description_table(run)
+    terms = _terms(run)
+    rows = description_table(run, terms)
     L = [summary_text(cal, table=False)]
     if rows is not None:
-        L.append(description_table_text(rows, run))
+        L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
         if rows is not None:
             L.append("identification-model parameters (frame -1 on the reference plane; "
@@ -218,7 +224,33 @@ def _cell(value_si: float, is_len: bool, digits: int = 9) -> float:
     return _clean(value_si if is_len else np.degrees(value_si), digits)
 
 
-def description_table(run: CalibrationRun) -> list[dict] | None:
+@dataclass(frozen=True)
+class _DescriptionTerms:
+    """What the user's-terms tables of one run share: the conversion, the user's
+    description, the calibrated one in its convention, and the table Jacobian."""
+
+    conv: Conversion
+    user: RobotDescription
+    calibrated: RobotDescription
+    convention: str
+    J: FloatArray
+
+
+def _terms(run: CalibrationRun) -> _DescriptionTerms | None:
+    """The shared part of ``description_table`` and ``description_tool`` (the table
+    Jacobian costs 2 write-backs per free parameter: computed once per run)."""
+    asm = run.assembled
+    if asm is None or asm.conversion is None or not has_table(asm.conversion.description):
+        return None
+    conv = asm.conversion
+    calibrated, convention = calibrated_description(conv, run.model)
+    user = run.description if run.description is not None else conv.description
+    _, J = table_jacobian(conv, run.model, run.calibration.free)
+    return _DescriptionTerms(conv, user, calibrated, convention, J)
+
+
+def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = None
+                      ) -> list[dict] | None:
     """RESULT.json ``description_table``: the user's DH table, nominal and calibrated.
 
     One row per joint: ``joint`` (1-based), ``name`` (the description's joint name or None),
@@ -229,22 +261,21 @@ def description_table(run: CalibrationRun) -> list[dict] | None:
     ``export.to_description`` of the calibrated model in the description's convention; the
     std propagates the calibration covariance through the central-difference Jacobian of
     that table w.r.t. the identification parameters. None when the robot has no DH table.
+    ``terms``: the run's shared part when the caller already has it.
     """
-    asm = run.assembled
-    if asm is None or asm.conversion is None or not has_table(asm.conversion.description):
+    terms = _terms(run) if terms is None else terms
+    if terms is None:
         return None
-    conv = asm.conversion
+    conv, user, calibrated, convention = (terms.conv, terms.user, terms.calibrated,
+                                          terms.convention)
     cal = run.calibration
-    calibrated, convention = calibrated_description(conv, run.model)
-    user = run.description if run.description is not None else conv.description
     assert user.table is not None and calibrated.table is not None
     nominal_table = np.asarray(user.table, dtype=float)
     if convention != user.convention:  # modified DH that needs a beta: both as standard DH
         nominal_table = np.asarray(to_description(conv, conv.model, "standard_dh",
                                                   hayati="beta").table, dtype=float)
-    _, J = table_jacobian(conv, run.model, cal.free)
     n = user.n_joints
-    std = table_std(J, cal.covariance, n)
+    std = table_std(terms.J, cal.covariance, n)
     names = joint_names(user)
     held = {(h.entry.joint, h.entry.column): ("given" if h.given else "nominal")
             for h in run.held_entries}
@@ -266,26 +297,25 @@ def description_table(run: CalibrationRun) -> list[dict] | None:
     return out
 
 
-def description_tool(run: CalibrationRun) -> dict | None:
+def description_tool(run: CalibrationRun, terms: _DescriptionTerms | None = None
+                     ) -> dict | None:
     """RESULT.json ``description_tool``: the probe point in the last frame (x, y, z mm),
     nominal, calibrated, correction and std, like ``description_table``."""
-    asm = run.assembled
-    if asm is None or asm.conversion is None or not has_table(asm.conversion.description):
+    terms = _terms(run) if terms is None else terms
+    if terms is None:
         return None
-    conv = asm.conversion
-    cal = run.calibration
-    calibrated, _ = calibrated_description(conv, run.model)
-    user = run.description if run.description is not None else conv.description
-    _, J = table_jacobian(conv, run.model, cal.free)
-    sd = tool_std(J, cal.covariance, user.n_joints)
+    user, calibrated = terms.user, terms.calibrated
+    sd = tool_std(terms.J, run.calibration.covariance, user.n_joints)
     return {ax: {"nominal": _clean(user.tool[i]), "calibrated": _clean(calibrated.tool[i]),
                  "correction": _clean(calibrated.tool[i] - user.tool[i]),
                  "std": _clean(sd[i]), "unit": "mm", "std_unit": "mm"}
             for i, ax in enumerate("xyz")}
 
 
-def description_table_text(rows: list[dict], run: CalibrationRun | None = None) -> str:
-    """Text of ``description_table``: one line per entry (mm and deg; std mm and mrad)."""
+def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
+                           tool: dict | None = None) -> str:
+    """Text of ``description_table``: one line per entry (mm and deg; std mm and mrad),
+    then the tool point (``tool``: ``description_tool``'s, or computed from ``run``)."""
     conv = rows[0].get("convention", "") if rows else ""
     L = [f"your DH table ({conv}; lengths mm, angles deg, std mm / mrad):",
          f"{'entry':>22} {'nominal':>11} {'calibrated':>11} {'correction':>11} {'std':>9}"]
@@ -303,13 +333,13 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None) 
     if any("beta" in row for row in rows):
         L.append("  beta: Hayati's extra rotation Ry(beta) after the row (nearly parallel "
                  "axes), rows " + ", ".join(r["entry"] for r in rows if "beta" in r))
-    if run is not None:
+    if tool is None and run is not None:
         tool = description_tool(run)
-        if tool:
-            L.append("  tool point (mm): " + ", ".join(
-                f"{ax} {fmt(tool[ax]['calibrated'], 4)} (correction "
-                f"{fmt(tool[ax]['correction'], 4)}, std {fmt(tool[ax]['std'], 4)})"
-                for ax in "xyz"))
+    if tool:
+        L.append("  tool point (mm): " + ", ".join(
+            f"{ax} {fmt(tool[ax]['calibrated'], 4)} (correction "
+            f"{fmt(tool[ax]['correction'], 4)}, std {fmt(tool[ax]['std'], 4)})"
+            for ax in "xyz"))
     return "\n".join(L)
 
 
@@ -346,11 +376,12 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
         extra["std_with_held_mrad"] = {nm: std_display(nm, v) for nm, v in hs["std"].items()}
         extra["held_tolerance"] = {nm: std_display(nm, v) for nm, v in hs["tolerance"].items()}
     extra["view3d"] = view_data(run)  # the report's 3-D view (output.view3d, issue 16.4)
-    rows = description_table(run)
+    terms = _terms(run)
+    rows = description_table(run, terms)
     extra["identification_parameters_note"] = IDENTIFICATION_NOTE
     if rows is not None:
         extra["description_table"] = rows
-        extra["description_tool"] = description_tool(run)
+        extra["description_tool"] = description_tool(run, terms)
     if run.held_entries:
         extra["held_entries"] = [
             {"entry": h.label, "spec": h.spec, "value": _cell(h.value, h.entry.is_length),
