@@ -14,7 +14,13 @@ from pathlib import Path
 
 from planecal import __version__
 from planecal.cli import cli_wording
-from planecal.cli.common import check_calibrate_options, parse_fix, parse_floats, parse_prior
+from planecal.cli.common import (
+    check_calibrate_options,
+    parse_fix,
+    parse_floats,
+    parse_prior,
+    parse_separations,
+)
 from planecal.core.model import Model
 from planecal.data.io import (
     check_not_input,
@@ -153,7 +159,7 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         auto_fix=args.auto_fix,
         reference=args.reference_plane,
         parallel=tuple(split_list(args.parallel)),
-        separations=_parse_separations(args.separation),
+        separations=parse_separations(args.separation),
         plane_sigma=args.plane_noise_mm,
         point_sigma=None if point_sigma is None else tuple(point_sigma),
         joint_sigma=None if joint_sigma is None else joint_sigma * 1e-3,
@@ -308,19 +314,6 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
     for path in (args.out, args.model_out, args.export, report):
         if path:
             print(f"wrote {path}")
-
-
-def _parse_separations(items: list[str] | None) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in items or []:
-        lab, eq, val = item.partition("=")
-        try:
-            out[lab.strip()] = float(val)
-        except ValueError:
-            raise InputError(f"--separation {item}: expected LABEL=MM") from None
-        if not eq or not lab.strip():
-            raise InputError(f"--separation {item}: expected LABEL=MM")
-    return out
 
 
 def _data_record(paths: list[str]) -> dict:
