@@ -200,3 +200,31 @@ def read_input_text(path: str | os.PathLike, what: str = "a text file") -> str:
     except UnicodeDecodeError as err:
         line = data.count(b"\n", 0, err.start) + 1
         raise InputError(f"{path}:{line}: not {what} (it is not UTF-8 text)") from err
+
+
+def short_repr(value: object, limit: int = 60) -> str:
+    """repr of ``value`` cut to ``limit`` characters, for messages (safe for huge ints and
+    recursive lists)."""
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an int beyond Python's digit limit
+        text = f"<{type(value).__name__} too large to show>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def finite_number(value: object, where: str, bound: float = math.inf,
+                  unit: str = "mm or deg") -> float:
+    """A number read from a file (YAML): an int or float, finite, |v| <= ``bound``; else an
+    ``InputError`` naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{where}: expected a number, got {short_repr(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise InputError(f"{where}: {short_repr(value)} is too large (at most 1e308)") from None
+    if not math.isfinite(v):
+        raise InputError(f"{where}: {short_repr(value)} is not a finite number")
+    if abs(v) > bound:
+        raise InputError(f"{where}: {short_repr(value)} is out of range (|value| <= "
+                         f"{bound:g}, {unit})")
+    return v

@@ -21,13 +21,20 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from planecal.core.limits import MAX_JOINTS, check_limit, check_touch_count, read_input_text
+from planecal.core.limits import (
+    MAX_JOINTS,
+    check_limit,
+    check_touch_count,
+    finite_number,
+    read_input_text,
+    short_repr,
+)
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
 from planecal.core.problem import Touches, to_display
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import RobotDescription, is_description_doc, referenced_files
-from planecal.robot.load import load_description
+from planecal.robot.load import description_from_dict
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -246,27 +253,6 @@ def check_not_input(out: str | os.PathLike | None, inputs: list) -> None:
 # ---------------------------------------------------------------------------------------
 # model YAML
 # ---------------------------------------------------------------------------------------
-def _short(value: object, limit: int = 60) -> str:
-    """repr of ``value`` cut to ``limit`` characters (safe for huge ints and lists)."""
-    try:
-        text = repr(value)
-    except ValueError:  # an int beyond Python's digit limit
-        text = f"<{type(value).__name__} too large to show>"
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{where}: expected a number, got {_short(value)}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise InputError(f"{where}: {_short(value)} is too large") from None
-    if not math.isfinite(v):
-        raise InputError(f"{where}: {_short(value)} is not a finite number")
-    return v
-
-
 def _radians_like(v: float) -> bool:
     """True for a degree value that is pi/2, pi or 3 pi/2 in radians (to 1e-4)."""
     return any(abs(abs(v) - k * math.pi / 2) < 1e-4 for k in (1, 2, 3))
@@ -296,7 +282,8 @@ def model_from_dict(doc: object, source: str, lines: dict[tuple, int] | None = N
     unknown = sorted((k for k in doc if k not in _MODEL_KEYS), key=str)
     if unknown:
         raise InputError(
-            f"{at(unknown[0])}: unknown key {_short(unknown[0])}; allowed: {sorted(_MODEL_KEYS)}"
+            f"{at(unknown[0])}: unknown key {short_repr(unknown[0])}; "
+            f"allowed: {sorted(_MODEL_KEYS)}"
         )
     links = doc.get("links")
     lim = doc.get("joint_limits")
@@ -320,15 +307,15 @@ def model_from_dict(doc: object, source: str, lines: dict[tuple, int] | None = N
                 f"{at('links', j)}: {where}: each row is a mapping such as {{d: 0, a: 431.8}}")
         bad = sorted((k for k in row if k not in _ROW_KEYS), key=str)
         if bad:
-            raise InputError(f"{at('links', j, bad[0])}: {where}: unknown key {_short(bad[0])}; "
-                             f"allowed: {sorted(_ROW_KEYS)}")
+            raise InputError(f"{at('links', j, bad[0])}: {where}: unknown key "
+                             f"{short_repr(bad[0])}; allowed: {sorted(_ROW_KEYS)}")
         conv = row.get("convention", "dh")
         if not isinstance(conv, str) or conv not in CONVENTIONS:
             raise InputError(f"{at('links', j, 'convention')}: {where}: convention "
-                             f"{_short(conv)} is not one of {list(CONVENTIONS)}")
+                             f"{short_repr(conv)} is not one of {list(CONVENTIONS)}")
         conventions.append(conv)
         for k, kind in enumerate(KINDS):
-            v = _number(row.get(kind, 0), f"{at('links', j, kind)}: {where}.{kind}")
+            v = finite_number(row.get(kind, 0), f"{at('links', j, kind)}: {where}.{kind}")
             if kind not in ("d", "a") and _radians_like(v):
                 raise InputError(
                     f"{at('links', j, kind)}: {where}.{kind} = {v:g} looks like radians "
@@ -347,7 +334,7 @@ def model_from_dict(doc: object, source: str, lines: dict[tuple, int] | None = N
             if not isinstance(pair, list) or len(pair) != 2:
                 raise InputError(
                     f"{at('joint_limits', i)}: joint_limits[{i}] must be [low, high] in deg")
-            limits[i] = [_number(x, f"{at('joint_limits', i)}: joint_limits[{i}]")
+            limits[i] = [finite_number(x, f"{at('joint_limits', i)}: joint_limits[{i}]")
                          for x in pair]
         if np.all(np.abs(limits) <= 2 * math.pi + 1e-6) and np.ptp(limits) > 0:
             raise InputError(
@@ -681,12 +668,13 @@ def load_robot(spec: str | os.PathLike) -> Model | RobotDescription:
     """A built-in name or a YAML file: an identification ``Model`` (rows relative to the
     plane) or a ``RobotDescription`` (DH/URDF in its base frame)."""
     s = str(spec)
+    source = s
     if s in builtin_names() and not Path(s).exists():
-        doc = yaml.safe_load(builtin_text(s))
+        doc, source = yaml.safe_load(builtin_text(s)), f"<built-in {s}>"
     elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
         doc = load_yaml(s)
     else:
         doc = None
     if is_description_doc(doc):
-        return load_description(s)
+        return description_from_dict(doc, source)  # the document is read once
     return load_model(s)

@@ -51,7 +51,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from planecal.core.limits import read_input_text
+from planecal.core.limits import finite_number, read_input_text, short_repr
 from planecal.errors import InputError, PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
@@ -325,33 +325,14 @@ def from_modified_dh(
     )
 
 
-def _short(value: object, limit: int = 60) -> str:
-    """repr of ``value`` cut to ``limit`` characters (safe for huge ints, recursive lists)."""
-    try:
-        text = repr(value)
-    except (ValueError, RecursionError):  # an int beyond Python's digit limit
-        text = f"<{type(value).__name__} too large to show>"
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def _keys(keys) -> list[str]:
     """Keys of a mapping as sorted strings (a YAML mapping may mix key types)."""
-    return sorted(_short(k) if not isinstance(k, str) else k for k in keys)
+    return sorted(short_repr(k) if not isinstance(k, str) else k for k in keys)
 
 
-def _num(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{where}: expected a number, got {_short(value)}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise InputError(f"{where}: {_short(value)} is too large (at most 1e308)") from None
-    if not math.isfinite(v):
-        raise InputError(f"{where}: {_short(value)} is not a finite number")
-    if abs(v) > MAX_VALUE:
-        raise InputError(f"{where}: {_short(value)} is out of range (|value| <= {MAX_VALUE:g}, "
-                         "mm or deg)")
-    return v
+def _num(value: object, where: str) -> float:
+    """A description value: finite, |v| <= ``MAX_VALUE`` (mm or deg)."""
+    return finite_number(value, where, MAX_VALUE)
 
 
 MAX_VALUE = 1e9
@@ -379,7 +360,7 @@ def referenced_files(path: str | os.PathLike) -> list[Path]:
 
 def _vector(value, length: int, where: str) -> FloatArray:
     if not isinstance(value, list) or len(value) != length:
-        raise InputError(f"{where}: expected a list of {length} numbers, got {_short(value)}")
+        raise InputError(f"{where}: expected a list of {length} numbers, got {short_repr(value)}")
     return np.array([_num(v, f"{where}[{i}]") for i, v in enumerate(value)])
 
 
@@ -397,7 +378,7 @@ def _signs(doc: dict, n: int, source: str) -> FloatArray:
     s = _vector(doc["joint_signs"], n, f"{source}: joint_signs")
     if not np.all(np.abs(s) == 1):
         raise InputError(f"{source}: joint_signs must be 1 or -1, got "
-                         f"{_short(doc['joint_signs'])}")
+                         f"{short_repr(doc['joint_signs'])}")
     return s
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text
+from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text, short_repr
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import (
@@ -24,7 +24,6 @@ from planecal.robot.describe import (
     _keys,
     _limits,
     _num,
-    _short,
     _signs,
     _vector,
     from_modified_dh,
@@ -49,7 +48,7 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
             f"{source}: unknown key(s) {_keys(unknown)}; allowed: {sorted(_DESC_KEYS)}"
         )
     if doc.get("frame", "base") != "base":
-        raise InputError(f"{source}: frame: {_short(doc['frame'])}; a description has "
+        raise InputError(f"{source}: frame: {short_repr(doc['frame'])}; a description has "
                          "frame: base")
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
@@ -73,7 +72,7 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     conv = doc.get("convention")
     if conv not in ("standard_dh", "modified_dh"):
         raise InputError(
-            f"{source}: convention: {_short(conv)}; use standard_dh or modified_dh "
+            f"{source}: convention: {short_repr(conv)}; use standard_dh or modified_dh "
             "(or urdf: path)"
         )
     rows = doc.get("joints")
