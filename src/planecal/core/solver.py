@@ -32,6 +32,9 @@ from typing import cast
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg.lapack import dpotrf as _potrf
+from scipy.linalg.lapack import dpotri as _potri
+from scipy.linalg.lapack import dpotrs as _potrs
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -164,6 +167,51 @@ def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
     return cast(FloatArray, np.linalg.solve(L, A))  # float64 in, float64 out
 
 
+STEP_PIVOT_RATIO = 1e-6
+"""Smallest ratio of the Cholesky pivots of the normal matrix that ``_step`` trusts: below it
+cond(H) exceeds ~1e12, the normal equations would lose most digits of the step, and the step
+is taken from the stacked least-squares problem (SVD) instead."""
+
+
+def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
+          q_k: FloatArray, WK: FloatArray, Ww: FloatArray, S: FloatArray) -> FloatArray:
+    """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
+    b = -Ww (M,), P = diag(prior_mask).
+
+    By the normal equations (D^T D + P + mu I) q = D^T b + mu q_k and their Cholesky factor
+    (``DtD`` (N, N) = D^T D, ``Dtb`` (N,) = D^T b): D's columns are scaled (S), so the normal
+    matrix is well conditioned for an identifiable problem and the step is exact to rounding.
+    When it is not (``STEP_PIVOT_RATIO``, or the factorisation fails) the stacked system is
+    solved by ``lstsq`` (SVD).
+    """
+    H = DtD.copy()
+    H[np.diag_indices_from(H)] += prior_mask + mu
+    c, info = _potrf(H, lower=True)  # LAPACK directly: scipy's wrappers cost more here
+    if info == 0:
+        piv = np.abs(np.diag(c))
+        if piv.min() > STEP_PIVOT_RATIO * piv.max():
+            x, info = _potrs(c, Dtb + mu * q_k, lower=True)
+            if info == 0:
+                return cast(FloatArray, x)
+    N = DtD.shape[0]
+    A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
+    rhs = np.concatenate([-Ww, np.zeros(N), np.sqrt(mu) * q_k])
+    return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
+
+def _inverse_pd(H: FloatArray) -> FloatArray:
+    """(N, N) inverse of the symmetric information matrix ``H``: by Cholesky when it is safely
+    positive definite (``STEP_PIVOT_RATIO``), else the pseudo-inverse (rank deficient)."""
+    c, info = _potrf(H, lower=True)
+    if info == 0:
+        piv = np.abs(np.diag(c))
+        if piv.min() > STEP_PIVOT_RATIO * piv.max():
+            inv, info = _potri(c, lower=True)
+            if info == 0:
+                low = np.tril(inv)
+                return cast(FloatArray, low + np.tril(inv, -1).T)
+    return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
+
+
 def _merit(pb: LoopProblem, phi: FloatArray, S: FloatArray, prior_mask: npt.NDArray[np.bool_],
            sig_t: FloatArray, sig_y: FloatArray
            ) -> tuple[float, tuple[FloatArray, FloatArray, FloatArray]]:
@@ -190,7 +238,8 @@ def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray
     return val if np.isfinite(val) else np.inf
 
 
-def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> LoopSolution:
+def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
+          directions: bool = True) -> LoopSolution:
     """Run the Gauss-Helmert iteration to convergence.
 
     Each step is the Gauss-Helmert step of the method note. It is accepted when it does not
@@ -201,15 +250,21 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
     Convergence: an undamped step whose change of the scaled estimate ``q`` is below
     ``xtol * (1 + |q|)``. The iteration stops after ``max_iter`` steps otherwise
     (``converged=False``).
+
+    Each step solves the normal equations of the stacked system by Cholesky (``_step``).
+    ``directions``: compute the SVD of the final scaled Jacobian (``singular_values``,
+    ``right_vectors``, the error directions of paper section 5.3); when False both are empty
+    (a (0,) and a (N, 0) array) and the SVD is skipped.
     """
     pb = problem
     free = np.asarray(pb.free)
     m, n = pb.theta_bar.shape
+    M = pb.y_bar.size  # m C equations
     sig_t = np.asarray(pb.sigma_theta, dtype=float)
     sig_y = np.asarray(pb.sigma_y, dtype=float)
     prior = np.asarray(pb.prior_std, dtype=float)
     prior_mask = np.isfinite(prior)
-    P = np.diag(prior_mask.astype(float))
+    exact_joints = not sig_t.any()
     phi_bar_f = pb.phi_bar[free]
 
     phi = pb.phi_bar.copy()
@@ -237,37 +292,34 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
                 ev_bar = ev
         g, K_all, Jq = ev
         K = K_all[:, :, free]
-        f = g - y
-        # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y)
-        w = (f + np.einsum("mcn,mn->mc", Jq, pb.theta_bar - theta) - (pb.y_bar - y)
-             + K @ (phi_bar_f - phi[free]))
+        # w = f + J_i (x_bar - x^k) + K (phi_bar - phi), with f = g - y and
+        # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y); the Jq term is 0 when
+        # theta = theta_bar (exact joints)
+        w = g - pb.y_bar + K @ (phi_bar_f - phi[free])
+        if not theta_is_bar:
+            w += np.einsum("mcn,mn->mc", Jq, pb.theta_bar - theta)
         Q, L = _whiten(Jq, sig_t, sig_y)
-        WK = _apply_winv(L, K)
-        Ww = _apply_winv(L, w[:, :, None])[:, :, 0]
+        WK = _apply_winv(L, K).reshape(M, free.size)
+        Ww = _apply_winv(L, w[:, :, None]).reshape(M)
+        # D = W K S and b = -W w enter only through D^T D = S G S and D^T b = -S h
+        G, h = WK.T @ WK, WK.T @ Ww
         if S is None:
-            norms = np.sqrt(np.einsum("mcn,mcn->n", WK, WK))
-            norms[norms == 0] = 1.0
+            norms = np.sqrt(np.diag(G))
+            norms = np.where(norms == 0, 1.0, norms)
             S = np.where(prior_mask, prior, 1.0 / norms)
             merit = (_merit_of(pb, phi, ev_bar, S, prior_mask, sig_t, sig_y)
                      if theta_is_bar and ev_bar is not None
                      else _merit(pb, phi, S, prior_mask, sig_t, sig_y)[0])
-        D = (WK * S).reshape(m * K.shape[1], free.size)
-        b = -Ww.reshape(-1)
         q_k = (phi[free] - phi_bar_f) / S
-        scale = float(np.mean(np.einsum("ij,ij->j", D, D))) or 1.0
+        DtD, Dtb = G * np.outer(S, S), -S * h
+        scale = float(np.trace(DtD)) / free.size or 1.0
         accepted = False
         for _ in range(30):
-            if mu > 0:
-                A = np.vstack([D, P, np.sqrt(mu) * np.eye(free.size)])
-                rhs = np.concatenate([b, np.zeros(free.size), np.sqrt(mu) * q_k])
-            else:
-                A = np.vstack([D, P])
-                rhs = np.concatenate([b, np.zeros(free.size)])
-            q, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, Ww, S)
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             merit_c, ev_c = _merit(pb, phi_c, S, prior_mask, sig_t, sig_y)
-            if merit_c <= merit * (1 + 1e-6) + 1e-12 * b.size:
+            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
                 accepted = True
                 break
             mu = max(10 * mu, 1e-4 * scale)
@@ -284,12 +336,15 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
             lam = np.linalg.solve(Q, r[:, :, None])[:, :, 0]
         else:
             lam = r / Q[:, :, 0]
-        v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
         v_y = (sig_y**2) * lam
         phi = phi_c
         ev_bar = ev_c
-        theta = pb.theta_bar + v_theta
-        theta_is_bar = not np.any(v_theta)  # exact joints: v_theta = 0, theta = theta_bar
+        if exact_joints:  # v_theta = 0, theta = theta_bar
+            theta_is_bar = True
+        else:
+            v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
+            theta = pb.theta_bar + v_theta
+            theta_is_bar = not np.any(v_theta)
         y = pb.y_bar + v_y
         merit = merit_c
         if not damped and np.linalg.norm(q - q_k) <= xtol * (1 + np.linalg.norm(q)):
@@ -309,10 +364,13 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10) -> L
                       + np.sum(v_y**2 / sig_y**2))
     q_final = (phi[free] - phi_bar_f) / S
     chi2 = chi2_meas + float(np.sum((q_final * prior_mask) ** 2))
-    _, s, vt = np.linalg.svd(np.vstack([D]), full_matrices=False)
-    P2 = np.diag(prior_mask.astype(float))
-    info = D.T @ D + P2
-    cov_q = np.linalg.pinv(info, hermitian=True)
+    if directions:
+        _, s, vt = np.linalg.svd(D, full_matrices=False)
+    else:
+        s, vt = np.zeros(0), np.zeros((0, free.size))
+    info = D.T @ D
+    info[np.diag_indices_from(info)] += prior_mask
+    cov_q = _inverse_pd(info)
     covariance = (S[:, None] * cov_q) * S[None, :]
     g0, _, Jq0 = ev_bar if ev_bar is not None else pb.g(phi, pb.theta_bar)
     misclosure = g0 - pb.y_bar

@@ -303,7 +303,8 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         free=idx, theta_bar=theta,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
     )
-    sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol), idx)
+    sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol,
+                                          directions=method == "ilm"), idx)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
         _check_identifiable(problem, sol.phi, problem.plane_sigma or max(rms, 1e-12), g_loop)

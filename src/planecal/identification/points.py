@@ -164,7 +164,8 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
     loop = LoopProblem(g=g_loop, phi_bar=start.vector.copy(), free=idx,
                        theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
                        prior_std=prior)
-    sol = canonical_solution(start, solve(loop, max_iter=max_iter, xtol=xtol), idx,
+    sol = canonical_solution(start, solve(loop, max_iter=max_iter, xtol=xtol,
+                                          directions=method == "ilm"), idx,
                              fixed_rows=(0, 1))
     return _result(problem, method, start, T_iw, sol, free, idx, prior, correlation_flag,
                    g_loop(start.vector, theta))
