@@ -471,7 +471,7 @@ class PointProblem:
         """Number of poses m."""
         return int(self.theta.shape[0])
 
-    @property
+    @functools.cached_property  # frozen: computed once per problem (a hot path)
     def free(self) -> tuple[str, ...]:
         """Free parameters of the point model (27 for the PUMA 560)."""
         return point_free_names(self.model, self.fixed)
