@@ -4,13 +4,18 @@
 
 Writes the shared data file if missing (``shared_case.DATA_FILE``). Each peer script runs as
 a server in its own process with the peers' interpreter (same data file; planecal never
-imports a peer), in two configurations: ``example`` (as the peer's own example/calibration
-class runs it) and ``expert`` (as a knowledgeable user would). Everything is warmed up once,
-then timed interleaved over ``rounds`` rounds: per round planecal NLS and ILM ``inner`` times
-each (in this process), then one run of every peer configuration. The load average is read
-before every round. One table: median time, IQR, the range of the per-round medians, ratio
-to planecal NLS, RMS residual of the 700 calibration points, tip error of the fitted model
-against the true robot on the 300 test poses, and parameter error.
+imports a peer), in three configurations each: ``expert``, like for like (a knowledgeable
+user with planecal's information: the measurement frame and the marker's offset from axis 6
+estimated, planecal's 22 parameters; the targets are judged against it), the same user told
+what planecal estimates (``expert-world-given``, ``expert-marker-given``; for information),
+and ``example`` (as the peer's own example/calibration class runs it). Everything is warmed
+up once, then timed interleaved over ``rounds`` rounds: per round planecal NLS and ILM
+``inner`` times each (in this process), then one run of every peer configuration. The load
+average is read before every round. One table: what the configuration is told that planecal
+estimates, median time, IQR, the range of the per-round medians, ratio to planecal NLS, RMS
+residual of the 700 calibration points, tip error of the fitted model against the true
+robot on the 300 test poses (each tool's predicted marker positions in the measurement frame
+as its fit places it; ``shared_case.point_metrics``), and parameter error.
 """
 
 from __future__ import annotations
@@ -40,6 +45,13 @@ import shared_case as sc  # noqa: E402
 from planecal.core.model import Model  # noqa: E402
 from planecal.core.problem import PointProblem  # noqa: E402
 from planecal.identification.points import identify_points  # noqa: E402
+
+TIP_RTOL = 1e-3
+"""'Equal' tip error in the targets: within 0.1 % (fits of one parameter set by different
+tools agree to ~1e-6 relative; one parameter more or fewer moves it by several %)."""
+
+TARGETS = (("pybotics_case.py", 300.0), ("figaroh_case.py", 20.0))
+"""Issue 15: planecal NLS ahead of each peer's like-for-like ``expert`` configuration."""
 
 PLANECAL_FIXED = ("gamma6", "d3", "d4", "a5", "alpha5")
 """Held at nominal: gamma6 (marker on axis 6), d3, d4 (parallel axes 2-4: only the sum of
@@ -96,17 +108,31 @@ def run_planecal(case: dict, method: str, repeat: int = 0) -> dict:
     vt, _ = _robot_vector(exact)
     d = v - vt
     ln = np.array([nm.startswith(("d", "a")) and not nm.startswith("alpha") for nm in names])
+    # the instrument frame by its pose (its own parameters are coordinates in a working
+    # frame): translation and the small rotation between the fit and the truth
     T_err = cal.instrument_from_base[:3, 3] - exact.instrument_from_base[:3, 3]
+    R = cal.instrument_from_base[:3, :3] @ exact.instrument_from_base[:3, :3].T
+    w_err = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     pred_train = cal.residuals_after + case["p_train"]
     pred_test = cal.residuals_test + case["p_test_true"]
-    return {"tool": f"planecal {method.upper()}",
+    return {"tool": f"planecal {method.upper()}", "told": "-",
             "method": f"Gauss-Newton, analytic Jacobian, {len(cal.free)} params "
-                      "(16 robot + 6 instrument frame)",
+                      "(16 robot incl. marker a6 + 6 instrument frame)",
             "n_params": len(cal.free), "times_s": times, "iterations": cal.iterations,
             "param_error": {"len_max_mm": float(max(np.max(np.abs(d[ln])),
                                                     np.max(np.abs(T_err)))),
-                            "ang_max_deg": float(np.degrees(np.max(np.abs(d[~ln]))))},
+                            "ang_max_deg": float(np.degrees(max(np.max(np.abs(d[~ln])),
+                                                                np.max(np.abs(w_err)))))},
             "p_fit_train": pred_train, "p_fit_test": pred_test}
+
+
+def kernel() -> str:
+    """Name of planecal's kinematics kernel (``core.kinematics.kernel_name``, if any)."""
+    try:
+        from planecal.core.kinematics import kernel_name
+    except ImportError:
+        return "numpy"
+    return str(kernel_name() if callable(kernel_name) else kernel_name)
 
 
 class Peer:
@@ -163,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     case = sc.load_case()
     from run import machine
     print(f"machine: {machine()}")
+    print(f"kernel: {kernel()}")
     print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}; load average at start {loadavg()}")
     peers = [] if args.no_peers else [Peer(s, args.peers_python)
                                       for s in ("pybotics_case.py", "figaroh_case.py")]
@@ -200,15 +227,15 @@ def main(argv: list[str] | None = None) -> int:
           f"noise {case['noise_mm']} mm per axis; {args.rounds} interleaved rounds "
           f"(planecal {args.inner} runs a round, each peer configuration 1); "
           f"load average at end {loadavg()}")
-    hdr = (f"{'tool':32}{'N':>4}{'median':>10}{'IQR':>19}{'round medians':>19}{'x NLS':>8}"
-           f"{'rms mm':>8}{'tip rms':>8}{'tip max':>8}{'param err mm / deg':>20}")
+    hdr = (f"{'tool':38}{'told':>22}{'N':>4}{'median':>10}{'IQR':>19}{'round medians':>19}"
+           f"{'x NLS':>8}{'rms mm':>8}{'tip rms':>8}{'tip max':>8}{'param err mm / deg':>20}")
     print(hdr)
     base = float(np.median(times["planecal NLS"]))
     summary = {}
     true = case["true_mdh"]
     for key, r in table:
         if "error" in r:
-            print(f"{r['tool']:32}  cannot run this case: {r['error']}")
+            print(f"{r['tool']:38}  cannot run this case: {r['error']}")
             continue
         t = np.asarray(times[key], dtype=float)
         med = float(np.median(t))
@@ -219,25 +246,36 @@ def main(argv: list[str] | None = None) -> int:
         pe = r.get("param_error") or (sc.param_error(np.asarray(r["fit_mdh"]), true)
                                       if "fit_mdh" in r else None)
         pes = "n/a" if pe is None else f"{pe['len_max_mm']:.3f} / {pe['ang_max_deg']:.4f}"
-        summary[key] = (med, pm["tip_rms_mm"])
-        print(f"{r['tool'][:32]:32}{r['n_params']:>4}{_fmt(med):>10}"
+        summary[key] = (med, pm["tip_rms_mm"], r["tool"], r.get("told", "?"), r["n_params"])
+        print(f"{r['tool'][:38]:38}{r.get('told', '?')[:21]:>22}{r['n_params']:>4}"
+              f"{_fmt(med):>10}"
               f"{_fmt(q1) + '-' + _fmt(q3):>19}{_fmt(min(rm)) + '-' + _fmt(max(rm)):>19}"
               f"{med / base:>8.1f}{pm['rms_mm']:>8.4f}"
               f"{pm['tip_rms_mm']:>8.4f}{pm['tip_max_mm']:>8.4f}{pes:>20}")
-    print("param err: largest error of the identifiable parameters against the truth "
-          "(planecal, figaroh: truth in the tool's own parameters, fitted to the noise-free "
-          "points; pybotics: the 19 identifiable MDH combinations, see shared_case.py)")
+    print("told: what the configuration is given that planecal estimates (world frame: the "
+          "measurement frame, 6 DOF; marker: its offset from axis 6); '-': like for like, "
+          "planecal's 22 parameters (frame, marker x offset, 15 robot)")
+    print("param err: largest error of the estimated parameters (robot, marker, measurement "
+          "frame) against the same configuration fitted to the noise-free points (the truth "
+          "in the tool's own parameters); pybotics example (24 MDH, not identifiable): the "
+          "19 identifiable MDH combinations against the true table (shared_case.py)")
     print(f"load average per round: {'; '.join(loads)}")
-    nls_t, nls_tip = summary["planecal NLS"]
-    for key, need in (("pybotics_case.py:expert", 300.0), ("figaroh_case.py:expert", 20.0)):
+    nls_t, nls_tip = summary["planecal NLS"][:2]
+    for script, need in TARGETS:
+        key = f"{script}:expert"
         if key not in summary:
             continue
-        t, tip = summary[key]
+        t, tip, tool = summary[key][:3]
         lead = t / nls_t
-        ok = lead >= need and nls_tip <= tip
-        print(f"target: planecal NLS ahead of {key.split('_')[0]} expert by >= x{need:.0f} at "
-              f"equal or better tip error: x{lead:.0f}, tip rms {nls_tip:.4f} vs {tip:.4f} mm "
-              f"-> {'met' if ok else 'MISSED'}")
+        ok = lead >= need and nls_tip <= tip * (1 + TIP_RTOL)
+        print(f"target: planecal NLS ahead of {tool} (like for like, {summary[key][4]} "
+              f"parameters) by >= x{need:.0f} at equal or better tip error: x{lead:.0f}, "
+              f"tip rms {nls_tip:.5f} vs {tip:.5f} mm -> {'met' if ok else 'MISSED'}")
+    for key, (t, tip, tool, told, n) in summary.items():
+        if key.startswith("planecal") or key.endswith(":expert"):
+            continue
+        print(f"info: planecal NLS vs {tool} ({n} parameters; told: {told}): x{t / nls_t:.0f}, "
+              f"tip rms {nls_tip:.5f} vs {tip:.5f} mm ({100 * (nls_tip / tip - 1):+.1f} %)")
     return 0
 
 

@@ -16,8 +16,9 @@ this case perturbs and fits every MDH parameter, over +-60 deg:
   the first 700 for calibration and the last 300 as a test set;
 - measured points: true flange positions plus N(0, 0.05 mm) on each coordinate.
 
-Parameter error of an MDH fit is reported on the 19 combinations that points on axis 6 can
-identify (``identifiable``).
+``identifiable`` gives the 19 combinations of an MDH table that points on axis 6 identify
+when the world frame is known: the parameter error of pybotics' example fit (24 MDH, not
+identifiable) is scored on them. ``point_metrics`` scores every tool the same way.
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def make_case(seed: int = 9, n_poses: int = 1000, n_train: int = 700,
     p_true = mdh_fk(true, q)
     p_meas = p_true + rng.normal(0.0, noise_mm, p_true.shape)
     return {
-        "description": "UR10-like open-loop point calibration, pybotics example set-up",
+        "description": "UR10-like open-loop point calibration on the robot of pybotics' "
+                       "calibration example (not that example)",
         "convention": "MDH rows [alpha, a, theta, d], link k = Rx(alpha) Tx(a) Rz(theta+q_k) "
                       "Tz(d); mm, rad; world and tool identity; point = flange origin",
         "seed": seed,

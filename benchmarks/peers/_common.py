@@ -53,7 +53,7 @@ def serve(configs: dict, repeat: int | None = None) -> None:
             times = [run(name) for _ in range(repeat)]
             emit(dict(configs[name][1](last[name]), times_s=times, config=name))
         return
-    emit({"ready": sorted(configs)})
+    emit({"ready": list(configs)})  # in the script's order
     for line in sys.stdin:
         cmd, _, name = line.strip().partition(" ")
         if cmd == "run":
