@@ -1,3 +1,10 @@
+import os
+
+# The whole suite, and the CLI subprocesses it starts, run the numpy kernel (the tested
+# fallback; it also spares every CLI subprocess numba's ~0.4 s import). tests/test_kernel.py
+# compares the numba kernel with it under use_kernel("numba").
+os.environ.setdefault("PLANECAL_KERNEL", "numpy")
+
 import sys
 from pathlib import Path
 

@@ -23,8 +23,11 @@ LAYERS = ("errors", "core", "robot", "data", "identification", "design", "studie
 # errors at the bottom (it only re-exports errors and the lazy Model)
 TOP_LEVEL = {"planecal": "errors", "planecal.errors": "errors"}
 # the lazy ``planecal.Model`` (planecal/__init__.py): importing the package, e.g. for the
-# CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed
-ALLOWED = {("planecal", "planecal.core.model")}
+# CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed.
+# The optional numba kernel: importing it imports numba (~0.4 s) and compiles or loads the
+# kernels, so kinematics imports it at its first call on that kernel.
+ALLOWED = {("planecal", "planecal.core.model"),
+           ("planecal.core.kinematics", "planecal.core._numba_kernel")}
 
 
 @dataclass(frozen=True)

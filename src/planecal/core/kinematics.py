@@ -13,17 +13,157 @@ axis u through o, dp = u x (p - o); for a translation along u, dp = u. Hence
 - a_j: x'_j, the x axis after Rz
 - alpha_j: x'_j x (p - o_j)
 - beta_j: y_j x (p - o_j), y_j the y axis after Rx (Ry leaves it alone)
+
+With ``base`` (a (4, 4) rigid transform from frame -1 to another frame), ``tip_position``,
+``tip_jacobian`` and ``tip_jacobian_z`` start the chain at that frame's axes and origin
+instead of the identity and 0: every position and derivative comes out in the other frame.
+
+Kernels: ``tip_position``, ``tip_jacobian`` and ``tip_jacobian_z`` run on numpy (blocked over
+poses, vectorised; the tested fallback) or on a compiled numba kernel
+(``planecal.core._numba_kernel``: one loop over poses, the chain in registers; ``pip install
+'planecal[fast]'``), same formulas, same numbers to rounding. ``PLANECAL_KERNEL`` chooses:
+``auto`` (default: numba when it imports, else numpy), ``numpy`` or ``numba``; it is read at
+every call, numba is imported at the first call that needs it. ``kernel_name()`` says which
+kernel runs, ``use_kernel(name)`` sets one for a ``with`` block. ``chain`` is numpy only.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import os
 import threading
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import numpy.typing as npt
 
+from planecal.errors import InputError
+
 FloatArray = npt.NDArray[np.float64]
+
+KERNEL_ENV = "PLANECAL_KERNEL"
+"""The environment variable that chooses the kernel: auto, numpy or numba."""
+
+_NOT_INSTALLED = (f"{KERNEL_ENV}=numba but numba is not installed: pip install "
+                  f"'planecal[fast]' or unset {KERNEL_ENV}")
+
+
+def _requested_kernel(value: str | None) -> str:
+    """The kernel a ``PLANECAL_KERNEL`` value asks for: "auto" (also unset or empty),
+    "numpy" or "numba" (case and surrounding blanks ignored); InputError otherwise."""
+    choice = (value or "auto").strip().lower() or "auto"
+    if choice not in ("auto", "numpy", "numba"):
+        raise InputError(f"{KERNEL_ENV}={value!r} is not a kernel: use auto, numpy or numba "
+                         f"(or unset {KERNEL_ENV})")
+    return choice
+
+
+_NUMBA_LOCK = threading.Lock()
+_NUMBA: list[tuple[ModuleType | None, str]] = []
+"""Filled once, by the first call that asks for numba: (the kernel module, "") or (None, why
+it is not available)."""
+
+
+def _import_numba_kernel() -> tuple[ModuleType | None, str]:
+    if importlib.util.find_spec("numba") is None:
+        return None, _NOT_INSTALLED
+    try:
+        with warnings.catch_warnings():
+            # numba's warnings while it compiles the kernels or loads them from its cache
+            # (e.g. a cache folder it cannot write) are about numba, not the user's data
+            warnings.simplefilter("ignore")
+            # the optional numba kernel: imports numba (~0.4 s), so only at first use
+            from planecal.core import _numba_kernel
+    except ImportError as exc:
+        return None, (f"{KERNEL_ENV}=numba but numba does not import ({exc}): reinstall it "
+                      f"with pip install 'planecal[fast]' or unset {KERNEL_ENV}")
+    return _numba_kernel, ""
+
+
+def _numba_kernel() -> tuple[ModuleType | None, str]:
+    """The compiled kernel module, imported (and compiled or loaded from numba's cache) at
+    the first call, or None and the reason."""
+    if not _NUMBA:
+        with _NUMBA_LOCK:
+            if not _NUMBA:
+                _NUMBA.append(_import_numba_kernel())
+    return _NUMBA[0]
+
+
+def _kernel() -> ModuleType | None:
+    """The numba kernel module when ``PLANECAL_KERNEL`` selects it, None for numpy."""
+    requested = _requested_kernel(os.environ.get(KERNEL_ENV))
+    if requested == "numpy":
+        return None
+    module, reason = _numba_kernel()
+    if module is None and requested == "numba":
+        raise InputError(reason)
+    return module
+
+
+def kernel_name() -> str:
+    """"numba" or "numpy": the kernel ``tip_position``, ``tip_jacobian`` and
+    ``tip_jacobian_z`` run on now (``PLANECAL_KERNEL``; see the module docstring).
+
+    Raises InputError for a bad ``PLANECAL_KERNEL`` or ``numba`` without numba. In auto mode
+    the first call imports numba to see whether it works (~0.4 s).
+    """
+    return "numpy" if _kernel() is None else "numba"
+
+
+@contextlib.contextmanager
+def use_kernel(name: str) -> Iterator[None]:
+    """Run the ``with`` block on kernel ``name`` ("numpy", "numba" or "auto").
+
+    Sets ``PLANECAL_KERNEL`` for the block (processes started in it inherit it) and restores
+    it after; process-wide, so not for threads choosing different kernels at once. Raises
+    InputError at entry for an unknown name or "numba" without numba.
+    """
+    _requested_kernel(name)
+    old = os.environ.get(KERNEL_ENV)
+    os.environ[KERNEL_ENV] = name
+    try:
+        kernel_name()
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(KERNEL_ENV, None)
+        else:
+            os.environ[KERNEL_ENV] = old
+
+
+def _check_inputs(params: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``params`` (n+1, 5) and ``theta`` (m, n) (one pose (n,) allowed) as float arrays."""
+    params = np.asarray(params, dtype=float)
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    m, n = theta.shape
+    if params.shape != (n + 1, 5):
+        raise ValueError(f"params shape {params.shape} does not fit theta with {n} joints")
+    return params, theta
+
+
+def _base_columns(base: FloatArray | None) -> FloatArray | None:
+    """``base[:3]`` (3, 4): the axes x, y, z and origin of frame -1 in the output frame;
+    None for the default (frame -1 itself). ValueError unless (4, 4) finite and rigid."""
+    if base is None:
+        return None
+    b = np.asarray(base, dtype=float)
+    if b.shape != (4, 4):
+        raise ValueError(f"base must be a (4, 4) rigid transform, got shape {b.shape}")
+    rot = b[:3, :3]
+    if not (np.isfinite(b).all() and np.abs(rot.T @ rot - np.eye(3)).max() < 1e-9
+            and np.linalg.det(rot) > 0 and np.abs(b[3] - [0.0, 0.0, 0.0, 1.0]).max() < 1e-12):
+        raise ValueError("base must be a (4, 4) rigid transform: finite, base[:3, :3] a "
+                         "rotation (orthonormal to 1e-9, det +1), last row [0, 0, 0, 1]")
+    return np.ascontiguousarray(b[:3])
+
+
+_IDENTITY_COLUMNS = np.eye(3, 4)
+_IDENTITY_COLUMNS.setflags(write=False)
 
 
 def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
@@ -129,21 +269,37 @@ def chain(params: FloatArray, theta: FloatArray) -> Chain:
                  x_after_rz=np.moveaxis(x, 2, 1))
 
 
-def tip_position(params: FloatArray, theta: FloatArray) -> FloatArray:
-    """(m, 3) tip positions in frame -1, mm. ``theta`` is (m, n) rad."""
-    params = np.asarray(params, dtype=float)
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+def tip_position(params: FloatArray, theta: FloatArray,
+                 base: FloatArray | None = None) -> FloatArray:
+    """(m, 3) tip positions, mm.
+
+    Parameters
+    ----------
+    params : (n+1, 5)
+        Rows ``[gamma, d, a, alpha, beta]``, mm and rad.
+    theta : (m, n)
+        Joint readings, rad (one pose (n,) is taken as (1, n)).
+    base : (4, 4), optional
+        Rigid transform (mm) from frame -1 to the frame the tip is wanted in: the result is
+        ``base[:3, :3] @ tip + base[:3, 3]`` of the default, which is in frame -1.
+    """
+    params, theta = _check_inputs(params, theta)
+    cols = _base_columns(base)
     m, n = theta.shape
-    if params.shape != (n + 1, 5):
-        raise ValueError(f"params shape {params.shape} does not fit theta with {n} joints")
+    kernel = _kernel()
+    if kernel is not None:
+        out = np.empty((m, 3))
+        kernel.tip(params, np.ascontiguousarray(theta),
+                   _IDENTITY_COLUMNS if cols is None else cols, out)
+        return out
     rots = _rx_ry_all(params)
     tip = np.empty((3, m))  # returned as its (m, 3) transpose, the layout callers had
-    w = _work(n + 1, max(1, min(m, _BLOCK)))
+    w = _work(n + 1, max(1, min(m, _BLOCK)), cols)
     gam = params[1:, 0][:, None]
     for b0 in range(0, m, w.B):  # blocks of poses (cache), not poses
         b1 = min(b0 + w.B, m)
         if b1 - b0 != w.B:
-            w = _work(n + 1, b1 - b0)
+            w = _work(n + 1, b1 - b0, cols)
         psi = theta.T[:, b0:b1] + gam
         _fk_block(params, rots, np.cos(psi), np.sin(psi), w)
         tip[:, b0:b1] = w.R[n + 1, 3]
@@ -157,11 +313,13 @@ class TipJacobian:
     Attributes
     ----------
     tip : (m, 3)
-        Tip in frame -1, mm.
+        Tip in frame -1 (or the ``base`` frame), mm.
     d_params : (m, 3, 5(n+1))
-        d tip / d parameter, in the order of ``Model.names`` (mm/mm or mm/rad).
+        d tip / d parameter, in the order of ``Model.names`` (mm/mm or mm/rad), in the same
+        frame as ``tip``. C-contiguous on the numba kernel, a transposed view on numpy.
     d_theta : (m, 3, n)
-        d tip / d joint reading, mm/rad.
+        d tip / d joint reading, mm/rad: the view ``d_params[:, :, 5::5]`` (joint j acts
+        like gamma_j).
     """
 
     tip: FloatArray
@@ -203,9 +361,11 @@ def _rx_ry_all(params: FloatArray) -> FloatArray:
 _WORK = threading.local()
 
 
-def _work(n1: int, B: int) -> _Work:
-    """The work arrays for (n1, B), kept per thread: fresh ones would page-fault on every
-    call (~1 MB at B = 1000, a good part of the cost of a small call)."""
+def _work(n1: int, B: int, base: FloatArray | None) -> _Work:
+    """The work arrays for (n1, B), kept per thread (fresh ones would page-fault on every
+    call: ~1 MB at B = 1000, a good part of the cost of a small call), with frame -1 set to
+    ``base`` ((3, 4) columns x, y, z, o; None = identity at 0). Set on every call: the
+    arrays are reused."""
     cache = getattr(_WORK, "cache", None)
     if cache is None:
         cache = _WORK.cache = {}
@@ -214,6 +374,7 @@ def _work(n1: int, B: int) -> _Work:
         if len(cache) > 8:
             cache.clear()
         w = cache[(n1, B)] = _Work(n1, B)
+    w.R[0] = (_IDENTITY_COLUMNS if base is None else base).T[:, :, None]
     return w
 
 
@@ -221,7 +382,8 @@ class _Work:
     """Preallocated work arrays of one block of B poses (reused across blocks and calls).
 
     Every frame of the block is kept, so the Jacobian reads them in place (no copies):
-    ``R[j] = [x, y, z, o]`` of frame j-1 (R[0] the identity at 0), ``G[j] = [x', y', z]``
+    ``R[j] = [x, y, z, o]`` of frame j-1 (R[0] frame -1: the identity at 0, or the base
+    frame; ``_work`` sets it on every call), ``G[j] = [x', y', z]``
     of row j after its Rz factor. Views: ``Z = R[:-1, 2]`` (z_{j-1}), ``X = G[:, 0]`` (x'_j),
     ``Y = R[1:, 1]`` (y_j), ``O = R[:, 3]`` (o_{j-1}).
     """
@@ -230,8 +392,6 @@ class _Work:
         self.B = B
         self.R = np.empty((n1 + 1, 4, 3, B))
         self.G = np.empty((n1, 3, 3, B))
-        self.R[0] = 0.0
-        self.R[0, 0, 0] = self.R[0, 1, 1] = self.R[0, 2, 2] = 1.0
         self.t2 = np.empty((2, 3, B))
         self.tmp = np.empty((n1, B))
         self.D = np.empty((n1, 3, B))  # p - o_{j-1}, then p - o_j
@@ -287,32 +447,48 @@ def _cross_rows(u: FloatArray, v: FloatArray, out: FloatArray, tmp: FloatArray,
         out[:, k] -= tmp
 
 
-def _tip_jacobian_cm(params: FloatArray, theta: FloatArray,
-                     comps: tuple[int, ...] = (0, 1, 2)) -> tuple[FloatArray, FloatArray]:
-    """Tip (3, m) and Jacobian rows ``comps``, (5(n+1), len(comps), m), component-major.
+_COMPS = {(0, 1, 2): np.arange(3), (2,): np.array([2])}
+for _c in _COMPS.values():
+    _c.setflags(write=False)
 
-    Blocked over poses (``_BLOCK``) so the work arrays stay in cache; vectorised over poses
-    within a block and over the n+1 rows for the Jacobian columns.
+
+def _tip_jacobian_cm(params: FloatArray, theta: FloatArray,
+                     comps: tuple[int, ...] = (0, 1, 2),
+                     base: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Tip (3, m) and Jacobian rows ``comps``, (5(n+1), len(comps), m), component-major
+    (``base``: see ``tip_position``).
+
+    numpy: blocked over poses (``_BLOCK``) so the work arrays stay in cache; vectorised over
+    poses within a block and over the n+1 rows for the Jacobian columns. numba: one loop over
+    poses into pose-major (m, 3) and (m, len(comps), 5(n+1)) arrays, returned as transposed
+    views.
     """
-    params = np.asarray(params, dtype=float)
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    params, theta = _check_inputs(params, theta)
+    cols = _base_columns(base)
     m, n = theta.shape
-    if params.shape != (n + 1, 5):
-        raise ValueError(f"params shape {params.shape} does not fit theta with {n} joints")
     n1 = n + 1
     nc = len(comps)
+    kernel = _kernel()
+    if kernel is not None:
+        tip_pm = np.empty((m, 3))
+        jac_pm = np.empty((m, nc, 5 * n1))
+        c = _COMPS.get(comps)
+        kernel.tip_jacobian(params, np.ascontiguousarray(theta),
+                            _IDENTITY_COLUMNS if cols is None else cols,
+                            np.array(comps, dtype=np.int64) if c is None else c, tip_pm, jac_pm)
+        return tip_pm.T, jac_pm.transpose(2, 1, 0)
     rots = _rx_ry_all(params)
     tip = np.empty((3, m))
     jac = np.empty((5 * n1, nc, m))
     J4 = jac.reshape(n1, 5, nc, m)
-    w = _work(n1, max(1, min(m, _BLOCK)))
+    w = _work(n1, max(1, min(m, _BLOCK)), cols)
     psi_t = theta.T  # (n, m) view
     gam = params[1:, 0][:, None]
     cc = slice(None) if list(comps) == [0, 1, 2] else list(comps)
     for b0 in range(0, m, w.B):  # blocks of poses (cache), not poses
         b1 = min(b0 + w.B, m)
         if b1 - b0 != w.B:  # the last, shorter block
-            w = _work(n1, b1 - b0)
+            w = _work(n1, b1 - b0, cols)
         psi = psi_t[:, b0:b1] + gam
         _fk_block(params, rots, np.cos(psi), np.sin(psi), w)
         O, Z, X, Y, D, t = w.O, w.Z, w.X, w.Y, w.D, w.tmp
@@ -329,33 +505,39 @@ def _tip_jacobian_cm(params: FloatArray, theta: FloatArray,
     return tip, jac
 
 
-def tip_jacobian(params: FloatArray, theta: FloatArray) -> TipJacobian:
+def tip_jacobian(params: FloatArray, theta: FloatArray,
+                 base: FloatArray | None = None) -> TipJacobian:
     """Tip position with analytic Jacobians w.r.t. every parameter and joint.
 
     Parameters
     ----------
     params : (n+1, 5)
-        mm and rad.
+        Rows ``[gamma, d, a, alpha, beta]``, mm and rad.
     theta : (m, n)
-        rad.
+        Joint readings, rad.
+    base : (4, 4), optional
+        Rigid transform (mm) from frame -1 to the output frame: ``tip`` is then
+        ``base[:3, :3] @ tip + base[:3, 3]`` and ``d_params``, ``d_theta`` are rotated by
+        ``base[:3, :3]``. Default: frame -1.
 
-    The arrays are computed component-major and returned as (m, 3, .) views.
+    Returns a ``TipJacobian`` (shapes there).
     """
-    tip, jac = _tip_jacobian_cm(params, theta)
+    tip, jac = _tip_jacobian_cm(params, theta, base=base)
     n1 = jac.shape[0] // 5
     d_params = jac.transpose(2, 1, 0)
     d_theta = d_params[:, :, 5 : 5 * n1 : 5]  # joint j acts like gamma_j
     return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_theta)
 
 
-def tip_jacobian_z(params: FloatArray, theta: FloatArray) -> TipJacobian:
+def tip_jacobian_z(params: FloatArray, theta: FloatArray,
+                   base: FloatArray | None = None) -> TipJacobian:
     """``tip_jacobian`` with only the z row of the derivatives (the plane distance p_z).
 
-    ``tip`` is the full (m, 3) tip; ``d_params`` (m, 1, 5(n+1)) and ``d_theta`` (m, 1, n)
-    are ``tip_jacobian(...).d_params[:, 2:3]`` and ``.d_theta[:, 2:3]``, bit for bit, at a
-    third of the cost.
+    ``tip`` is the full (m, 3) tip, mm; ``d_params`` (m, 1, 5(n+1)) and ``d_theta`` (m, 1, n)
+    are ``tip_jacobian(...).d_params[:, 2:3]`` and ``.d_theta[:, 2:3]``, bit for bit (on the
+    same kernel), at a third of the cost. With ``base``: z of the base frame.
     """
-    tip, jac = _tip_jacobian_cm(params, theta, (2,))
+    tip, jac = _tip_jacobian_cm(params, theta, (2,), base)
     n1 = jac.shape[0] // 5
     d_params = jac.transpose(2, 1, 0)
     return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_params[:, :, 5 : 5 * n1 : 5])

@@ -1,0 +1,158 @@
+"""The compiled (numba) forward kinematics and Jacobian kernels behind ``kinematics``.
+
+Importing this module imports numba (~0.4 s) and compiles the kernels, or loads them from
+numba's on-disk cache, so ``kinematics`` imports it at its first call on the numba kernel,
+never at ``import planecal``. The kernels compute the quantities of ``kinematics`` (see its
+module docstring) with the same formulas in the same order, one pose at a time with the
+whole chain in registers, and agree with the numpy path to rounding (~1e-12 relative).
+
+Kernels (compiled eagerly for one signature each; inputs C-contiguous float64, read-only
+allowed; outputs preallocated C-contiguous and overwritten):
+
+- ``tip(params (n+1, 5), theta (m, n), base (3, 4), out (m, 3))``
+- ``tip_jacobian(params, theta, base, comps (nc,) int64, out_tip (m, 3),
+  out_jac (m, nc, 5(n+1)))``: ``out_jac[i, k]`` the Jacobian row of tip component
+  ``comps[k]``, columns in the order of ``Model.names``
+
+``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
+for the default frame). Each call allocates its own scratch arrays: no shared mutable state,
+and with ``nogil`` threads can run the kernels concurrently.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+
+_IN1I = types.Array(types.int64, 1, "C", readonly=True)
+_IN2 = types.Array(types.float64, 2, "C", readonly=True)
+_OUT2 = types.Array(types.float64, 2, "C")
+_OUT3 = types.Array(types.float64, 3, "C")
+
+
+def _compiled(signature):
+    """``njit(signature, nogil=True)`` with numba's on-disk cache where it finds a writable
+    cache folder (numba raises RuntimeError at decoration where it finds none)."""
+
+    def deco(f):
+        try:
+            return numba.njit(signature, cache=True, nogil=True)(f)
+        except RuntimeError:
+            return numba.njit(signature, nogil=True)(f)
+
+    return deco
+
+
+@numba.njit(inline="always")
+def _base_frame(base):
+    """Frame -1 as the tuple (x, y, z, o) of 3-tuples, from the columns of ``base``."""
+    return ((base[0, 0], base[1, 0], base[2, 0]), (base[0, 1], base[1, 1], base[2, 1]),
+            (base[0, 2], base[1, 2], base[2, 2]), (base[0, 3], base[1, 3], base[2, 3]))
+
+
+@numba.njit(inline="always")
+def _row(frame, c, s, d, a, r):
+    """One row of the chain: frame j-1 = (x, y, z, o) -> (x'_j, frame j).
+
+    ``c``, ``s`` cos/sin of theta_j + gamma_j, ``r`` the 9 entries of Rx(alpha_j) Ry(beta_j)
+    row-major.
+    x' = c x + s y, y' = c y - s x; o_j = (o_{j-1} + a x') + d z; [x y z]_j = [x' y' z] r.
+    """
+    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (o0, o1, o2) = frame
+    p0, p1, p2 = c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2
+    q0, q1, q2 = c * y0 - s * x0, c * y1 - s * x1, c * y2 - s * x2
+    o = (o0 + a * p0 + d * z0, o1 + a * p1 + d * z1, o2 + a * p2 + d * z2)
+    x = (p0 * r[0] + q0 * r[3] + z0 * r[6], p1 * r[0] + q1 * r[3] + z1 * r[6],
+         p2 * r[0] + q2 * r[3] + z2 * r[6])
+    y = (p0 * r[1] + q0 * r[4] + z0 * r[7], p1 * r[1] + q1 * r[4] + z1 * r[7],
+         p2 * r[1] + q2 * r[4] + z2 * r[7])
+    z = (p0 * r[2] + q0 * r[5] + z0 * r[8], p1 * r[2] + q1 * r[5] + z1 * r[8],
+         p2 * r[2] + q2 * r[5] + z2 * r[8])
+    return (p0, p1, p2), (x, y, z, o)
+
+
+@numba.njit(inline="always")
+def _row_rotations(params):
+    """(n+1, 9) Rx(alpha_j) Ry(beta_j) of every row, row-major (the closed form of
+    ``kinematics._rx_ry_all``: each entry the single nonzero product of the 3x3 matmul)."""
+    n1 = params.shape[0]
+    rots = np.empty((n1, 9))
+    for j in range(n1):
+        ca, sa = np.cos(params[j, 3]), np.sin(params[j, 3])
+        cb, sb = np.cos(params[j, 4]), np.sin(params[j, 4])
+        r = rots[j]
+        r[0], r[1], r[2] = cb, 0.0, sb
+        r[3], r[4], r[5] = sa * sb, ca, -sa * cb
+        r[6], r[7], r[8] = -(ca * sb), sa, ca * cb
+    return rots
+
+
+@numba.njit(inline="always")
+def _cos_sin(params, theta, i, j, c0, s0):
+    """cos/sin of theta_j + gamma_j at pose i (row 0: gamma_0 alone, precomputed)."""
+    if j == 0:
+        return c0, s0
+    ang = theta[i, j - 1] + params[j, 0]
+    return np.cos(ang), np.sin(ang)
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _OUT2))
+def tip(params, theta, base, out):
+    m = theta.shape[0]
+    n1 = params.shape[0]
+    rots = _row_rotations(params)
+    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
+    start = _base_frame(base)
+    for i in range(m):
+        frame = start
+        for j in range(n1):
+            c, s = _cos_sin(params, theta, i, j, c0, s0)
+            _, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
+        o = frame[3]
+        out[i, 0], out[i, 1], out[i, 2] = o[0], o[1], o[2]
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _OUT2, _OUT3))
+def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
+    m = theta.shape[0]
+    n1 = params.shape[0]
+    nc = comps.shape[0]
+    rots = _row_rotations(params)
+    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
+    start = _base_frame(base)
+    # per pose: z_{j-1}, x'_j and y_j of every row, o_j and p - o_j for j = -1..n
+    zax = np.empty((n1, 3))
+    xax = np.empty((n1, 3))
+    yax = np.empty((n1, 3))
+    org = np.empty((n1 + 1, 3))
+    rel = np.empty((n1 + 1, 3))
+    for i in range(m):
+        frame = start
+        for k in range(3):
+            org[0, k] = frame[3][k]
+        for j in range(n1):
+            c, s = _cos_sin(params, theta, i, j, c0, s0)
+            z = frame[2]
+            xp, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
+            y, o = frame[1], frame[3]
+            for k in range(3):
+                zax[j, k] = z[k]
+                xax[j, k] = xp[k]
+                yax[j, k] = y[k]
+                org[j + 1, k] = o[k]
+        p = frame[3]
+        out_tip[i, 0], out_tip[i, 1], out_tip[i, 2] = p[0], p[1], p[2]
+        for j in range(n1 + 1):
+            for k in range(3):
+                rel[j, k] = p[k] - org[j, k]
+        for k in range(nc):
+            cc = comps[k]
+            u, v = (cc + 1) % 3, (cc + 2) % 3  # (a x b)_cc = a_u b_v - a_v b_u
+            for j in range(n1):
+                b = 5 * j
+                out_jac[i, k, b] = zax[j, u] * rel[j, v] - zax[j, v] * rel[j, u]
+                out_jac[i, k, b + 1] = zax[j, cc]
+                out_jac[i, k, b + 2] = xax[j, cc]
+                out_jac[i, k, b + 3] = xax[j, u] * rel[j + 1, v] - xax[j, v] * rel[j + 1, u]
+                out_jac[i, k, b + 4] = yax[j, u] * rel[j + 1, v] - yax[j, v] * rel[j + 1, u]
