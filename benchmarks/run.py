@@ -3,7 +3,11 @@
     python benchmarks/run.py                 # every case
     python benchmarks/run.py fk nls          # cases whose name contains 'fk' or 'nls'
     python benchmarks/run.py --rounds 5 --repeat 4
+    python benchmarks/run.py fk --kernel both    # each case on the numpy and the numba kernel
 
+``--kernel`` (numpy, numba or both; default both when numba is installed, else numpy) runs
+every selected case on each kernel (``kinematics.use_kernel``); the table has a kernel
+column, and the numba kernel's compile or cache-load time (not a timed cost) is printed once.
 Each case runs once to warm up; then ``rounds`` rounds, each timing every selected case
 ``repeat`` times in turn (cases interleaved, so a burst of load hits all of them). The table
 gives the median over all timings, the interquartile range, the range of the per-round
@@ -22,6 +26,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import importlib.util
 import platform
 import sys
 import time
@@ -29,10 +34,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.kinematics import tip_jacobian, tip_position, use_kernel
 from planecal.core.problem import PlaneProblem
 from planecal.data.io import load_model
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
+from planecal.errors import PlanecalError
 from planecal.identification.identify import identify
 from planecal.studies.experiment import paper_setup, split
 
@@ -180,33 +186,52 @@ def loadavg() -> str:
         return "n/a"
 
 
-def run(names: list[str], repeat: int, rounds: int = 5) -> tuple[list, list[str]]:
-    """Rows (name, median, q1, q3, lo, hi of the round medians, target) and the load
-    average before each round."""
+def run(names: list[str], repeat: int, rounds: int = 5,
+        kernels: tuple[str, ...] = ("numpy",)) -> tuple[list, list[str]]:
+    """Rows (name, kernel, median, q1, q3, lo, hi of the round medians, target) and the load
+    average before each round. Every selected case runs on every kernel in ``kernels``."""
     fns = {}
     for name, (setup, target, rep) in CASES.items():
         if names and not any(n.lower() in name.lower() for n in names):
             continue
-        fns[name] = (setup(), target, rep or repeat)
-        fns[name][0]()  # warm-up
-    times: dict[str, list[float]] = {nm: [] for nm in fns}
-    medians: dict[str, list[float]] = {nm: [] for nm in fns}
+        for kernel in kernels:
+            with use_kernel(kernel):
+                fn = setup()
+                fn()  # warm-up
+            fns[name, kernel] = (fn, target, rep or repeat)
+    times: dict[tuple[str, str], list[float]] = {key: [] for key in fns}
+    medians: dict[tuple[str, str], list[float]] = {key: [] for key in fns}
     loads = []
     for _ in range(rounds):
         loads.append(loadavg())
-        for name, (fn, _, rep) in fns.items():
+        for key, (fn, _, rep) in fns.items():
             ts = []
-            for _ in range(rep):
-                t = time.perf_counter()
-                fn()
-                ts.append(time.perf_counter() - t)
-            times[name] += ts
-            medians[name].append(float(np.median(ts)))
+            with use_kernel(key[1]):
+                for _ in range(rep):
+                    t = time.perf_counter()
+                    fn()
+                    ts.append(time.perf_counter() - t)
+            times[key] += ts
+            medians[key].append(float(np.median(ts)))
     rows = []
-    for name, (_, target, _) in fns.items():
-        q1, med, q3 = np.percentile(times[name], [25, 50, 75])
-        rows.append((name, med, q1, q3, min(medians[name]), max(medians[name]), target))
+    for (name, kernel), (_, target, _) in fns.items():
+        q1, med, q3 = np.percentile(times[name, kernel], [25, 50, 75])
+        rows.append((name, kernel, med, q1, q3, min(medians[name, kernel]),
+                     max(medians[name, kernel]), target))
     return rows, loads
+
+
+def load_numba() -> tuple[float, float]:
+    """(seconds to import numba, seconds to compile the numba kernel or load it from numba's
+    cache): the one-off cost of the numba kernel in a process, measured in this one."""
+    t = time.perf_counter()
+    import numba  # noqa: F401  (timed on its own: the import is part of the one-off cost)
+
+    t_import = time.perf_counter() - t
+    t = time.perf_counter()
+    with use_kernel("numba"):  # the first numba call: compiles or loads the kernels
+        pass
+    return t_import, time.perf_counter() - t
 
 
 def stream_bandwidth(nbytes: int = 84_000_000) -> tuple[float, float]:
@@ -240,8 +265,10 @@ def numpy_flop_rate(n: int = 4096) -> float:
 
 def floors(rows: list) -> list[str]:
     """FLOP and memory-bandwidth floors of FK + Jacobian (1e3, 1e5 poses) and of the
-    1000-pose plane NLS, against the measured medians in ``rows``."""
-    med = {r[0]: r[1] for r in rows}
+    1000-pose plane NLS, against the measured medians in ``rows`` (one line per kernel; the
+    FLOP floor is numpy's, which compiled code is not bound by)."""
+    med = {(r[0], r[1]): r[2] for r in rows}
+    kernels = list(dict.fromkeys(r[1] for r in rows))
     bw_warm, bw_fresh = stream_bandwidth()
     rate = numpy_flop_rate()
     n1, N = 7, 23
@@ -253,26 +280,53 @@ def floors(rows: list) -> list[str]:
            f"at {rate / 1e9:.2f} Gflop/s (best numpy ufunc rate, in cache, one core)"]
     for m in (1000, 100_000):
         name = f"fk+jacobian {m} poses"
-        if name not in med:
-            continue
-        nbytes = (5 * n1 + 1) * 3 * 8 * m  # d_params + tip, written once
-        f_floor = fk_flops * m / rate
-        b_floor = nbytes / bw_fresh
-        out.append(f"  {name}: {fk_flops * m / 1e6:.0f} Mflop -> {1e3 * f_floor:.1f} ms; "
-                   f"{nbytes / 1e6:.0f} MB out -> {1e3 * b_floor:.1f} ms; measured "
-                   f"{1e3 * med[name]:.1f} ms = {med[name] / f_floor:.1f}x the FLOP floor, "
-                   f"{med[name] / max(f_floor, b_floor):.1f}x the larger floor")
+        for kernel in kernels:
+            if (name, kernel) not in med:
+                continue
+            t = med[name, kernel]
+            nbytes = (5 * n1 + 1) * 3 * 8 * m  # d_params + tip, written once
+            f_floor = fk_flops * m / rate
+            b_floor = nbytes / bw_fresh
+            out.append(f"  {name}{_on(kernel, kernels)}: {fk_flops * m / 1e6:.0f} Mflop -> "
+                       f"{1e3 * f_floor:.1f} ms; {nbytes / 1e6:.0f} MB out -> "
+                       f"{1e3 * b_floor:.1f} ms; measured {1e3 * t:.1f} ms = "
+                       f"{t / f_floor:.1f}x the FLOP floor, "
+                       f"{t / max(f_floor, b_floor):.1f}x the larger floor")
     name = "plane NLS 1000 poses"
-    if name in med:
+    for kernel in kernels:
+        if (name, kernel) not in med:
+            continue
+        t = med[name, kernel]
         it, m = 6, 1000
         # per iteration: FK + z-row Jacobian (~60 % of the full one) + step-control FK,
         # lstsq of (m + N) x N ~ 2 m N^2; statistics at the end: SVD ~ 4 m N^2 + Gram 2 m N^2
         flops = it * (m * 0.6 * fk_flops + 2 * m * N * N) + 6 * m * N * N
         f_floor = flops / rate
-        out.append(f"  {name}: ~{flops / 1e6:.1f} Mflop ({it} iterations) -> "
-                   f"{1e3 * f_floor:.1f} ms; measured {1e3 * med[name]:.1f} ms = "
-                   f"{med[name] / f_floor:.1f}x the FLOP floor (target: within 10x)")
+        out.append(f"  {name}{_on(kernel, kernels)}: ~{flops / 1e6:.1f} Mflop ({it} "
+                   f"iterations) -> {1e3 * f_floor:.1f} ms; measured {1e3 * t:.1f} ms = "
+                   f"{t / f_floor:.1f}x the FLOP floor (target: within 10x)")
     return out
+
+
+def _on(kernel: str, kernels: list[str]) -> str:
+    """" (numba)" after a case name where several kernels ran, else nothing."""
+    return f" ({kernel})" if len(kernels) > 1 else ""
+
+
+def targets(rows: list) -> list[str]:
+    """Per case with a target: which kernels met it."""
+    out = []
+    cases = dict.fromkeys((r[0], r[7]) for r in rows if r[7] is not None)
+    for name, target in cases:
+        met = [f"{r[1]} {1e3 * r[2]:.2f} ms" for r in rows if r[0] == name and r[2] <= target]
+        missed = [f"{r[1]} {1e3 * r[2]:.2f} ms" for r in rows if r[0] == name and r[2] > target]
+        out.append(f"target {name} <= {1e3 * target:.0f} ms: met by "
+                   f"{', '.join(met) or 'no kernel'}"
+                   + (f"; missed by {', '.join(missed)}" if missed else ""))
+    return out
+
+
+
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -280,18 +334,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("cases", nargs="*")
     ap.add_argument("--repeat", type=int, default=4, help="timed runs per case and round")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--kernel", choices=("numpy", "numba", "both"), default=None,
+                    help="FK + Jacobian kernel(s) to time every case on (default: both when "
+                         "numba is installed, else numpy)")
     args = ap.parse_args(argv)
+    choice = args.kernel or ("both" if importlib.util.find_spec("numba") else "numpy")
+    kernels = ("numpy", "numba") if choice == "both" else (choice,)
     print(f"machine: {machine()}")
     print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}; load average at start {loadavg()}")
-    rows, loads = run(args.cases, args.repeat, args.rounds)
+    print(f"kernels: {', '.join(kernels)}")
+    if "numba" in kernels:
+        try:
+            t_import, t_load = load_numba()
+        except (ImportError, PlanecalError) as exc:
+            print(f"run.py: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"numba compile/cache load: {t_load:.2f} s (after import numba: {t_import:.2f} s; "
+              "one-off per process, not timed)")
+    rows, loads = run(args.cases, args.repeat, args.rounds, kernels)
     print(f"{args.rounds} rounds; load average per round: {'; '.join(loads)}; "
           f"at end {loadavg()}")
-    print(f"{'case':38}{'median':>11}{'IQR':>21}{'round medians':>21}{'target':>9}  ok")
-    for name, med, q1, q3, lo, hi, target in rows:
+    print(f"{'case':38}{'kernel':>7}{'median':>11}{'IQR':>21}{'round medians':>21}"
+          f"{'target':>9}  ok")
+    for name, kernel, med, q1, q3, lo, hi, target in rows:
         ok = "" if target is None else ("yes" if med <= target else "MISSED")
         tgt = "" if target is None else f"{1e3 * target:.0f} ms"
-        print(f"{name:38}{1e3 * med:>8.2f} ms{f'{1e3 * q1:.2f}-{1e3 * q3:.2f} ms':>21}"
+        print(f"{name:38}{kernel:>7}{1e3 * med:>8.2f} ms{f'{1e3 * q1:.2f}-{1e3 * q3:.2f} ms':>21}"
               f"{f'{1e3 * lo:.2f}-{1e3 * hi:.2f} ms':>21}{tgt:>9}  {ok}")
+    for line in targets(rows):
+        print(line)
     for line in floors(rows):
         print(line)
     return 0
