@@ -364,8 +364,8 @@ _WORK = threading.local()
 def _work(n1: int, B: int, base: FloatArray | None) -> _Work:
     """The work arrays for (n1, B), kept per thread (fresh ones would page-fault on every
     call: ~1 MB at B = 1000, a good part of the cost of a small call), with frame -1 set to
-    ``base`` ((3, 4) columns x, y, z, o; None = identity at 0). Set on every call: the
-    arrays are reused."""
+    ``base`` ((3, 4) columns x, y, z, o; None = identity at 0) on every call: the arrays
+    are reused (``at_identity`` saves rewriting the identity)."""
     cache = getattr(_WORK, "cache", None)
     if cache is None:
         cache = _WORK.cache = {}
@@ -374,7 +374,12 @@ def _work(n1: int, B: int, base: FloatArray | None) -> _Work:
         if len(cache) > 8:
             cache.clear()
         w = cache[(n1, B)] = _Work(n1, B)
-    w.R[0] = (_IDENTITY_COLUMNS if base is None else base).T[:, :, None]
+    if base is not None:
+        w.R[0] = base.T[:, :, None]
+        w.at_identity = False
+    elif not w.at_identity:
+        w.R[0] = _IDENTITY_COLUMNS.T[:, :, None]
+        w.at_identity = True
     return w
 
 
@@ -383,7 +388,7 @@ class _Work:
 
     Every frame of the block is kept, so the Jacobian reads them in place (no copies):
     ``R[j] = [x, y, z, o]`` of frame j-1 (R[0] frame -1: the identity at 0, or the base
-    frame; ``_work`` sets it on every call), ``G[j] = [x', y', z]``
+    frame; ``_work`` sets it for every call), ``G[j] = [x', y', z]``
     of row j after its Rz factor. Views: ``Z = R[:-1, 2]`` (z_{j-1}), ``X = G[:, 0]`` (x'_j),
     ``Y = R[1:, 1]`` (y_j), ``O = R[:, 3]`` (o_{j-1}).
     """
@@ -392,6 +397,8 @@ class _Work:
         self.B = B
         self.R = np.empty((n1 + 1, 4, 3, B))
         self.G = np.empty((n1, 3, 3, B))
+        self.R[0] = _IDENTITY_COLUMNS.T[:, :, None]
+        self.at_identity = True  # R[0] holds the identity at 0 (else a base frame)
         self.t2 = np.empty((2, 3, B))
         self.tmp = np.empty((n1, B))
         self.D = np.empty((n1, 3, B))  # p - o_{j-1}, then p - o_j
