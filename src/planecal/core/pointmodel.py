@@ -101,14 +101,11 @@ def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray
 def point_loop(model: Model, instrument_from_working: FloatArray):
     """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n))."""
     shape = model.params.shape
-    R = np.asarray(instrument_from_working[:3, :3], dtype=float)
-    t = np.asarray(instrument_from_working[:3, 3], dtype=float)
+    T = np.asarray(instrument_from_working, dtype=float)
 
     def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi.reshape(shape), theta)
-        y = tj.tip @ R.T + t
-        K = np.einsum("ij,mjk->mik", R, tj.d_params)
-        Jq = np.einsum("ij,mjk->mik", R, tj.d_theta)
-        return y, K, Jq
+        # the chain starts at the instrument frame: tip and Jacobians come out in I
+        tj = tip_jacobian(phi.reshape(shape), theta, base=T)
+        return tj.tip, tj.d_params, tj.d_theta
 
     return g

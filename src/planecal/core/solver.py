@@ -174,9 +174,10 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
-          q_k: FloatArray, WK: FloatArray, Ww: FloatArray, S: FloatArray) -> FloatArray:
+          q_k: FloatArray, WK: FloatArray, We: FloatArray, d: FloatArray,
+          S: FloatArray) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
-    b = -Ww (M,), P = diag(prior_mask).
+    b = -(We + WK d) (M,), P = diag(prior_mask).
 
     By the normal equations (D^T D + P + mu I) q = D^T b + mu q_k and their Cholesky factor
     (``DtD`` (N, N) = D^T D, ``Dtb`` (N,) = D^T b): D's columns are scaled (S), so the normal
@@ -195,7 +196,7 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
                 return cast(FloatArray, x)
     N = DtD.shape[0]
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
-    rhs = np.concatenate([-Ww, np.zeros(N), np.sqrt(mu) * q_k])
+    rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
 
 def _inverse_pd(H: FloatArray) -> FloatArray:
@@ -210,6 +211,22 @@ def _inverse_pd(H: FloatArray) -> FloatArray:
                 low = np.tril(inv)
                 return cast(FloatArray, low + np.tril(inv, -1).T)
     return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
+
+
+def _corrections(e: FloatArray, K: FloatArray, dd: FloatArray, Q: FloatArray, L: FloatArray,
+                 Jq: FloatArray, sig_t: FloatArray, sig_y: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
+    """(v_theta (m, n), v_y (m, C)): v = -Sigma_x J^T lambda with lambda_i = Q_i^-1 r_i,
+    r = e + K dd (``dd`` = phi_bar - phi + delta on the free parameters, mm/rad)."""
+    r = e + K @ dd
+    if L.ndim == 1:  # diagonal Q = Sigma_y
+        lam = r / L**2
+    elif Q.shape[1] > 1:
+        lam = np.linalg.solve(Q, r[:, :, None])[:, :, 0]
+    else:
+        lam = r / Q[:, :, 0]
+    v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
+    return v_theta, (sig_y**2) * lam
 
 
 def _merit(pb: LoopProblem, phi: FloatArray, S: FloatArray, prior_mask: npt.NDArray[np.bool_],
@@ -282,6 +299,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     # and the linearisation point whenever theta = theta_bar, e.g. with exact joints)
     ev_bar: tuple[FloatArray, FloatArray, FloatArray] | None = None
     theta_is_bar = True
+    last: tuple[FloatArray, ...] | None = None
     for it in range(1, max_iter + 1):
         iterations = it
         if theta_is_bar and ev_bar is not None:
@@ -292,17 +310,20 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
                 ev_bar = ev
         g, K_all, Jq = ev
         K = K_all[:, :, free]
-        # w = f + J_i (x_bar - x^k) + K (phi_bar - phi), with f = g - y and
-        # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y); the Jq term is 0 when
-        # theta = theta_bar (exact joints)
-        w = g - pb.y_bar + K @ (phi_bar_f - phi[free])
+        # w = f + J_i (x_bar - x^k) + K (phi_bar - phi) = e + K d, with f = g - y,
+        # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y), e = g - y_bar + Jq
+        # (theta_bar - theta) (the Jq term is 0 when theta = theta_bar: exact joints)
+        d = phi_bar_f - phi[free]
+        e = g - pb.y_bar
         if not theta_is_bar:
-            w += np.einsum("mcn,mn->mc", Jq, pb.theta_bar - theta)
+            e = e + np.einsum("mcn,mn->mc", Jq, pb.theta_bar - theta)
         Q, L = _whiten(Jq, sig_t, sig_y)
         WK = _apply_winv(L, K).reshape(M, free.size)
-        Ww = _apply_winv(L, w[:, :, None]).reshape(M)
-        # D = W K S and b = -W w enter only through D^T D = S G S and D^T b = -S h
-        G, h = WK.T @ WK, WK.T @ Ww
+        We = _apply_winv(L, e[:, :, None]).reshape(M)
+        # D = W K S and b = -W w enter only through D^T D = S G S and D^T b = -S h, with
+        # G = (WK)^T WK and h = (WK)^T W w = (WK)^T W e + G d: one pass over WK each
+        G = WK.T @ WK
+        h = WK.T @ We + G @ d
         if S is None:
             norms = np.sqrt(np.diag(G))
             norms = np.where(norms == 0, 1.0, norms)
@@ -315,7 +336,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         scale = float(np.trace(DtD)) / free.size or 1.0
         accepted = False
         for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, Ww, S)
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S)
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             merit_c, ev_c = _merit(pb, phi_c, S, prior_mask, sig_t, sig_y)
@@ -327,31 +348,27 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
             message = "step control failed: no step reduces the chi-square"
             break
         damped = mu > 0
-        delta = S * q
-        # lambda_i = Q^-1 (w + K delta); v = -Sigma_x J^T lambda
-        r = w + K @ delta
-        if L.ndim == 1:  # diagonal Q = Sigma_y
-            lam = r / L**2
-        elif Q.shape[1] > 1:
-            lam = np.linalg.solve(Q, r[:, :, None])[:, :, 0]
-        else:
-            lam = r / Q[:, :, 0]
-        v_y = (sig_y**2) * lam
+        # the corrections v of the measurements at the step (lambda_i = Q^-1 (w + K delta)):
+        # with exact joints they move nothing the next step uses, so they are computed once,
+        # from the last accepted step, after the loop
+        last = (e, K, d + S * q, Q, L, Jq)
         phi = phi_c
         ev_bar = ev_c
         if exact_joints:  # v_theta = 0, theta = theta_bar
             theta_is_bar = True
         else:
-            v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
+            v_theta, v_y = _corrections(*last, sig_t, sig_y)
             theta = pb.theta_bar + v_theta
             theta_is_bar = not np.any(v_theta)
-        y = pb.y_bar + v_y
         merit = merit_c
         if not damped and np.linalg.norm(q - q_k) <= xtol * (1 + np.linalg.norm(q)):
             converged = True
             message = f"converged: step change below xtol={xtol:g}"
             break
         mu = mu / 10 if mu > 1e-9 * scale else 0.0
+    if exact_joints and last is not None:
+        v_theta, v_y = _corrections(*last, sig_t, sig_y)
+    y = pb.y_bar + v_y
     assert S is not None
 
     # statistics at the converged point (one more linearisation, consistent with phi, theta)

@@ -174,7 +174,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
 def _predict(model: Model, T_iw: FloatArray, theta: FloatArray) -> FloatArray:
     """(m, 3) marker in the instrument frame: ``point_loop(model, T_iw)(...)[0]``, without
     the Jacobians (same numbers)."""
-    return tip_position(model.params, theta) @ T_iw[:3, :3].T + T_iw[:3, 3]
+    return tip_position(model.params, theta, base=T_iw)
 
 
 def _rms(r: FloatArray) -> float:
