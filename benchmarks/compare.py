@@ -9,7 +9,8 @@ user with planecal's information: the measurement frame and the marker's offset 
 estimated, planecal's 22 parameters; the targets are judged against it), the same user told
 what planecal estimates (``expert-world-given``, ``expert-marker-given``; for information),
 and ``example`` (as the peer's own example/calibration class runs it). Everything is warmed
-up once, then timed interleaved over ``rounds`` rounds: per round planecal NLS and ILM
+up once, then timed interleaved over ``rounds`` rounds: per round every planecal row
+(``PLANECAL_CONFIGS``: NLS at its default xtol and at the peers' stopping rule, ILM)
 ``inner`` times each (in this process), then one run of every peer configuration. The load
 average is read before every round. One table: what the configuration is told that planecal
 estimates, median time, IQR, the range of the per-round medians, ratio to planecal NLS, RMS
@@ -89,19 +90,32 @@ def _robot_vector(cal) -> np.ndarray:
                                             and nm != "gamma1"]
 
 
-def time_planecal(pb: PointProblem, method: str, inner: int) -> list[float]:
+PEERS_XTOL = 1e-8
+"""scipy ``least_squares``' default ``xtol``, the stopping rule both peers run with (planecal's
+own default is 1e-10: one more Gauss-Newton step on this case)."""
+
+PLANECAL_CONFIGS = {"planecal NLS": ("nls", 1e-10),
+                    f"planecal NLS, xtol {PEERS_XTOL:g}": ("nls", PEERS_XTOL),
+                    "planecal ILM": ("ilm", 1e-10)}
+"""Timed planecal rows: method and step tolerance. "planecal NLS" is planecal's default;
+the xtol row stops by the peers' rule (the issue: the same stopping rule where the tools
+allow), and the targets are judged on it."""
+
+
+def time_planecal(pb: PointProblem, method: str, inner: int, xtol: float = 1e-10) -> list[float]:
     times = []
     for _ in range(inner):
         t = time.perf_counter()
-        identify_points(pb, method=method)
+        identify_points(pb, method=method, xtol=xtol)
         times.append(time.perf_counter() - t)
     return times
 
 
-def run_planecal(case: dict, method: str, repeat: int = 0) -> dict:
+def run_planecal(case: dict, method: str, repeat: int = 0, xtol: float = 1e-10,
+                 label: str | None = None) -> dict:
     pb = planecal_problem(case)
-    cal = identify_points(pb, method=method)
-    times = time_planecal(pb, method, repeat)
+    cal = identify_points(pb, method=method, xtol=xtol)
+    times = time_planecal(pb, method, repeat, xtol)
     # truth in planecal's own parameters: the same fit on the noise-free points
     exact = identify_points(planecal_problem(case, case["p_train_true"]), method="nls")
     v, names = _robot_vector(cal)
@@ -115,9 +129,9 @@ def run_planecal(case: dict, method: str, repeat: int = 0) -> dict:
     w_err = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     pred_train = cal.residuals_after + case["p_train"]
     pred_test = cal.residuals_test + case["p_test_true"]
-    return {"tool": f"planecal {method.upper()}", "told": "-",
+    return {"tool": label or f"planecal {method.upper()}", "told": "-",
             "method": f"Gauss-Newton, analytic Jacobian, {len(cal.free)} params "
-                      "(16 robot incl. marker a6 + 6 instrument frame)",
+                      f"(16 robot incl. marker a6 + 6 instrument frame), xtol {xtol:g}",
             "n_params": len(cal.free), "times_s": times, "iterations": cal.iterations,
             "param_error": {"len_max_mm": float(max(np.max(np.abs(d[ln])),
                                                     np.max(np.abs(T_err)))),
@@ -193,9 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}; load average at start {loadavg()}")
     peers = [] if args.no_peers else [Peer(s, args.peers_python)
                                       for s in ("pybotics_case.py", "figaroh_case.py")]
-    rows = {m: run_planecal(case, m) for m in ("nls", "ilm")}  # fit, metrics, warm-up
+    rows = {k: run_planecal(case, m, xtol=x, label=k)  # fit, metrics, warm-up
+            for k, (m, x) in PLANECAL_CONFIGS.items()}
     problem = planecal_problem(case)
-    times: dict[str, list[float]] = {f"planecal {m.upper()}": [] for m in ("nls", "ilm")}
+    times: dict[str, list[float]] = {k: [] for k in PLANECAL_CONFIGS}
     per_round: dict[str, list[float]] = {k: [] for k in times}
     for p in peers:
         for c in p.configs:
@@ -204,10 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     loads = []
     for r in range(args.rounds):
         loads.append(loadavg())
-        for m in ("nls", "ilm"):
-            t = time_planecal(problem, m, args.inner)
-            times[f"planecal {m.upper()}"] += t
-            per_round[f"planecal {m.upper()}"].append(float(np.median(t)))
+        for k, (m, x) in PLANECAL_CONFIGS.items():
+            t = time_planecal(problem, m, args.inner, x)
+            times[k] += t
+            per_round[k].append(float(np.median(t)))
         for p in peers:
             for c in p.configs:
                 t = p.ask(f"run {c}")["t"]
@@ -215,8 +230,8 @@ def main(argv: list[str] | None = None) -> int:
                 per_round[f"{p.script}:{c}"].append(t)
         print(f"round {r + 1}/{args.rounds}: load average {loads[-1]}", flush=True)
     table = []
-    for m in ("nls", "ilm"):
-        table.append((f"planecal {m.upper()}", rows[m]))
+    for k in PLANECAL_CONFIGS:
+        table.append((k, rows[k]))
     for p in peers:
         if p.error:
             table.append((p.script, {"tool": p.script.split("_")[0], "error": p.error}))
@@ -260,7 +275,9 @@ def main(argv: list[str] | None = None) -> int:
           "in the tool's own parameters); pybotics example (24 MDH, not identifiable): the "
           "19 identifiable MDH combinations against the true table (shared_case.py)")
     print(f"load average per round: {'; '.join(loads)}")
-    nls_t, nls_tip = summary["planecal NLS"][:2]
+    same = f"planecal NLS, xtol {PEERS_XTOL:g}"
+    nls_t, nls_tip = summary[same][:2]
+    dflt_t = summary["planecal NLS"][0]
     for script, need in TARGETS:
         key = f"{script}:expert"
         if key not in summary:
@@ -268,14 +285,17 @@ def main(argv: list[str] | None = None) -> int:
         t, tip, tool = summary[key][:3]
         lead = t / nls_t
         ok = lead >= need and nls_tip <= tip * (1 + TIP_RTOL)
-        print(f"target: planecal NLS ahead of {tool} (like for like, {summary[key][4]} "
-              f"parameters) by >= x{need:.0f} at equal or better tip error: x{lead:.0f}, "
-              f"tip rms {nls_tip:.5f} vs {tip:.5f} mm -> {'met' if ok else 'MISSED'}")
+        print(f"target: planecal NLS ahead of {tool} (like for like: {summary[key][4]} "
+              f"parameters, the same stopping rule xtol {PEERS_XTOL:g}) by >= x{need:.0f} at "
+              f"equal or better tip error: x{lead:.0f}, tip rms {nls_tip:.5f} vs {tip:.5f} mm "
+              f"-> {'met' if ok else 'MISSED'} (at planecal's default xtol 1e-10: "
+              f"x{t / dflt_t:.0f})")
     for key, (t, tip, tool, told, n) in summary.items():
         if key.startswith("planecal") or key.endswith(":expert"):
             continue
-        print(f"info: planecal NLS vs {tool} ({n} parameters; told: {told}): x{t / nls_t:.0f}, "
-              f"tip rms {nls_tip:.5f} vs {tip:.5f} mm ({100 * (nls_tip / tip - 1):+.1f} %)")
+        print(f"info: planecal NLS (xtol {PEERS_XTOL:g}) vs {tool} ({n} parameters; told: "
+              f"{told}): x{t / nls_t:.0f}, tip rms {nls_tip:.5f} vs {tip:.5f} mm "
+              f"({100 * (nls_tip / tip - 1):+.1f} %)")
     return 0
 
 

@@ -20,6 +20,7 @@ from planecal.core.kinematics import (
     KERNEL_ENV,
     kernel_name,
     tip_jacobian,
+    tip_jacobian_columns,
     tip_jacobian_z,
     tip_position,
     use_kernel,
@@ -263,6 +264,66 @@ def test_identify_same_with_both_kernels(numba_kernel):
         sb = np.array([b.std[k] for k in a.free])
         np.testing.assert_allclose(sb, sa, rtol=1e-9, err_msg=method)
         np.testing.assert_allclose(b.rms_after, a.rms_after, rtol=1e-9)
+
+
+
+@pytest.mark.parametrize("kernel", ["numpy_kernel", "numba_kernel"])
+def test_columns_are_the_full_jacobians_columns(kernel, request):
+    """``tip_jacobian_columns`` is ``tip_jacobian`` with the chosen columns, on each kernel
+    (any order, repeats, none), with and without a base; bad columns are a ValueError."""
+    request.getfixturevalue(kernel)
+    name = kernel.split("_")[0]
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 6):
+        params = _random_robot(rng, n)
+        for m in (0, 1, 700, 1025):
+            theta = rng.uniform(-np.pi, np.pi, (m, n))
+            for base in (None, _random_base(rng)):
+                for cols in (np.arange(5 * (n + 1)), rng.permutation(5 * (n + 1))[:n + 2],
+                             np.array([4, 4, 0]), np.array([], dtype=int)):
+                    with use_kernel(name):
+                        full = tip_jacobian(params, theta, base=base)
+                        got = tip_jacobian_columns(params, theta, cols, base=base)
+                    assert got.d_params.shape == (m, 3, cols.size)
+                    np.testing.assert_allclose(got.d_params, full.d_params[:, :, cols],
+                                               rtol=1e-13, atol=1e-10)
+                    np.testing.assert_allclose(got.d_theta, full.d_theta, rtol=1e-13,
+                                               atol=1e-10)
+                    np.testing.assert_allclose(got.tip, full.tip, rtol=1e-13, atol=1e-10)
+    with pytest.raises(ValueError, match="columns must lie"):
+        tip_jacobian_columns(params, theta, [5 * (n + 1)])
+
+
+@pytest.fixture
+def numpy_kernel():
+    """The numpy kernel (always there)."""
+
+
+def test_point_calibration_same_with_both_kernels(numba_kernel):
+    """The open-loop point fit (free columns only, chain started at the instrument frame)
+    gives the same calibration on both kernels."""
+    from planecal.core.problem import PointProblem
+    from planecal.data.pointsim import simulate_points, workspace_poses
+    from planecal.identification.points import identify_points
+
+    nominal = load_model("puma560")
+    setup = paper_setup(nominal)
+    rng = np.random.default_rng(3)
+    with use_kernel("numpy"):
+        sim = simulate_points(setup.true, workspace_poses(setup.true, 80, rng), rng,
+                              noise_mm=0.05)
+    problem = PointProblem(model=nominal, theta=sim.theta_read, points=sim.points,
+                           point_sigma=0.05)
+    out = {}
+    for kernel in ("numpy", "numba"):
+        with use_kernel(kernel):
+            out[kernel] = identify_points(problem)
+    a, b = out["numpy"], out["numba"]
+    assert a.free == b.free and a.iterations == b.iterations
+    for key in a.free:
+        assert abs(b.values[key] - a.values[key]) <= 1e-9 * a.std[key], key
+        assert b.std[key] == pytest.approx(a.std[key], rel=1e-9), key
+    assert b.chi2 == pytest.approx(a.chi2, rel=1e-9)
 
 
 # -- the choice of kernel ------------------------------------------------------------------

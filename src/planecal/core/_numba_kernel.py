@@ -13,6 +13,8 @@ allowed; outputs preallocated C-contiguous and overwritten):
 - ``tip_jacobian(params, theta, base, comps (nc,) int64, out_tip (m, 3),
   out_jac (m, nc, 5(n+1)))``: ``out_jac[i, k]`` the Jacobian row of tip component
   ``comps[k]``, columns in the order of ``Model.names``
+- ``tip_jacobian_columns(params, theta, base, comps, cols (ncol,) int64, out_tip,
+  out_jac (m, nc, ncol))``: the columns ``cols`` of ``tip_jacobian``'s ``out_jac`` only
 
 ``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
 for the default frame). Each call allocates its own scratch arrays: no shared mutable state,
@@ -113,11 +115,56 @@ def tip(params, theta, base, out):
         out[i, 0], out[i, 1], out[i, 2] = o[0], o[1], o[2]
 
 
+@numba.njit(inline="always")
+def _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel):
+    """Every frame of pose i: z_{j-1}, x'_j, y_j of every row into ``zax``, ``xax``, ``yax``
+    (n+1, 3), o_j (j = -1..n) into ``org`` and p - o_j into ``rel`` (n+2, 3); returns p."""
+    n1 = params.shape[0]
+    frame = start
+    for k in range(3):
+        org[0, k] = frame[3][k]
+    for j in range(n1):
+        c, s = _cos_sin(params, theta, i, j, c0, s0)
+        z = frame[2]
+        xp, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
+        y, o = frame[1], frame[3]
+        for k in range(3):
+            zax[j, k] = z[k]
+            xax[j, k] = xp[k]
+            yax[j, k] = y[k]
+            org[j + 1, k] = o[k]
+    p = frame[3]
+    for j in range(n1 + 1):
+        for k in range(3):
+            rel[j, k] = p[k] - org[j, k]
+    return p
+
+
+@numba.njit(inline="always")
+def _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
+                   tip_row, jac_rows):
+    """Tip (3,) and Jacobian rows ``comps`` (nc, 5(n+1)) of pose i into ``tip_row`` and
+    ``jac_rows`` (scratch ``zax`` .. ``rel``: see ``_pose_axes``)."""
+    n1 = params.shape[0]
+    p = _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel)
+    tip_row[0], tip_row[1], tip_row[2] = p[0], p[1], p[2]
+    for k in range(comps.shape[0]):
+        cc = comps[k]
+        u, v = (cc + 1) % 3, (cc + 2) % 3  # (a x b)_cc = a_u b_v - a_v b_u
+        row = jac_rows[k]
+        for j in range(n1):
+            b = 5 * j
+            row[b] = zax[j, u] * rel[j, v] - zax[j, v] * rel[j, u]
+            row[b + 1] = zax[j, cc]
+            row[b + 2] = xax[j, cc]
+            row[b + 3] = xax[j, u] * rel[j + 1, v] - xax[j, v] * rel[j + 1, u]
+            row[b + 4] = yax[j, u] * rel[j + 1, v] - yax[j, v] * rel[j + 1, u]
+
+
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _OUT2, _OUT3))
 def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     m = theta.shape[0]
     n1 = params.shape[0]
-    nc = comps.shape[0]
     rots = _row_rotations(params)
     c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
     start = _base_frame(base)
@@ -128,31 +175,28 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     org = np.empty((n1 + 1, 3))
     rel = np.empty((n1 + 1, 3))
     for i in range(m):
-        frame = start
-        for k in range(3):
-            org[0, k] = frame[3][k]
-        for j in range(n1):
-            c, s = _cos_sin(params, theta, i, j, c0, s0)
-            z = frame[2]
-            xp, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
-            y, o = frame[1], frame[3]
-            for k in range(3):
-                zax[j, k] = z[k]
-                xax[j, k] = xp[k]
-                yax[j, k] = y[k]
-                org[j + 1, k] = o[k]
-        p = frame[3]
-        out_tip[i, 0], out_tip[i, 1], out_tip[i, 2] = p[0], p[1], p[2]
-        for j in range(n1 + 1):
-            for k in range(3):
-                rel[j, k] = p[k] - org[j, k]
+        _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
+                       out_tip[i], out_jac[i])
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3))
+def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac):
+    m = theta.shape[0]
+    n1 = params.shape[0]
+    nc = comps.shape[0]
+    ncol = cols.shape[0]
+    rots = _row_rotations(params)
+    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
+    start = _base_frame(base)
+    zax = np.empty((n1, 3))
+    xax = np.empty((n1, 3))
+    yax = np.empty((n1, 3))
+    org = np.empty((n1 + 1, 3))
+    rel = np.empty((n1 + 1, 3))
+    one = np.empty((nc, 5 * n1))  # the whole Jacobian of one pose (stays in L1)
+    for i in range(m):
+        _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
+                       out_tip[i], one)
         for k in range(nc):
-            cc = comps[k]
-            u, v = (cc + 1) % 3, (cc + 2) % 3  # (a x b)_cc = a_u b_v - a_v b_u
-            for j in range(n1):
-                b = 5 * j
-                out_jac[i, k, b] = zax[j, u] * rel[j, v] - zax[j, v] * rel[j, u]
-                out_jac[i, k, b + 1] = zax[j, cc]
-                out_jac[i, k, b + 2] = xax[j, cc]
-                out_jac[i, k, b + 3] = xax[j, u] * rel[j + 1, v] - xax[j, v] * rel[j + 1, u]
-                out_jac[i, k, b + 4] = yax[j, u] * rel[j + 1, v] - yax[j, v] * rel[j + 1, u]
+            for t in range(ncol):
+                out_jac[i, k, t] = one[k, cols[t]]

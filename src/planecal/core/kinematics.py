@@ -154,12 +154,25 @@ def _base_columns(base: FloatArray | None) -> FloatArray | None:
     b = np.asarray(base, dtype=float)
     if b.shape != (4, 4):
         raise ValueError(f"base must be a (4, 4) rigid transform, got shape {b.shape}")
+    key = b.tobytes()
+    done = _CHECKED_BASES.get(key)  # a fit passes the same base at every evaluation
+    if done is not None:
+        return done
     rot = b[:3, :3]
     if not (np.isfinite(b).all() and np.abs(rot.T @ rot - np.eye(3)).max() < 1e-9
             and np.linalg.det(rot) > 0 and np.abs(b[3] - [0.0, 0.0, 0.0, 1.0]).max() < 1e-12):
         raise ValueError("base must be a (4, 4) rigid transform: finite, base[:3, :3] a "
                          "rotation (orthonormal to 1e-9, det +1), last row [0, 0, 0, 1]")
-    return np.ascontiguousarray(b[:3])
+    cols = np.ascontiguousarray(b[:3])
+    cols.setflags(write=False)
+    if len(_CHECKED_BASES) >= 16:
+        _CHECKED_BASES.clear()
+    _CHECKED_BASES[key] = cols
+    return cols
+
+
+_CHECKED_BASES: dict[bytes, FloatArray] = {}
+"""Bases ``_base_columns`` has checked (their bytes -> read-only columns), at most 16."""
 
 
 _IDENTITY_COLUMNS = np.eye(3, 4)
@@ -534,6 +547,35 @@ def tip_jacobian(params: FloatArray, theta: FloatArray,
     d_params = jac.transpose(2, 1, 0)
     d_theta = d_params[:, :, 5 : 5 * n1 : 5]  # joint j acts like gamma_j
     return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_theta)
+
+
+def tip_jacobian_columns(params: FloatArray, theta: FloatArray, columns: npt.ArrayLike,
+                         base: FloatArray | None = None) -> TipJacobian:
+    """``tip_jacobian`` with only the parameter columns ``columns`` of ``d_params``.
+
+    ``columns`` (N,) int: indices into the 5(n+1) parameters (``Model.names`` order), e.g.
+    the free parameters of a fit. ``d_params`` is (m, 3, N), ``d_theta`` (m, 3, n) as in
+    ``tip_jacobian`` (mm/mm, mm/rad); same numbers. The numba kernel computes and writes only
+    these columns (a fit reads them every iteration); the numpy path selects them.
+    """
+    params, theta = _check_inputs(params, theta)
+    n1 = params.shape[0]
+    cols = np.asarray(columns, dtype=np.int64).reshape(-1)
+    if cols.size and (cols.min() < 0 or cols.max() >= 5 * n1):
+        raise ValueError(f"columns must lie in 0..{5 * n1 - 1}, got {cols.min()}..{cols.max()}")
+    kernel = _kernel()
+    if kernel is None:
+        tj = tip_jacobian(params, theta, base)
+        return TipJacobian(tip=tj.tip, d_params=tj.d_params[:, :, cols], d_theta=tj.d_theta)
+    base_cols = _base_columns(base)
+    want = np.concatenate([cols, 5 * np.arange(1, n1, dtype=np.int64)])  # + the joints
+    m, nc = theta.shape[0], cols.size
+    tip_pm = np.empty((m, 3))
+    jac = np.empty((m, 3, want.size))
+    kernel.tip_jacobian_columns(params, np.ascontiguousarray(theta),
+                                _IDENTITY_COLUMNS if base_cols is None else base_cols,
+                                _COMPS[(0, 1, 2)], want, tip_pm, jac)
+    return TipJacobian(tip=tip_pm, d_params=jac[:, :, :nc], d_theta=jac[:, :, nc:])
 
 
 def tip_jacobian_z(params: FloatArray, theta: FloatArray,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian, tip_position
+from planecal.core.kinematics import tip_jacobian, tip_jacobian_columns, tip_position
 from planecal.core.model import Model
 
 FloatArray = npt.NDArray[np.float64]
@@ -98,14 +98,22 @@ def initial_instrument_frame(model: Model, theta: FloatArray, points: FloatArray
     return T
 
 
-def point_loop(model: Model, instrument_from_working: FloatArray):
-    """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n))."""
+def point_loop(model: Model, instrument_from_working: FloatArray,
+               columns: npt.ArrayLike | None = None):
+    """Loop function g(phi, theta) -> (marker in I (m,3), K (m,3,N_all), Jq (m,3,n)).
+
+    ``columns`` (N,) int, optional: K holds only these parameters' columns, (m, 3, N) (a
+    fit's free parameters: ``solver.LoopProblem.k_free_only``).
+    """
     shape = model.params.shape
     T = np.asarray(instrument_from_working, dtype=float)
+    cols = None if columns is None else np.asarray(columns, dtype=np.intp)
 
     def g(phi: FloatArray, theta: FloatArray):
         # the chain starts at the instrument frame: tip and Jacobians come out in I
-        tj = tip_jacobian(phi.reshape(shape), theta, base=T)
+        params = phi.reshape(shape)
+        tj = (tip_jacobian(params, theta, base=T) if cols is None
+              else tip_jacobian_columns(params, theta, cols, base=T))
         return tj.tip, tj.d_params, tj.d_theta
 
     return g

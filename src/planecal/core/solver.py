@@ -96,6 +96,9 @@ class LoopProblem:
         Output noise std, mm. Must be > 0.
     prior_std : (N,)
         Prior std of each free parameter (mm, rad); ``inf`` = no prior.
+    k_free_only : bool
+        ``g`` returns K of the free parameters only, (m, C, N) in the order of ``free``,
+        instead of all N_all (it computes less; default False).
     """
 
     g: LoopFunction
@@ -106,6 +109,7 @@ class LoopProblem:
     sigma_theta: FloatArray
     sigma_y: FloatArray
     prior_std: FloatArray
+    k_free_only: bool = False
 
 
 @dataclass(frozen=True)
@@ -161,7 +165,7 @@ def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
 def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
     """W A = L^-1 A for batched lower-triangular L (m, C, C), or diagonal L (C,), A (m, C, k)."""
     if L.ndim == 1:
-        return A / L[None, :, None]
+        return A * (1.0 / L)[None, :, None]  # a multiply is cheaper than a divide
     if L.shape[1] == 1:
         return A / L
     return cast(FloatArray, np.linalg.solve(L, A))  # float64 in, float64 out
@@ -309,7 +313,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
             if theta_is_bar:
                 ev_bar = ev
         g, K_all, Jq = ev
-        K = K_all[:, :, free]
+        K = K_all if pb.k_free_only else K_all[:, :, free]
         # w = f + J_i (x_bar - x^k) + K (phi_bar - phi) = e + K d, with f = g - y,
         # J_i (x_bar - x^k) = Jq (theta_bar - theta) - (y_bar - y), e = g - y_bar + Jq
         # (theta_bar - theta) (the Jq term is 0 when theta = theta_bar: exact joints)
@@ -373,7 +377,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
 
     # statistics at the converged point (one more linearisation, consistent with phi, theta)
     g, K_all, Jq = ev_bar if theta_is_bar and ev_bar is not None else pb.g(phi, theta)
-    K = K_all[:, :, free]
+    K = K_all if pb.k_free_only else K_all[:, :, free]
     Q, L = _whiten(Jq, sig_t, sig_y)
     WK = _apply_winv(L, K)
     D = (WK * S).reshape(m * K.shape[1], free.size)

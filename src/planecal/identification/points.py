@@ -118,9 +118,9 @@ def check_identifiable_points(model: Model, theta: FloatArray, T_iw: FloatArray,
     The one check of the plane model too (``identify.check_jacobian``). ``loop``: the point
     loop of (model, T_iw) when the caller holds one (``identify_points`` passes its memo).
     """
-    _, K, _ = (point_loop(model, T_iw) if loop is None else loop)(model.vector, theta)
     idx = [model.index(nm) for nm in free]
-    check_jacobian(K[:, :, idx].reshape(-1, len(idx)), free, sigma=sigma)
+    _, K, _ = (point_loop(model, T_iw, idx) if loop is None else loop)(model.vector, theta)
+    check_jacobian(K.reshape(-1, len(idx)), free, sigma=sigma)
 
 
 def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int = 50,
@@ -145,11 +145,12 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
         raise InputError(f"{m} points ({3 * m} equations) cannot determine {N} free "
                          f"parameters: give at least {N // 3 + 1} poses (the paper uses 60)")
     start, T_iw = start_model(problem)
-    g_loop = MemoLoop(point_loop(start, T_iw))  # the start is evaluated once (check, solver)
+    idx = np.array([start.index(nm) for nm in free], dtype=np.intp)
+    # K of the free parameters only; the start is evaluated once (check, solver)
+    g_loop = MemoLoop(point_loop(start, T_iw, idx))
     if check_rank:
         check_identifiable_points(start, theta, T_iw, free,
                                   None if sig is None else float(np.max(sig)), g_loop)
-    idx = np.array([start.index(nm) for nm in free], dtype=np.intp)
     if method == "nls":
         sigma_theta = np.zeros(n)
         sigma_y = np.ones(3) if sig is None else sig
@@ -163,7 +164,7 @@ def identify_points(problem: PointProblem, *, method: str = "nls", max_iter: int
         prior = prior_vector(free, problem.prior_std, no_prior=BASE_NAMES)
     loop = LoopProblem(g=g_loop, phi_bar=start.vector.copy(), free=idx,
                        theta_bar=theta, y_bar=pts, sigma_theta=sigma_theta, sigma_y=sigma_y,
-                       prior_std=prior)
+                       prior_std=prior, k_free_only=True)
     sol = canonical_solution(start, solve(loop, max_iter=max_iter, xtol=xtol,
                                           directions=method == "ilm"), idx,
                              fixed_rows=(0, 1))
