@@ -223,10 +223,11 @@ def _corrections(e: FloatArray, K: FloatArray, dd: FloatArray, Q: FloatArray, L:
     """(v_theta (m, n), v_y (m, C)): v = -Sigma_x J^T lambda with lambda_i = Q_i^-1 r_i,
     r = e + K dd (``dd`` = phi_bar - phi + delta on the free parameters, mm/rad)."""
     r = e + K @ dd
+    lam: FloatArray
     if L.ndim == 1:  # diagonal Q = Sigma_y
         lam = r / L**2
     elif Q.shape[1] > 1:
-        lam = np.linalg.solve(Q, r[:, :, None])[:, :, 0]
+        lam = cast(FloatArray, np.linalg.solve(Q, r[:, :, None])[:, :, 0])
     else:
         lam = r / Q[:, :, 0]
     v_theta = -(sig_t**2) * np.einsum("mcn,mc->mn", Jq, lam)
@@ -303,7 +304,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     # and the linearisation point whenever theta = theta_bar, e.g. with exact joints)
     ev_bar: tuple[FloatArray, FloatArray, FloatArray] | None = None
     theta_is_bar = True
-    last: tuple[FloatArray, ...] | None = None
+    # (e, K, dd, Q, L, Jq) of the last accepted step: its measurement corrections
+    last: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+    last = None
     for it in range(1, max_iter + 1):
         iterations = it
         if theta_is_bar and ev_bar is not None:
