@@ -328,8 +328,13 @@ class PlaneProblem:
 
     def length_mask(self, names: tuple[str, ...] | None = None) -> npt.NDArray[np.bool_]:
         """(N,) True where a parameter (default: the free ones) is a length (mm)."""
-        return np.array([is_length(nm) for nm in (self.free if names is None else names)],
-                        dtype=bool)
+        if names is None:
+            return self._free_length_mask.copy()
+        return np.array([is_length(nm) for nm in names], dtype=bool)
+
+    @functools.cached_property  # frozen: computed once per problem (a hot path)
+    def _free_length_mask(self) -> npt.NDArray[np.bool_]:
+        return np.array([is_length(nm) for nm in self.free], dtype=bool)
 
     def loop(self) -> LoopFunction:
         """The loop function g(phi_all, theta) of this problem (see ``core.solver``)."""

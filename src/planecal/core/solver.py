@@ -156,10 +156,28 @@ def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
     C = Jq.shape[1]
     if not sigma_theta.any():  # Q = Sigma_y, diagonal: L is its square root, (C,)
         # Q (1, C, C) broadcasts over the m points; callers use L in this case
-        return np.diag(sigma_y**2)[None], sigma_y.copy()
+        return _diagonal_q(sigma_y)
     Q = np.einsum("mcn,n,mdn->mcd", Jq, sigma_theta**2, Jq) + np.diag(sigma_y**2)
     L = np.sqrt(Q) if C == 1 else np.linalg.cholesky(Q)
     return Q, L
+
+
+def _diagonal_q(sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(Q (1, C, C), L (C,)) of exact joints, made once per sigma_y (read-only: a fit asks at
+    every evaluation)."""
+    key = sigma_y.tobytes()
+    out = _DIAGONAL_Q.get(key)
+    if out is None:
+        Q, L = np.diag(sigma_y**2)[None], sigma_y.copy()
+        Q.setflags(write=False)
+        L.setflags(write=False)
+        if len(_DIAGONAL_Q) >= 16:
+            _DIAGONAL_Q.clear()
+        out = _DIAGONAL_Q[key] = (Q, L)
+    return out
+
+
+_DIAGONAL_Q: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
 
 def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
@@ -190,12 +208,12 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     solved by ``lstsq`` (SVD).
     """
     H = DtD.copy()
-    H[np.diag_indices_from(H)] += prior_mask + mu
+    H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
     c, info = _potrf(H, lower=True)  # LAPACK directly: scipy's wrappers cost more here
     if info == 0:
-        piv = np.abs(np.diag(c))
+        piv = c.diagonal()  # > 0 after a successful factorisation
         if piv.min() > STEP_PIVOT_RATIO * piv.max():
-            x, info = _potrs(c, Dtb + mu * q_k, lower=True)
+            x, info = _potrs(c, Dtb + mu * q_k if mu else Dtb, lower=True)
             if info == 0:
                 return cast(FloatArray, x)
     N = DtD.shape[0]
@@ -208,7 +226,7 @@ def _inverse_pd(H: FloatArray) -> FloatArray:
     positive definite (``STEP_PIVOT_RATIO``), else the pseudo-inverse (rank deficient)."""
     c, info = _potrf(H, lower=True)
     if info == 0:
-        piv = np.abs(np.diag(c))
+        piv = c.diagonal()
         if piv.min() > STEP_PIVOT_RATIO * piv.max():
             inv, info = _potri(c, lower=True)
             if info == 0:
@@ -368,7 +386,8 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
             theta = pb.theta_bar + v_theta
             theta_is_bar = not np.any(v_theta)
         merit = merit_c
-        if not damped and np.linalg.norm(q - q_k) <= xtol * (1 + np.linalg.norm(q)):
+        dq = q - q_k
+        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
             converged = True
             message = f"converged: step change below xtol={xtol:g}"
             break

@@ -399,8 +399,7 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
     rss = float(after @ after)
     # A prior 1e4 times wider than the default counts as "no prior" for the degrees of
     # freedom: the paper's Sigma_phi -> infinity (1e5 x) reconstruction of NLS, expected P*C - N.
-    default = np.array([DEFAULT_PRIOR_STD[0] if is_length(nm) else DEFAULT_PRIOR_STD[1]
-                        for nm in free])
+    default = np.where(problem.length_mask(), DEFAULT_PRIOR_STD[0], DEFAULT_PRIOR_STD[1])
     n_prior = int(np.sum(np.isfinite(prior) & (prior < NO_PRIOR_FACTOR * default)))
     sigma = problem.plane_sigma
     if method == "nls":
