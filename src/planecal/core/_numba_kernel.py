@@ -14,7 +14,8 @@ allowed; outputs preallocated C-contiguous and overwritten):
   out_jac (m, nc, 5(n+1)))``: ``out_jac[i, k]`` the Jacobian row of tip component
   ``comps[k]``, columns in the order of ``Model.names``
 - ``tip_jacobian_columns(params, theta, base, comps, cols (ncol,) int64, out_tip,
-  out_jac (m, nc, ncol))``: the columns ``cols`` of ``tip_jacobian``'s ``out_jac`` only
+  out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
+  ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart
 
 ``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
 for the default frame). Each call allocates its own scratch arrays: no shared mutable state,
@@ -179,8 +180,8 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
                        out_tip[i], out_jac[i])
 
 
-@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3))
-def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac):
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))
+def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac, out_joint):
     m = theta.shape[0]
     n1 = params.shape[0]
     nc = comps.shape[0]
@@ -200,3 +201,5 @@ def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac):
         for k in range(nc):
             for t in range(ncol):
                 out_jac[i, k, t] = one[k, cols[t]]
+            for j in range(1, n1):  # joint j acts like gamma_j
+                out_joint[i, k, j - 1] = one[k, 5 * j]

@@ -568,14 +568,14 @@ def tip_jacobian_columns(params: FloatArray, theta: FloatArray, columns: npt.Arr
         tj = tip_jacobian(params, theta, base)
         return TipJacobian(tip=tj.tip, d_params=tj.d_params[:, :, cols], d_theta=tj.d_theta)
     base_cols = _base_columns(base)
-    want = np.concatenate([cols, 5 * np.arange(1, n1, dtype=np.int64)])  # + the joints
-    m, nc = theta.shape[0], cols.size
+    m = theta.shape[0]
     tip_pm = np.empty((m, 3))
-    jac = np.empty((m, 3, want.size))
+    jac = np.empty((m, 3, cols.size))
+    joint = np.empty((m, 3, n1 - 1))
     kernel.tip_jacobian_columns(params, np.ascontiguousarray(theta),
                                 _IDENTITY_COLUMNS if base_cols is None else base_cols,
-                                _COMPS[(0, 1, 2)], want, tip_pm, jac)
-    return TipJacobian(tip=tip_pm, d_params=jac[:, :, :nc], d_theta=jac[:, :, nc:])
+                                _COMPS[(0, 1, 2)], cols, tip_pm, jac, joint)
+    return TipJacobian(tip=tip_pm, d_params=jac, d_theta=joint)
 
 
 def tip_jacobian_z(params: FloatArray, theta: FloatArray,
