@@ -13,9 +13,11 @@ allowed; outputs preallocated C-contiguous and overwritten):
 - ``tip_jacobian(params, theta, base, comps (nc,) int64, out_tip (m, 3),
   out_jac (m, nc, 5(n+1)))``: ``out_jac[i, k]`` the Jacobian row of tip component
   ``comps[k]``, columns in the order of ``Model.names``
-- ``tip_jacobian_columns(params, theta, base, comps, cols (ncol,) int64, out_tip,
-  out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
-  ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart
+- ``tip_jacobian_columns(params, theta, cos_theta, sin_theta (m, n), base, comps, cols (ncol,)
+  int64, out_tip, out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
+  ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart; the
+  joint angles enter through their cos/sin (a fit computes them once), so cos/sin of
+  theta_j + gamma_j is an angle sum (equal to the direct value to an ulp)
 
 ``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
 for the default frame). Each call allocates its own scratch arrays: no shared mutable state,
@@ -117,15 +119,23 @@ def tip(params, theta, base, out):
 
 
 @numba.njit(inline="always")
-def _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel):
+def _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel, trig):
     """Every frame of pose i: z_{j-1}, x'_j, y_j of every row into ``zax``, ``xax``, ``yax``
-    (n+1, 3), o_j (j = -1..n) into ``org`` and p - o_j into ``rel`` (n+2, 3); returns p."""
+    (n+1, 3), o_j (j = -1..n) into ``org`` and p - o_j into ``rel`` (n+2, 3); returns p.
+
+    ``trig``: None, or (cos theta, sin theta (m, n), cos gamma, sin gamma (n+1,)): then
+    cos/sin(theta_j + gamma_j) by the angle sum, without a transcendental call."""
     n1 = params.shape[0]
     frame = start
     for k in range(3):
         org[0, k] = frame[3][k]
     for j in range(n1):
-        c, s = _cos_sin(params, theta, i, j, c0, s0)
+        if trig is None or j == 0:
+            c, s = _cos_sin(params, theta, i, j, c0, s0)
+        else:
+            ct, st, cg, sg = trig
+            a, b = ct[i, j - 1], st[i, j - 1]
+            c, s = a * cg[j] - b * sg[j], b * cg[j] + a * sg[j]
         z = frame[2]
         xp, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
         y, o = frame[1], frame[3]
@@ -143,11 +153,11 @@ def _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel):
 
 @numba.njit(inline="always")
 def _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
-                   tip_row, jac_rows):
+                   tip_row, jac_rows, trig):
     """Tip (3,) and Jacobian rows ``comps`` (nc, 5(n+1)) of pose i into ``tip_row`` and
-    ``jac_rows`` (scratch ``zax`` .. ``rel``: see ``_pose_axes``)."""
+    ``jac_rows`` (scratch ``zax`` .. ``rel`` and ``trig``: see ``_pose_axes``)."""
     n1 = params.shape[0]
-    p = _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel)
+    p = _pose_axes(params, theta, i, c0, s0, rots, start, zax, xax, yax, org, rel, trig)
     tip_row[0], tip_row[1], tip_row[2] = p[0], p[1], p[2]
     for k in range(comps.shape[0]):
         cc = comps[k]
@@ -177,11 +187,12 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     rel = np.empty((n1 + 1, 3))
     for i in range(m):
         _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
-                       out_tip[i], out_jac[i])
+                       out_tip[i], out_jac[i], None)
 
 
-@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))
-def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac, out_joint):
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))
+def tip_jacobian_columns(params, theta, cos_theta, sin_theta, base, comps, cols, out_tip,
+                         out_jac, out_joint):
     m = theta.shape[0]
     n1 = params.shape[0]
     nc = comps.shape[0]
@@ -195,9 +206,10 @@ def tip_jacobian_columns(params, theta, base, comps, cols, out_tip, out_jac, out
     org = np.empty((n1 + 1, 3))
     rel = np.empty((n1 + 1, 3))
     one = np.empty((nc, 5 * n1))  # the whole Jacobian of one pose (stays in L1)
+    trig = (cos_theta, sin_theta, np.cos(params[:, 0]), np.sin(params[:, 0]))
     for i in range(m):
         _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
-                       out_tip[i], one)
+                       out_tip[i], one, trig)
         for k in range(nc):
             for t in range(ncol):
                 out_jac[i, k, t] = one[k, cols[t]]

@@ -549,14 +549,28 @@ def tip_jacobian(params: FloatArray, theta: FloatArray,
     return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_theta)
 
 
+def joint_trig(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(cos theta, sin theta), each (m, n) C-contiguous and read-only: the ``trig`` of
+    ``tip_jacobian_columns`` (``theta`` (m, n) rad)."""
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    c, s = np.ascontiguousarray(np.cos(theta)), np.ascontiguousarray(np.sin(theta))
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return c, s
+
+
 def tip_jacobian_columns(params: FloatArray, theta: FloatArray, columns: npt.ArrayLike,
-                         base: FloatArray | None = None) -> TipJacobian:
+                         base: FloatArray | None = None,
+                         trig: tuple[FloatArray, FloatArray] | None = None) -> TipJacobian:
     """``tip_jacobian`` with only the parameter columns ``columns`` of ``d_params``.
 
     ``columns`` (N,) int: indices into the 5(n+1) parameters (``Model.names`` order), e.g.
     the free parameters of a fit. ``d_params`` is (m, 3, N), ``d_theta`` (m, 3, n) as in
     ``tip_jacobian`` (mm/mm, mm/rad); same numbers. The numba kernel computes and writes only
     these columns (a fit reads them every iteration); the numpy path selects them.
+    ``trig``: ``joint_trig(theta)`` when the caller holds it (a fit evaluates the same
+    readings at every step): the numba kernel then makes no transcendental call per pose
+    (cos/sin of theta + gamma by the angle sum: equal to the direct values to an ulp).
     """
     params, theta = _check_inputs(params, theta)
     n1 = params.shape[0]
@@ -572,7 +586,10 @@ def tip_jacobian_columns(params: FloatArray, theta: FloatArray, columns: npt.Arr
     tip_pm = np.empty((m, 3))
     jac = np.empty((m, 3, cols.size))
     joint = np.empty((m, 3, n1 - 1))
-    kernel.tip_jacobian_columns(params, np.ascontiguousarray(theta),
+    ct, st = joint_trig(theta) if trig is None else trig
+    if ct.shape != theta.shape or st.shape != theta.shape:
+        raise ValueError(f"trig has shapes {ct.shape}, {st.shape}; theta {theta.shape}")
+    kernel.tip_jacobian_columns(params, np.ascontiguousarray(theta), ct, st,
                                 _IDENTITY_COLUMNS if base_cols is None else base_cols,
                                 _COMPS[(0, 1, 2)], cols, tip_pm, jac, joint)
     return TipJacobian(tip=tip_pm, d_params=jac, d_theta=joint)

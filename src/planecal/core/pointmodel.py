@@ -11,7 +11,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian, tip_jacobian_columns, tip_position
+from planecal.core.kinematics import (
+    joint_trig,
+    tip_jacobian,
+    tip_jacobian_columns,
+    tip_position,
+)
 from planecal.core.model import Model
 
 FloatArray = npt.NDArray[np.float64]
@@ -108,12 +113,18 @@ def point_loop(model: Model, instrument_from_working: FloatArray,
     shape = model.params.shape
     T = np.asarray(instrument_from_working, dtype=float)
     cols = None if columns is None else np.asarray(columns, dtype=np.intp)
+    # the cos/sin of the last readings: a fit evaluates the same readings at every step
+    last: list[tuple[FloatArray, tuple[FloatArray, FloatArray]]] = []
 
     def g(phi: FloatArray, theta: FloatArray):
         # the chain starts at the instrument frame: tip and Jacobians come out in I
         params = phi.reshape(shape)
-        tj = (tip_jacobian(params, theta, base=T) if cols is None
-              else tip_jacobian_columns(params, theta, cols, base=T))
+        if cols is None:
+            tj = tip_jacobian(params, theta, base=T)
+        else:
+            if not (last and np.array_equal(last[0][0], theta)):
+                last[:] = [(np.array(theta, dtype=float), joint_trig(theta))]
+            tj = tip_jacobian_columns(params, theta, cols, base=T, trig=last[0][1])
         return tj.tip, tj.d_params, tj.d_theta
 
     return g

@@ -182,8 +182,9 @@ _DIAGONAL_Q: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
 def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
     """W A = L^-1 A for batched lower-triangular L (m, C, C), or diagonal L (C,), A (m, C, k)."""
-    if L.ndim == 1:
-        return A * (1.0 / L)[None, :, None]  # a multiply is cheaper than a divide
+    if L.ndim == 1:  # a multiply is cheaper than a divide, a scalar one than a broadcast
+        lo, hi = L.min(), L.max()
+        return A * (1.0 / lo) if lo == hi else A * (1.0 / L)[None, :, None]
     if L.shape[1] == 1:
         return A / L
     return cast(FloatArray, np.linalg.solve(L, A))  # float64 in, float64 out

@@ -24,6 +24,7 @@ the indices of its Jacobian, the identifiability and predicted std of its projec
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -113,6 +114,30 @@ def indices_from_singular_values(s: FloatArray, m: int) -> Indices:
         cond = s1 / sl
     return Indices(O1=o1, O2=sl / s1 if s1 > 0 else 0.0, O3=sl, O4=sl**2 / s1 if s1 > 0 else 0.0,
                    O5=o5, A_optimality=a_opt, condition_number=cond, singular_values=s)
+
+
+GRAM_COND_LIMIT = 1e3
+"""Largest condition number for which ``unit_column_singular_values`` trusts the Gram matrix:
+its eigenvalues carry a relative error of ~eps cond^2 (2e-10 here), the singular values
+half of it."""
+
+
+def unit_column_singular_values(D: FloatArray) -> FloatArray:
+    """(N,) singular values, descending, of ``D`` (M, N) with its columns scaled to unit norm.
+
+    From the (N, N) Gram matrix (one product and ``eigvalsh``, no SVD of the (M, N) matrix)
+    when its condition number is below ``GRAM_COND_LIMIT``, where that is exact to ~1e-10
+    relative; by the SVD otherwise (and for a zero column)."""
+    D = np.asarray(D, dtype=float)
+    nr = np.linalg.norm(D, axis=0)
+    if D.size == 0 or not np.all(nr > 0):
+        Dn = D / np.where(nr > 0, nr, 1.0)
+        return cast(FloatArray, np.linalg.svd(Dn, compute_uv=False))
+    Dn = D / nr
+    lam = np.linalg.eigvalsh(Dn.T @ Dn)[::-1]
+    if lam[-1] > lam[0] / GRAM_COND_LIMIT**2:
+        return cast(FloatArray, np.sqrt(lam))
+    return cast(FloatArray, np.linalg.svd(Dn, compute_uv=False))
 
 
 def indices(jacobian: FloatArray, *, scaled: bool = False) -> Indices:

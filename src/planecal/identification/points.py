@@ -35,7 +35,6 @@ Units: mm and rad inside; the touch CSV holds q1..qn in degrees and x, y, z in m
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -72,6 +71,7 @@ from planecal.identification.identify import (
 )
 from planecal.identification.observability import (
     indices_from_singular_values,
+    unit_column_singular_values,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -222,8 +222,7 @@ def _result(problem: PointProblem, method: str, start: Model, T_iw: FloatArray,
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
     # indices of the whitened identification Jacobian at the solution (sol.D up to column
     # scale, which the unit-column normalisation removes)
-    Dn = sol.D / np.where((nr := np.linalg.norm(sol.D, axis=0)) > 0, nr, 1.0)
-    ind = indices_from_singular_values(cast(FloatArray, np.linalg.svd(Dn, compute_uv=False)), 3 * m)
+    ind = indices_from_singular_values(unit_column_singular_values(sol.D), 3 * m)
     res_test = rms_test = rms_test_before = None
     if (problem.test_theta is not None and problem.test_points is not None
             and len(problem.test_theta)):
