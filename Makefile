@@ -14,9 +14,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/planecal demo --out demo_out
 
+# The suite runs on TEST_JOBS processes (pytest-xdist; the machines it is kept fast on have 2
+# cores): TEST_JOBS=0 runs it in this process alone.
+TEST_JOBS ?= 2
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS)
 
 # The fuzz suite with a large budget: FUZZ_EXAMPLES examples per input format and
 # FAULT_KILLS kill moments (make test runs tests/fuzz with a fixed small budget).

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import re
+import signal
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -99,15 +100,19 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
     if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
         raise InputError(f"{path}: the existing output file is read-only; make it writable "
                          "or choose another output path")
+    tmp: str | None = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        clean_stale_temps(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}{os.getpid()}-",
-                                   dir=path.parent)
-    except OSError as err:
-        raise InputError(f"{path}: cannot write: {err.strerror}; check that the folder "
-                         "exists and is writable") from err
-    try:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            clean_stale_temps(path)
+            # Ctrl-C or SIGTERM between the file's creation and the name's assignment would
+            # leave the file behind: the signals wait until ``tmp`` is set
+            with _signals_deferred():
+                fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}{os.getpid()}-",
+                                           dir=path.parent)
+        except OSError as err:
+            raise InputError(f"{path}: cannot write: {err.strerror}; check that the folder "
+                             "exists and is writable") from err
         try:
             with os.fdopen(fd, mode) as fh:
                 yield fh
@@ -120,8 +125,22 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
                              "(if any) is unchanged; free space or choose another folder"
                              ) from err
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (delivered on exit) in this thread, where supported."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _mode_for(path: Path) -> int:
