@@ -129,14 +129,13 @@ def unit_column_singular_values(D: FloatArray) -> FloatArray:
     when its condition number is below ``GRAM_COND_LIMIT``, where that is exact to ~1e-10
     relative; by the SVD otherwise (and for a zero column)."""
     D = np.asarray(D, dtype=float)
-    nr = np.linalg.norm(D, axis=0)
-    if D.size == 0 or not np.all(nr > 0):
-        Dn = D / np.where(nr > 0, nr, 1.0)
-        return cast(FloatArray, np.linalg.svd(Dn, compute_uv=False))
-    Dn = D / nr
-    lam = np.linalg.eigvalsh(Dn.T @ Dn)[::-1]
-    if lam[-1] > lam[0] / GRAM_COND_LIMIT**2:
-        return cast(FloatArray, np.sqrt(lam))
+    G = D.T @ D  # the unit-column Gram matrix is G / (n n^T), n the column norms
+    nr = np.sqrt(np.diag(G))
+    if D.size and np.all(nr > 0):
+        lam = np.linalg.eigvalsh(G / np.outer(nr, nr))[::-1]
+        if lam[-1] > lam[0] / GRAM_COND_LIMIT**2:
+            return cast(FloatArray, np.sqrt(lam))
+    Dn = D / np.where(nr > 0, np.linalg.norm(D, axis=0), 1.0)
     return cast(FloatArray, np.linalg.svd(Dn, compute_uv=False))
 
 
