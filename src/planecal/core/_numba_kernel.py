@@ -102,13 +102,27 @@ def _cos_sin(params, theta, i, j, c0, s0):
     return np.cos(ang), np.sin(ang)
 
 
+@numba.njit(inline="always")
+def _chain_constants(params, base):
+    """What every pose shares: Rx Ry of every row (``_row_rotations``), cos/sin of gamma_0
+    and frame -1 (``_base_frame``)."""
+    return (_row_rotations(params), np.cos(params[0, 0]), np.sin(params[0, 0]),
+            _base_frame(base))
+
+
+@numba.njit(inline="always")
+def _pose_scratch(n1):
+    """Per-pose scratch of ``_pose_axes`` for n+1 rows: z_{j-1}, x'_j, y_j (n+1, 3) and o_j,
+    p - o_j for j = -1..n (n+2, 3)."""
+    return (np.empty((n1, 3)), np.empty((n1, 3)), np.empty((n1, 3)), np.empty((n1 + 1, 3)),
+            np.empty((n1 + 1, 3)))
+
+
 @_compiled(types.void(_IN2, _IN2, _IN2, _OUT2))
 def tip(params, theta, base, out):
     m = theta.shape[0]
     n1 = params.shape[0]
-    rots = _row_rotations(params)
-    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
-    start = _base_frame(base)
+    rots, c0, s0, start = _chain_constants(params, base)
     for i in range(m):
         frame = start
         for j in range(n1):
@@ -176,15 +190,8 @@ def _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, 
 def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     m = theta.shape[0]
     n1 = params.shape[0]
-    rots = _row_rotations(params)
-    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
-    start = _base_frame(base)
-    # per pose: z_{j-1}, x'_j and y_j of every row, o_j and p - o_j for j = -1..n
-    zax = np.empty((n1, 3))
-    xax = np.empty((n1, 3))
-    yax = np.empty((n1, 3))
-    org = np.empty((n1 + 1, 3))
-    rel = np.empty((n1 + 1, 3))
+    rots, c0, s0, start = _chain_constants(params, base)
+    zax, xax, yax, org, rel = _pose_scratch(n1)
     for i in range(m):
         _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
                        out_tip[i], out_jac[i], None)
@@ -197,14 +204,8 @@ def tip_jacobian_columns(params, theta, cos_theta, sin_theta, base, comps, cols,
     n1 = params.shape[0]
     nc = comps.shape[0]
     ncol = cols.shape[0]
-    rots = _row_rotations(params)
-    c0, s0 = np.cos(params[0, 0]), np.sin(params[0, 0])
-    start = _base_frame(base)
-    zax = np.empty((n1, 3))
-    xax = np.empty((n1, 3))
-    yax = np.empty((n1, 3))
-    org = np.empty((n1 + 1, 3))
-    rel = np.empty((n1 + 1, 3))
+    rots, c0, s0, start = _chain_constants(params, base)
+    zax, xax, yax, org, rel = _pose_scratch(n1)
     one = np.empty((nc, 5 * n1))  # the whole Jacobian of one pose (stays in L1)
     trig = (cos_theta, sin_theta, np.cos(params[:, 0]), np.sin(params[:, 0]))
     for i in range(m):

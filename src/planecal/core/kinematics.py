@@ -30,6 +30,7 @@ kernel runs, ``use_kernel(name)`` sets one for a ``with`` block. ``chain`` is nu
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 import os
 import threading
@@ -37,6 +38,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from types import ModuleType
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -154,25 +156,19 @@ def _base_columns(base: FloatArray | None) -> FloatArray | None:
     b = np.asarray(base, dtype=float)
     if b.shape != (4, 4):
         raise ValueError(f"base must be a (4, 4) rigid transform, got shape {b.shape}")
-    key = b.tobytes()
-    done = _CHECKED_BASES.get(key)  # a fit passes the same base at every evaluation
-    if done is not None:
-        return done
+    return _checked_base_columns(b.tobytes())  # a fit passes the same base at every call
+
+
+@functools.lru_cache(maxsize=16)
+def _checked_base_columns(key: bytes) -> FloatArray:
+    """``_base_columns`` of the (4, 4) float64 transform with these bytes, checked once."""
+    b = np.frombuffer(key).reshape(4, 4)  # read-only
     rot = b[:3, :3]
     if not (np.isfinite(b).all() and np.abs(rot.T @ rot - np.eye(3)).max() < 1e-9
             and np.linalg.det(rot) > 0 and np.abs(b[3] - [0.0, 0.0, 0.0, 1.0]).max() < 1e-12):
         raise ValueError("base must be a (4, 4) rigid transform: finite, base[:3, :3] a "
                          "rotation (orthonormal to 1e-9, det +1), last row [0, 0, 0, 1]")
-    cols = np.ascontiguousarray(b[:3])
-    cols.setflags(write=False)
-    if len(_CHECKED_BASES) >= 16:
-        _CHECKED_BASES.clear()
-    _CHECKED_BASES[key] = cols
-    return cols
-
-
-_CHECKED_BASES: dict[bytes, FloatArray] = {}
-"""Bases ``_base_columns`` has checked (their bytes -> read-only columns), at most 16."""
+    return cast(FloatArray, np.ascontiguousarray(b[:3]))
 
 
 _IDENTITY_COLUMNS = np.eye(3, 4)

@@ -26,6 +26,7 @@ linear solve always sees a well-scaled matrix.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
@@ -165,19 +166,15 @@ def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
 def _diagonal_q(sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(Q (1, C, C), L (C,)) of exact joints, made once per sigma_y (read-only: a fit asks at
     every evaluation)."""
-    key = sigma_y.tobytes()
-    out = _DIAGONAL_Q.get(key)
-    if out is None:
-        Q, L = np.diag(sigma_y**2)[None], sigma_y.copy()
-        Q.setflags(write=False)
-        L.setflags(write=False)
-        if len(_DIAGONAL_Q) >= 16:
-            _DIAGONAL_Q.clear()
-        out = _DIAGONAL_Q[key] = (Q, L)
-    return out
+    return _diagonal_q_of(np.asarray(sigma_y, dtype=float).tobytes())
 
 
-_DIAGONAL_Q: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+@functools.lru_cache(maxsize=16)
+def _diagonal_q_of(key: bytes) -> tuple[FloatArray, FloatArray]:
+    sigma_y = np.frombuffer(key)  # read-only float64 (C,)
+    Q = np.diag(sigma_y**2)[None]
+    Q.setflags(write=False)
+    return Q, sigma_y
 
 
 def _apply_winv(L: FloatArray, A: FloatArray) -> FloatArray:
@@ -210,29 +207,37 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     """
     H = DtD.copy()
     H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
-    c, info = _potrf(H, lower=True)  # LAPACK directly: scipy's wrappers cost more here
-    if info == 0:
-        piv = c.diagonal()  # > 0 after a successful factorisation
-        if piv.min() > STEP_PIVOT_RATIO * piv.max():
-            x, info = _potrs(c, Dtb + mu * q_k if mu else Dtb, lower=True)
-            if info == 0:
-                return cast(FloatArray, x)
+    c = _safe_cholesky(H)
+    if c is not None:
+        x, info = _potrs(c, Dtb + mu * q_k if mu else Dtb, lower=True)
+        if info == 0:
+            return cast(FloatArray, x)
     N = DtD.shape[0]
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
     rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
 
+
+def _safe_cholesky(H: FloatArray) -> FloatArray | None:
+    """Lower Cholesky factor of the symmetric (N, N) ``H`` (LAPACK directly: scipy's wrappers
+    cost more here), or None when ``H`` is not safely positive definite: the factorisation
+    fails or its pivots span more than ``STEP_PIVOT_RATIO``."""
+    c, info = _potrf(H, lower=True)
+    if info != 0:
+        return None
+    piv = c.diagonal()  # > 0 after a successful factorisation
+    return cast(FloatArray, c) if piv.min() > STEP_PIVOT_RATIO * piv.max() else None
+
+
 def _inverse_pd(H: FloatArray) -> FloatArray:
     """(N, N) inverse of the symmetric information matrix ``H``: by Cholesky when it is safely
-    positive definite (``STEP_PIVOT_RATIO``), else the pseudo-inverse (rank deficient)."""
-    c, info = _potrf(H, lower=True)
-    if info == 0:
-        piv = c.diagonal()
-        if piv.min() > STEP_PIVOT_RATIO * piv.max():
-            inv, info = _potri(c, lower=True)
-            if info == 0:
-                low = np.tril(inv)
-                return cast(FloatArray, low + np.tril(inv, -1).T)
+    positive definite (``_safe_cholesky``), else the pseudo-inverse (rank deficient)."""
+    c = _safe_cholesky(H)
+    if c is not None:
+        inv, info = _potri(c, lower=True)
+        if info == 0:
+            low = np.tril(inv)
+            return cast(FloatArray, low + np.tril(inv, -1).T)
     return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
 
 
