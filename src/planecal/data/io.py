@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import math
 import os
 import re
 import signal
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -510,7 +512,12 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
     raw = _read_text(path, "a touch CSV (a text file with a q1,...,qn header)")
     if raw.startswith("\ufeff"):  # a byte-order mark from a spreadsheet
         raw = raw[1:]
-    rows = [(i + 1, ln) for i, ln in enumerate(raw.replace("\r\n", "\n").split("\n"))
+    if "\r" in raw:
+        raw = raw.replace("\r\n", "\n")
+    fast = _read_touches_fast(raw, src, n_joints)
+    if fast is not None:
+        return fast
+    rows = [(i + 1, ln) for i, ln in enumerate(raw.split("\n"))
             if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
         raise InputError(
@@ -575,6 +582,86 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
         lines=tuple(lines),
         source=src,
     )
+
+
+FAST_LABEL_CHARS = 256
+"""Field width bound of plane and pose labels on the fast CSV path (longer: the exact path)."""
+
+
+def _header_of(raw: str) -> tuple[int, str, int]:
+    """(1-based line, text, offset of the next line) of the first line that is neither blank
+    nor a comment, or (0, '', len(raw)) when there is none."""
+    pos, line = 0, 1
+    while pos < len(raw):
+        end = raw.find("\n", pos)
+        end = len(raw) if end < 0 else end
+        text = raw[pos:end]
+        if text.strip() and not text.lstrip().startswith("#"):
+            return line, text, end + 1
+        pos, line = end + 1, line + 1
+    return 0, "", len(raw)
+
+
+def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | None:
+    """``read_touches`` of a well-formed file by numpy's C parser (``np.loadtxt``), or None.
+
+    Taken only when every row after the header is a data row (no comment, no blank line, so
+    that row k is line header + k) and every check of the exact path passes: the same
+    header rules, the same cell count per row, every number finite and within its bound,
+    labels of at most ``FAST_LABEL_CHARS`` characters. Anything else returns None and the
+    exact row-by-row path reads the file and names the line of the first problem. Both
+    parse numbers to the nearest double, so both give the same values.
+    """
+    hline, header, start = _header_of(raw)
+    body = raw[start:]
+    if not hline or not body.strip() or "#" in body or "\n\n" in body or body.startswith("\n"):
+        return None
+    cols = [c.strip() for c in header.split(",")]
+    qcols = [c for c in cols if _QCOL.fullmatch(c)]
+    nq = len(qcols)
+    if (len(set(cols)) != len(cols) or any(c not in qcols and c not in _OPTIONAL for c in cols)
+            or sorted(qcols, key=lambda c: int(c[1:])) != [f"q{i}" for i in range(1, nq + 1)]
+            or not nq or (n_joints is not None and nq != n_joints)
+            or len({"x", "y", "z"} & set(cols)) not in (0, 3)):
+        return None  # the exact path says what is wrong with the header
+    count = body.count("\n") + (0 if body.endswith("\n") else 1)
+    labels = [c for c in cols if c in ("plane", "pose")]
+    width = 1
+    if labels:  # wide enough for the labels of the first rows; a longer one is seen below
+        head = [ln.split(",") for ln in body.split("\n", 1000)[:1000]]
+        width = max((len(cells[cols.index(c)]) for cells in head if len(cells) == len(cols)
+                     for c in labels), default=0)
+        width = min(2 * width + 8, FAST_LABEL_CHARS)
+    dtype = [(f"c{i}", f"U{width}" if c in labels else "f8") for i, c in enumerate(cols)]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table = np.loadtxt(io.StringIO(body), delimiter=",", comments=None, dtype=dtype,
+                               ndmin=1, quotechar=None)
+    except (ValueError, TypeError):
+        return None
+    if table.shape != (count,):
+        return None
+    check_touch_count(count, f"{src}: {count} touches")
+    theta = np.column_stack([table[f"c{cols.index(f'q{i}')}"] for i in range(1, nq + 1)])
+    if not np.all(np.isfinite(theta)) or np.max(np.abs(theta)) > MAX_READING_DEG:
+        return None
+    points = None
+    if "x" in cols:
+        points = np.column_stack([table[f"c{cols.index(c)}"] for c in ("x", "y", "z")])
+        if not np.all(np.isfinite(points)) or np.max(np.abs(points)) > MAX_POINT_MM:
+            return None
+    text: dict[str, tuple[str, ...]] = {}
+    for c in labels:
+        cells = table[f"c{cols.index(c)}"]
+        if np.max(np.char.str_len(cells)) >= width:  # perhaps cut at the field width
+            return None
+        values = cells.tolist()
+        clean = {v: v.strip() for v in set(values)}
+        text[c] = tuple(map(clean.__getitem__, values))
+    return Touches(theta=np.radians(theta), plane=text.get("plane"), pose=text.get("pose"),
+                   points=points, lines=tuple(range(hline + 1, hline + 1 + count)),
+                   source=src)
 
 
 MAX_READING_DEG = 1e5

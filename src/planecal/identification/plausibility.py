@@ -24,7 +24,11 @@ Stated bounds (physics, not tuning):
   planes (20 times the paper's 0.25 mm probe noise; a real probe scatters by a fraction of a
   millimetre). A fit that still misses by more describes no robot that made these touches.
 - The scale: the pairwise distances of the calibrated tips must match the nominal ones to
-  ``SCALE_CHANGE_FRACTION`` (median ratio).
+  ``SCALE_CHANGE_FRACTION`` (median ratio). All pairs of at most ``SCALE_SAMPLE_TOUCHES``
+  touches are compared: every touch up to that count, above it that many touches drawn
+  without replacement by a generator seeded ``SCALE_SAMPLE_SEED`` (the same touches for the
+  same count, so the check is repeatable; ~2e6 pairs and ~32 MB at any size, where all pairs
+  of 1e5 touches would need 75 GB).
 
 Set-up parameters (frame -1, ``gamma1``, the planes' ``u, v, e``) are unknowns of the
 set-up, not of the robot, and are not bounded.
@@ -34,7 +38,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.distance import pdist
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model, parse_name
@@ -52,6 +55,8 @@ LENGTH_CHANGE_MM = 5.0
 LENGTH_CHANGE_FRACTION = 0.02
 TWIST_CHANGE_DEG = 2.0
 SCALE_CHANGE_FRACTION = 0.02
+SCALE_SAMPLE_TOUCHES = 2000
+SCALE_SAMPLE_SEED = 0
 RESIDUAL_LIMIT_MM = 5.0
 
 
@@ -114,12 +119,38 @@ def check_fit(rms_after: float, touches: Touches) -> None:
            if single else ""))
 
 
+def scale_sample(count: int, rng: np.random.Generator | None = None
+                 ) -> npt.NDArray[np.intp] | slice:
+    """The touches whose pairwise distances the scale check compares: all of them up to
+    ``SCALE_SAMPLE_TOUCHES``, else that many drawn without replacement by ``rng`` (default:
+    seeded ``SCALE_SAMPLE_SEED``), in file order."""
+    if count <= SCALE_SAMPLE_TOUCHES:
+        return slice(None)
+    rng = np.random.default_rng(SCALE_SAMPLE_SEED) if rng is None else rng
+    return np.sort(rng.choice(count, SCALE_SAMPLE_TOUCHES, replace=False))
+
+
+def pair_distances(points: FloatArray) -> FloatArray:
+    """(k (k - 1) / 2,) Euclidean distances of every pair i < j of ``points`` (k, 3), in
+    the order of ``scipy.spatial.distance.pdist`` (numpy only, one row at a time)."""
+    k = len(points)
+    out = np.empty(k * (k - 1) // 2)
+    at = 0
+    for i in range(k - 1):
+        d = points[i + 1:] - points[i]
+        out[at:at + k - 1 - i] = np.sqrt(np.einsum("ij,ij->i", d, d))
+        at += k - 1 - i
+    return out
+
+
 def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
                      real_robot: bool) -> None:
     """Refuse a calibrated model that collapsed, mirrored, stretched or moved implausibly.
 
     ``real_robot``: the robot came from a description (DH/URDF of a real robot): its lengths
-    and twists are bounded by the machining bounds of the module docstring.
+    and twists are bounded by the machining bounds of the module docstring. The scale check
+    compares the pairwise distances of the touches of ``scale_sample`` (memory and time
+    bounded at any count).
     """
     problems: list[str] = []
     for nm in nominal.names:
@@ -147,9 +178,10 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
             dv = float(np.degrees(np.angle(np.exp(1j * (v1 - v0)))))
             if abs(dv) > TWIST_CHANGE_DEG:
                 problems.append(f"{nm} moved {dv:+.2f} deg (limit {TWIST_CHANGE_DEG:g} deg)")
-    t0 = tip_position(nominal.params, theta)
-    t1 = tip_position(calibrated.params, theta)
-    d0, d1 = pdist(t0), pdist(t1)
+    sample = theta[scale_sample(len(theta))]
+    t0 = tip_position(nominal.params, sample)
+    t1 = tip_position(calibrated.params, sample)
+    d0, d1 = pair_distances(t0), pair_distances(t1)
     keep = d0 > 1.0
     if keep.any():
         ratio = float(np.median(d1[keep] / d0[keep]))
