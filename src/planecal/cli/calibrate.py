@@ -32,6 +32,7 @@ from planecal.data.io import (
     sha256_of,
     split_list,
     write_json,
+    write_table,
 )
 from planecal.data.validate import check_touches
 from planecal.errors import InputError
@@ -40,7 +41,9 @@ from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
 from planecal.identification.stages import PIPELINE_METHODS, CalibrationOptions
 from planecal.output.htmlreport import write_report
 from planecal.output.report import (
+    PER_TOUCH_LIST_MAX,
     environment,
+    per_touch_table,
     point_summary_text,
     run_result_dict,
     run_summary_text,
@@ -58,7 +61,10 @@ HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", required=True, help="built-in name (puma560) or model YAML")
+    p.add_argument("--robot", required=True,
+                   help="built-in name (puma560, ur5, kuka_kr16, motoman_right, puma560_dh), a "
+                        "robot description (DH table or URDF, YAML) or an identification model "
+                        "YAML")
     p.add_argument("--data", required=True, action="append",
                    help="touch CSV (q1..qn in degrees; optional plane column); repeat or "
                         "comma-separate for several files")
@@ -91,6 +97,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test", metavar="TEST.csv", help="independent test touches")
     p.add_argument("--out", metavar="RESULT.json")
     p.add_argument("--model-out", metavar="CALIBRATED.yaml")
+    p.add_argument("--residuals-out", metavar="TOUCHES.csv|TOUCHES.npy",
+                   help="write every touch's residuals (before, after, normalised; plane, "
+                        "file line, kept; corrected joints for ILM) as CSV or, for a .npy "
+                        "name, a numpy structured array. RESULT.json lists them for up to "
+                        f"{PER_TOUCH_LIST_MAX:,} touches and summarises them above")
     p.add_argument("--max-iter", type=int, default=50)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--auto-fix", action="store_true",
@@ -230,6 +241,9 @@ def run(args: argparse.Namespace) -> int:
     check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     points = touches.points is not None
     if points:
+        if args.residuals_out:
+            raise InputError(f"{args.data} has x,y,z columns (point model): --residuals-out is "
+                             "for plane touches (point residuals are in RESULT.json)")
         if args.report:
             raise InputError(f"{args.data} has x,y,z columns (point model): --report is for "
                              "plane touches")
@@ -246,6 +260,8 @@ def run(args: argparse.Namespace) -> int:
     record = run_result_dict(result, _provenance(args, paths, points))
     if args.out:
         write_json(args.out, record)
+    if args.residuals_out:
+        write_table(args.residuals_out, per_touch_table(result))
     report = write_report(record, args.report) if args.report else None
     if result.did_not_fit and not args.write_unfit:
         if not args.quiet:
@@ -311,7 +327,7 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
             print(f"  note: {cli_wording(nt)}")
         for w in result.warnings[len(result.calibration.warnings):]:
             print(f"planecal: warning: {cli_wording(w)}", file=sys.stderr)
-    for path in (args.out, args.model_out, args.export, report):
+    for path in (args.out, args.residuals_out, args.model_out, args.export, report):
         if path:
             print(f"wrote {path}")
 
@@ -333,9 +349,10 @@ def _check_options(args: argparse.Namespace) -> None:
             check_not_input(Path(args.report) / name, inputs)
         if Path(args.report).exists() and not Path(args.report).is_dir():
             raise InputError(f"--report {args.report}: exists and is not a directory")
-    outs = [o for o in (args.out, args.model_out) if o]
-    if len(outs) == 2 and Path(outs[0]).resolve() == Path(outs[1]).resolve():
-        raise InputError(f"--out and --model-out both name {args.out}; give two files")
+    outs = [o for o in (args.out, args.model_out, args.residuals_out) if o]
+    if len({Path(o).resolve() for o in outs}) < len(outs):
+        raise InputError(f"--out, --model-out and --residuals-out name the same file "
+                         f"({', '.join(outs)}); give different files")
     for o in outs:
         if Path(o).is_dir():
             raise InputError(f"{o}: is a directory; give a file name")

@@ -56,7 +56,8 @@ def check_calibrate_options(args) -> None:
     paths = [p.strip() for item in args.data for p in str(item).split(",") if p.strip()]
     inputs = [*paths, args.test, args.robot, args.start]
     check_outputs([("--out", args.out), ("--model-out", args.model_out),
-                   ("--export", args.export)], inputs)
+                   ("--export", args.export),
+                   ("--residuals-out", getattr(args, "residuals_out", None))], inputs)
     if args.report:
         check_dir_output("--report", args.report)
         check_outputs([("--report", args.report)], inputs, folder_names=report_files())

@@ -167,7 +167,49 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 
 def write_json(path: str | os.PathLike, data: dict) -> None:
-    write_text(path, json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    """Write ``data`` as JSON atomically (``json_text``)."""
+    write_text(path, json_text(data))
+
+
+def json_text(data: object) -> str:
+    """JSON of ``data``: objects indented by 2, a list that holds no object on one line;
+    numpy values as numbers, NaN and inf as null. Lists of plain numbers are encoded by the
+    json module's C encoder in one call (a 1e5-long list in milliseconds, where the indenting
+    encoder walks it in Python)."""
+    return "".join(_json_parts(data, "")) + "\n"
+
+
+def _json_parts(obj: object, pad: str) -> Iterator[str]:
+    if isinstance(obj, dict):
+        if not obj:
+            yield "{}"
+            return
+        inner = pad + "  "
+        yield "{\n"
+        for i, (k, v) in enumerate(obj.items()):
+            yield f"{inner}{json.dumps(str(k))}: "
+            yield from _json_parts(v, inner)
+            yield ",\n" if i < len(obj) - 1 else "\n"
+        yield pad + "}"
+        return
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, list | tuple):
+        if not any(isinstance(v, dict) for v in obj):
+            try:  # plain numbers, strings, None and lists of them: one C-encoder call
+                yield json.dumps(obj, allow_nan=False)
+            except (TypeError, ValueError):  # a numpy value or a non-finite number inside
+                yield json.dumps(_jsonable(obj), allow_nan=False)
+            return
+        inner = pad + "  "
+        yield "[\n"
+        for i, v in enumerate(obj):
+            yield inner
+            yield from _json_parts(v, inner)
+            yield ",\n" if i < len(obj) - 1 else "\n"
+        yield pad + "]"
+        return
+    yield json.dumps(_jsonable(obj), allow_nan=False)
 
 
 def _jsonable(obj):
@@ -185,6 +227,49 @@ def _jsonable(obj):
     if isinstance(obj, np.bool_):
         return bool(obj)
     return obj
+
+
+TABLE_ROWS_PER_CHUNK = 100_000
+
+
+def write_table(path: str | os.PathLike, columns: dict[str, npt.NDArray]) -> None:
+    """Write equal-length columns atomically: ``.npy`` as one structured array (numeric
+    columns float64 or int64, text columns fixed-width unicode; ``np.load`` reads it without
+    pickle), any other name as CSV with a header (floats with 9 significant digits, NaN as an
+    empty cell). Written in chunks of ``TABLE_ROWS_PER_CHUNK`` rows."""
+    names = list(columns)
+    cols = [np.asarray(columns[k]) for k in names]
+    m = len(cols[0]) if cols else 0
+    if str(path).endswith(".npy"):
+        fields = []
+        for k, c in zip(names, cols, strict=True):
+            if c.dtype.kind in "fiub":
+                fields.append((k, c.dtype if c.dtype.kind == "f" else np.int64))
+            else:
+                fields.append((k, f"U{max(1, max((len(str(v)) for v in c), default=1))}"))
+        table = np.empty(m, dtype=fields)
+        for k, c in zip(names, cols, strict=True):
+            table[k] = c
+        buf = io.BytesIO()
+        np.save(buf, table, allow_pickle=False)
+        write_bytes(path, buf.getvalue())
+        return
+    kinds = ["f" if c.dtype.kind == "f" else "s" for c in cols]
+    with atomic_open(path) as fh:
+        fh.write(",".join(names) + "\n")
+        for a in range(0, m, TABLE_ROWS_PER_CHUNK):
+            b = min(m, a + TABLE_ROWS_PER_CHUNK)
+            parts = []
+            for c, kind in zip(cols, kinds, strict=True):
+                seg = c[a:b]
+                if kind == "f":
+                    txt = np.char.mod("%.9g", seg).astype(object)
+                    txt[~np.isfinite(seg)] = ""
+                    parts.append(txt)
+                else:
+                    parts.append(seg.astype(str).astype(object))
+            rows = [",".join(r) for r in zip(*parts, strict=True)]
+            fh.write("\n".join(rows) + "\n")
 
 
 def sha256_of(path: str | os.PathLike) -> str:

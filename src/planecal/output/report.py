@@ -14,8 +14,9 @@ import numpy.typing as npt
 import scipy
 
 from planecal.core.kinematics import tip_position
+from planecal.core.planes import multi_plane_loop
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import is_length, std_display, to_display
+from planecal.core.problem import PlaneProblem, is_length, std_display, to_display
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
@@ -82,15 +83,63 @@ def _fixed_values(cal) -> dict:
     return out
 
 
+PER_TOUCH_LIST_MAX = 20_000
+"""RESULT.json lists per-touch values (``residuals_after_mm``, ``residuals_before_mm``,
+``normalised_residuals``, ``theta_corrected_deg``, the outliers' per-touch lists) for at most
+this many touches, and the test lists for at most this many test touches. Above it each of
+those keys is null and ``per_touch`` holds their summaries (``residual_summary``); the full
+lists go to a side file on request (``per_touch_table``, ``planecal calibrate
+--residuals-out``). At 20,000 touches the lists are ~1.5 MB of JSON; at 1e6, ~150 MB and
+most of the run's time, for numbers no reader can take in one by one."""
+HISTOGRAM_BINS = 50
+
+
+def residual_summary(values: npt.ArrayLike | None) -> dict | None:
+    """Summary of a per-touch list (mm, or unitless for normalised residuals): count, mean,
+    std, rms, min, max, the 50/90/95/99 % quantiles of |value| and a ``HISTOGRAM_BINS``-bin
+    histogram (``edges``, ``counts``). None for None."""
+    if values is None:
+        return None
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"count": 0}
+    counts, edges = np.histogram(v, bins=HISTOGRAM_BINS)
+    q = np.quantile(np.abs(v), [0.5, 0.9, 0.95, 0.99])
+    return {"count": int(v.size), "mean": float(v.mean()), "std": float(v.std()),
+            "rms": float(np.sqrt(np.mean(v * v))), "min": float(v.min()),
+            "max": float(v.max()),
+            "abs_quantiles": {"50": float(q[0]), "90": float(q[1]), "95": float(q[2]),
+                              "99": float(q[3])},
+            "histogram": {"edges": edges.tolist(), "counts": counts.tolist()}}
+
+
+def _listed(count: int, lists: bool | None) -> bool:
+    return count <= PER_TOUCH_LIST_MAX if lists is None else lists
+
+
 def result_dict(cal: Calibration, extra: dict | None = None,
-                test_theta: npt.NDArray[np.float64] | None = None) -> dict:
+                test_theta: npt.NDArray[np.float64] | None = None, *,
+                lists: bool | None = None) -> dict:
     """RESULT.json content. Keys named in the issues are public contracts; only add keys.
 
     ``parameters``, ``corrections`` and ``std`` are keyed by parameter name, in mm and deg.
     ``std_mrad`` repeats ``std`` with angles in mrad (seed Table 4). ``nominal`` holds the
     nominal value of each free parameter (mm, deg). ``test_theta`` (mt, n) rad, the test
     touches, adds ``residuals_test_before_mm`` (the nominal model's plane distances).
+    ``lists``: write the per-touch lists (default: up to ``PER_TOUCH_LIST_MAX`` touches;
+    above it they are null and ``per_touch`` summarises them).
     """
+    listed = _listed(cal.poses, lists)
+    test_count = 0 if cal.residuals_test is None else len(cal.residuals_test)
+    test_listed = _listed(test_count, lists)
+
+    def listing(a: npt.NDArray[np.float64] | None, ok: bool) -> list | None:
+        return None if a is None or not ok else a.tolist()
+
+    test_before = None
+    if test_theta is not None and len(test_theta):
+        test_before = tip_position(cal.nominal.params, np.asarray(test_theta))[:, 2]
     out = {
         "method": cal.method,
         "robot": cal.nominal.name,
@@ -122,25 +171,33 @@ def result_dict(cal: Calibration, extra: dict | None = None,
         "poses": cal.poses,
         "correlation": {"names": list(cal.free), "matrix": cal.correlation.tolist()},
         "high_correlations": [{"a": a, "b": b, "rho": r} for a, b, r in cal.high_correlations],
-        "residuals_after_mm": cal.residuals_after.tolist(),
-        "residuals_before_mm": cal.residuals_before.tolist(),
-        "normalised_residuals": cal.normalised_residuals.tolist(),
+        "residuals_after_mm": listing(cal.residuals_after, listed),
+        "residuals_before_mm": listing(cal.residuals_before, listed),
+        "normalised_residuals": listing(cal.normalised_residuals, listed),
         "settings": cal.settings,
         "warnings": list(cal.warnings),
         "nominal": {nm: _deg(nm, cal.values[nm] - cal.corrections[nm]) for nm in cal.free},
-        "residuals_test_mm": None if cal.residuals_test is None else cal.residuals_test.tolist(),
+        "residuals_test_mm": listing(cal.residuals_test, test_listed),
     }
-    if test_theta is not None and len(test_theta):
-        out["residuals_test_before_mm"] = tip_position(cal.nominal.params,
-                                                       np.asarray(test_theta))[:, 2].tolist()
+    if test_before is not None:
+        out["residuals_test_before_mm"] = listing(test_before, test_listed)
     if cal.theta_corrected is not None:
-        out["theta_corrected_deg"] = np.degrees(cal.theta_corrected).tolist()
+        out["theta_corrected_deg"] = listing(np.degrees(cal.theta_corrected), listed)
     if cal.error_directions:
         out["error_directions"] = [
             {"singular_value": d.singular_value, "remaining": d.remaining,
              "parameters": list(d.parameters), "weights": list(d.weights)}
             for d in cal.error_directions
         ]
+    per_touch = {"count": cal.poses, "listed": listed, "list_limit": PER_TOUCH_LIST_MAX,
+                 "test_count": test_count, "test_listed": test_listed, "summaries": {
+                     "residuals_after_mm": residual_summary(cal.residuals_after),
+                     "residuals_before_mm": residual_summary(cal.residuals_before),
+                     "normalised_residuals": residual_summary(cal.normalised_residuals),
+                     "residuals_test_mm": residual_summary(cal.residuals_test)}}
+    if test_before is not None:
+        per_touch["summaries"]["residuals_test_before_mm"] = residual_summary(test_before)
+    out["per_touch"] = per_touch
     if extra:
         out.update(extra)
     return out
@@ -343,12 +400,15 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
-def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
+def run_result_dict(run: CalibrationRun, provenance: dict | None = None, *,
+                    lists: bool | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
     ``provenance`` (version, command, environment, data and input file hashes, ...) is
     added as given: what ``planecal calibrate`` writes is this with its own provenance, so
-    the Python call and the command give the same numbers.
+    the Python call and the command give the same numbers. ``lists``: as ``result_dict``
+    (default: per-touch lists up to ``PER_TOUCH_LIST_MAX`` touches, summaries above);
+    ``per_touch_table`` has the full lists.
     """
     cal = run.calibration
     extra = dict(provenance or {})
@@ -404,10 +464,86 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     if run.outliers is not None:
         extra["outliers"] = outlier_dict(run.outliers, cal, run.touches.theta,
                                          run.touches.lines, after=run.residuals_all_after)
+        if not _listed(run.touches.count, lists):
+            for k in ("normalised_all", "residuals_robust_mm", "residuals_all_after_mm"):
+                extra["outliers"][k] = None
     test = run.test
     problem = run.problem
     planes = getattr(problem, "planes", ())
-    return result_dict(cal, extra, test_theta=None if test is None or planes else test.theta)
+    return result_dict(cal, extra, test_theta=None if test is None or planes else test.theta,
+                       lists=lists)
+
+
+PER_TOUCH_COLUMNS = ("touch", "line", "plane", "set", "kept", "residual_before_mm",
+                     "residual_after_mm", "normalised_residual")
+"""Columns of ``per_touch_table`` (and of ``--residuals-out``), then q1..qn_corrected_deg
+for ILM fits."""
+
+
+def per_touch_table(run: CalibrationRun) -> dict[str, npt.NDArray]:
+    """Every touch's numbers, the full lists behind RESULT.json's ``per_touch`` summaries.
+
+    Column -> (m + mt,) array, calibration touches first, then the test touches: ``touch``
+    (1-based in its file set), ``line`` (file line, 0 when unknown), ``plane`` (label),
+    ``set`` ('calibration' or 'test'), ``kept`` (1 when the final fit used the touch; 0 for
+    a removed outlier and for test touches), ``residual_before_mm`` (nominal model) and
+    ``residual_after_mm`` (calibrated model: every touch, kept or removed),
+    ``normalised_residual`` (NaN where not fitted) and, for ILM fits, ``q<k>_corrected_deg``
+    (the corrected joint readings, NaN where not fitted). Plane touches only.
+    """
+    cal, t = run.calibration, run.touches
+    m = t.count
+    kept = np.asarray(run.kept, dtype=bool)
+    after = (run.residuals_all_after if run.residuals_all_after is not None
+             else np.full(m, np.nan))
+
+    def on_kept(values: npt.ArrayLike | None, shape: tuple[int, ...] = ()) -> FloatArray:
+        out = np.full((m, *shape), np.nan)
+        if values is not None:
+            out[kept] = np.asarray(values, dtype=float)
+        return out
+
+    before = on_kept(cal.residuals_before)
+    normalised = on_kept(cal.normalised_residuals)
+    labels = np.array(t.plane if t.plane is not None else ["reference"] * m, dtype=object)
+    cols: dict[str, list[npt.NDArray]] = {
+        "touch": [np.arange(1, m + 1)], "line": [np.asarray(t.lines or (0,) * m, dtype=int)],
+        "plane": [labels], "set": [np.full(m, "calibration", dtype=object)],
+        "kept": [kept.astype(int)], "residual_before_mm": [before],
+        "residual_after_mm": [after], "normalised_residual": [normalised]}
+    corrected = None
+    if cal.theta_corrected is not None:
+        corrected = on_kept(np.degrees(cal.theta_corrected), (t.theta.shape[1],))
+    test = run.test
+    if test is not None and cal.residuals_test is not None:
+        mt = test.count
+        test_labels = (test.plane if test.plane is not None else ["reference"] * mt)
+        nominal = run_result_test_before(run)
+        for k, v in (("touch", np.arange(1, mt + 1)),
+                     ("line", np.asarray(test.lines or (0,) * mt, dtype=int)),
+                     ("plane", np.array(test_labels, dtype=object)),
+                     ("set", np.full(mt, "test", dtype=object)), ("kept", np.zeros(mt, int)),
+                     ("residual_before_mm", nominal),
+                     ("residual_after_mm", np.asarray(cal.residuals_test, dtype=float)),
+                     ("normalised_residual", np.full(mt, np.nan))):
+            cols[k].append(v)
+        if corrected is not None:
+            corrected = np.vstack([corrected, np.full((mt, corrected.shape[1]), np.nan)])
+    table = {k: np.concatenate(v) for k, v in cols.items()}
+    if corrected is not None:
+        for j in range(corrected.shape[1]):
+            table[f"q{j + 1}_corrected_deg"] = corrected[:, j]
+    return table
+
+
+def run_result_test_before(run: CalibrationRun) -> FloatArray:
+    """(mt,) plane distances of the test touches with the nominal model (mm)."""
+    pb = run.problem
+    assert isinstance(pb, PlaneProblem) and pb.test_theta is not None
+    tp = (np.zeros(len(pb.test_theta), dtype=np.intp) if pb.test_plane_of is None
+          else np.asarray(pb.test_plane_of, dtype=np.intp))
+    loop = multi_plane_loop(pb.model.params.shape, tp, pb.planes)
+    return loop(pb.phi_bar, pb.test_theta)[0][:, 0]
 
 
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.core.kinematics import chain
+from planecal.core.kinematics import chain, tip_position
 from planecal.core.planes import tangents
 from planecal.core.problem import PlaneProblem
 from planecal.identification.pipeline import CalibrationRun
 
 CHAIN_POSES = 4
 """Robot poses drawn (spread over the touches)."""
+VIEW_TOUCHES_MAX = 5000
+"""Touches drawn at most: above it, this many evenly spread over the file (``touch_index``
+lists which; a canvas of 1e5 dots shows no more than 5000 do)."""
 
 
 def _r(a: np.ndarray, nd: int = 2) -> list:
@@ -33,15 +36,17 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
     model = cal.model
     theta = problem.theta
     m = theta.shape[0]
-    fk = chain(model.params, theta)
-    tips = fk.tip
+    shown = (np.arange(m) if m <= VIEW_TOUCHES_MAX
+             else np.unique(np.linspace(0, m - 1, VIEW_TOUCHES_MAX).round().astype(int)))
+    pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
+    fk = chain(model.params, theta[pick])
+    tips = tip_position(model.params, theta)
     plane_of = (np.zeros(m, dtype=int) if problem.plane_of is None
                 else np.asarray(problem.plane_of, dtype=int))
     labels = (list(run.assembled.labels) if run.assembled is not None and run.assembled.labels
               else ["plane"])
     labels += [sp.label for sp in problem.planes if sp.label not in labels]
-    pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
-    chains = [_r(fk.origins[:, i, :]) for i in pick]
+    chains = [_r(fk.origins[:, i, :]) for i in range(len(pick))]
     planes = []
     for k, lab in enumerate(labels[:len(problem.planes) + 1]):
         if k == 0:
@@ -64,9 +69,11 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
         "frame": "frame -1 (the reference plane frame), mm; calibrated model",
         "chains": chains,
         "chain_touches": [int(i) for i in pick],
-        "tips": _r(tips),
-        "residuals_mm": _r(cal.residuals_after, 5),
-        "plane_of": plane_of.tolist(),
+        "tips": _r(tips[shown]),
+        "residuals_mm": _r(np.asarray(cal.residuals_after)[shown], 5),
+        "plane_of": plane_of[shown].tolist(),
+        "touch_count": int(m),
+        "touch_index": None if m <= VIEW_TOUCHES_MAX else shown.tolist(),
         "plane_labels": [str(x) for x in labels[:len(problem.planes) + 1]],
         "planes": planes,
     }
