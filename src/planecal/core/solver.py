@@ -33,9 +33,6 @@ from typing import cast
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg.lapack import dpotrf as _potrf
-from scipy.linalg.lapack import dpotri as _potri
-from scipy.linalg.lapack import dpotrs as _potrs
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -161,6 +158,27 @@ def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
     Q = np.einsum("mcn,n,mdn->mcd", Jq, sigma_theta**2, Jq) + np.diag(sigma_y**2)
     L = np.sqrt(Q) if C == 1 else np.linalg.cholesky(Q)
     return Q, L
+
+
+@functools.cache
+def _lapack():
+    """scipy's LAPACK wrappers, loaded at the first fit: importing scipy.linalg costs ~0.15 s,
+    which ``planecal --help`` and commands that never fit should not pay."""
+    from scipy.linalg import lapack  # deferred: heavy (see the docstring)
+
+    return lapack
+
+
+def _potrf(H: FloatArray, lower: bool = True):
+    return _lapack().dpotrf(H, lower=lower)
+
+
+def _potrs(c: FloatArray, b: FloatArray, lower: bool = True):
+    return _lapack().dpotrs(c, b, lower=lower)
+
+
+def _potri(c: FloatArray, lower: bool = True):
+    return _lapack().dpotri(c, lower=lower)
 
 
 def _diagonal_q(sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:

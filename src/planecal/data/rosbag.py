@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from planecal.core.problem import Touches
 from planecal.errors import InputError
@@ -155,6 +154,9 @@ def still_onsets(t: FloatArray, q: FloatArray, tol: float, duration: float) -> F
         return np.zeros(0)
     # trailing window [i - w + 1, i]: a centred filter of size w shifted by origin
     origin = (w - 1) // 2 if w % 2 else w // 2 - 1
+    # deferred: scipy.ndimage takes ~0.2 s to import, and only rest detection needs it
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
     hi = maximum_filter1d(q, size=w, axis=0, origin=origin, mode="nearest")
     lo = minimum_filter1d(q, size=w, axis=0, origin=origin, mode="nearest")
     rest = np.all(hi - lo <= tol, axis=1)

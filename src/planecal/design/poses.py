@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import curve_fit
 
 from planecal.core.model import Model
 from planecal.data.simulate import TouchPlan, candidate_poses, simulate
@@ -121,6 +120,8 @@ def _trend(m: FloatArray, a: float, b: float) -> FloatArray:
 
 def fit_trend(sizes: npt.ArrayLike, nai: FloatArray) -> Trend:
     """Fit ``TREND_MODEL`` to the per-size medians of ``nai`` (S, draws)."""
+    from scipy.optimize import curve_fit  # deferred: scipy.optimize takes ~0.3 s to import
+
     m = np.asarray(sizes, dtype=float)
     med = np.median(nai, axis=1)
     b0 = 0.25 * float(m.min())

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.distance import pdist
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
@@ -102,10 +101,42 @@ class CrossCheck:
         return dict(self.__dict__)
 
 
+PAIR_SAMPLE_MAX = 2000
+"""``distance_stats`` compares all pairs of at most this many tip points: every point up to
+this count, above it this many drawn by ``pair_sample`` (~2e6 pairs, ~50 MB at any count,
+where all pairs of 1e5 points would need 120 GB)."""
+PAIR_SAMPLE_SEED = 0
+
+
+def pair_sample(count: int, limit: int = PAIR_SAMPLE_MAX, seed: int = PAIR_SAMPLE_SEED
+                ) -> npt.NDArray[np.intp] | slice:
+    """The points whose pairwise distances are compared: all of them up to ``limit``, else
+    ``limit`` drawn without replacement by ``numpy.random.default_rng(seed)``, in order (the
+    same points for the same count: repeatable)."""
+    if count <= limit:
+        return slice(None)
+    return np.sort(np.random.default_rng(seed).choice(count, limit, replace=False))
+
+
+def pair_distances(points: FloatArray) -> FloatArray:
+    """(k (k - 1) / 2,) Euclidean distances of every pair i < j of ``points`` (k, 3), in
+    the order of ``scipy.spatial.distance.pdist`` (numpy only, one row at a time)."""
+    k = len(points)
+    out = np.empty(k * (k - 1) // 2)
+    at = 0
+    for i in range(k - 1):
+        d = points[i + 1:] - points[i]
+        out[at:at + k - 1 - i] = np.sqrt(np.einsum("ij,ij->i", d, d))
+        at += k - 1 - i
+    return out
+
+
 def distance_stats(pa: FloatArray, pb: FloatArray) -> tuple[float, float, float]:
     """RMS, maximum |.| and mean of the inter-point distance differences of two (m, 3) point
-    sets at the same poses, mm (all m (m - 1) / 2 pairs; free of either frame)."""
-    diff = pdist(pa) - pdist(pb)
+    sets at the same poses, mm (free of either frame): all m (m - 1) / 2 pairs up to
+    ``PAIR_SAMPLE_MAX`` points, the pairs of ``pair_sample``'s points above."""
+    pick = pair_sample(len(pa))
+    diff = pair_distances(pa[pick]) - pair_distances(pb[pick])
     return (float(np.sqrt(np.mean(diff**2))), float(np.max(np.abs(diff))),
             float(np.mean(diff)))
 

@@ -15,7 +15,6 @@ from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model, canonical_vector
@@ -113,8 +112,18 @@ def chi2_region(dof: float, level: float = 0.99) -> tuple[float, float]:
 
 @lru_cache(maxsize=256)
 def _chi2_region(dof: float, level: float) -> tuple[float, float]:
-    a = (1 - level) / 2
-    return float(stats.chi2.ppf(a, dof)), float(stats.chi2.ppf(1 - a, dof))
+    # deferred: scipy.special loads at the first chi-square, not at import (--help stays fast)
+    from scipy.special import gammaincinv
+
+    a = (1 - level) / 2  # scipy.stats.chi2.ppf(p, dof) is 2 gammaincinv(dof / 2, p)
+    return float(2 * gammaincinv(dof / 2, a)), float(2 * gammaincinv(dof / 2, 1 - a))
+
+
+def normal_quantile(p: float) -> float:
+    """The standard normal quantile (``scipy.stats.norm.ppf(p)``, which is ``ndtri(p)``)."""
+    from scipy.special import ndtri  # deferred, as in _chi2_region
+
+    return float(ndtri(p))
 
 
 DID_NOT_FIT_FACTOR = 3.0

@@ -28,7 +28,6 @@ from typing import cast
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
 
 from planecal.core.model import parse_name
 from planecal.core.planes import is_plane_param
@@ -46,6 +45,14 @@ SCALE_COSINE = 0.99
 """A direction is 'scale' when |cos| with the vector of length values exceeds this."""
 N_WEAK = 3
 
+
+
+def _scipy_linalg():
+    """scipy.linalg, imported at the first pivoted QR or null space (not at import: ~0.15 s
+    that ``planecal --help`` should not pay)."""
+    import scipy.linalg  # deferred: heavy (see the docstring)
+
+    return scipy.linalg
 
 def column_scaled(jacobian: FloatArray, *, rtol: float = 1e-10) -> tuple[FloatArray, FloatArray]:
     """Scale the columns of ``jacobian`` (m, N) to unit norm.
@@ -356,7 +363,7 @@ def _sparse_basis(W: FloatArray) -> FloatArray:
     Pivots come from column-pivoted QR of W^T (Golub-Klema-Stewart subset selection): the
     parameters with the largest share of the subspace, in pivot order.
     """
-    piv = scipy.linalg.qr(W.T, pivoting=True, mode="r")[1][: W.shape[1]]
+    piv = _scipy_linalg().qr(W.T, pivoting=True, mode="r")[1][: W.shape[1]]
     return W @ np.linalg.inv(W[piv, :])
 
 
@@ -423,7 +430,7 @@ def identifiability(jacobian: FloatArray, names: tuple[str, ...], *,
         if np.linalg.norm(proj) > SCALE_COSINE * np.linalg.norm(Ls):
             found.append(_direction(proj, ones, Js, safe, names, Ls, sigma, kind="scale"))
             parts.append(proj[:, None] / np.linalg.norm(proj))
-            W = W @ scipy.linalg.null_space((W.T @ proj)[None, :])
+            W = W @ _scipy_linalg().null_space((W.T @ proj)[None, :])
     if W.shape[1]:
         B = _sparse_basis(W)
         found += [_direction(b, ones, Js, safe, names, Ls, sigma) for b in B.T]
@@ -442,7 +449,7 @@ def identifiability(jacobian: FloatArray, names: tuple[str, ...], *,
                       for b in _sparse_basis(Wb).T]
             parts.append(_orth(to_scaled[:, None] * Wb))
     basis = _orth(np.column_stack(parts)) if parts else np.zeros((N, 0))
-    Q = scipy.linalg.null_space(basis.T) if basis.shape[1] else np.eye(N)
+    Q = _scipy_linalg().null_space(basis.T) if basis.shape[1] else np.eye(N)
     weak: tuple[NullDirection, ...] = ()
     if Q.shape[1]:
         _, _, vt = np.linalg.svd(Js @ Q, full_matrices=False)

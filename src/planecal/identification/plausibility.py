@@ -44,6 +44,7 @@ from planecal.core.model import Model, parse_name
 from planecal.core.planes import fit_plane_points
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import PlanecalError
+from planecal.identification.crosscheck import pair_distances, pair_sample
 from planecal.identification.priors import parameter_group
 
 FloatArray = npt.NDArray[np.float64]
@@ -119,38 +120,14 @@ def check_fit(rms_after: float, touches: Touches) -> None:
            if single else ""))
 
 
-def scale_sample(count: int, rng: np.random.Generator | None = None
-                 ) -> npt.NDArray[np.intp] | slice:
-    """The touches whose pairwise distances the scale check compares: all of them up to
-    ``SCALE_SAMPLE_TOUCHES``, else that many drawn without replacement by ``rng`` (default:
-    seeded ``SCALE_SAMPLE_SEED``), in file order."""
-    if count <= SCALE_SAMPLE_TOUCHES:
-        return slice(None)
-    rng = np.random.default_rng(SCALE_SAMPLE_SEED) if rng is None else rng
-    return np.sort(rng.choice(count, SCALE_SAMPLE_TOUCHES, replace=False))
-
-
-def pair_distances(points: FloatArray) -> FloatArray:
-    """(k (k - 1) / 2,) Euclidean distances of every pair i < j of ``points`` (k, 3), in
-    the order of ``scipy.spatial.distance.pdist`` (numpy only, one row at a time)."""
-    k = len(points)
-    out = np.empty(k * (k - 1) // 2)
-    at = 0
-    for i in range(k - 1):
-        d = points[i + 1:] - points[i]
-        out[at:at + k - 1 - i] = np.sqrt(np.einsum("ij,ij->i", d, d))
-        at += k - 1 - i
-    return out
-
-
 def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
                      real_robot: bool) -> None:
     """Refuse a calibrated model that collapsed, mirrored, stretched or moved implausibly.
 
     ``real_robot``: the robot came from a description (DH/URDF of a real robot): its lengths
     and twists are bounded by the machining bounds of the module docstring. The scale check
-    compares the pairwise distances of the touches of ``scale_sample`` (memory and time
-    bounded at any count).
+    compares the pairwise distances of the touches of ``crosscheck.pair_sample`` (memory
+    and time bounded at any count).
     """
     problems: list[str] = []
     for nm in nominal.names:
@@ -178,7 +155,7 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
             dv = float(np.degrees(np.angle(np.exp(1j * (v1 - v0)))))
             if abs(dv) > TWIST_CHANGE_DEG:
                 problems.append(f"{nm} moved {dv:+.2f} deg (limit {TWIST_CHANGE_DEG:g} deg)")
-    sample = theta[scale_sample(len(theta))]
+    sample = theta[pair_sample(len(theta), SCALE_SAMPLE_TOUCHES, SCALE_SAMPLE_SEED)]
     t0 = tip_position(nominal.params, sample)
     t1 = tip_position(calibrated.params, sample)
     d0, d1 = pair_distances(t0), pair_distances(t1)

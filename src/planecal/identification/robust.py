@@ -22,7 +22,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
 from planecal.core.kinematics import tip_position
 from planecal.core.problem import PlaneProblem, to_display
@@ -112,6 +111,9 @@ def detect_outliers(problem: PlaneProblem, *, loss: str = "cauchy",
     threshold : float, |normalised residual| limit (default 4.5)
     max_rounds : int, reweighting rounds after the plain start
     """
+    # deferred: scipy.optimize (~0.3 s to import) only for a robust pass, not at import
+    from scipy.optimize import least_squares
+
     if loss not in LOSSES:
         raise InputError(f"outlier loss '{loss}' is not one of {', '.join(LOSSES)}")
     if not threshold > 0:

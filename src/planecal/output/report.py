@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy
 
 from planecal.core.kinematics import tip_position
 from planecal.core.planes import multi_plane_loop
@@ -65,6 +64,8 @@ def _deg(name: str, v: float) -> float:
 
 def environment() -> dict:
     """Versions that decide the numbers: Python, numpy, scipy, platform (for RESULT.json)."""
+    import scipy  # deferred: only its version is needed, when a result is written
+
 
 
     return {"python": platform.python_version(), "numpy": np.__version__,

@@ -70,10 +70,21 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
         "chains": chains,
         "chain_touches": [int(i) for i in pick],
         "tips": _r(tips[shown]),
-        "residuals_mm": _r(np.asarray(cal.residuals_after)[shown], 5),
+        "residuals_mm": _r(cal.residuals_after if m <= VIEW_TOUCHES_MAX else
+                           _every_touch(run, cal.residuals_after, m)[shown], 5),
         "plane_of": plane_of[shown].tolist(),
         "touch_count": int(m),
         "touch_index": None if m <= VIEW_TOUCHES_MAX else shown.tolist(),
         "plane_labels": [str(x) for x in labels[:len(problem.planes) + 1]],
         "planes": planes,
     }
+
+
+def _every_touch(run: CalibrationRun, kept_values: np.ndarray, m: int) -> np.ndarray:
+    """(m,) plane distances after calibration of every touch of the problem."""
+    every = run.residuals_all_after
+    if every is not None and len(every) == m:
+        return np.asarray(every)
+    out = np.full(m, np.nan)
+    out[: len(kept_values)] = kept_values
+    return out

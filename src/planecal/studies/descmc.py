@@ -29,7 +29,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from planecal.core.model import KINDS, Model
 from planecal.core.planes import is_plane_param
@@ -46,6 +45,7 @@ from planecal.design.parallel import map_tasks
 from planecal.design.plan import candidate_touches
 from planecal.errors import PlanecalError
 from planecal.identification.assemble import assemble
+from planecal.identification.identify import normal_quantile
 from planecal.identification.stages import CalibrationOptions, fit_touches
 from planecal.robot.describe import RobotDescription
 from planecal.studies.experiment import MonteCarloRow, MonteCarloSummary
@@ -244,7 +244,7 @@ def description_montecarlo(setup: DescriptionSetup, trials: int, rng: np.random.
                      scheduler=scheduler, progress=progress)
     summaries: dict[str, MonteCarloSummary] = {}
     failed: dict[str, int] = {}
-    z = stats.norm.ppf(0.975)
+    z = normal_quantile(0.975)
     for meth in setup.methods:
         done: list[tuple] = [d for o in outs if (d := o[meth]) is not None]
         failed[meth] = trials - len(done)

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
@@ -22,7 +21,12 @@ from planecal.core.problem import PlaneProblem, is_length
 from planecal.data.ik import numerical_ik
 from planecal.data.simulate import Simulation, TouchPlan, simulate, true_robot
 from planecal.design.parallel import map_tasks
-from planecal.identification.identify import DEFAULT_PRIOR_STD, Calibration, identify
+from planecal.identification.identify import (
+    DEFAULT_PRIOR_STD,
+    Calibration,
+    identify,
+    normal_quantile,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -200,6 +204,8 @@ class MonteCarloSummary:
 
     def chi2_ks_pvalue(self) -> float:
         """Kolmogorov-Smirnov p-value of the chi-square sample against chi2(expected)."""
+        from scipy import stats  # deferred: scipy.stats takes ~0.6 s to import
+
         return float(stats.kstest(self.chi2, "chi2", args=(self.chi2_expected,)).pvalue)
 
 
@@ -257,7 +263,7 @@ def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
         errs = np.array([o[meth][0] for o in outs])
         stds = np.array([o[meth][1] for o in outs])
         free = outs[0][meth][6]
-        z = stats.norm.ppf(0.975)
+        z = normal_quantile(0.975)
         cover = np.mean(np.abs(errs) <= z * stds, axis=0)
         rows = tuple(
             MonteCarloRow(name=nm, bias=float(np.mean(errs[:, k])),
