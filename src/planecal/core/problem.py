@@ -110,7 +110,7 @@ class Touches:
         for name in ("plane", "pose"):
             val = getattr(self, name)
             if val is not None:
-                val = tuple(str(v) for v in val)
+                val = tuple(map(str, val))  # C loop: str of a str is itself
                 if len(val) != m:
                     raise InputError(f"{self.source or 'touches'}: {len(val)} {name} labels "
                                      f"for {m} touches")
@@ -121,7 +121,8 @@ class Touches:
                 raise InputError(f"{self.source or 'touches'}: points have shape {pts.shape}, "
                                  f"expected ({m}, 3)")
             object.__setattr__(self, "points", pts)
-        lines = tuple(int(v) for v in self.lines)
+        lines = (tuple(np.asarray(self.lines, dtype=np.int64).tolist())
+                 if len(self.lines) else ())
         if lines and len(lines) != m:
             raise InputError(f"{self.source or 'touches'}: {len(lines)} line numbers for "
                              f"{m} touches")
@@ -140,15 +141,15 @@ class Touches:
         """The touches selected by ``mask`` ((m,) bool, or integer indices), in that order."""
         idx = _as_index(mask, self.count)
 
-        def pick(t: tuple[str, ...] | None) -> tuple[str, ...] | None:
-            return None if t is None else tuple(t[i] for i in idx)
+        def pick(t: tuple | None) -> tuple | None:  # numpy's take, not a Python loop
+            return None if t is None else tuple(np.array(t, dtype=object)[idx].tolist())
 
         return Touches(
             theta=self.theta[idx],
             plane=pick(self.plane),
             pose=pick(self.pose),
             points=None if self.points is None else self.points[idx],
-            lines=tuple(self.lines[i] for i in idx) if self.lines else (),
+            lines=pick(self.lines) if self.lines else (),
             source=self.source,
         )
 

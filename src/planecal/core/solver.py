@@ -97,6 +97,10 @@ class LoopProblem:
     k_free_only : bool
         ``g`` returns K of the free parameters only, (m, C, N) in the order of ``free``,
         instead of all N_all (it computes less; default False).
+    phi_start : (N_all,) or None
+        Where the iteration starts (a warm start, e.g. the solution of a similar problem);
+        None: at ``phi_bar``. The solution does not depend on it (to the stopping tolerance)
+        where the problem has one minimum; only the number of steps does.
     """
 
     g: LoopFunction
@@ -108,6 +112,7 @@ class LoopProblem:
     sigma_y: FloatArray
     prior_std: FloatArray
     k_free_only: bool = False
+    phi_start: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -331,7 +336,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     exact_joints = not sig_t.any()
     phi_bar_f = pb.phi_bar[free]
 
-    phi = pb.phi_bar.copy()
+    phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
     theta = pb.theta_bar.copy()
     y = pb.y_bar.copy()
     converged = False

@@ -155,13 +155,15 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
 
 
 def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
-                  folds: int,
-                  rng: np.random.Generator) -> tuple[float, float]:
+                  folds: int, rng: np.random.Generator,
+                  warm: tuple[tuple[str, ...], FloatArray] | None = None) -> tuple[float, float]:
     """Pooled k-fold held-out RMS (nominal, calibrated), folds stratified by plane.
 
     Held-out touches are predicted on the planes as the training fit knows them (the
     reference plane p_z = 0, the others with their fitted parameters): the plane poses are
-    part of what a calibration claims.
+    part of what a calibration claims. ``warm``: (names, phi) of the fit to all touches,
+    where every fold's fit starts (``stages.fit``): the same held-out RMS to the fits'
+    stopping tolerance, in fewer steps.
     """
     labels = (np.array(touches.plane, dtype=object) if touches.plane is not None
               else np.array(["reference"] * touches.count, dtype=object))
@@ -173,26 +175,29 @@ def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: Ca
     for k in range(folds):
         tr = touches.subset(np.flatnonzero(fold != k))
         te = touches.subset(np.flatnonzero(fold == k))
-        fit = fit_touches(robot, tr, options)
+        fit = fit_touches(robot, tr, options, warm=warm)
         nom_sq += float(np.sum(_predict(fit, te, False) ** 2))
         cal_sq += float(np.sum(_predict(fit, te, True) ** 2))
     return float(np.sqrt(nom_sq / touches.count)), float(np.sqrt(cal_sq / touches.count))
 
 
 def guard(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions, *,
-          folds: int | None = None,
-          rng: np.random.Generator | None = None) -> tuple[Guard, CalibrationOptions | None]:
+          folds: int | None = None, rng: np.random.Generator | None = None,
+          warm: tuple[tuple[str, ...], FloatArray] | None = None
+          ) -> tuple[Guard, CalibrationOptions | None]:
     """Check by k-fold cross-validation that calibrating beats the nominal model.
 
     Returns the verdict and the options to use: ``options`` when the calibration predicts
     held-out touches at least as well as the nominal model; else ILM with the default prior
-    (2 mm, 2 mrad) if that does; else ``None`` (keep the nominal model).
+    (2 mm, 2 mrad) if that does; else ``None`` (keep the nominal model). ``warm``: the
+    (names, phi) of the calibration being judged, where the folds' fits start (the
+    fallback's folds start cold).
     """
     folds = options.guard_folds if folds is None else folds
     rng = np.random.default_rng(options.guard_seed) if rng is None else rng
     state = rng.bit_generator.state  # the ILM fallback is judged on the same folds
     try:
-        nom, cal = kfold_heldout(robot, touches, options, folds, rng)
+        nom, cal = kfold_heldout(robot, touches, options, folds, rng, warm)
     except (IdentifiabilityError, InputError) as err:
         return Guard(folds, np.nan, np.nan, "kept", f"cross-validation not possible: {err}"), \
             options

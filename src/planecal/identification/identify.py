@@ -250,7 +250,8 @@ def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
 
 def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
              xtol: float = 1e-10, check_rank: bool = True,
-             correlation_flag: float = 0.95, start: FloatArray | None = None) -> Calibration:
+             correlation_flag: float = 0.95, start: FloatArray | None = None,
+             warm: FloatArray | None = None) -> Calibration:
     """Calibrate from plane touches.
 
     Parameters
@@ -270,6 +271,11 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         Where the iteration starts (default: the nominal ``problem.phi_bar``, against which
         the corrections are reported). Only without a prior (NLS, or ILM with every prior
         std infinite): with a prior the start is its mean.
+    warm : (N_all,) or None
+        A warm start (``solver.LoopProblem.phi_start``): only where the iteration starts.
+        The rank check, the corrections and the prior stay at ``problem.phi_bar``; the
+        solution is the same as without it to the stopping tolerance, in fewer steps (the
+        guard's folds start at the full fit's solution).
     """
     if method not in METHODS:
         raise InputError(f"method '{method}' is not one of {', '.join(METHODS)}")
@@ -311,6 +317,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         g=g_loop, phi_bar=problem.phi_bar if start is None else np.asarray(start),
         free=idx, theta_bar=theta,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
+        phi_start=None if warm is None or start is not None else np.asarray(warm, dtype=float),
     )
     sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol,
                                           directions=method == "ilm"), idx)

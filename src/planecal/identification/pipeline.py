@@ -212,7 +212,8 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         guard_robot = robot
         if isinstance(robot, Model) and options.fixed_values:
             guard_robot = robot.with_values(options.fixed_values)
-        guard_result, use = guard(guard_robot, touches, guard_opts)
+        guard_result, use = guard(guard_robot, touches, guard_opts, warm=(
+            fitted.problem.names, fitted.problem.solution_phi(cal.values)))
         notes.append("guard: " + guard_result.note)
         if guard_result.action == "ilm-prior" and use is not None:
             problem = replace(problem, plane_sigma=use.plane_sigma, prior_std=None)

@@ -214,7 +214,8 @@ probing repeatability; it keeps the iteration well scaled on exact simulated dat
 
 def calibrate_with_tolerances(problem: PlaneProblem, tolerances: Tolerances | None = None, *,
                               sigma: float | None = None, max_iter: int = 50,
-                              sigma_iter: int = 10, rtol: float = 0.01) -> TolerancePriorFit:
+                              sigma_iter: int = 10, rtol: float = 0.01,
+                              warm: FloatArray | None = None) -> TolerancePriorFit:
     """MAP (ILM) calibration of a plane problem with the tolerance prior.
 
     ``sigma`` (mm) is the plane noise; if None it is estimated from the touches by the
@@ -223,18 +224,24 @@ def calibrate_with_tolerances(problem: PlaneProblem, tolerances: Tolerances | No
     residuals of a real robot are dominated by what no kinematic model holds (the ball's
     shape, compliance), not by the 0.02 mm repeatability: this sigma says how much of the
     misfit the prior lets the robot parameters explain.
+
+    ``warm`` (N_all,): a warm start for the first fit (``identify``'s ``warm``); each later
+    fit of the iteration then starts at the one before. The same fit to the stopping
+    tolerance, in fewer steps (the guard's folds).
     """
     prior = tolerance_prior(problem.model, problem.free, tolerances)
     if sigma is not None:
         pb = replace(problem, prior_std=prior, plane_sigma=float(sigma))
-        cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False)
+        cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False, warm=warm)
         return TolerancePriorFit(cal, pb, float(sigma), 0, prior)
     r0 = problem.loop()(problem.phi_bar, problem.theta)[0][:, 0]
     s = max(float(np.sqrt(np.mean(r0**2))), SIGMA_FLOOR_MM)
     it = 0
     while True:
         pb = replace(problem, prior_std=prior, plane_sigma=s)
-        cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False)
+        cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False, warm=warm)
+        if warm is not None:
+            warm = pb.solution_phi(cal.values)
         assert cal.chi2 is not None and cal.chi2_expected is not None  # ILM always has them
         ratio = cal.chi2 / cal.chi2_expected
         it += 1

@@ -317,10 +317,18 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
                     held_entries=held)
 
 
-def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
-    """Stage 2: identify the prepared problem (after a robust first pass if asked)."""
+def fit(prepared: Prepared, options: CalibrationOptions,
+        warm: tuple[tuple[str, ...], FloatArray] | None = None) -> Fitted:
+    """Stage 2: identify the prepared problem (after a robust first pass if asked).
+
+    ``warm``: (names, phi) of a similar problem's solution, a warm start when the names
+    are this problem's (``identify``'s ``warm``: the same fit, fewer steps)."""
     pb = prepared.problem
     outliers = None
+    start = None
+    if warm is not None and warm[0] == pb.names:  # the free values only; held ones stay
+        start = pb.phi_bar.copy()
+        start[pb.free_index()] = np.asarray(warm[1], dtype=float)[pb.free_index()]
     if options.method == "map":
         if options.outliers:
             # the robust pass is a plain fit: hold what the touches alone cannot determine
@@ -334,7 +342,8 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                 pb = pb.subset(keep)
                 outliers = replace(outliers, removed=True)
         mp = calibrate_with_tolerances(pb, options.tolerances, sigma=options.plane_sigma,
-                                       max_iter=options.max_iter)
+                                       max_iter=options.max_iter,
+                                       warm=None if options.outliers else start)
         cal = replace(mp.calibration, method="map", settings={
             **mp.calibration.settings, "tolerances": {
                 "joint_offset_mrad": options.tolerances.offset_rad * 1e3,
@@ -351,13 +360,13 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                                         threshold=options.outlier_threshold)
     elif options.method == "nls" or _no_prior(pb):
         try:
-            cal = identify(pb, method=options.method, max_iter=options.max_iter)
+            cal = identify(pb, method=options.method, max_iter=options.max_iter, warm=start)
         except IdentifiabilityError as err:  # perhaps only at a start far from the truth
             cal = _continuation(pb, options, None, err)
         if did_not_fit(cal):
             cal = _continuation(pb, options, cal)
     else:
-        cal = identify(pb, method=options.method, max_iter=options.max_iter)
+        cal = identify(pb, method=options.method, max_iter=options.max_iter, warm=start)
     return Fitted(calibration=cal, assembled=prepared.assembled, problem=pb,
                   auto_fixed=prepared.auto_fixed, reasons=prepared.reasons, outliers=outliers)
 
@@ -400,7 +409,9 @@ def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibrat
 
 
 def fit_touches(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
-                test: Touches | None = None) -> Fitted:
-    """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it)."""
+                test: Touches | None = None,
+                warm: tuple[tuple[str, ...], FloatArray] | None = None) -> Fitted:
+    """Both stages: prepare, then fit (no guard; ``pipeline.calibrate`` adds it).
+    ``warm``: as ``fit``'s."""
     options = resolve_method(robot, options)
-    return fit(prepare(robot, touches, options, test), options)
+    return fit(prepare(robot, touches, options, test), options, warm)
