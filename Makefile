@@ -9,6 +9,9 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	# compile the numba kernels into numba's cache now, so that no first run pays for it
+	PLANECAL_KERNEL=auto $(BIN)/python -c "from planecal.core.kinematics import kernel_name; \
+		print('planecal kinematics kernel:', kernel_name())"
 	touch $(STAMP)
 
 demo: $(STAMP)

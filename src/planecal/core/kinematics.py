@@ -22,8 +22,10 @@ Kernels: ``tip_position``, ``tip_jacobian`` and ``tip_jacobian_z`` run on numpy 
 poses, vectorised; the tested fallback) or on a compiled numba kernel
 (``planecal.core._numba_kernel``: one loop over poses, the chain in registers; ``pip install
 'planecal[fast]'``), same formulas, same numbers to rounding. ``PLANECAL_KERNEL`` chooses:
-``auto`` (default: numba when it imports, else numpy), ``numpy`` or ``numba``; it is read at
-every call, numba is imported at the first call that needs it. ``kernel_name()`` says which
+``auto`` (default: numba when it imports and the problem is large, else numpy), ``numpy``
+or ``numba``; it is read at every call. In ``auto`` numba is imported at the first call
+with at least ``AUTO_NUMBA_POSES`` poses (importing it and loading the compiled kernels
+costs ~0.5 s, more than it saves on smaller problems), and then used for every call. ``kernel_name()`` says which
 kernel runs, ``use_kernel(name)`` sets one for a ``with`` block. ``chain`` is numpy only.
 """
 
@@ -64,6 +66,11 @@ def _requested_kernel(value: str | None) -> str:
     return choice
 
 
+AUTO_NUMBA_POSES = 50_000
+"""``PLANECAL_KERNEL=auto``: the first call with this many poses loads numba (~0.5 s once per
+process; about 0.5 us saved per pose and evaluation, and a calibration evaluates its
+touches ~30 times: 50,000 touches recoup it). Smaller calls run on numpy until then."""
+
 _NUMBA_LOCK = threading.Lock()
 _NUMBA: list[tuple[ModuleType | None, str]] = []
 """Filled once, by the first call that asks for numba: (the kernel module, "") or (None, why
@@ -96,10 +103,14 @@ def _numba_kernel() -> tuple[ModuleType | None, str]:
     return _NUMBA[0]
 
 
-def _kernel() -> ModuleType | None:
-    """The numba kernel module when ``PLANECAL_KERNEL`` selects it, None for numpy."""
+def _kernel(poses: int | None = None) -> ModuleType | None:
+    """The numba kernel module when ``PLANECAL_KERNEL`` selects it, None for numpy
+    (``auto``: numba once loaded, or for a call of at least ``AUTO_NUMBA_POSES`` poses;
+    ``poses`` None counts as large)."""
     requested = _requested_kernel(os.environ.get(KERNEL_ENV))
     if requested == "numpy":
+        return None
+    if requested == "auto" and not _NUMBA and poses is not None and poses < AUTO_NUMBA_POSES:
         return None
     module, reason = _numba_kernel()
     if module is None and requested == "numba":
@@ -295,7 +306,7 @@ def tip_position(params: FloatArray, theta: FloatArray,
     params, theta = _check_inputs(params, theta)
     cols = _base_columns(base)
     m, n = theta.shape
-    kernel = _kernel()
+    kernel = _kernel(theta.shape[0])
     if kernel is not None:
         out = np.empty((m, 3))
         kernel.tip(params, np.ascontiguousarray(theta),
@@ -484,7 +495,7 @@ def _tip_jacobian_cm(params: FloatArray, theta: FloatArray,
     m, n = theta.shape
     n1 = n + 1
     nc = len(comps)
-    kernel = _kernel()
+    kernel = _kernel(theta.shape[0])
     if kernel is not None:
         tip_pm = np.empty((m, 3))
         jac_pm = np.empty((m, nc, 5 * n1))
@@ -573,7 +584,7 @@ def tip_jacobian_columns(params: FloatArray, theta: FloatArray, columns: npt.Arr
     cols = np.asarray(columns, dtype=np.int64).reshape(-1)
     if cols.size and (cols.min() < 0 or cols.max() >= 5 * n1):
         raise ValueError(f"columns must lie in 0..{5 * n1 - 1}, got {cols.min()}..{cols.max()}")
-    kernel = _kernel()
+    kernel = _kernel(theta.shape[0])
     if kernel is None:
         tj = tip_jacobian(params, theta, base)
         return TipJacobian(tip=tj.tip, d_params=tj.d_params[:, :, cols], d_theta=tj.d_theta)
