@@ -46,29 +46,35 @@ Evaluation = tuple[FloatArray, FloatArray, FloatArray]
 class MemoLoop:
     """A loop function that remembers its evaluations: the first one (the start, used by the
     identifiability check, the solver's first step and the "before" residuals) and the last
-    three (the solution: solver statistics, the check after the fit, the result's Jacobian).
+    two (the solution: solver statistics, the check after the fit, the result's Jacobian;
+    two, since a fit that stops unconverged may have evaluated a rejected trial last).
 
-    Keyed on the bytes of (phi, theta); the cached arrays are never written to by the users,
-    so a hit returns the very arrays of the first evaluation (same numbers, no copy).
+    Keyed on the bytes of phi and on theta by value: the very array (the usual case: every
+    caller passes the problem's readings), else one that compares equal. The theta arrays
+    are kept by reference, not copied (at 1e6 touches a copy is 48 MB per entry): the
+    readings a memo has seen must not be written to while it lives (one ``identify`` call;
+    planecal never writes them). The cached arrays are never written to by the users, so a
+    hit returns the very arrays of the first evaluation (same numbers, no copy).
     """
 
     def __init__(self, g: LoopFunction):
         self.g = g
-        self.first: tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation] | None = None
-        self.recent: list[tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation]] = []
+        self.first: tuple[bytes, FloatArray, Evaluation] | None = None
+        self.recent: list[tuple[bytes, FloatArray, Evaluation]] = []
 
     def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
         phi = np.asarray(phi, dtype=float)
         theta = np.asarray(theta, dtype=float)
-        key = (phi.tobytes(), theta.shape, theta.tobytes())
-        for k, v in ([self.first] if self.first else []) + self.recent:
-            if k == key:
+        key = phi.tobytes()
+        for k, th, v in ([self.first] if self.first else []) + self.recent:
+            if k == key and th.shape == theta.shape and (
+                    th is theta or np.array_equal(th, theta)):
                 return v
         val = self.g(phi, theta)
         if self.first is None:
-            self.first = (key, val)
+            self.first = (key, theta, val)
         else:
-            self.recent = [(key, val)] + self.recent[:2]
+            self.recent = [(key, theta, val)] + self.recent[:1]
         return val
 
 

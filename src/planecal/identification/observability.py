@@ -71,9 +71,17 @@ def column_scaled(jacobian: FloatArray, *, rtol: float = 1e-10) -> tuple[FloatAr
     return scaled, norms
 
 
+SVD_QR_ROWS = 20_000
+"""``_svd`` of a matrix with more rows than this takes the SVD of its (N, N) QR factor R
+(the same singular values and right vectors to rounding, ~1e-15 relative) instead of the
+thin SVD of all m rows, whose (m, N) left vectors no caller uses (216 MB at 1e6 touches)."""
+
+
 def _svd(scaled: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(N,) singular values, zero-padded when m < N, and (N, N) right vectors as columns."""
     m, N = scaled.shape
+    if m > SVD_QR_ROWS and m > N:
+        scaled = np.linalg.qr(scaled, mode="r")
     # thin SVD unless m < N, where the full V is needed for the missing directions
     _, s, vt = np.linalg.svd(scaled, full_matrices=m < N)
     return np.concatenate([s, np.zeros(N - s.size)]), vt.T
