@@ -51,8 +51,14 @@ TIP_RTOL = 1e-3
 """'Equal' tip error in the targets: within 0.1 % (fits of one parameter set by different
 tools agree to ~1e-6 relative; one parameter more or fewer moves it by several %)."""
 
-TARGETS = (("pybotics_case.py", 300.0), ("figaroh_case.py", 20.0))
-"""Issue 15: planecal NLS ahead of each peer's like-for-like ``expert`` configuration."""
+TARGETS = (("pybotics_case.py", "expert", 300.0), ("figaroh_case.py", "expert", 20.0),
+           ("figaroh_case.py", "expert-qr-outside", 20.0))
+"""Issue 15: planecal NLS ahead of each peer's like-for-like ``expert`` configuration; issue
+25: also of figaroh's with its base-parameter QR step outside the timing."""
+WHOLE_TARGET = 3.0
+"""Issue 25: planecal ahead of each peer by this factor as whole processes (one command or
+script each: interpreter start, imports, reading the case, one fit)."""
+WHOLE_PEER_CONFIG = "expert"
 
 PLANECAL_FIXED = ("gamma6", "d3", "d4", "a5", "alpha5")
 """Held at nominal: gamma6 (marker on axis 6), d3, d4 (parallel axes 2-4: only the sum of
@@ -184,6 +190,81 @@ class Peer:
             self.proc.wait(timeout=60)
 
 
+def planecal_files(case: dict) -> tuple[Path, Path]:
+    """The shared case as a planecal user holds it: the MDH model as an identification model
+    YAML and the 700 calibration poses as a touch CSV (q1..q6 deg, x, y, z mm)."""
+    from planecal.core.problem import Touches
+    from planecal.data.io import save_model, write_touches
+
+    model = sc.DATA_FILE.with_name("ur10_model.yaml")
+    data = sc.DATA_FILE.with_name("ur10_points.csv")
+    if not model.exists() or model.stat().st_mtime < sc.DATA_FILE.stat().st_mtime:
+        save_model(model, mdh_to_model(case["nominal_mdh"]), header="benchmarks shared case")
+        write_touches(data, Touches(theta=case["q_train"], points=case["p_train"]))
+    return model, data
+
+
+def whole_process(case: dict, peers_python: str, rounds: int, peers: bool) -> list[str]:
+    """Each tool as one process (``planecal calibrate`` on the case's files; each peer script
+    with ``--once expert``), interleaved over ``rounds`` rounds; wall and CPU of the child
+    (``os.wait4``). The load average before every round."""
+    import os as _os
+
+    model, data = planecal_files(case)
+    out_json = sc.DATA_FILE.with_name("whole_R.json")
+    cmds = {"planecal calibrate (NLS)": [
+        str(Path(sys.executable).with_name("planecal")), "calibrate", "--robot", str(model),
+        "--data", str(data), "--fix", ",".join(PLANECAL_FIXED), "--point-noise-mm",
+        str(case["noise_mm"]), "--out", str(out_json), "--quiet"]}
+    if peers:
+        for script in ("pybotics_case.py", "figaroh_case.py"):
+            cmds[f"{script.split('_')[0]} {WHOLE_PEER_CONFIG} (script)"] = [
+                peers_python, str(HERE / "peers" / script), "--once", WHOLE_PEER_CONFIG]
+    wall: dict[str, list[float]] = {k: [] for k in cmds}
+    cpu: dict[str, list[float]] = {k: [] for k in cmds}
+    fails: dict[str, str] = {}
+    loads = []
+    for _ in range(rounds):
+        loads.append(loadavg())
+        for k, argv in cmds.items():
+            t = time.perf_counter()
+            try:
+                proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL)
+            except OSError as err:
+                fails[k] = str(err)
+                continue
+            _, status, usage = _os.wait4(proc.pid, 0)
+            if _os.waitstatus_to_exitcode(status) != 0:
+                fails[k] = f"exit {_os.waitstatus_to_exitcode(status)}"
+            wall[k].append(time.perf_counter() - t)
+            cpu[k].append(usage.ru_utime + usage.ru_stime)
+    lines = [f"whole process: one command or script per tool (interpreter, imports, the case "
+             f"read from its files, one fit), {rounds} interleaved rounds; load average per "
+             f"round: {'; '.join(loads)}",
+             f"{'process':34}{'wall median':>12}{'wall range':>20}{'cpu median':>12}"
+             f"{'cpu range':>20}{'x planecal (cpu)':>18}"]
+    base = "planecal calibrate (NLS)"
+    c0 = float(np.median(cpu[base])) if cpu[base] else np.nan
+    for k in cmds:
+        if k in fails or not wall[k]:
+            lines.append(f"{k:34}  failed: {fails.get(k, 'no run')}")
+            continue
+        w, c = np.asarray(wall[k]), np.asarray(cpu[k])
+        lines.append(f"{k:34}{_fmt(float(np.median(w))):>12}"
+                     f"{_fmt(w.min()) + '-' + _fmt(w.max()):>20}{_fmt(float(np.median(c))):>12}"
+                     f"{_fmt(c.min()) + '-' + _fmt(c.max()):>20}{np.median(c) / c0:>18.2f}")
+    for k in cmds:
+        if k == base or k in fails or not cpu[k]:
+            continue
+        lead_c = float(np.median(cpu[k])) / c0
+        lead_w = float(np.median(wall[k])) / float(np.median(wall[base]))
+        lines.append(f"target: planecal ahead of {k} as whole processes by >= "
+                     f"x{WHOLE_TARGET:g}: x{lead_c:.2f} CPU, x{lead_w:.2f} wall -> "
+                     f"{'met' if min(lead_c, lead_w) >= WHOLE_TARGET else 'MISSED'}")
+    return lines
+
+
 def loadavg() -> str:
     try:
         return " ".join(Path("/proc/loadavg").read_text().split()[:3])
@@ -197,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inner", type=int, default=5, help="planecal timed runs per round")
     ap.add_argument("--peers-python", default=str(HERE.parent / ".venv-peers" / "bin" / "python"))
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--whole-rounds", type=int, default=5,
+                    help="interleaved rounds of the whole-process comparison (0: skip it)")
     args = ap.parse_args(argv)
     if not sc.DATA_FILE.exists():
         sc.write_case()
@@ -278,8 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     same = f"planecal NLS, xtol {PEERS_XTOL:g}"
     nls_t, nls_tip = summary[same][:2]
     dflt_t = summary["planecal NLS"][0]
-    for script, need in TARGETS:
-        key = f"{script}:expert"
+    for script, config, need in TARGETS:
+        key = f"{script}:{config}"
         if key not in summary:
             continue
         t, tip, tool = summary[key][:3]
@@ -291,11 +374,14 @@ def main(argv: list[str] | None = None) -> int:
               f"-> {'met' if ok else 'MISSED'} (at planecal's default xtol 1e-10: "
               f"x{t / dflt_t:.0f})")
     for key, (t, tip, tool, told, n) in summary.items():
-        if key.startswith("planecal") or key.endswith(":expert"):
+        if key.startswith("planecal") or key.endswith((":expert", ":expert-qr-outside")):
             continue
         print(f"info: planecal NLS (xtol {PEERS_XTOL:g}) vs {tool} ({n} parameters; told: "
               f"{told}): x{t / nls_t:.0f}, tip rms {nls_tip:.5f} vs {tip:.5f} mm "
               f"({100 * (nls_tip / tip - 1):+.1f} %)")
+    if args.whole_rounds:
+        print("\n".join(whole_process(case, args.peers_python, args.whole_rounds,
+                                      not args.no_peers)))
     return 0
 
 

@@ -36,10 +36,19 @@ def time_runs(fn, repeat: int) -> tuple[list[float], object]:
     return times, out
 
 
-def serve(configs: dict, repeat: int | None = None) -> None:
+def serve(configs: dict, repeat: int | None = None, once: str | None = None) -> None:
     """Run the configurations ``{name: (calibrate, report)}``: ``calibrate()`` returns a fit,
-    ``report(fit)`` the JSON-ready result dict. See the module docstring for the protocol."""
+    ``report(fit)`` the JSON-ready result dict. See the module docstring for the protocol.
+    ``once``: one calibration of that configuration, no warm-up, nothing printed but
+    ``{"t": seconds}`` (the whole-process comparison times the process around it)."""
     last: dict = {}
+    if once is not None:
+        with contextlib.redirect_stdout(io.StringIO()):
+            t = time.perf_counter()
+            configs[once][0]()
+            t = time.perf_counter() - t
+        emit({"t": t})
+        return
 
     def run(name: str) -> float:
         with contextlib.redirect_stdout(io.StringIO()):  # stdout is the protocol

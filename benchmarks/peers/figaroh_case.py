@@ -221,10 +221,13 @@ def exact_problem(robot: _Robot, q: np.ndarray, cfg: dict):
     return (lambda x: evaluate(x)[0]), (lambda x: evaluate(x)[1])
 
 
-def calibrate_exact(robot: _Robot, q: np.ndarray, p_m: np.ndarray, like_for_like: bool = True):
+def calibrate_exact(robot: _Robot, q: np.ndarray, p_m: np.ndarray, like_for_like: bool = True,
+                    cfg: dict | None = None):
     """figaroh as a knowledgeable user runs it: figaroh's QR base parameters (``base_set``),
-    then scipy ``least_squares(method='lm')`` with the exact Jacobian of ``exact_problem``."""
-    cfg = base_set(robot, q, like_for_like)
+    then scipy ``least_squares(method='lm')`` with the exact Jacobian of ``exact_problem``.
+    ``cfg``: the base set computed beforehand (the QR step depends only on the robot and the
+    poses; the ``expert, QR outside`` row times the fit alone)."""
+    cfg = base_set(robot, q, like_for_like) if cfg is None else cfg
     fkm, jac = exact_problem(robot, q, cfg)
     meas = p_m.T.reshape(-1)
     res = least_squares(lambda x: fkm(x).T.reshape(-1) - meas, np.zeros(len(cfg["param_name"])),
@@ -305,6 +308,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--serve", action="store_true")
+    ap.add_argument("--once", metavar="CONFIG", help="one calibration of CONFIG, as a whole "
+                    "process would run it (compare.py's whole-process rows), then exit")
     ap.add_argument("--rank", action="store_true", help="print the span check and exit")
     args = ap.parse_args()
     case = load_case()
@@ -348,6 +353,13 @@ def main() -> None:
     def expert(pm):
         return calibrate_exact(robot, q, pm, like_for_like=True)
 
+    qr_done: dict = {}  # the base set, made by the first (warm-up, untimed) call
+
+    def expert_qr_outside(pm):
+        if "cfg" not in qr_done:
+            qr_done["cfg"] = base_set(robot, q, True)
+        return calibrate_exact(robot, q, pm, like_for_like=True, cfg=dict(qr_done["cfg"]))
+
     def expert_marker_given(pm):
         return calibrate_exact(robot, q, pm, like_for_like=False)
 
@@ -359,6 +371,10 @@ def main() -> None:
             "expert", "QR base set less the 2 parallel-axis tilts, + marker x (pEEx_1): "
             "planecal's parameter set; lm, exact Jacobian (Pinocchio frame kinematic "
             "regressor)", "-", expert)),
+        "expert-qr-outside": (lambda: expert_qr_outside(p), report(
+            "expert, QR outside the timing", "as expert; figaroh's QR base-parameter step "
+            "(calculate_base_kinematics_regressor: robot and poses only) computed once "
+            "beforehand and not timed", "-", expert_qr_outside)),
         "expert-marker-given": (lambda: expert_marker_given(p), report(
             "expert, marker given", "QR base set (incl. 2 parallel-axis tilts), lm, exact "
             "Jacobian (Pinocchio frame kinematic regressor)", "marker", expert_marker_given)),
@@ -366,7 +382,7 @@ def main() -> None:
             "example, marker given", "QR base set, least_squares lm, FD on calc_updated_fkm",
             "marker", example)),
     }
-    serve(configs, None if args.serve else args.repeat)
+    serve(configs, None if args.serve else args.repeat, once=args.once)
 
 
 if __name__ == "__main__":

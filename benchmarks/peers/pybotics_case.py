@@ -140,6 +140,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--serve", action="store_true")
+    ap.add_argument("--once", metavar="CONFIG", help="one calibration of CONFIG, as a whole "
+                    "process would run it (compare.py's whole-process rows), then exit")
     ap.add_argument("--rank", action="store_true", help="print the rank check and exit")
     args = ap.parse_args()
     case = load_case()
@@ -218,7 +220,7 @@ def main() -> None:
             "example, world given", "least_squares trf, 2-point FD, 24 MDH, per-pose "
             "distance (pybotics' example)", "world frame, marker", example)),
     }
-    serve(configs, None if args.serve else args.repeat)
+    serve(configs, None if args.serve else args.repeat, once=args.once)
 
 
 if __name__ == "__main__":
