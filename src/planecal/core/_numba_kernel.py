@@ -20,7 +20,9 @@ allowed; outputs preallocated C-contiguous and overwritten):
   theta_j + gamma_j is an angle sum (equal to the direct value to an ulp)
 
 ``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
-for the default frame). Each call allocates its own scratch arrays: no shared mutable state,
+for the default frame). ``tip`` and ``tip_jacobian`` run blocks of ``POSE_BLOCK`` poses in
+parallel (``numba.prange``: both cores at 1e5 poses; the same bits as one thread). Each call
+allocates its own scratch arrays: no shared mutable state,
 and with ``nogil`` threads can run the kernels concurrently.
 """
 
@@ -36,17 +38,24 @@ _OUT2 = types.Array(types.float64, 2, "C")
 _OUT3 = types.Array(types.float64, 3, "C")
 
 
-def _compiled(signature):
+def _compiled(signature, parallel: bool = False):
     """``njit(signature, nogil=True)`` with numba's on-disk cache where it finds a writable
-    cache folder (numba raises RuntimeError at decoration where it finds none)."""
+    cache folder (numba raises RuntimeError at decoration where it finds none);
+    ``parallel``: the pose blocks of a ``numba.prange`` loop run on all cores."""
 
     def deco(f):
         try:
-            return numba.njit(signature, cache=True, nogil=True)(f)
+            return numba.njit(signature, cache=True, nogil=True, parallel=parallel)(f)
         except RuntimeError:
-            return numba.njit(signature, nogil=True)(f)
+            return numba.njit(signature, nogil=True, parallel=parallel)(f)
 
     return deco
+
+
+POSE_BLOCK = 2048
+"""Poses per block of the parallel kernels: each block is one task of the ``prange`` loop,
+with its own scratch arrays (every pose is computed alone, so the results do not depend on
+the blocks or the threads: the same bits on 1 or 2 cores)."""
 
 
 @numba.njit(inline="always")
@@ -118,18 +127,25 @@ def _pose_scratch(n1):
             np.empty((n1 + 1, 3)))
 
 
-@_compiled(types.void(_IN2, _IN2, _IN2, _OUT2))
-def tip(params, theta, base, out):
-    m = theta.shape[0]
+@numba.njit(nogil=True)
+def _tip_block(params, theta, base, out, lo, hi):
+    """``tip`` of poses lo..hi-1 (one task of the parallel loop)."""
     n1 = params.shape[0]
     rots, c0, s0, start = _chain_constants(params, base)
-    for i in range(m):
+    for i in range(lo, hi):
         frame = start
         for j in range(n1):
             c, s = _cos_sin(params, theta, i, j, c0, s0)
             _, frame = _row(frame, c, s, params[j, 1], params[j, 2], rots[j])
         o = frame[3]
         out[i, 0], out[i, 1], out[i, 2] = o[0], o[1], o[2]
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _OUT2), parallel=True)
+def tip(params, theta, base, out):
+    m = theta.shape[0]
+    for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
+        _tip_block(params, theta, base, out, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
 
 
 @numba.njit(inline="always")
@@ -186,15 +202,23 @@ def _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, 
             row[b + 4] = yax[j, u] * rel[j + 1, v] - yax[j, v] * rel[j + 1, u]
 
 
-@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _OUT2, _OUT3))
-def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
-    m = theta.shape[0]
+@numba.njit(nogil=True)
+def _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, lo, hi):
+    """``tip_jacobian`` of poses lo..hi-1 (one task of the parallel loop)."""
     n1 = params.shape[0]
     rots, c0, s0, start = _chain_constants(params, base)
     zax, xax, yax, org, rel = _pose_scratch(n1)
-    for i in range(m):
+    for i in range(lo, hi):
         _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
                        out_tip[i], out_jac[i], None)
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _OUT2, _OUT3), parallel=True)
+def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
+    m = theta.shape[0]
+    for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
+        _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, b * POSE_BLOCK,
+                            min(m, (b + 1) * POSE_BLOCK))
 
 
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))

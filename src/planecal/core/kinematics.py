@@ -25,8 +25,9 @@ poses, vectorised; the tested fallback) or on a compiled numba kernel
 ``auto`` (default: numba when it imports and the problem is large, else numpy), ``numpy``
 or ``numba``; it is read at every call. In ``auto`` numba is imported at the first call
 with at least ``AUTO_NUMBA_POSES`` poses (importing it and loading the compiled kernels
-costs ~0.5 s, more than it saves on smaller problems), and then used for every call. ``kernel_name()`` says which
-kernel runs, ``use_kernel(name)`` sets one for a ``with`` block. ``chain`` is numpy only.
+costs ~0.5 s, more than it saves on smaller problems), and then used for every call.
+``kernel_name()`` says which kernel runs, ``use_kernel(name)`` sets one for a ``with``
+block. ``chain`` is numpy only.
 """
 
 from __future__ import annotations

@@ -180,6 +180,43 @@ def _lapack():
     return lapack
 
 
+TALL_ROWS = 20_000
+"""``svd_values_vectors`` of a matrix with more rows than this (and more rows than columns)
+works on its (N, N) triangular factor R (A = Q R): the same singular values and right vectors
+to rounding (~1e-15 relative), without the (m, N) left vectors no caller uses (216 MB at 1e6
+touches and 27 columns) and in BLAS-3 products instead of a Householder sweep over m rows."""
+
+
+def tall_r(A: FloatArray) -> FloatArray:
+    """(N, N) upper-triangular R with A = Q R, Q (m, N) orthonormal, for a tall ``A`` (m, N).
+
+    CholeskyQR2 (R1 from the Cholesky factor of A^T A, then once more on Q1 = A R1^-1: as
+    accurate as Householder QR while cond(A) < ~1e7), when the first factor's pivots span
+    less than ``STEP_PIVOT_RATIO`` (cond(A) below ~1e6); Householder QR otherwise."""
+    A = np.asarray(A, dtype=float)
+    c, info = _potrf(A.T @ A, lower=False)
+    piv = np.abs(np.diag(c)) if info == 0 else np.zeros(1)
+    if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
+        return cast(FloatArray, np.linalg.qr(A, mode="r"))
+    R1 = np.triu(c)
+    Q1t = _lapack().dtrtrs(R1, A.T, lower=0, trans=1)[0]  # R1^T Q1^T = A^T: (N, m)
+    c2, info2 = _potrf(Q1t @ Q1t.T, lower=False)
+    if info2 != 0:
+        return cast(FloatArray, np.linalg.qr(A, mode="r"))
+    return cast(FloatArray, np.triu(c2) @ R1)
+
+
+def svd_values_vectors(A: FloatArray, full_matrices: bool = False
+                       ) -> tuple[FloatArray, FloatArray]:
+    """(s, vt) of ``np.linalg.svd(A)`` without U; through ``tall_r`` above ``TALL_ROWS``
+    rows."""
+    m, N = A.shape
+    if m > TALL_ROWS and m > N:
+        A = tall_r(A)
+    _, s, vt = np.linalg.svd(A, full_matrices=full_matrices)
+    return s, vt
+
+
 def _potrf(H: FloatArray, lower: bool = True):
     return _lapack().dpotrf(H, lower=lower)
 
@@ -443,7 +480,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     q_final = (phi[free] - phi_bar_f) / S
     chi2 = chi2_meas + float(np.sum((q_final * prior_mask) ** 2))
     if directions:
-        _, s, vt = np.linalg.svd(D, full_matrices=False)
+        s, vt = svd_values_vectors(D)
     else:
         s, vt = np.zeros(0), np.zeros((0, free.size))
     info = D.T @ D

@@ -32,6 +32,7 @@ import numpy.typing as npt
 from planecal.core.model import parse_name
 from planecal.core.planes import is_plane_param
 from planecal.core.problem import PlaneProblem, is_length, std_display
+from planecal.core.solver import svd_values_vectors
 from planecal.errors import IdentifiabilityError
 
 FloatArray = npt.NDArray[np.float64]
@@ -71,19 +72,12 @@ def column_scaled(jacobian: FloatArray, *, rtol: float = 1e-10) -> tuple[FloatAr
     return scaled, norms
 
 
-SVD_QR_ROWS = 20_000
-"""``_svd`` of a matrix with more rows than this takes the SVD of its (N, N) QR factor R
-(the same singular values and right vectors to rounding, ~1e-15 relative) instead of the
-thin SVD of all m rows, whose (m, N) left vectors no caller uses (216 MB at 1e6 touches)."""
-
-
 def _svd(scaled: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(N,) singular values, zero-padded when m < N, and (N, N) right vectors as columns."""
     m, N = scaled.shape
-    if m > SVD_QR_ROWS and m > N:
-        scaled = np.linalg.qr(scaled, mode="r")
-    # thin SVD unless m < N, where the full V is needed for the missing directions
-    _, s, vt = np.linalg.svd(scaled, full_matrices=m < N)
+    # thin SVD unless m < N, where the full V is needed for the missing directions; above
+    # solver.TALL_ROWS rows through the triangular factor (no (m, N) left vectors)
+    s, vt = svd_values_vectors(scaled, full_matrices=m < N)
     return np.concatenate([s, np.zeros(N - s.size)]), vt.T
 
 
