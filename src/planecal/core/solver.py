@@ -307,12 +307,10 @@ def _inverse_pd(H: FloatArray) -> FloatArray:
     return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
 
 
-def _corrections(e: FloatArray, K: FloatArray, dd: FloatArray, Q: FloatArray, L: FloatArray,
-                 Jq: FloatArray, sig_t: FloatArray, sig_y: FloatArray
-                 ) -> tuple[FloatArray, FloatArray]:
+def _corrections(r: FloatArray, Q: FloatArray, L: FloatArray, Jq: FloatArray,
+                 sig_t: FloatArray, sig_y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(v_theta (m, n), v_y (m, C)): v = -Sigma_x J^T lambda with lambda_i = Q_i^-1 r_i,
     r = e + K dd (``dd`` = phi_bar - phi + delta on the free parameters, mm/rad)."""
-    r = e + K @ dd
     lam: FloatArray
     if L.ndim == 1:  # diagonal Q = Sigma_y
         lam = r / L**2
@@ -394,8 +392,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     # and the linearisation point whenever theta = theta_bar, e.g. with exact joints)
     ev_bar: tuple[FloatArray, FloatArray, FloatArray] | None = None
     theta_is_bar = True
-    # (e, K, dd, Q, L, Jq) of the last accepted step: its measurement corrections
-    last: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+    # (r = e + K dd, Q, L, Jq) of the last accepted step: its measurement corrections (r,
+    # not K: an (m, N) array less held from one step to the next)
+    last: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None
     last = None
     for it in range(1, max_iter + 1):
         iterations = it
@@ -448,7 +447,8 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         # the corrections v of the measurements at the step (lambda_i = Q^-1 (w + K delta)):
         # with exact joints they move nothing the next step uses, so they are computed once,
         # from the last accepted step, after the loop
-        last = (e, K, d + S * q, Q, L, Jq)
+        last = (e + K @ (d + S * q), Q, L, Jq)
+        del K, WK  # before the next step allocates its own (m, N) arrays
         phi = phi_c
         ev_bar = ev_c
         if exact_joints:  # v_theta = 0, theta = theta_bar
@@ -473,8 +473,11 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     g, K_all, Jq = ev_bar if theta_is_bar and ev_bar is not None else pb.g(phi, theta)
     K = K_all if pb.k_free_only else K_all[:, :, free]
     Q, L = _whiten(Jq, sig_t, sig_y)
-    WK = _apply_winv(L, K)
-    D = (WK * S).reshape(m * K.shape[1], free.size)
+    WK = _apply_winv(L, K)  # a new array (never a view of K): scaled in place below
+    C = K.shape[1]
+    del K
+    WK *= S
+    D = WK.reshape(m * C, free.size)
     chi2_meas = float(np.sum(v_theta**2 / np.where(sig_t > 0, sig_t**2, np.inf))
                       + np.sum(v_y**2 / sig_y**2))
     q_final = (phi[free] - phi_bar_f) / S

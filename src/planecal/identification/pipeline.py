@@ -242,9 +242,12 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     if line:
         notes.append(line)
     phi = problem.solution_phi(cal.values)
-    after_all = loop(phi, touches.theta)[0][:, 0]
+    g_after, K_after, _ = loop(phi, touches.theta)
+    after_all = g_after[:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
-    K = problem.subset(kept).loop()(phi, touches.theta[kept])[1][:, 0, problem.free_index()]
+    K = (K_after if kept.all() else  # all kept: the same evaluation
+         problem.subset(kept).loop()(phi, touches.theta[kept])[1])[:, 0, problem.free_index()]
+    del K_after
     if cal.method != "map":  # with the tolerance prior the prior determines weak directions
         warnings += conditioning(K, cal.free, cal.noise_amplification_index)
     if outliers is not None and outliers.count:
