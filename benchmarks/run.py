@@ -263,6 +263,19 @@ def numpy_flop_rate(n: int = 4096) -> float:
     return n / best
 
 
+def dgemm_rate(n: int = 1024) -> float:
+    """Best flop/s of a float64 (n, n) @ (n, n) product (2 n^3 flops) on one BLAS thread:
+    the machine's measured peak on one core (a dgemm probe), the honest FLOP floor."""
+    a, b = np.random.default_rng(0).random((2, n, n))
+    a @ b
+    best = np.inf
+    for _ in range(7):
+        t = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2.0 * n**3 / best
+
+
 def floors(rows: list) -> list[str]:
     """FLOP and memory-bandwidth floors of FK + Jacobian (1e3, 1e5 poses) and of the
     1000-pose plane NLS, against the measured medians in ``rows`` (one line per kernel; the
@@ -270,14 +283,19 @@ def floors(rows: list) -> list[str]:
     med = {(r[0], r[1]): r[2] for r in rows}
     kernels = list(dict.fromkeys(r[1] for r in rows))
     bw_warm, bw_fresh = stream_bandwidth()
-    rate = numpy_flop_rate()
+    ufunc = numpy_flop_rate()
+    rate = dgemm_rate()
+    cores = os.cpu_count() or 1
     n1, N = 7, 23
     # per pose and row: x', y' 18 flops, origin 12, the 3x3 rotation product 45, the two
     # differences p - o 6, three cross products 27: 108; 7 rows; sin/cos of 6 angles ~240
     fk_flops = n1 * 108 + 240
     out = [f"floors: write bandwidth {bw_warm / 1e9:.1f} GB/s to warm memory, "
            f"{bw_fresh / 1e9:.1f} GB/s to fresh memory (page faults + zeroing); FLOP floor "
-           f"at {rate / 1e9:.2f} Gflop/s (best numpy ufunc rate, in cache, one core)"]
+           f"at {rate / 1e9:.2f} Gflop/s, the machine's peak on one core (a 1024^3 dgemm "
+           f"probe, one BLAS thread; {cores} cores: {cores * rate / 1e9:.1f} Gflop/s); numpy's "
+           f"best ufunc rate {ufunc / 1e9:.2f} Gflop/s (x{rate / ufunc:.0f} below it) for "
+           "reference"]
     for m in (1000, 100_000):
         name = f"fk+jacobian {m} poses"
         for kernel in kernels:
@@ -287,11 +305,26 @@ def floors(rows: list) -> list[str]:
             nbytes = (5 * n1 + 1) * 3 * 8 * m  # d_params + tip, written once
             f_floor = fk_flops * m / rate
             b_floor = nbytes / bw_fresh
+            par = (f", {t / (f_floor / cores):.1f}x the {cores}-core FLOP floor (the numba "
+                   "kernel runs its pose blocks on every core)" if kernel == "numba" else "")
             out.append(f"  {name}{_on(kernel, kernels)}: {fk_flops * m / 1e6:.0f} Mflop -> "
-                       f"{1e3 * f_floor:.1f} ms; {nbytes / 1e6:.0f} MB out -> "
+                       f"{1e3 * f_floor:.1f} ms on one core; {nbytes / 1e6:.0f} MB out -> "
                        f"{1e3 * b_floor:.1f} ms; measured {1e3 * t:.1f} ms = "
-                       f"{t / f_floor:.1f}x the FLOP floor, "
+                       f"{t / f_floor:.1f}x the one-core FLOP floor (target: within 3x){par}, "
                        f"{t / max(f_floor, b_floor):.1f}x the larger floor")
+    name = "plane NLS 100 poses"
+    for kernel in kernels:
+        if (name, kernel) not in med:
+            continue
+        t = med[name, kernel]
+        it, m = 6, 100
+        flops = it * (m * 0.6 * fk_flops + 2 * m * N * N) + 6 * m * N * N
+        arith = flops / rate
+        out.append(f"  {name}{_on(kernel, kernels)}: ~{flops / 1e6:.2f} Mflop -> "
+                   f"{1e3 * arith:.2f} ms of arithmetic at the one-core peak; measured "
+                   f"{1e3 * t:.2f} ms: {100 * arith / t:.0f} % arithmetic, "
+                   f"{100 * (1 - arith / t):.0f} % overhead (interpreter, numpy dispatch, "
+                   "small-array calls)")
     name = "plane NLS 1000 poses"
     for kernel in kernels:
         if (name, kernel) not in med:

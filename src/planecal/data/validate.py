@@ -83,17 +83,47 @@ def check_touches(touches: Touches, model: Model | RobotDescription) -> None:
             )
     key = np.round(deg / DUPLICATE_DEG).astype(np.int64) if np.all(
         np.abs(deg) < 1e9) else deg
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = np.ravel(inverse)
-    dup = np.flatnonzero(first[inverse] != np.arange(m))
-    if dup.size:
-        r = int(dup[0])
-        f = int(first[inverse[r]])
+    order, same = _equal_neighbours(key)
+    if same.any():
+        start = np.concatenate([[True], ~same])
+        first_of = order[np.flatnonzero(start)][np.cumsum(start) - 1]
+        copies = order != first_of
+        k = int(np.argmin(np.where(copies, order, m)))
+        r, f = int(order[k]), int(first_of[k])
+        dup = np.flatnonzero(copies)
         other = f"line {touches.lines[f]}" if touches.lines else f"touch {f + 1}"
         raise InputError(
             f"{_line(touches, r)}: the joint readings repeat {other} exactly (a duplicated "
             f"pose, {dup.size} in all); remove the copies"
         )
+
+
+_ROW_HASH = np.array([0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB,
+                      0x2545F4914F6CDD1D, 0xD6E8FEB86659FD93, 0xA0761D6478BD642F],
+                     dtype=np.uint64)
+
+
+def _equal_neighbours(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(order, same): a stable ordering of the rows of ``key`` (m, n) in which equal rows
+    are adjacent and each group keeps file order, and same[i] = rows order[i], order[i+1]
+    are equal. By one stable argsort of a row hash, verified row by row (np.unique(axis=0)
+    sorts rows as void records, ~20x slower); by a lexsort of the columns where two
+    different rows share a hash."""
+    if key.dtype == np.int64 and key.shape[1] <= _ROW_HASH.size and len(key) > 1:
+        with np.errstate(over="ignore"):
+            h = (key.view(np.uint64) * _ROW_HASH[:key.shape[1]]).sum(axis=1)
+        order = np.argsort(h, kind="stable")
+        hs = h[order]
+        eq = hs[1:] == hs[:-1]
+        if not eq.any():
+            return order, eq
+        sk = key[order]
+        same = np.all(sk[1:] == sk[:-1], axis=1)
+        if np.array_equal(same, eq):  # no two different rows with one hash
+            return order, same
+    order = np.lexsort(key.T[::-1])
+    sk = key[order]
+    return order, np.all(sk[1:] == sk[:-1], axis=1)
 
 
 def check_pose_count(touches: Touches, n_free: int, method: str) -> None:
