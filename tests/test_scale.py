@@ -275,3 +275,27 @@ def test_calibrate_25k_touches_under_a_memory_limit(tmp_path):
 def test_calibrate_1e5_touches_under_a_memory_limit(tmp_path):
     """1e5 touches (the 37 GB pdist of issue 25 is gone) in 2.5 GB of address space."""
     _check_limited(tmp_path, 100_000, 2560)
+
+
+@pytest.mark.parametrize("method", ["map", "ilm"])
+def test_tall_problem_paths_give_the_same_fit(ur5_touches, puma_touches, monkeypatch, method):
+    """Above solver.TALL_ROWS rows the step takes the equilibrated normal equations (or the
+    QR-reduced lstsq) and the SVD the CholeskyQR2 factor: the same fit as the small-problem
+    paths, to 1e-8 of each value and of its std (lowered here to run them on a small set)."""
+    from planecal.core import solver
+
+    if method == "map":
+        robot, touches = ur5_touches
+        opts = CalibrationOptions()
+    else:
+        robot, touches = puma_touches
+        opts = CalibrationOptions(method="ilm", fixed=("a2",), plane_sigma=0.25,
+                                  joint_sigma=np.full(6, 1e-4))
+    small = fit_touches(robot, touches, opts).calibration
+    monkeypatch.setattr(solver, "TALL_ROWS", 50)
+    tall = fit_touches(robot, touches, opts).calibration
+    for nm, v in small.values.items():
+        assert abs(tall.values[nm] - v) <= 1e-8 * small.std[nm] + 1e-12 * abs(v), nm
+    assert np.allclose(tall.singular_values, small.singular_values, rtol=1e-8)
+    assert [d.singular_value for d in tall.error_directions] == pytest.approx(
+        [d.singular_value for d in small.error_directions], rel=1e-8)

@@ -191,9 +191,17 @@ def tall_r(A: FloatArray) -> FloatArray:
     """(N, N) upper-triangular R with A = Q R, Q (m, N) orthonormal, for a tall ``A`` (m, N).
 
     CholeskyQR2 (R1 from the Cholesky factor of A^T A, then once more on Q1 = A R1^-1: as
-    accurate as Householder QR while cond(A) < ~1e7), when the first factor's pivots span
-    less than ``STEP_PIVOT_RATIO`` (cond(A) below ~1e6); Householder QR otherwise."""
+    accurate as Householder QR while cond(A) < ~1e7) of A with its columns scaled to unit
+    norm (A = A' G, R = R' G: column scales do not limit it), when the first factor's pivots
+    span less than ``STEP_PIVOT_RATIO``; Householder QR otherwise."""
     A = np.asarray(A, dtype=float)
+    g = np.sqrt(np.einsum("ij,ij->j", A, A))
+    if np.all(g > 0):
+        return cast(FloatArray, _chol_qr2(A / g) * g)
+    return _chol_qr2(A)
+
+
+def _chol_qr2(A: FloatArray) -> FloatArray:
     c, info = _potrf(A.T @ A, lower=False)
     piv = np.abs(np.diag(c)) if info == 0 else np.zeros(1)
     if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
@@ -261,7 +269,7 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
           q_k: FloatArray, WK: FloatArray, We: FloatArray, d: FloatArray,
-          S: FloatArray) -> FloatArray:
+          S: FloatArray, cache: dict | None = None) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
     b = -(We + WK d) (M,), P = diag(prior_mask).
 
@@ -270,15 +278,43 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     matrix is well conditioned for an identifiable problem and the step is exact to rounding.
     When it is not (``STEP_PIVOT_RATIO``, or the factorisation fails) the stacked system is
     solved by ``lstsq`` (SVD).
+
+    Above ``TALL_ROWS`` rows: first the same normal equations in Jacobi-equilibrated form
+    (H' = G^-1 H G^-1, G = diag(H)^1/2): a prior std far wider than the data's reach (a
+    set-up parameter's) makes H's diagonal span many decades at many touches, which the
+    pivot test refuses although the problem is well posed; H' removes exactly that. Then,
+    if H' fails the test too, ``lstsq`` of the stacked system with D replaced by its
+    triangular factor R and b by Q^T b (one Householder QR of [D | b], kept in ``cache``
+    for the damped retries of the same step): the same minimisers and null space, so the
+    same minimum-norm step (with ``lstsq``'s cut-off of the full system). Either gives the
+    step to rounding; below ``TALL_ROWS`` rows nothing changes (bit-stable small fits).
     """
     H = DtD.copy()
     H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
     c = _safe_cholesky(H)
+    rhs = Dtb + mu * q_k if mu else Dtb
     if c is not None:
-        x, info = _potrs(c, Dtb + mu * q_k if mu else Dtb, lower=True)
+        x, info = _potrs(c, rhs, lower=True)
         if info == 0:
             return cast(FloatArray, x)
     N = DtD.shape[0]
+    M = WK.shape[0]
+    if M > TALL_ROWS and M > N:
+        g = np.sqrt(np.diag(H))
+        if np.all(g > 0):
+            cs = _safe_cholesky(H / np.outer(g, g))
+            if cs is not None:
+                y, info = _potrs(cs, rhs / g, lower=True)
+                if info == 0:
+                    return cast(FloatArray, y / g)
+        if cache is None or "R" not in cache:
+            Rb = np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]), mode="r")
+            cache = {} if cache is None else cache
+            cache["R"], cache["Qtb"] = Rb[:N, :N], Rb[:N, N]
+        A = np.vstack([cache["R"], np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
+        rhs = np.concatenate([cache["Qtb"], np.zeros(N), np.sqrt(mu) * q_k])
+        cut = np.finfo(float).eps * (M + 2 * N)  # lstsq's default for the full system
+        return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=cut)[0])
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
     rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
@@ -431,8 +467,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
         accepted = False
+        step_cache: dict = {}
         for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S)
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S, step_cache)
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             merit_c, ev_c = _merit(pb, phi_c, S, prior_mask, sig_t, sig_y)
