@@ -85,7 +85,6 @@ def test_touch_cell_nan_overflow(data, tmp_path, cell, what):
     ("--random", "100000000", "PLANECAL_MAX_TOUCHES"),
     ("--points", "100000000", "PLANECAL_MAX_TOUCHES"),
     ("--grid", "1000000x1", "PLANECAL_MAX_TOUCHES"),
-    ("--grid", "300x300", "PLANECAL_MAX_SECONDS"),
     ("--seed", "-1", "[0, 9223372036854775807]"),
     ("--seed", "99999999999999999999999", "[0, 9223372036854775807]"),
     ("--points", "-3", "[1, 200000]"),
@@ -98,6 +97,18 @@ def test_simulate_option_ranges(tmp_path, opt, value, pattern):
     3.5 GB (--grid 1000000x1); now refused up front in < 5 s and < 50 MB."""
     refused(["simulate", "--robot", "puma560", opt, value, "--out", tmp_path / "o.csv"],
             pattern=pattern)
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_simulate_time_estimate_is_refused(tmp_path, monkeypatch):
+    """90,000 touches at the measured ~1 ms a touch (simulate.SECONDS_PER_PLANE_TOUCH) are
+    within the default 300 s; above a lowered time limit they are refused up front."""
+    from planecal.data.simulate import SECONDS_PER_PLANE_TOUCH
+
+    assert 90_000 * SECONDS_PER_PLANE_TOUCH < 300
+    monkeypatch.setenv("PLANECAL_MAX_SECONDS", "10")
+    refused(["simulate", "--robot", "puma560", "--grid", "300x300", "--out",
+             tmp_path / "o.csv"], pattern="PLANECAL_MAX_SECONDS")
     assert not (tmp_path / "o.csv").exists()
 
 

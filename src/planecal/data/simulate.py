@@ -410,8 +410,11 @@ def check_plane_simulation(true: Model, plan: TouchPlan, nominal: Model | None =
     check_simulation_size(plan.count, "plane")
 
 
-SECONDS_PER_PLANE_TOUCH = 0.005
-"""Measured wall time of one simulated plane touch (IK, retries), rounded up."""
+SECONDS_PER_PLANE_TOUCH = 0.001
+"""Time of one simulated plane touch (IK, retries): measured 0.28 ms (PUMA 560 model) and
+0.57 ms (UR5 description, two planes) of CPU per touch at 1e5 touches on the shared 2-core
+machine under load (benchmarks/RESULTS.md, issue 25), rounded up to 1 ms (the earlier 5 ms
+was 10-20x pessimistic: it refused 1e5 touches at the default time limit)."""
 SECONDS_PER_POINT_POSE = 0.001
 
 
