@@ -59,9 +59,12 @@ MAX_SECONDS = Limit("estimated time", 300, "PLANECAL_MAX_SECONDS", "s",
 LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS,
           MAX_SECONDS)
 
-BYTES_PER_TOUCH = 8192
-"""Working memory of one touch in calibration (Jacobians, residuals, copies): measured
-about 5 KB per touch for a 6-joint arm, rounded up."""
+BYTES_PER_TOUCH = 6144
+"""Working memory of one touch in calibration (Jacobians, residuals, copies): the peak RSS
+of ``planecal calibrate`` above its ~120 MB of code and libraries, measured 2.0-4.6 KB per
+touch for a 6-joint arm at 1e5 and 1e6 touches (default/map on a two-plane description,
+NLS, ILM, the guard on; benchmarks/scale.py, benchmarks/RESULTS.md), rounded up. Nothing in
+a calibration grows faster than the touches (issue 25)."""
 BYTES_PER_SIMULATED_TOUCH = 16384
 """Working memory of one simulated touch (IK batches of 16 tilts, rotations)."""
 SEED_MAX = 2**63 - 1
