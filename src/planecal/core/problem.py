@@ -144,12 +144,14 @@ class Touches:
         def pick(t: tuple | None) -> tuple | None:  # numpy's take, not a Python loop
             return None if t is None else tuple(np.array(t, dtype=object)[idx].tolist())
 
+        lines = tuple(np.asarray(self.lines, dtype=np.int64)[idx].tolist()) if self.lines else ()
+
         return Touches(
             theta=self.theta[idx],
             plane=pick(self.plane),
             pose=pick(self.pose),
             points=None if self.points is None else self.points[idx],
-            lines=pick(self.lines) if self.lines else (),
+            lines=lines,
             source=self.source,
         )
 

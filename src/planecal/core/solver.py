@@ -308,7 +308,8 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
                 if info == 0:
                     return cast(FloatArray, y / g)
         if cache is None or "R" not in cache:
-            Rb = np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]), mode="r")
+            Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
+                                               mode="r"))
             cache = {} if cache is None else cache
             cache["R"], cache["Qtb"] = Rb[:N, :N], Rb[:N, N]
         A = np.vstack([cache["R"], np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])

@@ -241,7 +241,7 @@ def write_table(path: str | os.PathLike, columns: dict[str, npt.NDArray]) -> Non
     cols = [np.asarray(columns[k]) for k in names]
     m = len(cols[0]) if cols else 0
     if str(path).endswith(".npy"):
-        fields = []
+        fields: list[tuple[str, object]] = []
         for k, c in zip(names, cols, strict=True):
             if c.dtype.kind in "fiub":
                 fields.append((k, c.dtype if c.dtype.kind == "f" else np.int64))

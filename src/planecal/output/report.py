@@ -190,14 +190,14 @@ def result_dict(cal: Calibration, extra: dict | None = None,
              "parameters": list(d.parameters), "weights": list(d.weights)}
             for d in cal.error_directions
         ]
-    per_touch = {"count": cal.poses, "listed": listed, "list_limit": PER_TOUCH_LIST_MAX,
-                 "test_count": test_count, "test_listed": test_listed, "summaries": {
-                     "residuals_after_mm": residual_summary(cal.residuals_after),
-                     "residuals_before_mm": residual_summary(cal.residuals_before),
-                     "normalised_residuals": residual_summary(cal.normalised_residuals),
-                     "residuals_test_mm": residual_summary(cal.residuals_test)}}
+    summaries = {"residuals_after_mm": residual_summary(cal.residuals_after),
+                 "residuals_before_mm": residual_summary(cal.residuals_before),
+                 "normalised_residuals": residual_summary(cal.normalised_residuals),
+                 "residuals_test_mm": residual_summary(cal.residuals_test)}
     if test_before is not None:
-        per_touch["summaries"]["residuals_test_before_mm"] = residual_summary(test_before)
+        summaries["residuals_test_before_mm"] = residual_summary(test_before)
+    per_touch = {"count": cal.poses, "listed": listed, "list_limit": PER_TOUCH_LIST_MAX,
+                 "test_count": test_count, "test_listed": test_listed, "summaries": summaries}
     out["per_touch"] = per_touch
     if extra:
         out.update(extra)
