@@ -13,7 +13,9 @@ Sections (each prints the load average, ``/proc/loadavg``, before every run):
   installing) and warm (``rounds`` runs); wall, CPU, peak RSS. Target warm 0.6 s.
 - ``scale``: ``planecal calibrate`` at 1e3 .. 1e6 touches with the default method (``map``
   on the UR5 description, two planes, plane noise estimated), ``nls`` and ``ilm`` (the PUMA
-  560 identification model, ``--fix a2``); wall, CPU (user + system, of the child), peak
+  560 identification model, ``--fix a2``; ILM with the simulation's noise, 0.25 mm and 0.1
+  mrad, and no prior: the default 2 mm / 2 mrad prior is tighter than the seed's Table 3
+  errors, and at 1e3-1e4 touches it "did not fit"); wall, CPU (user + system, of the child), peak
   RSS (``ru_maxrss``), RESULT.json size, and the fit's RMS. Targets at 1e6: default and
   NLS < 10 s and < 1 GB, ILM < 20 s.
 
@@ -228,7 +230,7 @@ METHODS = {
     "default": ("ur5", "ur5", []),
     "nls": ("puma", "puma560", ["--fix", "a2", "--plane-noise-mm", "0.25"]),
     "ilm": ("puma", "puma560", ["--fix", "a2", "--method", "ilm", "--plane-noise-mm", "0.25",
-                                "--joint-noise-mrad", "0.1"]),
+                                "--joint-noise-mrad", "0.1", "--prior-std", "inf"]),
 }
 
 
