@@ -27,19 +27,35 @@ from planecal.core.problem import PlaneProblem, PointProblem, Touches
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled
+from planecal.identification.conflict import PriorConflict, Weighting, prior_conflict
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, did_not_fit, identify
-from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
+from planecal.identification.plausibility import (
+    ImplausibleError,
+    check_calibrated,
+    check_fit,
+    nominal_misfit_hint,
+)
 from planecal.identification.points import identify_points
 from planecal.identification.robust import Outliers, detect_outliers
 from planecal.identification.stages import (
     CalibrationOptions,
     fit,
+    fit_touches,
     prepare,
     resolve_method,
     resolve_prior,
+    separation_of,
+)
+from planecal.identification.trust import (
+    NoiseCheck,
+    chi2_by_construction,
+    noise_check,
+    touched_span,
+    unmodelled_split,
 )
 from planecal.identification.uncertainty import (
+    frame_free_tip_std,
     held_sensitivity,
     held_text,
     limits_text,
@@ -47,7 +63,7 @@ from planecal.identification.uncertainty import (
     prior_bound,
     scale_info,
 )
-from planecal.robot.terms import HeldEntry, entry_of_parameters, entry_value
+from planecal.robot.terms import HeldEntry, entry_of_parameters, entry_value, joint_names
 
 if TYPE_CHECKING:  # annotations only
     from planecal.robot.describe import RobotDescription
@@ -92,6 +108,16 @@ class CalibrationRun:
         None for an identification model.
     held_entries : the DH-table entries held in the user's terms, and what they hold.
     scale_detail : ``uncertainty.scale_info`` (source, lengths, measured, warning).
+    decision : 'calibrated' (use the calibrated model), 'nominal' (keep the nominal model),
+        'refused' (a fragile result: nothing to export) or 'did_not_fit'; decision_reason :
+        one sentence why.
+    verdict : the trust checks: 'ok' or 'fragile'; trust_reasons : one sentence per finding.
+    noise : ``trust.NoiseCheck`` (the misfit against the touch repeatability).
+    weighting : ``conflict.Weighting`` (the prior-data conflict test and the touches'
+        weight), None without the tolerance prior; conflict : the prior-data conflict of the
+        final fit (None without a prior).
+    chi2_note : why the chi-square is no test (estimated noise, weighting), or None.
+    touched_span : ``trust.touched_span``: the joint readings the touches covered (deg).
     """
 
     calibration: Calibration
@@ -118,6 +144,15 @@ class CalibrationRun:
     description: RobotDescription | None = None
     held_entries: tuple[HeldEntry, ...] = ()
     scale_detail: dict | None = None
+    decision: str = "calibrated"
+    decision_reason: str = ""
+    verdict: str = "ok"
+    trust_reasons: tuple[str, ...] = ()
+    noise: NoiseCheck | None = None
+    weighting: Weighting | None = None
+    conflict: PriorConflict | None = None
+    chi2_note: str | None = None
+    touched_span: dict | None = None
 
     @property
     def converged(self) -> bool:
@@ -190,13 +225,16 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     check_touches(touches, problem.model)  # units, joint limits, duplicated poses
     if test is not None:
         check_touches(test, problem.model)
-    check_nominal(problem, touches)
+    hint = nominal_misfit_hint(problem, touches)  # the likely cause, if the fit fails
     check_pose_count(touches, len(problem.free), options.method)
     loop = problem.loop()
     warnings = far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
     try:
         fitted = fit(prepared, options)
     except IdentifiabilityError as err:
+        if hint:
+            raise ImplausibleError(f"{hint}; the fit then found a direction the touches cannot "
+                                   f"determine ({err})") from err
         if options.outliers:
             raise
         raise _with_outlier_hint(err, problem, touches) from err
@@ -205,10 +243,15 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     guard_result = None
     kept_nominal = False
     unfit = did_not_fit(cal)
+    if unfit is not None and hint:
+        raise ImplausibleError(f"{hint}; the fit did not fit either ({unfit})")
     if options.guard and not options.outliers and unfit is None:
         guard_opts = replace(options, fixed=problem.fixed, fixed_values={}, auto_fix=False,
                              start=None, prior_std=problem.prior_std,
                              joint_sigma=problem.joint_sigma)
+        if fitted.weighting is not None:  # the folds weigh their touches as the fit did
+            guard_opts = replace(guard_opts, plane_sigma=fitted.problem.plane_sigma,
+                                 temper=False)
         guard_robot = robot
         if isinstance(robot, Model) and options.fixed_values:
             guard_robot = robot.with_values(options.fixed_values)
@@ -222,12 +265,62 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
             warnings.append(guard_result.note)
     unfit = did_not_fit(cal)
     if unfit is None:  # a fit that is no fit is reported as such, not judged as a robot
-        check_fit(cal.rms_after, touches)
-        check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot)
+        check_fit(cal.rms_after, touches, hint)
+        check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot,
+                         hint=hint)
     if fitted.problem.count == problem.count:
         problem = replace(problem, plane_sigma=fitted.problem.plane_sigma,
                           prior_std=fitted.problem.prior_std)
+    # --- the trust checks (identification.trust, identification.conflict) ---------------
+    weighting = fitted.weighting if cal is fitted.calibration else None
+    estimated = options.plane_sigma is None and prepared.tolerance_prior
+    noise = noise_check(
+        cal, given_sigma=options.plane_sigma,
+        estimated_sigma=(cal.settings or {}).get("plane_sigma_fit_mm") if estimated else None,
+        probe_repeatability=options.probe_repeatability)
+    conflict = prior_conflict(cal)
+    trust_reasons: list[str] = []
+    verdict = "ok"
+    if noise.gross:
+        explained = _explain_gross(robot, touches, options, noise)
+        if explained:
+            raise ImplausibleError(explained)
+        verdict = "fragile"
+        trust_reasons.append(noise.text())
+    conv = prepared.assembled.conversion
+    if weighting is not None and weighting.factor > 1:
+        notes.append(_weighting_note(weighting, touches.count, conv, cal))
+        if not weighting.resolved:
+            trust_reasons.append(
+                f"the prior-data conflict remains with the touches weighted as "
+                f"{touches.count / weighting.factor**2:.3g} independent touches (k = "
+                f"{weighting.factor:g}, the limit): the touches cannot be reconciled with the "
+                "manufacturing tolerances")
+    elif conflict is not None and conflict.fires:
+        line = _conflict_sentence(conflict, conv, cal)
+        if real_robot:
+            verdict = "fragile"
+            trust_reasons.append(line + "; with the prior and plane noise given, the touches "
+                                 "count for more than they hold: use the default method "
+                                 "(map, which weighs them by this test) or a larger "
+                                 "--plane-noise-mm")
+        else:
+            warnings.append(line)
+    chi2_note = chi2_by_construction(cal, estimated, weighting)
+    if chi2_note is not None:
+        cal = replace(cal, chi2_verdict=f"not a test: {chi2_note}",
+                      warnings=tuple(w for w in cal.warnings if w != cal.chi2_verdict))
     tip_std = predicted_tip_std(problem, cal)
+    fitted_pb = problem if cal.residuals_after.size == problem.count else fitted.problem
+    split = unmodelled_split(noise.unmodelled_mm, cal.residuals_after, fitted_pb.theta,
+                             fitted_pb.plane_index())
+    noise = replace(noise, split=split)
+    ff = frame_free_tip_std(problem, cal, unmodelled_mm=split.robot_mm,
+                            noise_mm=noise.reference_mm)
+    tip_std = {**tip_std, "frame_free": {"mean": ff["mean"], "max": ff["max"],
+                                         "configurations": ff["configurations"]},
+               "parts": ff["parts"]}
+    notes.append(noise.text())
     scale = _scale(problem, cal, prepared.assembled, prepared.held_entries, options)
     notes += limits_text(problem, cal, tip_std, scale["statement"])
     if scale["warning"]:
@@ -244,7 +337,8 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     after_all = loop(phi, touches.theta)[0][:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
     K = problem.subset(kept).loop()(phi, touches.theta[kept])[1][:, 0, problem.free_index()]
-    if cal.method != "map":  # with the tolerance prior the prior determines weak directions
+    if cal.method not in ("map",) and not prepared.tolerance_prior:
+        # with the tolerance prior the prior determines weak directions
         warnings += conditioning(K, cal.free, cal.noise_amplification_index)
     if outliers is not None and outliers.count:
         lines = ", ".join(str(touches.lines[i]) if touches.lines else f"#{i}"
@@ -258,6 +352,16 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     elif outliers is not None:
         notes.append(f"outliers: no outliers found (no touch with |z| > {outliers.threshold:g}, "
                      f"{outliers.loss} loss)")
+    if weighting is not None and not weighting.resolved and not kept_nominal:
+        kept_nominal = True
+        warnings.append(trust_reasons[-1] + "; the nominal model is kept")
+    decision, reason = _decide(unfit, kept_nominal, verdict, trust_reasons, guard_result,
+                               weighting, touches.count)
+    if verdict == "fragile":
+        warnings += [f"fragile: {r}" for r in trust_reasons]
+    n = touches.theta.shape[1]
+    labels = ((joint_names(conv.description) if conv is not None else None)
+              or tuple(f"{'joint' if conv is not None else 'q'}{j + 1}" for j in range(n)))
     return CalibrationRun(
         calibration=cal, options=options, touches=touches, test=test, problem=problem,
         assembled=prepared.assembled, auto_fixed=prepared.auto_fixed,
@@ -269,7 +373,94 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         prior_bound=tuple(prior_bound(cal)),
         description=None if isinstance(robot, Model) else robot,
         held_entries=prepared.held_entries, scale_detail=scale, did_not_fit=unfit,
-        held_sensitivity=held)
+        held_sensitivity=held, decision=decision, decision_reason=reason, verdict=verdict,
+        trust_reasons=tuple(trust_reasons), noise=noise, weighting=weighting,
+        conflict=conflict, chi2_note=chi2_note,
+        touched_span=touched_span(touches.theta[kept], labels))
+
+
+def _entry_names(names: tuple[str, ...] | list[str], conv, cal: Calibration) -> list[str]:
+    """Identification names in the user's terms (DH-table entries) where there are such."""
+    if conv is None or conv.description.table is None:
+        return list(names)
+    try:
+        entries = entry_of_parameters(conv, cal.nominal, tuple(names))
+    except PlanecalError:
+        return list(names)
+    return [entries[nm].label if nm in entries else nm for nm in names]
+
+
+def _conflict_sentence(cf: PriorConflict, conv, cal: Calibration) -> str:
+    who = _entry_names(cf.at_fault, conv, cal) if cf.at_fault else []
+    return (f"prior-data conflict: the touches moved weakly-seen parameters "
+            f"{', '.join(who) if who else ''} further than their information allows "
+            f"(M = {cf.statistic:.3g} over {cf.dof} weakly-informed directions, expected "
+            f"{cf.dof}, p = {cf.p_value:.2g})").replace("parameters  further",
+                                                         "parameters further")
+
+
+def _weighting_note(w: Weighting, m: int, conv, cal: Calibration) -> str:
+    assert w.before is not None
+    line = _conflict_sentence(w.before, conv, cal)
+    return (f"{line}: the touches' misfit is unmodelled error shared by nearby poses, so they "
+            f"are weighted as {m / w.factor**2:.3g} independent touches (k = {w.factor:.3g}: "
+            "their information is that of a plane noise k times their misfit)"
+            + ("" if w.resolved else ", the limit; the conflict remains"))
+
+
+def _decide(unfit: str | None, kept_nominal: bool, verdict: str, reasons: list[str],
+            guard_result: Guard | None, weighting: Weighting | None,
+            m: int) -> tuple[str, str]:
+    """The decision of a run and its one-sentence reason."""
+    if unfit is not None:
+        return "did_not_fit", f"the fit did not fit: {unfit}"
+    if verdict == "fragile":
+        return "refused", "the calibration is fragile: " + reasons[0]
+    if kept_nominal:
+        if guard_result is not None and guard_result.action == "nominal":
+            return "nominal", guard_result.note
+        return "nominal", reasons[-1] if reasons else "the nominal model is kept"
+    why = "the calibration passes its checks"
+    if guard_result is not None and np.isfinite(guard_result.calibrated_rms):
+        why = (f"the calibration predicts held-out touches better than nominal "
+               f"({guard_result.calibrated_rms:.3g} against {guard_result.nominal_rms:.3g} mm "
+               f"RMS, {guard_result.folds}-fold)")
+    if weighting is not None and weighting.factor > 1:
+        why += (f", with the touches weighted as {m / weighting.factor**2:.3g} independent "
+                "touches (prior-data conflict)")
+    return "calibrated", why
+
+
+def _explain_gross(robot: Model | RobotDescription, touches: Touches,
+                   options: CalibrationOptions, noise: NoiseCheck) -> str | None:
+    """A gross misfit that one given constraint explains: the sentence that refuses it.
+
+    Each known separation is freed in turn (the plane stays parallel) and the touches are
+    fitted again; if that brings the misfit back below the gross limit, the separation
+    contradicts the touches.
+    """
+    for lab, given in options.separations.items():
+        rest = {k: v for k, v in options.separations.items() if k != lab}
+        opts = replace(options, separations=rest, guard=False, outliers=None)
+        try:
+            fitted = fit_touches(robot, touches, opts)
+        except PlanecalError:
+            continue
+        c = fitted.calibration
+        est = (c.settings or {}).get("plane_sigma_fit_mm")
+        check = noise_check(c, given_sigma=options.plane_sigma, estimated_sigma=est
+                            if options.plane_sigma is None else None,
+                            probe_repeatability=options.probe_repeatability)
+        if check.gross:
+            continue
+        sep = separation_of(fitted, lab)
+        at = "" if sep is None else f" (they put it at {sep[0]:.4g} +- {sep[1]:.2g} mm)"
+        return (f"the separation {lab}={given:g} mm contradicts the touches{at}: with it the "
+                f"touches miss their planes by {noise.misfit_mm:.3g} mm RMS, "
+                f"{noise.unmodelled_mm:.3g} mm beyond the repeatability, and without it by "
+                f"{check.misfit_mm:.3g} mm; measure the separation again (along the reference "
+                "plane's normal, positive towards the robot) or leave it out")
+    return None
 
 
 def _scale(problem: PlaneProblem, cal: Calibration, asm: Assembled,

@@ -77,33 +77,55 @@ def plane_scatter(model: Model, theta: FloatArray, plane_index: npt.NDArray[np.i
     return out
 
 
-def check_nominal(problem: PlaneProblem, touches: Touches) -> None:
-    """Refuse data that the nominal model does not describe (before any fit)."""
+def nominal_misfit_hint(problem: PlaneProblem, touches: Touches) -> str | None:
+    """The sentence that explains a refusal when the nominal model does not describe the
+    touches (its tips on some plane lie more than ``NOMINAL_MISFIT_FRACTION`` of the robot's
+    size from their own best-fit plane), or None when it does.
+
+    Not a refusal by itself: errors far outside any tolerance (the paper's Table 3 PUMA over
+    wide joint ranges, 31 mm RMS) are what NLS and ILM recover. The pipeline judges the fitted
+    result (``check_fit``, ``check_calibrated``) and gives this as the likely cause.
+    """
     size = robot_size(problem.model)
     bound = max(NOMINAL_MISFIT_MIN_MM, NOMINAL_MISFIT_FRACTION * size)
     scatter = plane_scatter(problem.model, problem.theta, problem.plane_index())
     labels = problem.labels
     worst = max(scatter, key=lambda k: scatter[k]) if scatter else None
     if worst is None or scatter[worst] <= bound:
-        return
+        return None
     single = touches.plane is None or len(set(touches.plane)) == 1
     causes = ("a wrong joint offset or sign in the robot description (e.g. a theta_offset "
               "off by 90 deg), readings in other units or another joint order")
     if single:
         causes += ", or touches of several planes in one file without a 'plane' column"
     name = touches.source or "the touches"
-    raise ImplausibleError(
-        f"{name}: the nominal model does not describe these touches: on plane "
-        f"'{labels[worst]}' its tip points lie {scatter[worst]:.1f} mm RMS from their own "
-        f"best-fit plane, far above any probe noise (limit {bound:.1f} mm, "
-        f"{NOMINAL_MISFIT_FRACTION:.0%} of the robot's {size:.0f} mm of links); likely "
-        f"causes: {causes}")
+    return (f"{name}: the nominal model does not describe these touches: on plane "
+            f"'{labels[worst]}' its tip points lie {scatter[worst]:.1f} mm RMS from their own "
+            f"best-fit plane, far above any probe noise (limit {bound:.1f} mm, "
+            f"{NOMINAL_MISFIT_FRACTION:.0%} of the robot's {size:.0f} mm of links); likely "
+            f"causes: {causes}")
 
 
-def check_fit(rms_after: float, touches: Touches) -> None:
-    """Refuse a fit that still misses the planes by more than ``RESIDUAL_LIMIT_MM`` RMS."""
+def check_nominal(problem: PlaneProblem, touches: Touches) -> None:
+    """Refuse data that the nominal model does not describe (``nominal_misfit_hint``).
+
+    ``pipeline.calibrate`` no longer calls it before the fit (it refuses only what the fit
+    cannot recover); kept for callers that want the pre-fit check.
+    """
+    hint = nominal_misfit_hint(problem, touches)
+    if hint:
+        raise ImplausibleError(hint)
+
+
+def check_fit(rms_after: float, touches: Touches, hint: str | None = None) -> None:
+    """Refuse a fit that still misses the planes by more than ``RESIDUAL_LIMIT_MM`` RMS
+    (``hint``: ``nominal_misfit_hint``, said first when there is one)."""
     if rms_after <= RESIDUAL_LIMIT_MM:
         return
+    if hint:
+        raise ImplausibleError(f"{hint}; the calibration still misses the planes by "
+                               f"{rms_after:.1f} mm RMS (limit {RESIDUAL_LIMIT_MM:g} mm): no "
+                               "plausible robot made these touches")
     single = touches.plane is None or len(set(touches.plane)) == 1
     raise ImplausibleError(
         f"{touches.source or 'the touches'}: the calibrated model still misses the planes by "
@@ -115,7 +137,7 @@ def check_fit(rms_after: float, touches: Touches) -> None:
 
 
 def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
-                     real_robot: bool) -> None:
+                     real_robot: bool, hint: str | None = None) -> None:
     """Refuse a calibrated model that collapsed, mirrored, stretched or moved implausibly.
 
     ``real_robot``: the robot came from a description (DH/URDF of a real robot): its lengths
@@ -159,7 +181,8 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
                             f"{'shrank' if ratio < 1 else 'grew'}")
     if problems:
         raise ImplausibleError(
-            "the calibration is not a plausible robot, so nothing is written: "
+            (f"{hint}; " if hint else "")
+            + "the calibration is not a plausible robot, so nothing is written: "
             + "; ".join(problems[:4]) + ("; ..." if len(problems) > 4 else "")
             + ". Plane touches cannot see such changes (they fit every plane while the "
             "robot degenerates); check the nominal model, give a known length or plane "

@@ -25,6 +25,7 @@ from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches, is_length
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled, assemble
+from planecal.identification.conflict import Weighting, weigh_touches
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
     METHODS,
@@ -33,7 +34,7 @@ from planecal.identification.identify import (
     identify,
 )
 from planecal.identification.observability import auto_fix
-from planecal.identification.priors import Tolerances, calibrate_with_tolerances
+from planecal.identification.priors import Tolerances, calibrate_with_tolerances, tolerance_prior
 from planecal.identification.robust import (
     DEFAULT_THRESHOLD,
     LOSSES,
@@ -55,6 +56,11 @@ PIPELINE_METHODS = ("auto", *METHODS, "map")
 GUARD_PLANE_SIGMA = 0.25
 """Plane noise (mm) the guard's ILM fallback assumes when none is given (the order of the
 touch scatter of an industrial probe; the paper's sigma_plane)."""
+PROBE_REPEATABILITY_MM = 0.05
+"""Default repeatability of one touch (mm, one sigma): the probe's own (1-5 um for a touch
+probe) and the robot's (ISO 9283 pose repeatability, 20-50 um for industrial arms) together,
+at the conservative end; the Motoman's touches repeat to 0.02 mm. Misfit beyond it is
+unmodelled error (``identification.trust``). Measure yours: touch one point ten times."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,12 @@ class CalibrationOptions:
     guard_folds, guard_seed : its folds and the seed of their (plane-stratified) assignment.
     guard_plane_sigma : plane noise (mm) of the guard's ILM fallback when ``plane_sigma`` is
         None.
+    temper : weigh the touches by the prior-data conflict test (``identification.conflict``)
+        in a fit with the tolerance prior ('map', and 'ilm' of a robot description without a
+        given prior): when the touches move weakly-seen parameters further than their
+        information allows, their weight is lowered until they do not.
+    probe_repeatability : repeatability of one touch, mm (``PROBE_REPEATABILITY_MM``): what
+        the misfit is compared with (``identification.trust``).
     """
 
     method: str = "auto"
@@ -125,6 +137,8 @@ class CalibrationOptions:
     guard_folds: int = 5
     guard_seed: int = 0
     guard_plane_sigma: float = GUARD_PLANE_SIGMA
+    temper: bool = True
+    probe_repeatability: float = PROBE_REPEATABILITY_MM
 
     def __post_init__(self) -> None:
         if self.method not in PIPELINE_METHODS:
@@ -142,7 +156,8 @@ class CalibrationOptions:
         if self.guard_folds < 2:
             raise InputError("the guard needs at least 2 folds")
         for what, v in (("plane noise sigma", self.plane_sigma),
-                        ("guard plane noise sigma", self.guard_plane_sigma)):
+                        ("guard plane noise sigma", self.guard_plane_sigma),
+                        ("probe repeatability", self.probe_repeatability)):
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise InputError(f"the {what} must be a finite number > 0, got {v!r}")
         for nm, v in self.fixed_values.items():
@@ -170,6 +185,7 @@ class Prepared:
     auto_fixed: tuple[str, ...]
     reasons: tuple[str, ...]
     held_entries: tuple[HeldEntry, ...] = ()
+    tolerance_prior: bool = False  # the fit's prior is the manufacturing-tolerance prior
 
 
 @dataclass(frozen=True)
@@ -182,6 +198,7 @@ class Fitted:
     auto_fixed: tuple[str, ...]
     reasons: tuple[str, ...]
     outliers: Outliers | None = None
+    weighting: Weighting | None = None  # the prior-data conflict test and its weighting
 
 
 def _auto_fix_at(problem: PlaneProblem, phi: FloatArray, sigma: float | None
@@ -304,7 +321,13 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
         pb = pb.with_test(test.theta, test_plane_index(asm, test))
     fixed_more: tuple[str, ...] = ()
     reasons: list[str] = []
-    if options.auto_fix and options.method == "map":
+    # a robot description's ILM without a given prior uses the manufacturing tolerances, as
+    # 'map' does (the paper's 2 mm / 2 mrad is for its simulated robot: on a real one it lets
+    # machined lengths absorb unmodelled error by millimetres)
+    tolerance = options.method == "map" or (
+        options.method == "ilm" and not isinstance(robot, Model)
+        and options.prior_std is None and options.prior_default is None)
+    if options.auto_fix and tolerance:
         reasons.append("nothing: the tolerance prior determines every robot direction "
                        "(a direction the touches cannot see stays at its nominal value), and "
                        "the set-up parameters have a wide prior")
@@ -312,16 +335,22 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
         pb, fixed_more, reasons = auto_fix_problem(pb, options.method, options.max_iter,
                                                    options.plane_sigma)
     if options.method == "ilm":
-        pb = replace(pb, prior_std=resolve_prior(options, pb.free, fixed_more))
+        pb = replace(pb, prior_std=tolerance_prior(pb.model, pb.free, options.tolerances)
+                     if tolerance else resolve_prior(options, pb.free, fixed_more))
     return Prepared(assembled=asm, problem=pb, auto_fixed=fixed_more, reasons=tuple(reasons),
-                    held_entries=held)
+                    held_entries=held, tolerance_prior=tolerance)
 
 
 def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
-    """Stage 2: identify the prepared problem (after a robust first pass if asked)."""
+    """Stage 2: identify the prepared problem (after a robust first pass if asked).
+
+    A fit with the tolerance prior ('map', or a description's ILM without a given prior)
+    weighs the touches by the prior-data conflict test (``identification.conflict``) unless
+    ``options.temper`` is False.
+    """
     pb = prepared.problem
     outliers = None
-    if options.method == "map":
+    if prepared.tolerance_prior:
         if options.outliers:
             # the robust pass is a plain fit: hold what the touches alone cannot determine
             more, _ = _auto_fix_at(pb, pb.phi_bar, options.plane_sigma or AUTO_FIX_SIGMA)
@@ -335,16 +364,31 @@ def fit(prepared: Prepared, options: CalibrationOptions) -> Fitted:
                 outliers = replace(outliers, removed=True)
         mp = calibrate_with_tolerances(pb, options.tolerances, sigma=options.plane_sigma,
                                        max_iter=options.max_iter)
-        cal = replace(mp.calibration, method="map", settings={
-            **mp.calibration.settings, "tolerances": {
+        cal, problem, weighting = mp.calibration, mp.problem, None
+        if options.temper:
+            def refit(k: float) -> Calibration:
+                return identify(replace(mp.problem, plane_sigma=mp.sigma_mm * k),
+                                 method="ilm", max_iter=options.max_iter, check_rank=False)
+            cal, weighting = weigh_touches(mp.calibration, refit)
+            problem = replace(mp.problem, plane_sigma=mp.sigma_mm * weighting.factor)
+        settings = {
+            **cal.settings, "tolerances": {
                 "joint_offset_mrad": options.tolerances.offset_rad * 1e3,
                 "length_mm": options.tolerances.length_mm,
                 "twist_mrad": options.tolerances.twist_rad * 1e3,
                 "tool_mm": options.tolerances.tool_mm},
-            "plane_sigma_estimated": options.plane_sigma is None})
-        return Fitted(calibration=cal, assembled=prepared.assembled, problem=mp.problem,
+            "plane_sigma_estimated": options.plane_sigma is None,
+            "plane_sigma_fit_mm": mp.sigma_mm}
+        warnings = cal.warnings
+        if weighting is not None:
+            settings["touch_weight"] = weighting.as_dict(problem.count)
+            if weighting.factor > 1:
+                # the chi-square of a fit whose noise was raised on purpose is no test
+                warnings = tuple(w for w in warnings if w != cal.chi2_verdict)
+        cal = replace(cal, method=options.method, settings=settings, warnings=warnings)
+        return Fitted(calibration=cal, assembled=prepared.assembled, problem=problem,
                       auto_fixed=prepared.auto_fixed, reasons=prepared.reasons,
-                      outliers=outliers)
+                      outliers=outliers, weighting=weighting)
     if options.outliers:
         cal, outliers = identify_robust(pb, mode=options.outliers, method=options.method,
                                         max_iter=options.max_iter, loss=options.outlier_loss,
@@ -397,6 +441,16 @@ def _continuation(pb: PlaneProblem, options: CalibrationOptions, first: Calibrat
     why = did_not_fit(best)
     extra = (note,) + ((f"did not fit: {why}",) if why else ())
     return replace(best, warnings=best.warnings + extra)
+
+
+def separation_of(fitted: Fitted, label: str) -> tuple[float, float] | None:
+    """(offset e, its std) in mm of the parallel plane ``label`` in a fit where it is free
+    (the separation from the reference plane, along its normal), or None."""
+    nm = f"{label}.e"
+    cal = fitted.calibration
+    if nm not in cal.values:
+        return None
+    return float(cal.values[nm]), float(cal.std.get(nm, np.nan))
 
 
 def fit_touches(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,

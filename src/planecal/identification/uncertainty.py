@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian
+from planecal.core.kinematics import chain, tip_jacobian
 from planecal.core.problem import PlaneProblem, is_length
 from planecal.identification.identify import Calibration
 from planecal.identification.priors import Tolerances, parameter_group
@@ -30,8 +30,12 @@ from planecal.identification.priors import Tolerances, parameter_group
 FloatArray = npt.NDArray[np.float64]
 
 TIP_STD_CONFIGURATIONS = 1000
-"""Random configurations the predicted tip std is averaged over."""
+"""Random configurations the predicted tip std is averaged over; also the most touch poses
+the frame-free prediction uses (evenly spaced in the data's order beyond that)."""
 PRIOR_BOUND_RATIO = 0.9
+PRIOR_PART_RATIO = 0.5
+"""A direction whose posterior variance is above this fraction of its prior variance is
+counted in the prior part of the frame-free prediction (the touches barely see it)."""
 
 
 def predicted_tip_std(problem: PlaneProblem, cal: Calibration, *,
@@ -58,6 +62,107 @@ def predicted_tip_std(problem: PlaneProblem, cal: Calibration, *,
     var = np.einsum("kij,jl,kil->k", J, C, J)
     std = np.sqrt(np.clip(var, 0.0, None))
     return {"mean": float(std.mean()), "max": float(std.max()), "configurations": count}
+
+
+def _frame_free_rows(points: FloatArray, rotations: FloatArray, J: FloatArray) -> FloatArray:
+    """(3M, N): the tip Jacobian ``J`` (M, 3, N) with the part an external instrument absorbs
+    removed: its own rigid frame (3 rotations about its origin, 3 translations) and the
+    marker's position on the last link (3, along the last frame's axes ``rotations``
+    (M, 3, 3)), at tip ``points`` (M, 3) mm. Least-squares projection on the complement of
+    those 9 columns (method note section 9)."""
+    M = points.shape[0]
+    G = np.zeros((M, 3, 9))
+    px, py, pz = points[:, 0], points[:, 1], points[:, 2]
+    # d p / d omega = omega x p  ->  -[p]x
+    G[:, 0, 1], G[:, 0, 2] = pz, -py
+    G[:, 1, 0], G[:, 1, 2] = -pz, px
+    G[:, 2, 0], G[:, 2, 1] = py, -px
+    G[:, :, 3:6] = np.eye(3)
+    G[:, :, 6:9] = rotations
+    Gs = G.reshape(3 * M, 9)
+    Js = J.reshape(3 * M, -1)
+    coef = np.linalg.lstsq(Gs, Js, rcond=None)[0]
+    return Js - Gs @ coef
+
+
+def frame_free_tip_std(problem: PlaneProblem, cal: Calibration, *, unmodelled_mm: float = 0.0,
+                       noise_mm: float | None = None,
+                       count: int = TIP_STD_CONFIGURATIONS) -> dict[str, object]:
+    """The predicted 3-D error that an external instrument sees (mm), at the touch poses.
+
+    A laser tracker fits its own frame (6) and the marker on the last link (3), so it sees
+    only the part of the tip covariance orthogonal to those 9 directions (``S_ff``, method
+    note section 9). Evaluated at the calibration's own poses (at most ``count``, evenly
+    spaced): a calibration is only claimed inside the span it saw.
+
+    Three parts, summed in quadrature (each an RMS over the poses):
+
+    - ``prior``: the posterior covariance along directions the touches barely see (posterior
+      variance above ``PRIOR_PART_RATIO`` of the prior's): what rests on the tolerances;
+    - ``noise``: the data-determined rest, as it would be with only the touches'
+      repeatability ``noise_mm`` behind it (the covariance scales with the noise variance);
+    - ``unmodelled``: the rest of the data-determined part (the touches weighted below their
+      count, ``identification.conflict``) and the unmodelled error itself in 3-D:
+      ``sqrt(3) unmodelled_mm``, the misfit along the normals beyond the repeatability, taken
+      as one component of an error with no preferred direction (an upper estimate: a probe
+      that is not a sphere adds to the misfit, not to the robot's 3-D error).
+
+    Returns ``{"mean": RMS over the poses, "max": the worst pose, "configurations": M,
+    "parts": {"noise", "unmodelled", "prior"}}`` (mm).
+    """
+    model = cal.model
+    robot = [k for k, nm in enumerate(cal.free)
+             if nm in model.names and parameter_group(nm, model) != "setup"]
+    theta = problem.theta
+    if theta.shape[0] > count:
+        theta = theta[np.linspace(0, theta.shape[0] - 1, count).round().astype(int)]
+    M = theta.shape[0]
+    direct = np.sqrt(3.0) * max(float(unmodelled_mm), 0.0)
+    if not robot or M < 4:
+        tot = direct
+        return {"mean": tot, "max": tot, "configurations": M,
+                "parts": {"noise": 0.0, "unmodelled": direct, "prior": 0.0}}
+    cols = [model.index(cal.free[k]) for k in robot]
+    tj = tip_jacobian(model.params, theta)
+    rot = chain(model.params, theta).tip_rotation
+    A = _frame_free_rows(tj.tip, rot, tj.d_params[:, :, cols])
+    C = cal.covariance[np.ix_(robot, robot)]
+    prior = (cal.settings or {}).get("prior_std") or {}
+    p = np.array([prior.get(cal.free[k], np.inf) for k in robot], dtype=float)
+    finite = np.isfinite(p)
+    C_prior = np.zeros_like(C)
+    C_data = C
+    if finite.any():
+        # split in prior units along the eigen-directions of the posterior
+        sc = np.where(finite, p, 1.0)
+        post = C / np.outer(sc, sc)
+        w, V = np.linalg.eigh(0.5 * (post + post.T))
+        # directions the prior bounds: posterior variance near the prior's (only where the
+        # direction lies in the finite-prior block)
+        weight = np.sum(V[finite] ** 2, axis=0)
+        weak = (w > PRIOR_PART_RATIO) & (weight > 0.5)
+        Pw = (V[:, weak] * w[weak]) @ V[:, weak].T
+        C_prior = Pw * np.outer(sc, sc)
+        C_data = C - C_prior
+    sigma_used = float(problem.plane_sigma or 0.0)
+    if cal.method == "nls":
+        sigma_used = float(np.sqrt(np.sum(cal.residuals_after**2) / max(cal.dof, 1)))
+    frac = 1.0 if noise_mm is None or sigma_used <= 0 else min((noise_mm / sigma_used) ** 2, 1.0)
+
+    def per_pose(Cx: FloatArray) -> FloatArray:
+        v = np.einsum("ij,jk,ik->i", A, Cx, A).reshape(M, 3).sum(axis=1)
+        return np.clip(v, 0.0, None)
+
+    v_prior = per_pose(C_prior)
+    v_data = per_pose(C_data)
+    v_noise = frac * v_data
+    v_unmod = (1 - frac) * v_data + direct**2
+    total = v_prior + v_noise + v_unmod
+    return {"mean": float(np.sqrt(total.mean())), "max": float(np.sqrt(total.max())),
+            "configurations": M,
+            "parts": {"noise": float(np.sqrt(v_noise.mean())),
+                      "unmodelled": float(np.sqrt(v_unmod.mean())),
+                      "prior": float(np.sqrt(v_prior.mean()))}}
 
 
 def prior_bound(cal: Calibration) -> list[str]:
