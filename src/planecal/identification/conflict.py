@@ -215,7 +215,7 @@ def weigh_touches(cal: Calibration, refit: Callable[[float], Calibration], *,
         return math.log(max(cf.statistic, 1e-300) / cf.dof)
 
     lo, g_lo = 1.0, g(before)
-    last = (cal, before)
+    last: tuple[Calibration, PriorConflict | None] = (cal, before)
     hi: float | None = None
     best = last
     g_hi = 0.0

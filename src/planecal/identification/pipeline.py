@@ -15,8 +15,8 @@ Units: mm and rad.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -118,6 +118,7 @@ class CalibrationRun:
         final fit (None without a prior).
     chi2_note : why the chi-square is no test (estimated noise, weighting), or None.
     touched_span : ``trust.touched_span``: the joint readings the touches covered (deg).
+    parameter_entries : identification name -> the user's DH-table entry (descriptions).
     """
 
     calibration: Calibration
@@ -136,7 +137,7 @@ class CalibrationRun:
     kept_nominal: bool
     notes: tuple[str, ...]
     warnings: tuple[str, ...]
-    predicted_tip_std: dict[str, float | int] | None = None
+    predicted_tip_std: dict[str, Any] | None = None
     scale: str = ""
     prior_bound: tuple[str, ...] = ()
     did_not_fit: str | None = None
@@ -153,6 +154,7 @@ class CalibrationRun:
     conflict: PriorConflict | None = None
     chi2_note: str | None = None
     touched_span: dict | None = None
+    parameter_entries: dict[str, str] = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:
@@ -297,30 +299,20 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
                 f"{weighting.factor:g}, the limit): the touches cannot be reconciled with the "
                 "manufacturing tolerances")
     elif conflict is not None and conflict.fires:
-        line = _conflict_sentence(conflict, conv, cal)
+        said = _conflict_sentence(conflict, conv, cal)
         if real_robot:
             verdict = "fragile"
-            trust_reasons.append(line + "; with the prior and plane noise given, the touches "
+            trust_reasons.append(said + "; with the prior and plane noise given, the touches "
                                  "count for more than they hold: use the default method "
                                  "(map, which weighs them by this test) or a larger "
                                  "--plane-noise-mm")
         else:
-            warnings.append(line)
+            warnings.append(said)
     chi2_note = chi2_by_construction(cal, estimated, weighting)
     if chi2_note is not None:
         cal = replace(cal, chi2_verdict=f"not a test: {chi2_note}",
                       warnings=tuple(w for w in cal.warnings if w != cal.chi2_verdict))
-    tip_std = predicted_tip_std(problem, cal)
-    fitted_pb = problem if cal.residuals_after.size == problem.count else fitted.problem
-    split = unmodelled_split(noise.unmodelled_mm, cal.residuals_after, fitted_pb.theta,
-                             fitted_pb.plane_index())
-    noise = replace(noise, split=split)
-    ff = frame_free_tip_std(problem, cal, unmodelled_mm=split.robot_mm,
-                            noise_mm=noise.reference_mm)
-    tip_std = {**tip_std, "frame_free": {"mean": ff["mean"], "max": ff["max"],
-                                         "configurations": ff["configurations"]},
-               "parts": ff["parts"]}
-    notes.append(noise.text())
+    tip_std: dict[str, Any] = dict(predicted_tip_std(problem, cal))
     scale = _scale(problem, cal, prepared.assembled, prepared.held_entries, options)
     notes += limits_text(problem, cal, tip_std, scale["statement"])
     if scale["warning"]:
@@ -329,6 +321,19 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     kept = np.ones(touches.count, dtype=bool)
     if outliers is not None and outliers.removed:
         kept[outliers.index] = False
+    fitted_pb = problem.subset(kept) if not kept.all() else problem
+    if cal.residuals_after.size != fitted_pb.count:  # a fit on another set of touches
+        fitted_pb = problem
+    split = unmodelled_split(noise.unmodelled_mm, cal.residuals_after[:fitted_pb.count],
+                             fitted_pb.theta[:cal.residuals_after.size],
+                             fitted_pb.plane_index()[:cal.residuals_after.size])
+    noise = replace(noise, split=split)
+    ff = frame_free_tip_std(problem, cal, unmodelled_mm=split.robot_mm,
+                            noise_mm=noise.reference_mm)
+    tip_std["frame_free"] = {"mean": ff["mean"], "max": ff["max"],
+                             "configurations": ff["configurations"]}
+    tip_std["parts"] = ff["parts"]
+    notes.append(noise.text())
     held = held_sensitivity(problem, cal, kept, options.tolerances)
     line = held_text(held, options.tolerances)
     if line:
@@ -376,7 +381,9 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         held_sensitivity=held, decision=decision, decision_reason=reason, verdict=verdict,
         trust_reasons=tuple(trust_reasons), noise=noise, weighting=weighting,
         conflict=conflict, chi2_note=chi2_note,
-        touched_span=touched_span(touches.theta[kept], labels))
+        touched_span=touched_span(touches.theta[kept], labels),
+        parameter_entries=_entry_map(conflict if weighting is None else weighting.before,
+                                     conv, cal))
 
 
 def _entry_names(names: tuple[str, ...] | list[str], conv, cal: Calibration) -> list[str]:
@@ -388,6 +395,14 @@ def _entry_names(names: tuple[str, ...] | list[str], conv, cal: Calibration) -> 
     except PlanecalError:
         return list(names)
     return [entries[nm].label if nm in entries else nm for nm in names]
+
+
+def _entry_map(cf: PriorConflict | None, conv, cal: Calibration) -> dict[str, str]:
+    """Identification name -> the user's entry, for the parameters of a conflict record."""
+    if cf is None:
+        return {}
+    names = [p.name for p in cf.parameters]
+    return dict(zip(names, _entry_names(names, conv, cal), strict=True))
 
 
 def _conflict_sentence(cf: PriorConflict, conv, cal: Calibration) -> str:

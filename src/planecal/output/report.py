@@ -209,7 +209,17 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     cal = run.calibration
     terms = _terms(run)
     rows = description_table(run, terms)
-    L = [summary_text(cal, table=False)]
+    L = [f"decision: {DECISION_TEXT.get(run.decision, run.decision)}: {run.decision_reason}",
+         summary_text(cal, table=False)]
+    if run.verdict != "ok":
+        L += [f"  TRUST: {run.verdict}: {r}" for r in run.trust_reasons]
+    ff = (run.predicted_tip_std or {}).get("frame_free")
+    if ff:
+        parts: dict = (run.predicted_tip_std or {}).get("parts") or {}
+        L.append(f"  predicted 3-D error an external instrument sees (its frame and marker "
+                 f"fitted): {ff['mean']:.3f} mm RMS over {ff['configurations']} touch poses, "
+                 f"worst {ff['max']:.3f} mm (noise {parts.get('noise', 0):.3f}, unmodelled "
+                 f"{parts.get('unmodelled', 0):.3f}, prior {parts.get('prior', 0):.3f} mm)")
     if rows is not None:
         L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
@@ -343,6 +353,33 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
+DECISION_TEXT = {"calibrated": "use the calibrated model", "nominal": "keep the nominal model",
+                 "refused": "refused (nothing exported)", "did_not_fit": "did not fit"}
+"""How each ``CalibrationRun.decision`` reads."""
+
+
+def trust_dict(run: CalibrationRun) -> dict:
+    """RESULT.json ``trust``: the checks that need no ground truth (``identification.trust``,
+    ``identification.conflict``)."""
+    before = run.weighting.before if run.weighting is not None else run.conflict
+    fault = set(before.at_fault) if before is not None else set()
+    rows = []
+    if before is not None:
+        for pc in before.parameters:
+            rows.append({"name": pc.name, "entry": run.parameter_entries.get(pc.name, pc.name),
+                         "z": pc.z, "r": pc.r, "shift_z": pc.shift_z,
+                         "flagged": pc.name in fault})
+    return {
+        "verdict": run.verdict, "reasons": list(run.trust_reasons),
+        "noise": None if run.noise is None else run.noise.as_dict(),
+        "chi2_by_construction": run.chi2_note is not None, "chi2_note": run.chi2_note,
+        "prior_conflict": rows,
+        "conflict": None if run.conflict is None else run.conflict.as_dict(),
+        "weighting": None if run.weighting is None else run.weighting.as_dict(
+            int(run.kept.sum())),
+    }
+
+
 def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
@@ -369,6 +406,9 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "note": run.guard.note},
     })
     extra["did_not_fit"] = run.did_not_fit
+    extra["decision"] = {"decision": run.decision, "reason": run.decision_reason}
+    extra["trust"] = trust_dict(run)
+    extra["touched_span"] = run.touched_span
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
         extra["std_conditional_on"] = list(hs["held"])
