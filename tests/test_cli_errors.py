@@ -229,21 +229,34 @@ def test_report_command_errors(data, capsys):
 
 # --- warnings -----------------------------------------------------------------------------
 def test_warning_touch_off_the_plane(data, capsys, tmp_path):
-    """A touch on another surface (joint 1 turned by 5 deg, ~30 mm off) is a warning."""
+    """A touch on another surface (joint 1 turned by 5 deg, ~30 mm off) is named; it drags
+    the whole least-squares fit (issue 21: a misfit most touches share, far above what a robot
+    leaves), so the calibration is refused, nothing exported, with the outlier pass as the
+    way out; with it the calibration goes through."""
     rows = [r for r in lines(data / "touches.csv") if not r.startswith("#")]
     cells = rows[15].split(",")
     cells[0] = f"{float(cells[0]) - 5:.10f}"
     rows[15] = ",".join(cells)
     path = tmp_path / "off.csv"
     path.write_text("\n".join(rows) + "\n")
-    rc, err = run(calib(data, path, "--out", tmp_path / "r.json"), capsys)
-    assert rc == 0, err
+    rc, err = run(calib(data, path, "--out", tmp_path / "r.json", "--model-out",
+                        tmp_path / "m.yaml"), capsys)
+    assert rc == 1, err
     assert "Traceback" not in err
     assert re.search(r"warning: .*off.csv: 1 touch\(es\) far off the calibrated plane: "
                      r"line 16 \([+-]\d+\.\d mm\).*probably a wrong plane label", err), err
+    assert re.search(r"planecal: refused: .*a bad touch \(try --outliers remove\)", err), err
+    assert not (tmp_path / "m.yaml").exists()
     import json
 
-    assert any("far off" in w for w in json.loads((tmp_path / "r.json").read_text())["warnings"])
+    rec = json.loads((tmp_path / "r.json").read_text())
+    assert any("far off" in w for w in rec["warnings"])
+    assert rec["decision"]["decision"] == "refused" and rec["trust"]["noise"]["gross"]
+    rc, err = run(calib(data, path, "--outliers", "remove", "--out", tmp_path / "r2.json"),
+                  capsys)
+    assert rc == 0, err
+    assert json.loads((tmp_path / "r2.json").read_text())["decision"]["decision"] == \
+        "calibrated"
 
 
 def test_warning_badly_conditioned(data, capsys, tmp_path, monkeypatch):

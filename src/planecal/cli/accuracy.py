@@ -7,6 +7,7 @@ import argparse
 from planecal.data.io import check_not_input, load_robot, read_touch_files, write_json
 from planecal.errors import InputError
 from planecal.identification.accuracy import AccuracyReport, accuracy
+from planecal.identification.trust import outside_span
 
 HELP = ("3-D accuracy of robot models against external points (q1..qn,x,y,z): fits the "
         "instrument frame and the marker on the last link, then reports the 3-D and "
@@ -32,6 +33,15 @@ def _row(name: str, r: AccuracyReport) -> str:
             f"{r.interdistance_rms_mm:>12.4f}{r.interdistance_max_mm:>9.4f}")
 
 
+def _outside(robot, theta) -> int | None:
+    """Points outside the span the model was calibrated on, or None when it records none."""
+    span = getattr(robot, "meta", {}).get("calibrated_span")
+    if span is None:
+        return None
+    return outside_span(theta, {**span, "joints": [f"joint{j + 1}"
+                                                   for j in range(theta.shape[1])]})[0]
+
+
 def run(args: argparse.Namespace) -> int:
     paths = [p for p in (args.points or "").split(",") if p.strip()]
     check_not_input(args.out, [*paths, args.robot, *(args.model or [])])
@@ -50,7 +60,9 @@ def run(args: argparse.Namespace) -> int:
                    "interdistance_rms_mm": r.interdistance_rms_mm,
                    "interdistance_max_mm": r.interdistance_max_mm,
                    "marker_mm": r.fit.marker.tolist(),
-                   "residuals_mm": r.residuals.tolist()} for name, r in reports.items()}})
+                   "residuals_mm": r.residuals.tolist(),
+                   "outside_calibrated_span": _outside(robots[name], touches.theta)}
+            for name, r in reports.items()}})
     if not args.quiet:
         print(f"planecal accuracy: {touches.count} points, instrument frame and marker fitted "
               "per model (mm)")
@@ -58,6 +70,16 @@ def run(args: argparse.Namespace) -> int:
               f"{'max':>9}")
         for name, r in reports.items():
             print(_row(name, r))
+        for name, rb in robots.items():
+            span = getattr(rb, "meta", {}).get("calibrated_span")
+            if span is None:
+                continue
+            count, joints = outside_span(touches.theta, {**span, "joints": [
+                f"joint{j + 1}" for j in range(touches.theta.shape[1])]})
+            if count:
+                print(f"note: {count} of {touches.count} points lie outside the span of "
+                      f"readings {name} was calibrated on (joint(s) {', '.join(joints)}): "
+                      "it is claimed only inside it")
         if args.out:
             print(f"wrote {args.out}")
     return 0

@@ -37,7 +37,11 @@ from planecal.data.validate import check_touches
 from planecal.errors import InputError
 from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
-from planecal.identification.stages import PIPELINE_METHODS, CalibrationOptions
+from planecal.identification.stages import (
+    PIPELINE_METHODS,
+    PROBE_REPEATABILITY_MM,
+    CalibrationOptions,
+)
 from planecal.output.htmlreport import write_report
 from planecal.output.report import (
     environment,
@@ -85,7 +89,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint-noise-mrad", metavar="S",
                    help="ILM joint reading sigma (mrad), one value or one per joint")
     p.add_argument("--prior-std", metavar="LEN_MM,ANGLE_MRAD[,NAME=V...]",
-                   help="ILM prior std (default 2,2); 'inf' = no prior; per-parameter overrides")
+                   help="ILM prior std (default: the manufacturing tolerances for a robot "
+                        "description, as map; 2,2 for an identification model); 'inf' = no "
+                        "prior; per-parameter overrides")
+    p.add_argument("--probe-repeatability-mm", type=float, metavar="MM",
+                   help="repeatability of one touch, probe and robot together (default "
+                        f"{PROBE_REPEATABILITY_MM:g} mm): the misfit beyond it (or beyond a "
+                        "given --plane-noise-mm) is reported as unmodelled error")
+    p.add_argument("--no-weighting", action="store_true",
+                   help="keep the touches at full weight: skip the prior-data conflict "
+                        "weighting of a tolerance-prior fit (map; ILM of a robot description)")
     p.add_argument("--start", metavar="MODEL",
                    help="ILM prior mean phi_bar (default: the --robot model)")
     p.add_argument("--test", metavar="TEST.csv", help="independent test touches")
@@ -118,7 +131,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "origins corrected")
     p.add_argument("--write-unfit", action="store_true",
                    help="write --model-out and --export even when the fit did not fit "
-                        "(not converged, or chi-square more than 3x above its 99%% region)")
+                        "(not converged, or chi-square more than 3x above its 99%% region) "
+                        "or the trust checks refused it (fragile)")
     p.add_argument("--export-format", choices=EXPORT_FORMATS,
                    help="format of --export (default: from the file name: .urdf -> urdf, "
                         "else dh). dh: your DH table's convention, beta only on the rows that "
@@ -166,7 +180,10 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         prior_std=prior, prior_default=prior_default, start=start, max_iter=args.max_iter,
         outliers=args.outliers,
         outlier_threshold=args.outlier_threshold or DEFAULT_THRESHOLD,
-        outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard)
+        outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard,
+        temper=not args.no_weighting,
+        probe_repeatability=PROBE_REPEATABILITY_MM if args.probe_repeatability_mm is None
+        else args.probe_repeatability_mm)
     return opts, robot
 
 
@@ -247,6 +264,12 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         write_json(args.out, record)
     report = write_report(record, args.report) if args.report else None
+    if result.decision == "refused" and not args.write_unfit:
+        if not args.quiet:
+            _print(result, args, report, written=(args.out, report))
+        print(f"planecal: refused: {cli_wording(result.decision_reason)}; no model written "
+              "(--write-unfit writes it anyway)", file=sys.stderr)
+        return 1
     if result.did_not_fit and not args.write_unfit:
         if not args.quiet:
             for path in (args.out, report):
@@ -260,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     if args.export:
         assert result.assembled is not None and result.assembled.conversion is not None
         export_robot(args.export, result.assembled.conversion, result.model,
-                     fmt=export_format, ur_hash=args.ur_hash)
+                     fmt=export_format, ur_hash=args.ur_hash, span=result.touched_span)
     if not args.quiet:
         _print(result, args, report)
     if not result.converged:
@@ -299,7 +322,8 @@ def _provenance(args: argparse.Namespace, paths: list[str], points: bool) -> dic
     }
 
 
-def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None) -> None:
+def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None,
+           written: tuple | None = None) -> None:
     if result.assembled is None:
         print(point_summary_text(result.calibration))  # type: ignore[arg-type]
     else:
@@ -311,7 +335,8 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
             print(f"  note: {cli_wording(nt)}")
         for w in result.warnings[len(result.calibration.warnings):]:
             print(f"planecal: warning: {cli_wording(w)}", file=sys.stderr)
-    for path in (args.out, args.model_out, args.export, report):
+    for path in (args.out, args.model_out, args.export, report) if written is None \
+            else written:
         if path:
             print(f"wrote {path}")
 

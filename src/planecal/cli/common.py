@@ -40,6 +40,8 @@ def check_calibrate_options(args) -> None:
 
     if args.plane_noise_mm is not None:
         float_option(args.plane_noise_mm, "--plane-noise-mm", *PLANE_NOISE_MM)
+    if getattr(args, "probe_repeatability_mm", None) is not None:
+        float_option(args.probe_repeatability_mm, "--probe-repeatability-mm", *PLANE_NOISE_MM)
     parse_floats(args.joint_noise_mrad, "--joint-noise-mrad", high=NOISE_MAX)
     parse_floats(args.point_noise_mm, "--point-noise-mm", high=NOISE_MAX)
     if getattr(args, "outlier_threshold", None) is not None:

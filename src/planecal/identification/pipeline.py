@@ -31,6 +31,7 @@ from planecal.identification.conflict import PriorConflict, Weighting, prior_con
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, did_not_fit, identify
 from planecal.identification.plausibility import (
+    RESIDUAL_LIMIT_MM,
     ImplausibleError,
     check_calibrated,
     check_fit,
@@ -247,6 +248,15 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     unfit = did_not_fit(cal)
     if unfit is not None and hint:
         raise ImplausibleError(f"{hint}; the fit did not fit either ({unfit})")
+    estimated = options.plane_sigma is None and prepared.tolerance_prior
+    noise = noise_check(
+        cal, given_sigma=options.plane_sigma,
+        estimated_sigma=(cal.settings or {}).get("plane_sigma_fit_mm") if estimated else None,
+        probe_repeatability=options.probe_repeatability)
+    if unfit is None and (noise.gross or cal.rms_after > RESIDUAL_LIMIT_MM):
+        explained = _explain_gross(robot, touches, options, noise)
+        if explained:  # a given constraint the touches contradict: refused before the guard
+            raise ImplausibleError(explained)
     if options.guard and not options.outliers and unfit is None:
         guard_opts = replace(options, fixed=problem.fixed, fixed_values={}, auto_fix=False,
                              start=None, prior_std=problem.prior_std,
@@ -275,18 +285,13 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
                           prior_std=fitted.problem.prior_std)
     # --- the trust checks (identification.trust, identification.conflict) ---------------
     weighting = fitted.weighting if cal is fitted.calibration else None
-    estimated = options.plane_sigma is None and prepared.tolerance_prior
-    noise = noise_check(
-        cal, given_sigma=options.plane_sigma,
-        estimated_sigma=(cal.settings or {}).get("plane_sigma_fit_mm") if estimated else None,
-        probe_repeatability=options.probe_repeatability)
+    if cal is not fitted.calibration:  # the guard's ILM fallback: its own misfit
+        noise = noise_check(cal, given_sigma=options.plane_sigma, estimated_sigma=None,
+                            probe_repeatability=options.probe_repeatability)
     conflict = prior_conflict(cal)
     trust_reasons: list[str] = []
     verdict = "ok"
     if noise.gross:
-        explained = _explain_gross(robot, touches, options, noise)
-        if explained:
-            raise ImplausibleError(explained)
         verdict = "fragile"
         trust_reasons.append(noise.text())
     conv = prepared.assembled.conversion

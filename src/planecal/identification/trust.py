@@ -81,13 +81,17 @@ class NoiseCheck:
     plane_sigma_mm : the noise the fit used behind the touches' information (after any
     weighting); misfit_mm : the plane noise the touches show (estimated: chi-square equal to
     its expectation; else sqrt(RSS / dof)); estimated : whether the fit estimated it;
-    reference_mm : what the misfit is compared with (the given plane noise, else the
-    repeatability); probe_repeatability_mm; unmodelled_mm = sqrt(misfit^2 - reference^2)
-    (0 when below); gross : unmodelled above ``GROSS_UNMODELLED_MM``.
+    robust_misfit_mm : 1.4826 times the median absolute residual (what most touches show:
+    a few bad touches do not move it); reference_mm : what the misfit is compared with (the
+    given plane noise, else the repeatability); probe_repeatability_mm; unmodelled_mm =
+    sqrt(misfit^2 - reference^2) (0 when below); gross : the robust misfit's unmodelled part
+    above ``GROSS_UNMODELLED_MM`` (a few far-off touches are outliers, reported as such; a
+    misfit that most touches share is gross).
     """
 
     plane_sigma_mm: float
     misfit_mm: float
+    robust_misfit_mm: float
     estimated: bool
     reference_mm: float
     probe_repeatability_mm: float
@@ -97,7 +101,8 @@ class NoiseCheck:
 
     def as_dict(self) -> dict:
         return {"plane_sigma_mm": self.plane_sigma_mm, "misfit_mm": self.misfit_mm,
-                "estimated": self.estimated, "reference_mm": self.reference_mm,
+                "robust_misfit_mm": self.robust_misfit_mm, "estimated": self.estimated,
+                "reference_mm": self.reference_mm,
                 "probe_repeatability_mm": self.probe_repeatability_mm,
                 "unmodelled_mm": self.unmodelled_mm, "gross": self.gross,
                 "gross_limit_mm": GROSS_UNMODELLED_MM,
@@ -130,11 +135,15 @@ def noise_check(cal: Calibration, *, given_sigma: float | None, estimated_sigma:
         math.sqrt(rss / max(cal.dof, 1))
     reference = given_sigma if given_sigma is not None else probe_repeatability
     unmod = math.sqrt(max(misfit**2 - reference**2, 0.0))
+    robust = 1.4826 * float(np.median(np.abs(cal.residuals_after))) \
+        if cal.residuals_after.size else 0.0
+    robust_unmod = math.sqrt(max(robust**2 - reference**2, 0.0))
     used = float((cal.settings or {}).get("plane_sigma_mm") or misfit)
-    return NoiseCheck(plane_sigma_mm=used, misfit_mm=float(misfit),
+    return NoiseCheck(plane_sigma_mm=used, misfit_mm=float(misfit), robust_misfit_mm=robust,
                       estimated=given_sigma is None, reference_mm=float(reference),
                       probe_repeatability_mm=float(probe_repeatability),
-                      unmodelled_mm=float(unmod), gross=unmod > GROSS_UNMODELLED_MM)
+                      unmodelled_mm=float(unmod),
+                      gross=min(unmod, robust_unmod) > GROSS_UNMODELLED_MM)
 
 
 def unmodelled_split(unmodelled_mm: float, residuals: FloatArray, theta: FloatArray,

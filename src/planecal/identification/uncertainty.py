@@ -64,7 +64,7 @@ def predicted_tip_std(problem: PlaneProblem, cal: Calibration, *,
     return {"mean": float(std.mean()), "max": float(std.max()), "configurations": count}
 
 
-def _frame_free_rows(points: FloatArray, rotations: FloatArray, J: FloatArray) -> FloatArray:
+def frame_free_rows(points: FloatArray, rotations: FloatArray, J: FloatArray) -> FloatArray:
     """(3M, N): the tip Jacobian ``J`` (M, 3, N) with the part an external instrument absorbs
     removed: its own rigid frame (3 rotations about its origin, 3 translations) and the
     marker's position on the last link (3, along the last frame's axes ``rotations``
@@ -125,7 +125,7 @@ def frame_free_tip_std(problem: PlaneProblem, cal: Calibration, *, unmodelled_mm
     cols = [model.index(cal.free[k]) for k in robot]
     tj = tip_jacobian(model.params, theta)
     rot = chain(model.params, theta).tip_rotation
-    A = _frame_free_rows(tj.tip, rot, tj.d_params[:, :, cols])
+    A = frame_free_rows(tj.tip, rot, tj.d_params[:, :, cols])
     C = cal.covariance[np.ix_(robot, robot)]
     prior = (cal.settings or {}).get("prior_std") or {}
     p = np.array([prior.get(cal.free[k], np.inf) for k in robot], dtype=float)

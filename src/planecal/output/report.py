@@ -15,7 +15,8 @@ import scipy
 
 from planecal.core.kinematics import tip_position
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import is_length, std_display, to_display
+from planecal.core.problem import PlaneProblem, is_length, std_display, to_display
+from planecal.data.io import model_to_dict
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
@@ -380,6 +381,45 @@ def trust_dict(run: CalibrationRun) -> dict:
     }
 
 
+POSTERIOR_CONFIGURATIONS = 200
+"""Most touch configurations a RESULT.json posterior keeps (evenly spaced)."""
+
+
+def posterior_record(run: CalibrationRun) -> dict | None:
+    """RESULT.json ``posterior``: what sequential design needs (``design.sequential``): the
+    calibrated identification model, every parameter value (SI), the free parameters'
+    covariance (mm, rad), the planes' specs, the reference label, the description's
+    base-from-plane transform, the noise behind the touches' information, a sample of the
+    touch configurations (rad) and the parameters at fault."""
+    problem = run.problem
+    if not isinstance(problem, PlaneProblem) or run.assembled is None:
+        return None
+    cal = run.calibration
+    phi = problem.solution_phi(cal.values)
+    theta = problem.theta
+    if theta.shape[0] > POSTERIOR_CONFIGURATIONS:
+        theta = theta[np.linspace(0, theta.shape[0] - 1,
+                                  POSTERIOR_CONFIGURATIONS).round().astype(int)]
+    conv = run.assembled.conversion
+    conflict = run.weighting.before if run.weighting is not None else run.conflict
+    sigma = problem.plane_sigma or (run.noise.misfit_mm if run.noise is not None else None)
+    prior = (cal.settings or {}).get("prior_std") or {}
+    return {
+        "model": model_to_dict(cal.model), "names": list(problem.names),
+        "phi": [float(v) for v in phi], "free": list(cal.free),
+        "covariance": np.asarray(cal.covariance, dtype=float).tolist(),
+        "planes": [{"label": sp.label, "normal": [float(v) for v in sp.normal],
+                    "offset_mm": float(sp.offset), "parallel": bool(sp.parallel),
+                    "offset_known": sp.offset_known} for sp in problem.planes],
+        "reference": run.assembled.labels[0],
+        "base_from_plane": None if conv is None else np.asarray(
+            conv.base_from_plane, dtype=float).tolist(),
+        "plane_sigma_mm": sigma, "configurations_rad": theta.tolist(),
+        "at_fault": [] if conflict is None else list(conflict.at_fault),
+        "prior_std": {nm: float(v) for nm, v in prior.items() if np.isfinite(v)},
+    }
+
+
 def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
@@ -409,6 +449,7 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     extra["decision"] = {"decision": run.decision, "reason": run.decision_reason}
     extra["trust"] = trust_dict(run)
     extra["touched_span"] = run.touched_span
+    extra["posterior"] = posterior_record(run)
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
         extra["std_conditional_on"] = list(hs["held"])

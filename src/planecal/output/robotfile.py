@@ -24,6 +24,7 @@ Lengths mm and angles deg in the DH YAML; m and rad in URDF and the UR file.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -78,14 +79,22 @@ def _beta_rows(desc) -> list[int]:
 
 
 def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | None = None,
-                 ur_hash: str | None = None) -> str:
+                 ur_hash: str | None = None, span: dict | None = None) -> str:
     """Write ``model`` (the identification model of ``conversion``) to ``path``.
 
-    ``fmt``: one of ``EXPORT_FORMATS`` (default: from the file name). Returns the format.
+    ``fmt``: one of ``EXPORT_FORMATS`` (default: from the file name). ``span``: the joint
+    readings the calibration saw (``identification.trust.touched_span``), written as the
+    DH table's ``calibrated_span`` key, or as a comment in URDF and UR files. Returns the
+    format.
     """
     fmt = resolve_export_format(path, fmt, ur_hash)
     conv = conversion
     stamp = f"calibrated by planecal {__version__}"
+    if span is not None:
+        stamp += ("; calibrated span of the readings (deg, the calibration is claimed only "
+                  "inside it): " + ", ".join(
+                      f"[{a:.6g}, {b:.6g}]"
+                      for a, b in zip(span["min_deg"], span["max_deg"], strict=True)))
     if fmt.startswith("urdf"):
         tags = fmt == "urdf_calibration"
         desc = to_description(conv, model, "general")
@@ -157,6 +166,9 @@ def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | 
             "dh_common_normal (plain DH, exact, large d) or urdf")
     else:
         notes.append("plain DH: no row needs a beta")
+    if span is not None:
+        desc = replace(desc, meta={**desc.meta, "calibrated_span": {
+            "min_deg": list(span["min_deg"]), "max_deg": list(span["max_deg"])}})
     write_text(path, description_to_yaml(
         desc, header=f"{stamp}: {convention} in the base frame\n" + "\n".join(notes)))
     return fmt

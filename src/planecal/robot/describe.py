@@ -59,7 +59,7 @@ FloatArray = npt.NDArray[np.float64]
 CONVENTIONS = ("standard_dh", "modified_dh", "urdf", "general")
 _DESC_KEYS = frozenset({
     "name", "frame", "convention", "joints", "base", "tool", "ball_radius", "joint_limits",
-    "joint_signs", "urdf", "base_link", "tip_link", "joint_offsets",
+    "joint_signs", "urdf", "base_link", "tip_link", "joint_offsets", "calibrated_span",
 })
 _STD_ROW = frozenset({"theta_offset", "d", "a", "alpha", "beta"})
 _MOD_ROW = frozenset({"alpha", "a", "theta_offset", "d"})
@@ -444,4 +444,9 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
         out.append(f"joint_limits: [{pairs}]")
     if np.any(desc.signs != 1):
         out.append(f"joint_signs: [{', '.join(str(int(s)) for s in desc.signs)}]")
+    span = desc.meta.get("calibrated_span")
+    if span is not None:  # the readings the calibration saw (deg): it is claimed only there
+        pairs = ", ".join(f"[{_fmt(a)}, {_fmt(b)}]"
+                          for a, b in zip(span["min_deg"], span["max_deg"], strict=True))
+        out.append(f"calibrated_span: [{pairs}]")
     return "\n".join(out) + "\n"

@@ -119,9 +119,32 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     build = from_standard_dh if conv == "standard_dh" else from_modified_dh
     desc = build(name, table, tool, signs=signs, base=base, joint_limits=limits,
                  ball_radius=ball, source=source)
+    meta: dict = {}
     if names:
-        desc = replace(desc, meta={"joint_names": tuple(names)})
+        meta["joint_names"] = tuple(names)
+    if doc.get("calibrated_span") is not None:
+        meta["calibrated_span"] = _span(doc["calibrated_span"], n, source)
+    if meta:
+        desc = replace(desc, meta=meta)
     return desc
+
+
+def _span(value: object, n: int, source: str) -> dict:
+    """``calibrated_span: [[lo, hi], ...]`` (deg, one pair per joint): the joint readings a
+    calibration saw (written by ``calibrate --export``)."""
+    what = f"{source}: calibrated_span"
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(f"{what} must list one [min, max] pair (deg) per joint ({n})")
+    lo, hi = [], []
+    for k, pair in enumerate(value):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise InputError(f"{what}[{k}] must be a [min, max] pair in deg")
+        a, b = _num(pair[0], f"{what}[{k}]"), _num(pair[1], f"{what}[{k}]")
+        if a > b:
+            raise InputError(f"{what}[{k}]: min {a:g} is above max {b:g}")
+        lo.append(a)
+        hi.append(b)
+    return {"min_deg": lo, "max_deg": hi}
 
 
 def load_description(spec: str | os.PathLike) -> RobotDescription:
