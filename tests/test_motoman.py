@@ -191,3 +191,97 @@ def test_cli_refusals_exit_2_and_export_nothing(tmp_path, capsys):
         assert rc == 2, (name, err)
         assert len(err.splitlines()) == 1 and re.search(pattern, err), (name, err)
         assert not out.exists(), name
+
+
+# --- issue 21: the default on thinner data, judged against the laser tracker --------------
+def _leica_sets():
+    vis = _leica([f"{p}_grid_run{k}_leica.csv" for p in ("table_high", "wall")
+                  for k in (1, 2)])
+    return vis, _leica(["cube_6x6x6_leica.csv"])
+
+
+@pytest.mark.parametrize("left_out", PLANES)
+def test_default_with_a_plane_left_out_is_no_worse_than_nominal(desc, runs, left_out):
+    """Each plane left out (the table above: 1.155 / 1.513 mm against nominal 0.619 before the
+    prior-data conflict weighting): the default is no worse than nominal on the visible
+    tracker points and the cube, and its predicted frame-free error is within a factor of 2
+    of the actual 3-D RMS. The tracker points are never read by the calibration."""
+    t = runs["run1"]
+    keep = np.flatnonzero(np.array([p != left_out for p in t.plane]))
+    ref = "wall" if left_out != "wall" else None
+    run = calibrate(desc, t.subset(keep), CalibrationOptions(auto_fix=True, reference=ref))
+    if run.decision != "calibrated":  # a refusal is allowed, if it says why
+        assert run.decision_reason
+        return
+    cal_desc = to_description(run.assembled.conversion, run.model, "general")
+    vis, cube = _leica_sets()
+    for theta, pts in (vis, cube):
+        assert accuracy(cal_desc, theta, pts).rms_mm <= accuracy(desc, theta, pts).rms_mm
+    actual = accuracy(cal_desc, *vis).rms_mm
+    ratio = run.predicted_tip_std["frame_free"]["mean"] / actual
+    assert 0.5 <= ratio <= 2.0, ratio
+
+
+def test_full_data_default_is_weighted_and_at_least_as_good(desc, default_run):
+    run = default_run
+    w = run.weighting
+    assert w is not None and w.before is not None and w.before.fires and w.resolved
+    assert w.factor > 1 and w.after is not None and w.after.statistic <= w.after.dof
+    cal_desc = to_description(run.assembled.conversion, run.model, "general")
+    vis, cube = _leica_sets()
+    assert accuracy(cal_desc, *vis).rms_mm <= 0.55
+    assert accuracy(cal_desc, *cube).rms_mm <= 0.16
+    assert run.chi2_note is not None  # chi-square is no test here, and is not shown as one
+    assert run.calibration.chi2_verdict.startswith("not a test")
+    noise = run.noise
+    assert noise is not None and noise.estimated and not noise.gross
+    assert noise.split is not None and noise.split.correlation is not None
+    assert 0 < noise.split.robot_mm < noise.unmodelled_mm
+    rec = run_result_dict(run)
+    assert rec["decision"]["decision"] == "calibrated"
+    assert rec["trust"]["weighting"]["effective_touches"] < run.touches.count
+
+
+def test_ilm_with_documented_defaults_uses_the_tolerance_prior(desc, runs):
+    """--method ilm --plane-noise-mm 0.48 on a description: the tolerance prior (not 2 mm /
+    2 mrad, which gave 1.66 mm on the tracker) and the same conflict weighting."""
+    run = calibrate(desc, runs["run1"], CalibrationOptions(method="ilm", plane_sigma=0.48,
+                                                           auto_fix=True))
+    assert run.calibration.method == "ilm" and run.decision == "calibrated"
+    prior = run.calibration.settings["prior_std"]
+    assert prior["a3"] == pytest.approx(0.1)  # the machined-length tolerance, mm
+    cal_desc = to_description(run.assembled.conversion, run.model, "general")
+    vis, cube = _leica_sets()
+    for theta, pts in (vis, cube):
+        assert accuracy(cal_desc, theta, pts).rms_mm <= accuracy(desc, theta, pts).rms_mm
+
+
+def test_plan_after_proposes_touches_that_lower_the_predicted_error(desc, runs, tmp_path):
+    """Table_low left out: plan --after proposes touches on table_low; simulated on the
+    calibrated robot and added, they lower the predicted frame-free error."""
+    files = [str(DATA / f"{p}_{k}_run1.csv") for p in ("wall", "table_high")
+             for k in ("grid", "spin")]
+    data = ",".join(files)
+    before = tmp_path / "before.json"
+    assert main(["calibrate", "--robot", "motoman_right", "--reference-plane", "wall",
+                 "--auto-fix", "--data", data, "--out", str(before), "--export",
+                 str(tmp_path / "cal.yaml"), "--quiet"]) == 0
+    planes = tmp_path / "planes.yaml"
+    planes.write_text("- {label: table_low, point: [-50, -1000, 595], normal: [0, 0, 1], "
+                      "center: [-50, -1000, 595], region: [600, 600]}\n")
+    plan = tmp_path / "next.csv"
+    assert main(["plan", "--robot", "motoman_right", "--after", str(before), "--planes",
+                 str(planes), "--count", "20", "--candidates", "300", "--out", str(plan),
+                 "--quiet"]) == 0
+    sim = tmp_path / "sim.csv"
+    assert main(["simulate", "--robot", "motoman_right", "--true", str(tmp_path / "cal.yaml"),
+                 "--planes", str(planes), "--poses", str(plan), "--plane-noise-mm", "0.05",
+                 "--joint-noise-mrad", "0.02", "--seed", "1", "--out", str(sim),
+                 "--quiet"]) == 0
+    after = tmp_path / "after.json"
+    assert main(["calibrate", "--robot", "motoman_right", "--reference-plane", "wall",
+                 "--auto-fix", "--data", f"{data},{sim}", "--out", str(after),
+                 "--quiet"]) == 0
+    ff = [json.loads(f.read_text())["predicted_tip_std_mm"]["frame_free"]["mean"]
+          for f in (before, after)]
+    assert ff[1] < ff[0], ff
