@@ -180,9 +180,12 @@ def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: Ca
 
 
 def guard(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions, *,
-          folds: int | None = None,
-          rng: np.random.Generator | None = None) -> tuple[Guard, CalibrationOptions | None]:
+          folds: int | None = None, rng: np.random.Generator | None = None,
+          baseline: str = "nominal") -> tuple[Guard, CalibrationOptions | None]:
     """Check by k-fold cross-validation that calibrating beats the nominal model.
+
+    ``baseline`` names the model compared against in the notes ('nominal', or e.g. 'the
+    start model' when the robot given is an ILM start, ``--start``).
 
     Returns the verdict and the options to use: ``options`` when the calibration predicts
     held-out touches at least as well as the nominal model; else ILM with the default prior
@@ -198,13 +201,13 @@ def guard(robot: Model | RobotDescription, touches: Touches, options: Calibratio
             options
     if cal <= nom:
         return Guard(folds, nom, cal, "kept",
-                     f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm, nominal {nom:.4f} mm"
+                     f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm, {baseline} {nom:.4f} mm"
                      ), options
     if options.method == "map":  # already the prior-based fit: no fallback but nominal
         return Guard(folds, nom, cal, "nominal",
                      f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm is worse than "
-                     f"nominal {nom:.4f} mm: the touches do not support a calibration; the "
-                     "nominal model is kept"), None
+                     f"{baseline} {nom:.4f} mm: the touches do not support a calibration; the "
+                     f"{_model_of(baseline)} is kept"), None
     sigma = options.plane_sigma if options.plane_sigma is not None else \
         options.guard_plane_sigma
     prior_opts = replace(options, method="ilm", plane_sigma=sigma,
@@ -214,9 +217,14 @@ def guard(robot: Model | RobotDescription, touches: Touches, options: Calibratio
     if cal2 <= nom2:
         return Guard(folds, nom2, cal2, "ilm-prior",
                      f"{folds}-fold held-out RMS: {options.method.upper()} {cal:.4f} mm was worse "
-                     f"than nominal {nom:.4f} mm; ILM with a 2 mm / 2 mrad prior gives "
+                     f"than {baseline} {nom:.4f} mm; ILM with a 2 mm / 2 mrad prior gives "
                      f"{cal2:.4f} mm and is used"), prior_opts
     return Guard(folds, nom, cal, "nominal",
                  f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm (ILM prior {cal2:.4f} mm) "
-                 f"is worse than nominal {nom:.4f} mm: the touches do not support a "
-                 "calibration; the nominal model is kept"), None
+                 f"is worse than {baseline} {nom:.4f} mm: the touches do not support a "
+                 f"calibration; the {_model_of(baseline)} is kept"), None
+
+
+def _model_of(baseline: str) -> str:
+    """'nominal' -> 'nominal model'; 'the start model' -> 'start model'."""
+    return "nominal model" if baseline == "nominal" else baseline.removeprefix("the ")

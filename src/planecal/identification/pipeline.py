@@ -207,6 +207,7 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     the touches cannot determine (named, with what to fix).
     """
     options = CalibrationOptions() if options is None else options
+    baseline = "the start model" if options.start is not None else "nominal"
     if options.start is not None:  # the ILM prior mean replaces the robot's nominal values
         start = options.start
         if not isinstance(robot, Model):
@@ -267,7 +268,7 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         guard_robot = robot
         if isinstance(robot, Model) and options.fixed_values:
             guard_robot = robot.with_values(options.fixed_values)
-        guard_result, use = guard(guard_robot, touches, guard_opts)
+        guard_result, use = guard(guard_robot, touches, guard_opts, baseline=baseline)
         notes.append("guard: " + guard_result.note)
         if guard_result.action == "ilm-prior" and use is not None:
             problem = replace(problem, plane_sigma=use.plane_sigma, prior_std=None)
@@ -366,7 +367,7 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         kept_nominal = True
         warnings.append(trust_reasons[-1] + "; the nominal model is kept")
     decision, reason = _decide(unfit, kept_nominal, verdict, trust_reasons, guard_result,
-                               weighting, touches.count)
+                               weighting, touches.count, baseline)
     if verdict == "fragile":
         warnings += [f"fragile: {r}" for r in trust_reasons]
     n = touches.theta.shape[1]
@@ -430,7 +431,7 @@ def _weighting_note(w: Weighting, m: int, conv, cal: Calibration) -> str:
 
 def _decide(unfit: str | None, kept_nominal: bool, verdict: str, reasons: list[str],
             guard_result: Guard | None, weighting: Weighting | None,
-            m: int) -> tuple[str, str]:
+            m: int, baseline: str = "nominal") -> tuple[str, str]:
     """The decision of a run and its one-sentence reason."""
     if unfit is not None:
         return "did_not_fit", f"the fit did not fit: {unfit}"
@@ -442,7 +443,7 @@ def _decide(unfit: str | None, kept_nominal: bool, verdict: str, reasons: list[s
         return "nominal", reasons[-1] if reasons else "the nominal model is kept"
     why = "the calibration passes its checks"
     if guard_result is not None and np.isfinite(guard_result.calibrated_rms):
-        why = (f"the calibration predicts held-out touches better than nominal "
+        why = (f"the calibration predicts held-out touches better than {baseline} "
                f"({guard_result.calibrated_rms:.3g} against {guard_result.nominal_rms:.3g} mm "
                f"RMS, {guard_result.folds}-fold)")
     if weighting is not None and weighting.factor > 1:
