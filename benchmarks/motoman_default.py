@@ -27,14 +27,16 @@ def main() -> None:
     robot = load_robot("motoman_right")
     touches, _ = read_touch_files(files, robot.n_joints)
     calibrate(robot, touches, CalibrationOptions(auto_fix=True))  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(5):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         calibrate(robot, touches, CalibrationOptions(auto_fix=True))
         times.append(time.perf_counter() - t0)
-    print(f"default Motoman calibration (351 touches, guard included): median "
-          f"{statistics.median(times):.3f} s over 5 runs (min {min(times):.3f}, max "
-          f"{max(times):.3f}); target < 3 s; load average {os.getloadavg()[0]:.2f}")
+        cpu.append(time.process_time() - c0)
+    print(f"default Motoman calibration (351 touches, guard and prior-data conflict weighting "
+          f"included): median {statistics.median(times):.3f} s wall over 5 runs (min "
+          f"{min(times):.3f}, max {max(times):.3f}), {statistics.median(cpu):.3f} s CPU; "
+          f"target < 3 s; load average {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -255,3 +255,27 @@ def test_unrecoverable_data_is_still_refused_with_the_nominal_hint(tmp_path):
     with pytest.raises(ImplausibleError, match="does not describe these touches"):
         calibrate(replace(desc, offsets=offsets), read_touches(t, 6),
                   CalibrationOptions(guard=False))
+
+
+def test_errors_beyond_the_old_prefit_limit_are_recovered():
+    """Twice the seed's Table 3 errors over a wide region: the nominal tips lie 36 mm RMS off
+    the plane, beyond what the pre-fit check used to refuse (2% of the links, 24.4 mm), yet
+    NLS recovers the true robot within 4 sigma with its chi-square in region (issue 21.5)."""
+    from planecal.core.problem import PlaneProblem, Touches
+    from planecal.data.simulate import TouchPlan, simulate, table3_errors
+    from planecal.identification.plausibility import nominal_misfit_hint
+
+    nominal = load_model("puma560")
+    corr = {k: 2 * v for k, v in table3_errors().items() if k not in nominal.defined_names()}
+    true = nominal.with_corrections(corr)
+    plan = TouchPlan(grid=(0, 0), random=150, region_mm=(-700, 700, -600, 600),
+                     tilt_max_deg=70, plane_noise_mm=(0.25, 0.25, 0.25), joint_noise_rad=1e-4)
+    t = Touches(theta=simulate(true, plan, np.random.default_rng(1)).theta_read)
+    assert nominal_misfit_hint(PlaneProblem(model=nominal, theta=t.theta), t) is not None
+    run = calibrate(nominal, t, CalibrationOptions(method="nls", fixed=("a2",),
+                                                   plane_sigma=0.25, guard=False))
+    cal = run.calibration
+    assert run.decision == "calibrated"
+    assert max(abs(cal.values[n] - true.value(n)) / cal.std[n] for n in cal.free) < 4
+    lo, hi = cal.chi2_region
+    assert lo <= cal.chi2 <= hi
