@@ -113,9 +113,17 @@ def test_noise_check_and_gross_misfit(ur5_run):
     nc = noise_check(cal, given_sigma=None, estimated_sigma=0.5, probe_repeatability=0.05)
     assert nc.estimated and nc.unmodelled_mm == pytest.approx(np.sqrt(0.5**2 - 0.05**2))
     assert not nc.gross
-    gross = noise_check(cal, given_sigma=None, estimated_sigma=2.5, probe_repeatability=0.25)
+    # most touches far off (a misfit they share) is gross; the robust misfit sees it too
+    wide = replace(cal, residuals_after=cal.residuals_after * 10.0)
+    gross = noise_check(wide, given_sigma=None, estimated_sigma=2.5, probe_repeatability=0.25)
     assert gross.gross and gross.unmodelled_mm > GROSS_UNMODELLED_MM
-    assert "likely causes" in gross.text()
+    assert gross.robust_misfit_mm > 1.0 and "likely causes" in gross.text()
+    # one touch far off moves the RMS, not the robust misfit: an outlier, not gross
+    one = cal.residuals_after.copy()
+    one[0] = 40.0
+    spike = noise_check(replace(cal, residuals_after=one), given_sigma=None,
+                        estimated_sigma=None, probe_repeatability=0.05)
+    assert spike.misfit_mm > 2.0 and not spike.gross
     given = noise_check(cal, given_sigma=0.6, estimated_sigma=None, probe_repeatability=0.05)
     assert not given.estimated and given.reference_mm == 0.6
 
