@@ -22,6 +22,7 @@ from planecal.cli.common import (
     parse_separations,
 )
 from planecal.core.model import Model
+from planecal.core.problem import Touches
 from planecal.data.io import (
     check_not_input,
     load_model,
@@ -38,7 +39,7 @@ from planecal.errors import InputError
 from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
 from planecal.identification.stages import PIPELINE_METHODS, CalibrationOptions
-from planecal.output.htmlreport import write_report
+from planecal.output.htmlreport import report_files, write_report
 from planecal.output.report import (
     environment,
     point_summary_text,
@@ -98,6 +99,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(rule: observability.auto_fix); prints what was fixed and why")
     p.add_argument("--report", metavar="DIR",
                    help="write DIR/report.html (self-contained) and the figure PNGs")
+    p.add_argument("--points", action="append", metavar="POINTS.csv",
+                   help="external 3-D points (q1..qn in deg and x,y,z in mm in an "
+                        "instrument's frame, as planecal accuracy reads them; repeat or "
+                        "comma-separate): the nominal and the calibrated robot are scored "
+                        "against them (RESULT.json accuracy, the report's measured accuracy); "
+                        "they are never used by the calibration")
     p.add_argument("--outliers", choices=MODES,
                    help="robust first pass: 'report' lists outlying touches, 'remove' also "
                         "refits without them (they are listed in the result and report)")
@@ -206,7 +213,8 @@ def run(args: argparse.Namespace) -> int:
     args.data_paths = paths
     args.data = ",".join(paths)
     robot = load_robot(args.robot)
-    inputs = [*paths, args.test, args.robot, args.start]
+    args.points_paths = split_list(args.points)
+    inputs = [*paths, args.test, args.robot, args.start, *args.points_paths]
     for out in (args.out, args.model_out, args.export):
         check_not_input(out, inputs)
     if args.method != "ilm" and (args.joint_noise_mrad or args.prior_std or args.start):
@@ -227,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
         check_export(export_format, robot)
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
+    external = _read_points(args.points_paths, robot.n_joints)
     check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     points = touches.points is not None
     if points:
@@ -241,9 +250,17 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{args.data}: point data (x,y,z) need an identification model")
     elif args.point_noise_mm is not None:
         raise InputError(f"--point-noise-mm is for point data; {args.data} has no x,y,z columns")
+    if points and external is not None:
+        raise InputError(f"{args.data} has x,y,z columns (point model): --points scores a "
+                         "plane calibration against external points; score a point "
+                         "calibration with planecal accuracy")
     opts, robot = options_from_args(args, robot)
     result = calibrate(robot, touches, opts, test=test)
-    record = run_result_dict(result, _provenance(args, paths, points))
+    record = run_result_dict(result, _provenance(args, paths, points), points=external,
+                             points_paths=args.points_paths or None)
+    if "accuracy" in record:
+        record["accuracy"]["files"] = [{"path": p, "sha256": sha256_of(p)}
+                                       for p in args.points_paths]
     if args.out:
         write_json(args.out, record)
     report = write_report(record, args.report) if args.report else None
@@ -262,11 +279,22 @@ def run(args: argparse.Namespace) -> int:
         export_robot(args.export, result.assembled.conversion, result.model,
                      fmt=export_format, ur_hash=args.ur_hash)
     if not args.quiet:
-        _print(result, args, report)
+        _print(result, args, report, record)
     if not result.converged:
         print(f"planecal: did not converge: {result.calibration.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def _read_points(paths: list[str], n_joints: int) -> Touches | None:
+    """The external points of --points (x,y,z columns required), or None."""
+    if not paths:
+        return None
+    external, _ = read_touch_files(paths, n_joints)
+    if external.points is None:
+        raise InputError(f"--points {','.join(paths)}: no x,y,z columns; give measured 3-D "
+                         "points (q1..qn in deg, x,y,z in mm), as planecal accuracy reads them")
+    return external
 
 
 def _model_header(result: CalibrationRun, data: str) -> str:
@@ -299,7 +327,8 @@ def _provenance(args: argparse.Namespace, paths: list[str], points: bool) -> dic
     }
 
 
-def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None) -> None:
+def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None,
+           record: dict) -> None:
     if result.assembled is None:
         print(point_summary_text(result.calibration))  # type: ignore[arg-type]
     else:
@@ -311,6 +340,15 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
             print(f"  note: {cli_wording(nt)}")
         for w in result.warnings[len(result.calibration.warnings):]:
             print(f"planecal: warning: {cli_wording(w)}", file=sys.stderr)
+    acc = record.get("accuracy")
+    if isinstance(acc, dict):
+        nom, cal = acc["nominal"], acc["calibrated"]
+        outside = acc["touched_span"]["points_outside"]
+        print(f"measured accuracy at {acc['count']} external points (never used by the "
+              f"calibration; instrument frame and marker fitted per model): 3-D RMS nominal "
+              f"{nom['rms_mm']:.4f} mm -> calibrated {cal['rms_mm']:.4f} mm (max "
+              f"{nom['max_mm']:.4f} -> {cal['max_mm']:.4f} mm)"
+              + (f"; {outside} point(s) outside the touched joint span" if outside else ""))
     for path in (args.out, args.model_out, args.export, report):
         if path:
             print(f"wrote {path}")
@@ -326,10 +364,9 @@ def _data_record(paths: list[str]) -> dict:
 
 def _check_options(args: argparse.Namespace) -> None:
     """Contradictory or impossible option combinations, before any work."""
-    inputs = [*args.data_paths, args.test, args.robot, args.start]
+    inputs = [*args.data_paths, args.test, args.robot, args.start, *args.points_paths]
     if args.report:
-        for name in ("report.html", "plane_distance.png", "residual_histogram.png",
-                     "normal_probability.png", "singular_values.png"):
+        for name in report_files():
             check_not_input(Path(args.report) / name, inputs)
         if Path(args.report).exists() and not Path(args.report).is_dir():
             raise InputError(f"--report {args.report}: exists and is not a directory")

@@ -54,7 +54,9 @@ def check_calibrate_options(args) -> None:
             raise InputError(f"--separation {item[:60]}: MM must be a finite number with "
                              f"|MM| <= {MAX_FIX_VALUE:g}")
     paths = [p.strip() for item in args.data for p in str(item).split(",") if p.strip()]
-    inputs = [*paths, args.test, args.robot, args.start]
+    points = [p.strip() for item in getattr(args, "points", None) or []
+              for p in str(item).split(",") if p.strip()]
+    inputs = [*paths, args.test, args.robot, args.start, *points]
     check_outputs([("--out", args.out), ("--model-out", args.model_out),
                    ("--export", args.export)], inputs)
     if args.report:

@@ -137,6 +137,8 @@ class Guard:
     calibrated_rms: float
     action: str  # 'kept' | 'ilm-prior' | 'nominal'
     note: str
+    nominal_residuals: FloatArray | None = None  # (m,) mm, each touch predicted held out
+    calibrated_residuals: FloatArray | None = None  # (m,) mm, the same touches
 
 
 def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
@@ -154,14 +156,15 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
     return loop(phi, test.theta)[0][:, 0]
 
 
-def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
-                  folds: int,
-                  rng: np.random.Generator) -> tuple[float, float]:
-    """Pooled k-fold held-out RMS (nominal, calibrated), folds stratified by plane.
+def kfold_residuals(robot: Model | RobotDescription, touches: Touches,
+                    options: CalibrationOptions, folds: int,
+                    rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """k-fold held-out residuals (nominal, calibrated), (m,) mm each in touch order; folds
+    stratified by plane.
 
-    Held-out touches are predicted on the planes as the training fit knows them (the
-    reference plane p_z = 0, the others with their fitted parameters): the plane poses are
-    part of what a calibration claims.
+    Each touch is predicted by the fit of the folds it is not in, on the planes as that
+    training fit knows them (the reference plane p_z = 0, the others with their fitted
+    parameters): the plane poses are part of what a calibration claims.
     """
     labels = (np.array(touches.plane, dtype=object) if touches.plane is not None
               else np.array(["reference"] * touches.count, dtype=object))
@@ -169,14 +172,24 @@ def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: Ca
     for lab in dict.fromkeys(labels):
         idx = np.flatnonzero(labels == lab)
         fold[rng.permutation(idx)] = np.arange(idx.size) % folds
-    nom_sq = cal_sq = 0.0
+    nom = np.zeros(touches.count)
+    cal = np.zeros(touches.count)
     for k in range(folds):
+        held = np.flatnonzero(fold == k)
         tr = touches.subset(np.flatnonzero(fold != k))
-        te = touches.subset(np.flatnonzero(fold == k))
+        te = touches.subset(held)
         fit = fit_touches(robot, tr, options)
-        nom_sq += float(np.sum(_predict(fit, te, False) ** 2))
-        cal_sq += float(np.sum(_predict(fit, te, True) ** 2))
-    return float(np.sqrt(nom_sq / touches.count)), float(np.sqrt(cal_sq / touches.count))
+        nom[held] = _predict(fit, te, False)
+        cal[held] = _predict(fit, te, True)
+    return nom, cal
+
+
+def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
+                  folds: int,
+                  rng: np.random.Generator) -> tuple[float, float]:
+    """Pooled k-fold held-out RMS (nominal, calibrated) of ``kfold_residuals``, mm."""
+    nom, cal = kfold_residuals(robot, touches, options, folds, rng)
+    return float(np.sqrt(np.mean(nom**2))), float(np.sqrt(np.mean(cal**2)))
 
 
 def guard(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions, *,
@@ -192,31 +205,37 @@ def guard(robot: Model | RobotDescription, touches: Touches, options: Calibratio
     rng = np.random.default_rng(options.guard_seed) if rng is None else rng
     state = rng.bit_generator.state  # the ILM fallback is judged on the same folds
     try:
-        nom, cal = kfold_heldout(robot, touches, options, folds, rng)
+        r_nom, r_cal = kfold_residuals(robot, touches, options, folds, rng)
+        nom, cal = _rms(r_nom), _rms(r_cal)
     except (IdentifiabilityError, InputError) as err:
         return Guard(folds, np.nan, np.nan, "kept", f"cross-validation not possible: {err}"), \
             options
     if cal <= nom:
         return Guard(folds, nom, cal, "kept",
-                     f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm, nominal {nom:.4f} mm"
-                     ), options
+                     f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm, nominal {nom:.4f} mm",
+                     r_nom, r_cal), options
     if options.method == "map":  # already the prior-based fit: no fallback but nominal
         return Guard(folds, nom, cal, "nominal",
                      f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm is worse than "
                      f"nominal {nom:.4f} mm: the touches do not support a calibration; the "
-                     "nominal model is kept"), None
+                     "nominal model is kept", r_nom, r_cal), None
     sigma = options.plane_sigma if options.plane_sigma is not None else \
         options.guard_plane_sigma
     prior_opts = replace(options, method="ilm", plane_sigma=sigma,
                          joint_sigma=options.joint_sigma, prior_std=None)
     rng.bit_generator.state = state
-    nom2, cal2 = kfold_heldout(robot, touches, prior_opts, folds, rng)
+    r_nom2, r_cal2 = kfold_residuals(robot, touches, prior_opts, folds, rng)
+    nom2, cal2 = _rms(r_nom2), _rms(r_cal2)
     if cal2 <= nom2:
         return Guard(folds, nom2, cal2, "ilm-prior",
                      f"{folds}-fold held-out RMS: {options.method.upper()} {cal:.4f} mm was worse "
                      f"than nominal {nom:.4f} mm; ILM with a 2 mm / 2 mrad prior gives "
-                     f"{cal2:.4f} mm and is used"), prior_opts
+                     f"{cal2:.4f} mm and is used", r_nom2, r_cal2), prior_opts
     return Guard(folds, nom, cal, "nominal",
                  f"{folds}-fold held-out RMS: calibrated {cal:.4f} mm (ILM prior {cal2:.4f} mm) "
                  f"is worse than nominal {nom:.4f} mm: the touches do not support a "
-                 "calibration; the nominal model is kept"), None
+                 "calibration; the nominal model is kept", r_nom, r_cal), None
+
+
+def _rms(r: FloatArray) -> float:
+    return float(np.sqrt(np.mean(r**2)))

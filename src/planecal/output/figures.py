@@ -1,41 +1,59 @@
 """Report figures as PNG bytes, from a RESULT.json dictionary alone.
 
 Each function takes the result dictionary (``report.result_dict``, or a RESULT.json read
-back) and returns PNG bytes, or None when the result lacks the data. Pure: nothing is
-written here (``html.write_report`` writes the files atomically).
+back) and returns PNG bytes, or None when the result lacks the data (a RESULT.json of a
+very large run may summarise its per-touch lists: no figure then). Pure: nothing is
+written here (``html.write_report`` writes the files atomically). Legends sit outside the
+axes, never on the data. Matplotlib loads at the first figure, through its object API
+(``matplotlib.figure.Figure``, no pyplot state); the normal distribution is the standard
+library's ``statistics.NormalDist`` (scipy.stats costs over a second to import).
 """
 
 from __future__ import annotations
 
 import io
+from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
+
+DPI = 100
+"""Pixels per inch of the PNGs (a 7 x 4 in figure is 700 x 400 px)."""
 
 
-def _plt():
-    # heavy: matplotlib loads only when a figure is drawn (keeps planecal --help fast)
-    import matplotlib
+def _figure(w: float, h: float):
+    """A new ``w`` x ``h`` inch figure with constrained layout (outside legends fit)."""
+    # heavy: matplotlib (~0.7 s) loads only when a figure is drawn (keeps planecal fast)
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # heavy, and only after matplotlib.use("Agg")
-
-    return plt
+    return Figure(figsize=(w, h), layout="constrained")
 
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    _plt().close(fig)
+    fig.savefig(buf, format="png", dpi=DPI)
     return buf.getvalue()
 
 
+def _legend_outside(ax, **kw) -> None:
+    """The legend above the axes, left-aligned: it never covers data."""
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), fontsize=8, frameon=False,
+              borderaxespad=0.0, **kw)
+
+
 def _arr(result: dict, key: str) -> npt.NDArray[np.float64] | None:
-    v = result.get(key)
-    if v is None:
+    return as_array(result.get(key))
+
+
+def as_array(v: object) -> npt.NDArray[np.float64] | None:
+    """A RESULT.json per-touch list as a float array (None: NaN), or None when the value
+    is not a list (absent, or summarised)."""
+    if not isinstance(v, list):
         return None
-    return np.array([np.nan if x is None else x for x in v], dtype=float)
+    try:
+        return np.array([np.nan if x is None else x for x in v], dtype=float)
+    except (TypeError, ValueError):
+        return None
 
 
 def residual_sigma(result: dict) -> float | None:
@@ -57,8 +75,8 @@ def plane_distance(result: dict) -> bytes | None:
     if before is None or after is None:
         return None
     out = result.get("outliers") or {}
-    plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = _figure(10, 6)
+    axes = fig.subplots(2, 1, sharex=True)
     removed = out.get("removed") and out.get("touches")
     kept: npt.NDArray[np.bool_] | None = None
     if removed:  # the fit lists kept touches only; plot every touch with the final model
@@ -105,9 +123,9 @@ def plane_distance(result: dict) -> bytes | None:
     for ax in axes:
         ax.axhline(0, color="k", lw=0.5)
         ax.set_ylabel("distance from plane (mm)")
-        ax.legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("pose")
-    fig.tight_layout()
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False,
+                  borderaxespad=0.0)
+    axes[1].set_xlabel("touch")
     return _png(fig)
 
 
@@ -137,19 +155,18 @@ def residual_histogram(result: dict) -> bytes | None:
     if r is None or s is None or r.size == 0:
         return None
     r = r[np.isfinite(r)]
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = _figure(7, 4)
+    ax = fig.subplots()
     bins = max(8, min(40, int(np.sqrt(r.size) * 2)))
     counts, edges, _ = ax.hist(r, bins=bins, color="C0", alpha=0.7, label="residuals")
     x = np.linspace(min(edges[0], -4 * s), max(edges[-1], 4 * s), 300)
     width = edges[1] - edges[0]
     src = "assumed" if (result.get("settings") or {}).get("plane_sigma_mm") else "fitted"
-    ax.plot(x, r.size * width * stats.norm.pdf(x, scale=s), "C3",
-            label=f"expected normal, sigma {s:.3f} mm ({src})")
+    pdf = np.array([NormalDist(0.0, s).pdf(float(v)) for v in x])
+    ax.plot(x, r.size * width * pdf, "C3", label=f"expected normal, sigma {s:.3f} mm ({src})")
     ax.set_xlabel("distance from plane after calibration (mm)")
     ax.set_ylabel("touches")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    _legend_outside(ax, ncol=2)
     return _png(fig)
 
 
@@ -160,17 +177,17 @@ def normal_probability(result: dict) -> bytes | None:
         return None
     z = np.sort(z[np.isfinite(z)])
     n = z.size
-    q = stats.norm.ppf((np.arange(1, n + 1) - 0.375) / (n + 0.25))
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 5))
+    std = NormalDist()
+    q = np.array([std.inv_cdf(float(p)) for p in (np.arange(1, n + 1) - 0.375) / (n + 0.25)])
+    fig = _figure(5.5, 5)
+    ax = fig.subplots()
     ax.plot(q, z, "o", ms=3, label="normalised residuals")
     lim = max(3.5, float(np.max(np.abs(np.concatenate([q, z])))))
     ax.plot([-lim, lim], [-lim, lim], "k-", lw=0.8, label="normal: slope 1")
     ax.set_xlabel("normal quantile")
     ax.set_ylabel("normalised residual")
     ax.set_aspect("equal")
-    ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
+    _legend_outside(ax, ncol=2)
     return _png(fig)
 
 
@@ -179,22 +196,66 @@ def singular_values(result: dict) -> bytes | None:
     s = _arr(result, "singular_values")
     if s is None or s.size == 0:
         return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig = _figure(7, 3.8)
+    ax = fig.subplots()
     k = np.arange(1, s.size + 1)
     ax.semilogy(k, np.where(s > 0, s, np.nan), "o-", ms=4)
+    from matplotlib.ticker import LogLocator, NullLocator  # matplotlib is loaded by now
+
+    ax.yaxis.set_major_locator(LogLocator(numticks=8))
+    ax.yaxis.set_minor_locator(NullLocator())  # minor ticks over 18 decades cost 0.4 s
     ax.set_xlabel("index")
     ax.set_ylabel("singular value (unit columns)")
     cond = result.get("condition_number")
     nai = result.get("noise_amplification_index")
     if cond is not None and nai is not None:
         ax.set_title(f"condition number {cond:.2f}, noise amplification index {nai:.2e}")
-    ax.grid(True, which="both", lw=0.3)
-    fig.tight_layout()
+    ax.grid(True, which="major", lw=0.3)
+    return _png(fig)
+
+
+def _error_panel(ax, nominal: npt.NDArray[np.float64], calibrated: npt.NDArray[np.float64],
+                 xlabel: str, what: str) -> None:
+    """Histogram of |error| of the nominal and the calibrated model, same bins."""
+    nominal, calibrated = np.abs(nominal), np.abs(calibrated)
+    nominal, calibrated = nominal[np.isfinite(nominal)], calibrated[np.isfinite(calibrated)]
+    top = max(float(np.max(nominal, initial=0.0)), float(np.max(calibrated, initial=0.0)))
+    bins = np.linspace(0.0, top * 1.02 or 1.0, max(8, min(30, int(np.sqrt(nominal.size)) * 2)))
+    for v, col, lab in ((nominal, "0.45", "nominal"), (calibrated, "C0", "calibrated")):
+        rms = float(np.sqrt(np.mean(v**2))) if v.size else float("nan")
+        ax.hist(v, bins=bins, histtype="step", lw=1.8, color=col,
+                label=f"{lab}: RMS {rms:.3f}, max {np.max(v, initial=0.0):.3f} mm")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(what)
+    _legend_outside(ax)
+
+
+def accuracy(result: dict) -> bytes | None:
+    """Per-point error, nominal against calibrated: the external points' 3-D error
+    (RESULT.json ``accuracy``) and the held-out touches' plane distance (the guard's
+    cross-validation); one panel each, None when neither is there."""
+    acc = result.get("accuracy") if isinstance(result.get("accuracy"), dict) else {}
+    g = result.get("guard") if isinstance(result.get("guard"), dict) else {}
+    panels = []
+    a_nom = as_array((acc.get("nominal") or {}).get("errors_mm"))
+    a_cal = as_array((acc.get("calibrated") or {}).get("errors_mm"))
+    if a_nom is not None and a_cal is not None and a_nom.size:
+        panels.append((a_nom, a_cal, "3-D error at the external points (mm)", "points"))
+    h_nom, h_cal = as_array(g.get("heldout_nominal_mm")), as_array(g.get("heldout_calibrated_mm"))
+    if h_nom is not None and h_cal is not None and h_nom.size:
+        panels.append((h_nom, h_cal, f"held-out touch distance from its plane (mm), "
+                                     f"{g.get('folds')}-fold cross-validation", "touches"))
+    if not panels:
+        return None
+    fig = _figure(5.0 * len(panels), 3.6)
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    for ax, args in zip(axes, panels, strict=True):
+        _error_panel(ax, *args)
     return _png(fig)
 
 
 FIGURES = {
+    "accuracy": accuracy,
     "plane_distance": plane_distance,
     "residual_histogram": residual_histogram,
     "normal_probability": normal_probability,

@@ -3,18 +3,20 @@
 ``render(result, images)`` is pure: RESULT.json dictionary + PNG bytes -> HTML text.
 ``write_report(result, directory)`` draws the figures and writes ``report.html`` and one
 PNG per figure, each atomically. The HTML needs no network: no external scripts, fonts or
-CDN; images are ``data:image/png;base64`` URIs, and the rotatable 3-D view (robot at a few
-poses, planes, touches coloured by residual: RESULT.json ``view3d``) is an inline canvas
-with its data embedded as JSON and a small inline script. Every text taken from the
-result is escaped. Units: mm and deg for values, mm and mrad for corrections and standard
-deviations.
+CDN; images are ``data:image/png;base64`` URIs, and the rotatable 3-D view (``viewer``) is
+an inline canvas with its data embedded as JSON and a small inline script. Every text taken
+from the result is escaped.
+
+The page opens with the verdict (``verdict.verdict_section``: the decision, its reason and
+the numbers behind it), then the measured accuracy, what plane touches cannot check, the
+3-D view, and the details (fit, guard, tables, figures, observability, the run's inputs).
+It fits a 400 px wide screen: a viewport meta tag, wide tables scroll inside their own
+wrapper, figures keep their aspect ratio. Units: one per column; values in mm and deg,
+corrections and standard deviations of angles in mrad.
 """
 
 from __future__ import annotations
 
-import base64
-import datetime
-import html
 import json
 import math
 import os
@@ -28,219 +30,123 @@ from planecal.core.limits import read_input_text
 from planecal.core.problem import is_length
 from planecal.data.io import write_bytes, write_text
 from planecal.errors import InputError
-from planecal.output.figures import FIGURES, all_figures
+from planecal.output.figures import FIGURES, all_figures, as_array
+from planecal.output.html import esc, finite, num, page, png, table
+from planecal.output.verdict import accuracy_section, chi2_check, verdict_section
+from planecal.output.viewer import PLANE_COLORS, view_section
 
 CORRELATION_LIMIT = 0.9
 """Pairs with |rho| above this are listed."""
 
-_CSS = """
-body{font-family:DejaVu Sans,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1100px;
-color:#222;line-height:1.35}
-h1{font-size:1.5em;margin-bottom:0}h2{font-size:1.15em;border-bottom:1px solid #bbb;
-margin-top:1.6em}
-table{border-collapse:collapse;font-size:.88em;margin:.5em 0}
-th,td{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#eee}
-td.l,th.l{text-align:left}pre{background:#f5f5f5;padding:8px;white-space:pre-wrap;
-word-break:break-all;font-size:.85em}
-.ok{color:#176117;font-weight:bold}.bad{color:#a01010;font-weight:bold}
-.warn{background:#fff4d6;border-left:4px solid #e0a000;padding:4px 8px;margin:4px 0}
-img{max-width:100%;border:1px solid #ddd;margin:4px 0}
-.grid{display:flex;flex-wrap:wrap;gap:12px}.grid img{max-width:520px}
-.muted{color:#666;font-size:.85em}
-canvas{border:1px solid #ddd;cursor:grab;touch-action:none;max-width:100%}
-"""
+NOT_ESTIMATED_STD = 1e-6
+"""A description entry whose std is below this (mm or mrad) is moved by no free parameter:
+it is marked "not estimated" (held for a frozen joint, or fixed by the frame definitions)
+rather than shown as perfectly known."""
 
-_VIEW_JS = r"""(function () {
-  var c = document.getElementById("view3d");
-  var src = document.getElementById("view3d-data");
-  if (!c || !src || !c.getContext) { return; }
-  var d = JSON.parse(src.textContent);
-  var ctx = c.getContext("2d");
-  var W = c.width, H = c.height;
-  var COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
-                "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
-  var all = [];
-  d.tips.forEach(function (p) { all.push(p); });
-  d.chains.forEach(function (ch) { ch.forEach(function (p) { all.push(p); }); });
-  d.planes.forEach(function (pl) { pl.corners.forEach(function (p) { all.push(p); }); });
-  var lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
-  all.forEach(function (p) {
-    for (var k = 0; k < 3; k++) { lo[k] = Math.min(lo[k], p[k]); hi[k] = Math.max(hi[k], p[k]); }
-  });
-  var ctr = [0, 1, 2].map(function (k) { return 0.5 * (lo[k] + hi[k]); });
-  var rad = 0;
-  all.forEach(function (p) {
-    rad = Math.max(rad, Math.hypot(p[0] - ctr[0], p[1] - ctr[1], p[2] - ctr[2]));
-  });
-  rad = rad || 1;
-  var yaw = -0.7, pitch = 0.35, zoom = 1.0;
-  var rmax = 0;
-  d.residuals_mm.forEach(function (r) { rmax = Math.max(rmax, Math.abs(r)); });
-  rmax = rmax || 1;
-  function proj(p) {
-    var x = p[0] - ctr[0], y = p[1] - ctr[1], z = p[2] - ctr[2];
-    var cy = Math.cos(yaw), sy = Math.sin(yaw), cp = Math.cos(pitch), sp = Math.sin(pitch);
-    var x1 = cy * x - sy * y, y1 = sy * x + cy * y;
-    var y2 = cp * y1 - sp * z, z2 = sp * y1 + cp * z;
-    var s = zoom * 0.45 * Math.min(W, H) / rad;
-    return [W / 2 + s * x1, H / 2 - s * z2, y2];
-  }
-  function resColor(r) {  // blue (below the plane) - white - red (above)
-    var t = Math.max(-1, Math.min(1, r / rmax)), a = Math.abs(t);
-    var w = Math.round(255 * (1 - a));
-    return t < 0 ? "rgb(" + w + "," + w + ",255)" : "rgb(255," + w + "," + w + ")";
-  }
-  function draw() {
-    ctx.clearRect(0, 0, W, H);
-    ctx.fillStyle = "#fbfbfb"; ctx.fillRect(0, 0, W, H);
-    d.planes.forEach(function (pl) {
-      var col = COLORS[pl.index % COLORS.length];
-      ctx.beginPath();
-      pl.corners.forEach(function (p, i) {
-        var q = proj(p); if (i === 0) { ctx.moveTo(q[0], q[1]); } else { ctx.lineTo(q[0], q[1]); }
-      });
-      ctx.closePath();
-      ctx.globalAlpha = 0.18; ctx.fillStyle = col; ctx.fill();
-      ctx.globalAlpha = 0.9; ctx.strokeStyle = col; ctx.lineWidth = 1.5; ctx.stroke();
-      ctx.globalAlpha = 1; ctx.fillStyle = col; ctx.font = "13px sans-serif";
-      var q0 = proj(pl.corners[0]); ctx.fillText(pl.label, q0[0] + 4, q0[1] - 4);
-    });
-    d.chains.forEach(function (ch) {
-      ctx.strokeStyle = "#333"; ctx.lineWidth = 3; ctx.beginPath();
-      ch.forEach(function (p, i) {
-        var q = proj(p); if (i === 0) { ctx.moveTo(q[0], q[1]); } else { ctx.lineTo(q[0], q[1]); }
-      });
-      ctx.stroke();
-      ch.forEach(function (p, i) {
-        var q = proj(p); ctx.beginPath(); ctx.arc(q[0], q[1], i === ch.length - 1 ? 4 : 3, 0, 7);
-        ctx.fillStyle = i === ch.length - 1 ? "#000" : "#888"; ctx.fill();
-      });
-    });
-    var order = d.tips.map(function (p, i) { return [proj(p), i]; });
-    order.sort(function (a, b) { return b[0][2] - a[0][2]; });
-    order.forEach(function (e) {
-      var q = e[0], r = d.residuals_mm[e[1]];
-      ctx.beginPath(); ctx.arc(q[0], q[1], 4.5, 0, 7);
-      ctx.fillStyle = resColor(r); ctx.fill();
-      ctx.strokeStyle = COLORS[(d.plane_of[e[1]] || 0) % COLORS.length]; ctx.lineWidth = 1.2;
-      ctx.stroke();
-    });
-    var gx = W - 200, gy = H - 30;
-    for (var i = 0; i <= 100; i++) {
-      ctx.fillStyle = resColor((i / 50 - 1) * rmax); ctx.fillRect(gx + i * 1.6, gy, 2, 12);
-    }
-    ctx.fillStyle = "#222"; ctx.font = "12px sans-serif";
-    ctx.fillText("-" + rmax.toFixed(3), gx - 10, gy - 4);
-    ctx.fillText("+" + rmax.toFixed(3) + " mm", gx + 130, gy - 4);
-    ctx.fillText("plane distance after calibration", gx - 10, gy + 26);
-    ctx.fillText("drag to rotate, wheel to zoom", 10, 18);
-    c.setAttribute("data-rendered", "1");
-    c.setAttribute("data-items", String(d.tips.length + d.chains.length + d.planes.length));
-  }
-  var drag = null;
-  c.addEventListener("pointerdown", function (ev) {
-    drag = [ev.clientX, ev.clientY]; if (c.setPointerCapture) { c.setPointerCapture(ev.pointerId); }
-  });
-  c.addEventListener("pointermove", function (ev) {
-    if (!drag) { return; }
-    yaw += 0.01 * (ev.clientX - drag[0]);
-    pitch = Math.max(-1.55, Math.min(1.55, pitch + 0.01 * (ev.clientY - drag[1])));
-    drag = [ev.clientX, ev.clientY]; draw();
-  });
-  c.addEventListener("pointerup", function () { drag = null; });
-  c.addEventListener("wheel", function (ev) {
-    ev.preventDefault(); zoom *= ev.deltaY < 0 ? 1.1 : 1 / 1.1; draw();
-  }, {passive: false});
-  draw();
-})();
-"""
-"""The 3-D viewer: orthographic projection, drag to rotate, wheel to zoom; it sets
-``data-rendered="1"`` on the canvas once drawn."""
+_e, _f, _rows = esc, num, table  # the names the tests and older code use
+
+view3d = view_section  # the 3-D view of RESULT.json view3d (older name)
 
 
-def _e(x: object) -> str:
-    return html.escape(str(x))
+def _mrad(deg: Any) -> Any:
+    return math.radians(deg) * 1e3 if finite(deg) else deg
 
 
-def _f(v: Any, fmt: str = ".4f") -> str:  # any RESULT.json value
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "&ndash;"
-    try:
-        text = format(float(v), fmt)
-    except (TypeError, ValueError):
-        return _e(v)
-    return text[1:] if text.startswith("-") and float(text) == 0 else text  # no -0.0000
+def _status(cell: dict) -> tuple[str, bool]:
+    """(mark HTML, whether the std is meaningful) of one description entry."""
+    held = cell.get("held")
+    if held:
+        how = {"given": "held (given)", "nominal": "held (nominal)"}.get(str(held), "held")
+        return f"<span class='mark'>{how}</span>", False
+    if cell.get("not_determined") or cell.get("determined") is False:
+        return "<span class='mark nd'>not determined</span>", True
+    std = cell.get("std")
+    if finite(std) and abs(std) < NOT_ESTIMATED_STD:
+        return "<span class='mark'>not estimated</span>", False
+    return "", True
 
 
-_DH_COLUMNS = ("theta_offset", "d", "a", "alpha", "beta")
+def _entry_tables(entries: list[tuple[str, dict]], note: str) -> str:
+    """Lengths (mm) and angles (values deg, correction and std mrad) in two tables, so
+    every column has one unit."""
+    lengths, angles = [], []
+    for label, cell in entries:
+        mark, std_ok = _status(cell)
+        unit = str(cell.get("unit", "mm"))
+        if unit == "deg":
+            angles.append([label, _f(cell.get("nominal")), _f(cell.get("calibrated")),
+                           _f(_mrad(cell.get("correction")), ".3f"),
+                           _f(cell.get("std"), ".3f") if std_ok else "&ndash;", mark])
+        else:
+            lengths.append([label, _f(cell.get("nominal")), _f(cell.get("calibrated")),
+                            _f(cell.get("correction")), _f(cell.get("std")) if std_ok
+                            else "&ndash;", mark])
+    out = []
+    if lengths:
+        out.append("<h3>Lengths</h3>" + _rows(lengths, [
+            "entry", "nominal (mm)", "calibrated (mm)", "correction (mm)", "std (mm)",
+            "status"]))
+    if angles:
+        out.append("<h3>Angles</h3>" + _rows(angles, [
+            "entry", "nominal (deg)", "calibrated (deg)", "correction (mrad)", "std (mrad)",
+            "status"]))
+    return "".join(out) + f"<p class='muted'>{note}</p>"
+
+
+_STATUS_NOTE = ("held: not estimated, kept at the value shown (given with --fix, or the "
+                "nominal value); not estimated: no free parameter moves this entry (a "
+                "frozen joint, or fixed by the frame definitions), so its std says nothing "
+                "about how well it is known; not determined: the touches barely see it, its "
+                "value rests on the prior.")
 
 
 def _description_table(rows: Any, tool: Any) -> str:
-    """The user's DH table: one row per joint and entry, nominal / calibrated / correction
-    (mm, deg) and std (mm, mrad); held entries marked."""
+    """The user's DH table (every column of every row that carries values), then the tool
+    point; lengths and angles apart."""
     if not isinstance(rows, list):
         return _generic(rows)
-    body: list[list[str]] = []
+    entries: list[tuple[str, dict]] = []
     for row in rows:
         if not isinstance(row, dict):
             continue
-        joint = _e(row.get("name") or row.get("entry") or row.get("joint"))
-        for col in _DH_COLUMNS:
-            cell = row.get(col)
-            if not isinstance(cell, dict):
-                continue
-            held = cell.get("held")
-            body.append([joint, _e(col), _e(cell.get("unit")), _f(cell.get("nominal")),
-                         _f(cell.get("calibrated")), _f(cell.get("correction")),
-                         "held" if held else _f(cell.get("std")),
-                         _e(cell.get("std_unit")), _e(held or "")])
+        joint = row.get("name") or row.get("entry") or row.get("joint")
+        for col, cell in row.items():
+            if isinstance(cell, dict) and "nominal" in cell:
+                entries.append((_e(f"{joint}.{col}"), cell))
     if isinstance(tool, dict):
-        for axis in ("x", "y", "z"):
-            cell = tool.get(axis)
-            if isinstance(cell, dict):
-                body.append([_e("tool"), _e(axis), "mm", _f(cell.get("nominal")),
-                             _f(cell.get("calibrated")), _f(cell.get("correction")),
-                             _f(cell.get("std")), "mm", ""])
-    return _rows(body, ["joint", "entry", "unit", "nominal", "calibrated", "correction",
-                        "std", "std unit", "held"])
-
-
-def _img(images: dict[str, bytes], name: str, alt: str) -> str:
-    png = images.get(name)
-    if png is None:
-        return f'<p class="muted">({_e(alt)}: not available in this result)</p>'
-    b64 = base64.b64encode(png).decode("ascii")
-    return f'<img alt="{_e(alt)}" src="data:image/png;base64,{b64}">'
-
-
-def _rows(items: list[list[str]], header: list[str]) -> str:
-    head = "".join(f'<th class="{"l" if i == 0 else ""}">{h}</th>' for i, h in enumerate(header))
-    body = "".join(
-        "<tr>" + "".join(f'<td class="{"l" if i == 0 else ""}">{c}</td>'
-                         for i, c in enumerate(r)) + "</tr>" for r in items)
-    return f"<table><tr>{head}</tr>{body}</table>"
+        entries += [(_e(f"tool.{ax}"), dict(cell, unit="mm")) for ax, cell in tool.items()
+                    if isinstance(cell, dict)]
+    conv = next((r.get("convention") for r in rows if isinstance(r, dict)
+                 and r.get("convention")), None)
+    return ((f"<p class='muted'>Convention: {_e(conv)}.</p>" if conv else "")
+            + _entry_tables(entries, _STATUS_NOTE))
 
 
 def model_table(result: dict) -> str:
-    """HTML table: nominal, calibrated (mm/deg), correction and std (mm/mrad) per parameter."""
+    """The identification model's parameters: nominal, calibrated, correction and std;
+    lengths in mm, angles in deg with correction and std in mrad; fixed and prior-bound
+    parameters marked."""
     params = result.get("parameters") or {}
     corr = result.get("corrections") or {}
     nominal = result.get("nominal") or {}
     std_mrad = result.get("std_mrad") or {}
-    rows = []
+    prior = set(result.get("prior_bound") or [])
+    entries = []
     for nm in result.get("free", []):
         length = is_length(nm)
         val, c = params.get(nm), corr.get(nm)
         nom = nominal.get(nm, None if val is None or c is None else val - c)
-        c_tab = c if length or c is None else math.radians(c) * 1e3
-        rows.append([_e(nm), "mm" if length else "deg", _f(nom), _f(val),
-                     _f(c_tab), _f(std_mrad.get(nm)), "mm" if length else "mrad"])
+        cell = {"nominal": nom, "calibrated": val, "correction": c,
+                "std": std_mrad.get(nm), "unit": "mm" if length else "deg",
+                "not_determined": nm in prior}
+        entries.append((_e(nm), cell))
     for nm in result.get("fixed", []):
         v = (result.get("fixed_values") or {}).get(nm)
-        rows.append([_e(nm), "mm" if is_length(nm) else "deg", _f(v), _f(v), "fixed", "fixed",
-                     ""])
-    return _rows(rows, ["parameter", "unit", "nominal", "calibrated", "correction", "std",
-                        "unit (corr., std)"])
+        entries.append((_e(nm), {"nominal": v, "calibrated": v, "correction": 0.0,
+                                 "unit": "mm" if is_length(nm) else "deg", "held": "fixed"}))
+    return _entry_tables(entries, "not determined: rests on the prior rather than the "
+                                  "touches (prior_bound); held: fixed (--fix, auto-fix, or a "
+                                  "frozen joint).")
 
 
 def high_correlations(result: dict, limit: float = CORRELATION_LIMIT) -> list[tuple]:
@@ -257,37 +163,41 @@ def high_correlations(result: dict, limit: float = CORRELATION_LIMIT) -> list[tu
     return sorted(pairs, key=lambda p: -abs(p[2]))
 
 
-def _verdict(result: dict) -> str:
-    v = result.get("chi2_verdict")
-    if v is None:
-        return ('<p class="muted">chi-square not computed: give --plane-noise-mm (the '
-                "plane/probe noise sigma) to judge the fit.</p>")
-    cls = "ok" if "inside" in v else "bad"
-    return f'<p class="{cls}">{_e(v)}</p>'
-
-
 def _limits(result: dict) -> str:
-    """Predicted 3-D tip std, the scale statement and what rests on the prior."""
+    """Predicted 3-D tip std, the scale statement, what rests on the prior, the span."""
     tip = result.get("predicted_tip_std_mm")
-    if not tip:
+    if not isinstance(tip, dict) or not tip:
         return '<p class="muted">Not computed for this result.</p>'
     items = [f"Predicted 3-D tip std over the touched workspace: mean {_f(tip.get('mean'))} mm, "
              f"worst {_f(tip.get('max'))} mm ({_e(tip.get('configurations'))} random "
-             "configurations; robot parameters only, not the base frame).",
-             "Scale: " + _e(result.get("scale", "")) + "."]
+             "configurations; robot parameters only, not the base frame)."]
+    ff = tip.get("frame_free")
+    if isinstance(ff, dict):
+        items.append(f"Frame-free part (what an external instrument sees after fitting its own "
+                     f"frame and marker): mean {_f(ff.get('mean'))} mm, worst "
+                     f"{_f(ff.get('max'))} mm.")
+    items.append("Scale: " + _e(result.get("scale", "")) + ".")
     items += ["Not checked by plane touches: " + _e(x) + "." for x in
               result.get("not_checked_by_planes") or []]
     bound = result.get("prior_bound") or []
     if bound:
         items.append(f"Resting on the prior, not on the data ({len(bound)}): "
                      + _e(", ".join(map(str, bound))) + ".")
-    items.append("Check 3-D accuracy against external points with planecal accuracy.")
+    span = result.get("touched_span")
+    if isinstance(span, dict) and isinstance(span.get("joints"), list):
+        lo, hi = span.get("min_deg") or [], span.get("max_deg") or []
+        items.append("The calibration is claimed inside the joint span the touches covered: "
+                     + ", ".join(f"{_e(j)} {_f(a, '.1f')}..{_f(b, '.1f')} deg"
+                                 for j, a, b in zip(span["joints"], lo, hi, strict=False))
+                     + ".")
+    items.append("Check 3-D accuracy against external points: calibrate --points, or "
+                 "planecal accuracy.")
     return "<ul>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>"
 
 
 def _outliers(result: dict) -> str:
     out = result.get("outliers")
-    if not out:
+    if not isinstance(out, dict) or not out:
         return ('<p class="muted">No outlier pass was run (calibrate with --outliers report '
                 "or --outliers remove).</p>")
     head = (f"<p>Robust first pass ({_e(out.get('loss'))} loss), robust residual std "
@@ -296,38 +206,13 @@ def _outliers(result: dict) -> str:
             + (", <b>removed</b> from the final fit." if out.get("removed") else
                ", kept in the final fit (--outliers report).") + "</p>")
     touches = out.get("touches") or []
-    if not touches:
+    if not isinstance(touches, list) or not touches:
         return head
     rows = [[_e(t["index"] + 1), _e(t.get("line") if t.get("line") is not None else "-"),
              _f(t.get("residual_mm")), _f(t.get("normalised"), ".2f"), _f(t.get("after_mm"))]
             for t in touches]
     return head + _rows(rows, ["touch", "file line", "robust residual (mm)", "z",
                                "after calibration (mm)"])
-
-
-def _json_script(obj: object) -> str:
-    """JSON safe inside a <script> element (no '<', '>' or '&' left to end it)."""
-    text = json.dumps(obj, allow_nan=False, default=str)
-    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
-
-
-def view3d(result: dict) -> str:
-    """The rotatable 3-D view of RESULT.json ``view3d``, or a note when it is missing."""
-    v = result.get("view3d")
-    if not isinstance(v, dict) or not v.get("tips"):
-        return '<p class="muted">(3-D view: not available in this result)</p>'
-    try:
-        data = _json_script({k: v.get(k, []) for k in ("chains", "tips", "residuals_mm",
-                                                       "plane_of", "planes")})
-    except ValueError:  # NaN in the data
-        return '<p class="muted">(3-D view: the result has non-finite values)</p>'
-    return ("<p class='muted'>The robot (calibrated model) at "
-            f"{len(v.get('chains') or [])} of the touch poses, the planes and every touch, "
-            "coloured by its plane distance after calibration (blue below, red above); "
-            f"{_e(v.get('frame', ''))}. Drag to rotate, wheel to zoom.</p>"
-            '<canvas id="view3d" width="1000" height="620" data-rendered="0"></canvas>'
-            f'<script type="application/json" id="view3d-data">{data}</script>'
-            f"<script>{_VIEW_JS}</script>")
 
 
 def _generic(obj: Any) -> str:
@@ -364,7 +249,7 @@ def _planes_table(result: dict) -> str:
     labels = list(v.get("plane_labels") or []) or list(rms)
     counts: dict[str, int] = {}
     for k in v.get("plane_of") or []:
-        if 0 <= k < len(labels):
+        if isinstance(k, int) and 0 <= k < len(labels):
             counts[labels[k]] = counts.get(labels[k], 0) + 1
     if not rms and not planes:
         return '<p class="muted">One plane: see the summary.</p>'
@@ -376,7 +261,7 @@ def _planes_table(result: dict) -> str:
         p = planes.get(lab) or {}
         normal = p.get("normal")
         rows.append([
-            f"<span style='color:{_PLANE_COLORS[i % len(_PLANE_COLORS)]}'>&#9632;</span> "
+            f"<span style='color:{PLANE_COLORS[i % len(PLANE_COLORS)]}'>&#9632;</span> "
             + _e(lab), _e(counts.get(lab, "")), _f(rms.get(lab)),
             "reference (z = 0)" if not p else
             ("(" + ", ".join(_f(x, ".5f") for x in normal) + ")" if normal else "&ndash;"),
@@ -386,9 +271,17 @@ def _planes_table(result: dict) -> str:
                         "offset (mm)", "std offset (mm)"])
 
 
-_PLANE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
-                 "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
-"""Plane colours of the report (matplotlib's tab10, as in the plane-distance figure)."""
+_PLANE_COLORS = PLANE_COLORS
+
+
+_GUARD_ACTIONS = {
+    "kept": "the calibrated model predicts held-out touches at least as well as the nominal "
+            "one: calibrated model kept",
+    "ilm-prior": "the first fit predicted held-out touches worse than the nominal model; ILM "
+                 "with a 2 mm / 2 mrad prior does better and is used",
+    "nominal": "the calibration predicts held-out touches worse than the nominal model: "
+               "nominal model kept",
+}
 
 
 def _guard(result: dict) -> str:
@@ -396,41 +289,67 @@ def _guard(result: dict) -> str:
     parts = []
     if isinstance(g, dict):
         action = str(g.get("action", ""))
-        cls = "bad" if "nominal" in action.lower() else "ok"
-        parts.append(f"<p class='{cls}'>Cross-validation guard ({_e(g.get('folds'))} folds): "
-                     f"{_e(action)}. Held-out RMS: nominal {_f(g.get('nominal_rms_mm'))} mm, "
-                     f"calibrated {_f(g.get('calibrated_rms_mm'))} mm.</p>")
+        ran = finite(g.get("nominal_rms_mm")) and finite(g.get("calibrated_rms_mm"))
+        if not ran:
+            parts.append("<p class='neutral'>Cross-validation guard: could not run, so nothing "
+                         "was checked against the nominal model.</p>")
+        else:
+            cls = "neutral" if action == "nominal" else "ok"
+            parts.append(f"<p class='{cls}'>Cross-validation guard ({_e(g.get('folds'))} "
+                         f"folds): {_e(_GUARD_ACTIONS.get(action, action))}. Held-out RMS: "
+                         f"nominal {_f(g.get('nominal_rms_mm'))} mm, calibrated "
+                         f"{_f(g.get('calibrated_rms_mm'))} mm.</p>")
         if g.get("note"):
             parts.append(f"<p>{_e(g.get('note'))}</p>")
-    for key, title in (("validation", "Validation"), ("accuracy",
-                                                      "Accuracy against external points")):
-        if result.get(key) is not None:
-            parts.append(f"<h3>{title}</h3>" + _generic(result[key]))
+    if result.get("validation") is not None:
+        parts.append("<h3>Validation</h3>" + _generic(result["validation"]))
     if not parts:
         return '<p class="muted">No guard or validation was run for this result.</p>'
     return "".join(parts)
 
 
-def render(result: dict, images: dict[str, bytes], date: str | None = None) -> str:
-    """The report HTML of a RESULT.json dictionary; ``images``: figure stem -> PNG bytes.
+def _observability(result: dict) -> str:
+    """The indices, each with a line on what it means and what a good value is."""
+    cond, nai = result.get("condition_number"), result.get("noise_amplification_index")
+    prior = str(result.get("method", "")).lower() in ("map", "ilm")
+    cond_note = ("ratio of the largest to the smallest singular value of the column-scaled "
+                 "identification Jacobian: how unevenly the touches see the parameter "
+                 "combinations. Good: below about 100; above 1e4 some combination is barely "
+                 "seen" + (", and the prior, not the touches, sets it (expected with the "
+                           "tolerance prior)" if prior else ", and its std is large") + ".")
+    nai_note = ("O4 = s_min^2 / s_max (Nahvi & Hollerbach), the paper's pose-selection index: "
+                "larger is better when comparing touch sets of the same robot and parameters "
+                "(the paper's PUMA set: 7.7e-4); near 0 means a direction the touches do not "
+                "see.")
+    rows = [["condition number", _f(cond, ".4g"), cond_note],
+            ["noise amplification index (O4)", _f(nai, ".3e"), nai_note]]
+    names = {"O1": "D-optimality, (s_1...s_L)^(1/L) / sqrt(m)", "O2": "s_min / s_max "
+             "(1 / condition number)", "O3": "E-optimality, s_min", "O5": "1 / sum 1/s_i",
+             "A_optimality": "1 / sum s_i^-2"}
+    obs = result.get("observability") or {}
+    for k, v in obs.items() if isinstance(obs, dict) else ():
+        if k == "O4":  # the noise amplification index, listed above
+            continue
+        rows.append([_e(k), _f(v, ".4g"), _e(names.get(k, ""))])
+    body = "".join(f"<tr><td class='l'>{a}</td><td>{b}</td><td class='t'>{c}</td></tr>"
+                   for a, b, c in rows)
+    return ("<div class='scroll'><table><tr><th class='l'>index</th><th>value</th>"
+            f"<th class='l'>what it means</th></tr>{body}</table></div>")
 
-    ``date``: shown as the report date (default: the result's ``date``, else today)."""
-    method = str(result.get("method", "")).upper()
-    robot = result.get("robot", "") or "robot"
-    date = date or str(result.get("date") or datetime.date.today().isoformat())
+
+def _lists_note(result: dict) -> str:
+    """A note when the per-touch lists are not in the result (summarised large runs)."""
+    if as_array(result.get("residuals_after_mm")) is not None:
+        return ""
+    return (f"<p class='warn'>The per-touch lists were not written to this RESULT.json "
+            f"({_e(result.get('poses', '?'))} touches): the figures and the 3-D view that "
+            "need them are left out; the summary numbers above are complete.</p>")
+
+
+def _run(result: dict) -> str:
     data = result.get("data") or {}
     test = result.get("test") or {}
-    P, N = result.get("poses"), len(result.get("free", []))
-    parts = [
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-        f"<title>{_e(robot)} calibration report</title><style>{_CSS}</style>",
-        "</head><body>",
-        f"<h1>{_e(robot)} calibration report</h1>",
-        f"<p class='muted'>{_e(date)} &middot; kinematic calibration from plane touches "
-        f"({_e(method)}) &middot; planecal {_e(result.get('version', '?'))}</p>",
-        "<h2>Run</h2>",
-        f"<pre>{_e(result.get('command', '(command line not recorded)'))}</pre>",
-    ]
+    parts = [f"<pre>{_e(result.get('command', '(command line not recorded)'))}</pre>"]
     env = result.get("environment")
     if isinstance(env, dict):
         parts.append("<p class='muted'>" + ", ".join(
@@ -439,13 +358,41 @@ def render(result: dict, images: dict[str, bytes], date: str | None = None) -> s
     files = data.get("files") if isinstance(data, dict) else None
     entries = ([("touches", f) for f in files] if files else [("touches", data)])
     for label, d in (*entries, ("test touches", test)):
-        if d:
+        if isinstance(d, dict) and d:
             inputs.append([_e(label), _e(d.get("path")), f"<code>{_e(d.get('sha256'))}</code>"])
     for d in result.get("inputs", []) or []:
         inputs.append([_e(d.get("role", "input")), _e(d.get("path")),
                        f"<code>{_e(d.get('sha256'))}</code>"])
+    acc = result.get("accuracy")
+    if isinstance(acc, dict):
+        for f in acc.get("files") or []:
+            if isinstance(f, dict):
+                inputs.append(["external points", _e(f.get("path")),
+                               f"<code>{_e(f.get('sha256'))}</code>"])
     if inputs:
-        parts.append(_rows(inputs, ["input", "path", "SHA-256"]))
+        parts.append(_rows(inputs, ["input", "path", "SHA-256"], left=3))
+    return "".join(parts)
+
+
+def _section(sid: str, title: str, *body: str) -> str:
+    return f'<section id="{sid}"><h2>{title}</h2>' + "".join(body) + "</section>"
+
+
+def render(result: dict, images: dict[str, bytes], date: str | None = None) -> str:
+    """The report HTML of a RESULT.json dictionary; ``images``: figure stem -> PNG bytes.
+
+    The header shows when the calibration was made (RESULT.json ``created``), never the
+    time of rendering; ``date``, when given, is shown beside it as the report's date."""
+    method = str(result.get("method", "")).upper()
+    robot = result.get("robot", "") or "robot"
+    P, N = result.get("poses"), len(result.get("free", []))
+    created = result.get("created") or result.get("date")
+    when = (f"calibrated {_e(str(created).replace('T', ' ').replace('Z', ' UTC'))}"
+            if created else "calibration time not recorded")
+    header = (f"<header><h1>{_e(robot)} calibration report</h1>"
+              f"<p class='muted'>{when}{f' &middot; report {_e(date)}' if date else ''} "
+              f"&middot; kinematic calibration from plane touches ({_e(method)}) &middot; "
+              f"planecal {_e(result.get('version', '?'))}</p></header>")
     summary = [
         ["touches (calibration)", _e(P)], ["free parameters", _e(N)],
         ["RMS plane distance before (mm)", _f(result.get("rms_before_mm"))],
@@ -458,52 +405,45 @@ def render(result: dict, images: dict[str, bytes], date: str | None = None) -> s
     if isinstance(tip, dict):
         summary.append(["predicted 3-D tip std, mean / worst (mm)",
                         f"{_f(tip.get('mean'))} / {_f(tip.get('max'))}"])
-    g = result.get("guard")
-    if isinstance(g, dict):
-        summary.append(["guard", _e(g.get("action"))])
     summary += [["chi-square / expected", f"{_f(result.get('chi2'), '.1f')} / "
                                           f"{_f(result.get('chi2_expected'), '.0f')}"],
                 ["iterations", f"{_e(result.get('iterations'))} ("
                                f"{'converged' if result.get('converged') else 'NOT converged'})"]]
-    parts += ["<h2>Summary</h2>", _rows(summary, ["", "value"]),
-              "<h3>Chi-square verdict</h3>", _verdict(result),
-              "<h3>What plane touches cannot check</h3>", _limits(result)]
-    warnings = result.get("warnings") or []
-    if warnings:
-        parts.append("<h3>Warnings</h3>")
-        parts += [f"<div class='warn'>{_e(w)}</div>" for w in warnings]
-    parts += ["<h2>Guard and validation</h2>", _guard(result)]
-    table = result.get("description_table")
-    if table is not None:
-        parts += ["<h2>Calibrated robot in your description's terms</h2>",
-                  _description_table(table, result.get("description_tool"))]
-    parts += ["<h2>Robot, planes and touches (3-D)</h2>", view3d(result),
-              "<h2>Calibrated parameters (identification model)</h2>", model_table(result),
-              "<h2>Planes</h2>", _planes_table(result),
-              "<h2>Plane distance per pose</h2>",
-              _img(images, "plane_distance", "plane distance before and after"),
-              "<h2>Residuals</h2><div class='grid'>",
-              _img(images, "residual_histogram", "residual histogram"),
-              _img(images, "normal_probability", "normal probability plot"), "</div>",
-              "<h2>Outliers</h2>", _outliers(result),
-              "<h2>Observability</h2>",
-              _img(images, "singular_values", "singular value spectrum")]
-    obs = result.get("observability") or {}
-    obs_rows = [["condition number", _f(result.get("condition_number"), ".2f")],
-                ["noise amplification index (O4)",
-                 _f(result.get("noise_amplification_index"), ".3e")]]
-    obs_rows += [[_e(k), _f(v, ".4g")] for k, v in obs.items()]
-    parts.append(_rows(obs_rows, ["index", "value"]))
+    cls, chi2_text = chi2_check(result)
+    warns = result.get("warnings") or []
+    parts = [header, verdict_section(result), accuracy_section(result, images, _generic),
+             _section("limits", "What plane touches cannot check", _limits(result),
+                      *(["<h3>Warnings</h3>"] + [f"<div class='warn'>{_e(w)}</div>"
+                                                  for w in warns] if warns else [])),
+             _section("view", "Robot, planes and touches (3-D)", view_section(result)),
+             _section("summary", "Summary", _rows(summary, ["", "value"]),
+                      "<h3>Chi-square verdict</h3>", f"<p class='{cls}'>{chi2_text}</p>"),
+             _section("guard", "Guard and validation", _guard(result))]
+    table_ = result.get("description_table")
+    if table_ is not None:
+        parts.append(_section("description", "Calibrated robot in your description's terms",
+                              _description_table(table_, result.get("description_tool"))))
+    parts += [
+        _section("model", "Calibrated parameters (identification model)", model_table(result)),
+        _section("planes", "Planes", _planes_table(result)),
+        _section("distance", "Plane distance per pose", _lists_note(result),
+                 png(images, "plane_distance", "plane distance before and after")),
+        _section("residuals", "Residuals", "<div class='figs'>",
+                 png(images, "residual_histogram", "residual histogram"),
+                 png(images, "normal_probability", "normal probability plot"), "</div>"),
+        _section("outliers", "Outliers", _outliers(result)),
+        _section("observability", "Observability",
+                 png(images, "singular_values", "singular value spectrum"),
+                 _observability(result))]
     pairs = high_correlations(result)
-    parts.append(f"<h2>Correlations above {CORRELATION_LIMIT}</h2>")
-    if pairs:
-        parts.append(_rows([[_e(a), _e(b), f"{r:+.3f}"] for a, b, r in pairs],
-                           ["parameter", "parameter", "rho"]))
-    else:
-        parts.append(f"<p>No pair of free parameters has |rho| &gt; {CORRELATION_LIMIT}.</p>")
-    parts.append("<p class='muted'>Regenerate with: planecal report RESULT.json --out DIR</p>"
-                 "</body></html>\n")
-    return "\n".join(parts)
+    parts.append(_section(
+        "correlations", f"Correlations above {CORRELATION_LIMIT}",
+        _rows([[_e(a), _e(b), f"{r:+.3f}"] for a, b, r in pairs],
+              ["parameter", "parameter", "rho"], left=2) if pairs else
+        f"<p>No pair of free parameters has |rho| &gt; {CORRELATION_LIMIT}.</p>"))
+    parts.append(_section("run", "Run", _run(result)))
+    parts.append("<p class='muted'>Regenerate with: planecal report RESULT.json --out DIR</p>")
+    return page(f"{robot} calibration report", parts)
 
 
 def report_files() -> tuple[str, ...]:
@@ -533,8 +473,8 @@ def write_report(result: dict, directory: str | os.PathLike) -> Path:
             path.unlink()
         except OSError as err:
             raise InputError(f"{path}: cannot replace the old report: {err.strerror}") from err
-    for name, png in images.items():
-        write_bytes(d / f"{name}.png", png)
+    for name, data in images.items():
+        write_bytes(d / f"{name}.png", data)
     write_text(path, text)
     return path
 

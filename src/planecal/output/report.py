@@ -6,6 +6,7 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 
 from __future__ import annotations
 
+import datetime
 import platform
 from dataclasses import dataclass
 
@@ -15,12 +16,13 @@ import scipy
 
 from planecal.core.kinematics import tip_position
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import is_length, std_display, to_display
+from planecal.core.problem import Touches, is_length, std_display, to_display
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
 from planecal.identification.uncertainty import FRAME_STATEMENT
+from planecal.output.measured import accuracy_dict
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription
@@ -343,15 +345,28 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
-def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
+def created_now() -> str:
+    """RESULT.json ``created``: the current time, ISO 8601 UTC to the second
+    (``2026-03-01T14:05:09Z``)."""
+    now = datetime.datetime.now(datetime.UTC)
+    return now.isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def run_result_dict(run: CalibrationRun, provenance: dict | None = None, *,
+                    points: Touches | None = None,
+                    points_paths: list[str] | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
     ``provenance`` (version, command, environment, data and input file hashes, ...) is
     added as given: what ``planecal calibrate`` writes is this with its own provenance, so
-    the Python call and the command give the same numbers.
+    the Python call and the command give the same numbers. ``created`` (``created_now``)
+    is added unless the provenance has it. ``points``: external 3-D points (joint readings
+    and x, y, z in an instrument's frame, never used by the calibration) add ``accuracy``
+    (``measured.accuracy_dict``: nominal against calibrated); ``points_paths`` their files.
     """
     cal = run.calibration
     extra = dict(provenance or {})
+    extra.setdefault("created", created_now())
     if run.assembled is None:  # point model
         assert isinstance(cal, PointCalibration)
         return point_result_dict(cal, extra)
@@ -366,8 +381,10 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
         "guard": None if run.guard is None else {
             "folds": run.guard.folds, "nominal_rms_mm": run.guard.nominal_rms,
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
-            "note": run.guard.note},
+            "note": run.guard.note, **_heldout_lists(run.guard)},
     })
+    if points is not None:
+        extra["accuracy"] = accuracy_dict(run, points, points_paths)
     extra["did_not_fit"] = run.did_not_fit
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
@@ -408,6 +425,14 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     problem = run.problem
     planes = getattr(problem, "planes", ())
     return result_dict(cal, extra, test_theta=None if test is None or planes else test.theta)
+
+
+def _heldout_lists(g) -> dict:
+    """The guard's per-touch held-out residuals (mm, touch order), when it computed them."""
+    if g.nominal_residuals is None or g.calibrated_residuals is None:
+        return {}
+    return {"heldout_nominal_mm": np.round(g.nominal_residuals, 6).tolist(),
+            "heldout_calibrated_mm": np.round(g.calibrated_residuals, 6).tolist()}
 
 
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:

@@ -4,7 +4,11 @@
 kinematic chain (the origins of every frame, joined by line segments) at a few touch poses,
 the probe tip of every touch with its plane distance after calibration and its plane, and
 each plane as a rectangle around its touches. Frame -1 (the reference plane frame), mm.
-``output.htmlreport`` draws it in an embedded canvas.
+``base_from_frame`` (4, 4) maps frame -1 into the robot's base frame (z up for a robot
+standing on the floor), in which the report draws the scene: for a robot description the
+description's base frame (frame 0 placed in it as the conversion places it), for an
+identification model its frame 0 (the first joint's frame). ``output.htmlreport`` draws it
+in an embedded canvas.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from planecal.core.kinematics import chain
 from planecal.core.planes import tangents
 from planecal.core.problem import PlaneProblem
 from planecal.identification.pipeline import CalibrationRun
+from planecal.robot.convert import invert
 
 CHAIN_POSES = 4
 """Robot poses drawn (spread over the touches)."""
@@ -22,6 +27,27 @@ CHAIN_POSES = 4
 
 def _r(a: np.ndarray, nd: int = 2) -> list:
     return np.round(np.asarray(a, float), nd).tolist()
+
+
+def _frame0_in_plane(params: np.ndarray, n: int) -> np.ndarray:
+    """(4, 4) pose of frame 0 in frame -1 (row 0 has no joint angle)."""
+    fk = chain(params, np.zeros((1, n)))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = fk.rotations[1][0], fk.origins[1][0]
+    return T
+
+
+def base_from_frame(run: CalibrationRun) -> np.ndarray:
+    """(4, 4) frame -1 of the calibrated model -> the robot's base frame (mm)."""
+    model = run.calibration.model
+    n = model.n_joints
+    frame0_from_plane = invert(_frame0_in_plane(model.params, n))
+    asm = run.assembled
+    if asm is None or asm.conversion is None:
+        return frame0_from_plane
+    conv = asm.conversion
+    base_from_frame0 = conv.base_from_plane @ _frame0_in_plane(conv.model.params, n)
+    return base_from_frame0 @ frame0_from_plane
 
 
 def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
@@ -62,6 +88,10 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
                        "corners": _r(np.array(corners))})
     return {
         "frame": "frame -1 (the reference plane frame), mm; calibrated model",
+        "base_from_frame": _r(base_from_frame(run), 6),
+        "base_frame": ("the robot description's base frame" if run.assembled is not None
+                       and run.assembled.conversion is not None
+                       else "frame 0 of the identification model (the first joint's frame)"),
         "chains": chains,
         "chain_touches": [int(i) for i in pick],
         "tips": _r(tips),
