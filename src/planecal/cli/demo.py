@@ -11,18 +11,17 @@ import numpy as np
 from planecal import __version__
 from planecal.cli.common import check_dir_output
 from planecal.core.limits import seed_option
-from planecal.core.problem import Touches, std_display
+from planecal.core.problem import std_display
 from planecal.data.io import (
     load_model,
     save_model,
-    write_bytes,
     write_json,
     write_text,
     write_touches,
 )
 from planecal.identification.identify import identify
-from planecal.output.figures import plane_distance
-from planecal.output.report import result_dict, summary_text
+from planecal.output.htmlreport import write_report
+from planecal.output.report import result_dict, run_result_dict, summary_text
 from planecal.studies.experiment import (
     PAPER,
     TABLE4,
@@ -31,6 +30,7 @@ from planecal.studies.experiment import (
     paper_setup,
     run_experiment,
 )
+from planecal.studies.handover import pipeline_run, touches_of, tracker_points
 from planecal.studies.scalestudy import scale_length_study, scale_study_text
 
 HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
@@ -104,28 +104,35 @@ def run(args: argparse.Namespace) -> int:
                      f"{std_display(nm, ilm.std[nm]):>9.4f}")
 
     out.mkdir(parents=True, exist_ok=True)
-    cal_t = Touches(theta=sim.theta_read[exp.calibration_index])
-    test_t = Touches(theta=sim.theta_read[exp.test_index])
+    cal_t, test_t = touches_of(exp)
+    # the report: the same NLS fit through the pipeline (guard, predicted tip std, 3-D view),
+    # scored against a simulated laser tracker (never used by the calibration)
+    run = pipeline_run(exp)
+    tracker = tracker_points(exp, np.random.default_rng(args.seed + 2))
     write_touches(out / "touches.csv", cal_t, comments=("planecal demo: calibration touches",))
     write_touches(out / "test.csv", test_t, comments=("planecal demo: test touches",))
+    write_touches(out / "tracker.csv", tracker,
+                  comments=("planecal demo: simulated laser tracker (true robot, marker = "
+                            "true tip, tracker frame random, 0.02 mm per axis)",))
     save_model(out / "true.yaml", setup.true, header="true robot: Table 1 + Table 3")
     save_model(out / "calibrated.yaml", nls.model, header="NLS calibration of the demo")
     save_model(out / "calibrated_ilm.yaml", ilm.model, header="ILM calibration of the demo")
     extra = {"version": __version__, "command": "planecal " + " ".join(args._argv)}
-    result = result_dict(nls, extra, test_theta=test_t.theta)
+    result = run_result_dict(run, extra, points=tracker, points_paths=[str(out / "tracker.csv")])
     write_json(out / "RESULT.json", result)
     write_json(out / "RESULT_ilm.json", result_dict(ilm, extra, test_theta=test_t.theta))
-
-    png = plane_distance(result)
-    assert png is not None  # the result has the residuals before and after
-    write_bytes(out / "plane_distance.png", png)
+    report = write_report(result, out)
+    acc = result["accuracy"]
+    lines += ["", f"report: {report} (measured accuracy at {acc['count']} simulated tracker "
+              f"points: 3-D RMS nominal {acc['nominal']['rms_mm']:.3f} mm, calibrated "
+              f"{acc['calibrated']['rms_mm']:.3f} mm)"]
     write_text(out / "summary.txt", "\n".join(lines) + "\n\n" + summary_text(nls) + "\n\n"
                + summary_text(ilm) + "\n")
     if args.quiet:
         return 0
     print("\n".join(lines))
     print(f"\nwrote {out}/: touches.csv test.csv true.yaml calibrated.yaml calibrated_ilm.yaml "
-          f"RESULT.json RESULT_ilm.json plane_distance.png summary.txt "
+          f"tracker.csv RESULT.json RESULT_ilm.json report.html (and its PNGs) summary.txt "
           f"({time.perf_counter() - t0:.1f} s)")
     return 0
 

@@ -243,8 +243,8 @@ def accuracy(result: dict) -> bytes | None:
         panels.append((a_nom, a_cal, "3-D error at the external points (mm)", "points"))
     h_nom, h_cal = as_array(g.get("heldout_nominal_mm")), as_array(g.get("heldout_calibrated_mm"))
     if h_nom is not None and h_cal is not None and h_nom.size:
-        panels.append((h_nom, h_cal, f"held-out touch distance from its plane (mm), "
-                                     f"{g.get('folds')}-fold cross-validation", "touches"))
+        panels.append((h_nom, h_cal, f"held-out touches ({g.get('folds')}-fold): |distance "
+                                     "from plane| (mm)", "touches"))
     if not panels:
         return None
     fig = _figure(5.0 * len(panels), 3.6)

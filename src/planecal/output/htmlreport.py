@@ -75,8 +75,8 @@ def _entry_tables(entries: list[tuple[str, dict]], note: str) -> str:
         unit = str(cell.get("unit", "mm"))
         if unit == "deg":
             angles.append([label, _f(cell.get("nominal")), _f(cell.get("calibrated")),
-                           _f(_mrad(cell.get("correction")), ".3f"),
-                           _f(cell.get("std"), ".3f") if std_ok else "&ndash;", mark])
+                           _f(_mrad(cell.get("correction"))),
+                           _f(cell.get("std")) if std_ok else "&ndash;", mark])
         else:
             lengths.append([label, _f(cell.get("nominal")), _f(cell.get("calibrated")),
                             _f(cell.get("correction")), _f(cell.get("std")) if std_ok

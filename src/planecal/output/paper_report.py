@@ -1,8 +1,12 @@
 """The report of ``paper.reproduce``: a pure function of the Reproduction to Markdown and files.
 
 ``render(repro)`` is the Markdown of ``index.md`` (figures referenced as figure1.png and
-figure3.png), ``summary(repro)`` the JSON-ready numbers of ``reproduction.json`` and
-``write_report(repro, out_dir)`` writes both with the PNGs. The computation is in
+figure3.png), ``render_html(repro, images)`` the same as a self-contained HTML page
+(``index.html``) that opens like a calibration report: the verdict on run 0's calibration
+(through planecal calibrate's pipeline) with the reproduction's headline count, its 3-D
+view and its measured accuracy against a simulated laser tracker, then every section of
+the Markdown. ``summary(repro)`` is the JSON-ready numbers of ``reproduction.json`` and
+``write_report(repro, out_dir)`` writes all of them with the PNGs. The computation is in
 ``planecal.studies.paper`` (a lower layer, which never imports this module).
 """
 
@@ -15,7 +19,13 @@ import numpy as np
 
 from planecal import __version__
 from planecal.data.io import write_json, write_text
+from planecal.output.figures import accuracy as accuracy_figure
+from planecal.output.html import esc, page
+from planecal.output.mdhtml import markdown_html
 from planecal.output.posefigures import plot_study
+from planecal.output.report import created_now, run_result_dict
+from planecal.output.verdict import accuracy_section, verdict_section
+from planecal.output.viewer import view_section
 from planecal.studies.line2d import plot_line_example
 from planecal.studies.paper import (
     BASELINE_METHODS,
@@ -306,13 +316,70 @@ def summary(repro: Reproduction) -> dict:
                            for k, q in repro.quantities.items()}}
 
 
+def example_result(repro: Reproduction, created: str | None = None) -> dict | None:
+    """RESULT.json of run 0's calibration (``repro.example``) scored against the simulated
+    tracker (``repro.example_points``), or None when the reproduction has none."""
+    if repro.example is None:
+        return None
+    prov = {"version": __version__, "created": created,
+            "command": f"planecal paper (run 0, seed {repro.run_seeds[0]}: NLS, a2 fixed, "
+                       "plane noise 0.25 mm, through planecal calibrate's pipeline)"}
+    return run_result_dict(repro.example, prov, points=repro.example_points,
+                           points_paths=["simulated laser tracker on run 0's true robot"])
+
+
+def render_html(repro: Reproduction, images: dict[str, bytes],
+                example: dict | None = None) -> str:
+    """The HTML page of ``repro``: verdict, 3-D view and measured accuracy of run 0's
+    calibration (``example``: ``example_result``), then every section of ``render``.
+    ``images``: figure stem -> PNG bytes (figure1, figure3, accuracy)."""
+    md = render(repro)
+    head, _, rest = md.partition("\n## ")
+    title_line, _, intro = head.partition("\n")
+    title = title_line.lstrip("# ").strip()
+    keys = [k for k in HEADLINE if k in repro.quantities]
+    differ = [repro.quantities[k] for k in keys if repro.quantities[k].differs]
+    rows = (("Reproduction",
+             f"{len(keys) - len(differ)} of {len(keys)} headline quantities within "
+             f"{SPREAD_FACTOR:g} run-to-run spreads of the paper's"
+             + (f"; differing: {esc(', '.join(q.label for q in differ))} (reasons below)"
+                if differ else "")),
+            ("Runs", f"{repro.runs}{' (quick mode)' if repro.quick else ''}; this verdict: "
+                     f"run 0, seed {repro.run_seeds[0]}"))
+    parts = [f"<header><h1>{esc(title)}</h1><p class='muted'>planecal {esc(__version__)} "
+             "&middot; the seed paper reproduced in simulation</p></header>"]
+    if example is not None:
+        intro_html = ("<p class='muted'>Run 0 of the reproduction (the paper's simulated "
+                      "experiment) calibrated as planecal calibrate does it, and checked "
+                      "against a simulated laser tracker that the calibration never sees.</p>")
+        parts += [verdict_section(example, title="Verdict", intro=intro_html, extra=rows),
+                  '<section id="view"><h2>Run 0: robot, plane and touches (3-D)</h2>'
+                  + view_section(example) + "</section>",
+                  accuracy_section(example, images, lambda obj: f"<p>{esc(obj)}</p>")]
+    else:
+        parts.append('<section id="verdict" data-decision="none"><h2>Verdict</h2>'
+                     "<p>No example calibration in this reproduction.</p></section>")
+    parts.append("<section id='about'><h2>The reproduction</h2>"
+                 + markdown_html(intro, images) + "</section>")
+    parts.append(markdown_html("## " + rest, images) if rest else "")
+    return page(title, parts)
+
+
 def write_report(repro: Reproduction, out_dir: str | os.PathLike) -> Path:
-    """Write ``index.md``, ``reproduction.json``, ``figure1.png`` and (when the pose study
-    ran) ``figure3.png`` into ``out_dir``; return the path of index.md."""
+    """Write ``index.md``, ``index.html``, ``reproduction.json``, ``figure1.png`` and (when
+    the pose study ran) ``figure3.png`` into ``out_dir``; return the path of index.md."""
     out = Path(out_dir)
     plot_line_example(repro.line, out / "figure1.png")
     if repro.poses is not None:
         plot_study(repro.poses, out / "figure3.png")
     write_json(out / "reproduction.json", summary(repro))
     write_text(out / "index.md", render(repro))
+    images = {name: (out / f"{name}.png").read_bytes() for name in ("figure1", "figure3")
+              if (out / f"{name}.png").exists()}
+    example = example_result(repro, created_now())
+    if example is not None:
+        acc = accuracy_figure(example)
+        if acc is not None:
+            images["accuracy"] = acc
+    write_text(out / "index.html", render_html(repro, images, example))
     return out / "index.md"

@@ -184,8 +184,10 @@ def _created(result: dict) -> str:
             "planecal recorded its creation time)</span>")
 
 
-def verdict_section(result: dict) -> str:
-    """``<section id="verdict">``: the decision first, then the numbers behind it."""
+def verdict_section(result: dict, *, title: str = "Verdict", intro: str = "",
+                    extra: tuple[tuple[str, str], ...] = ()) -> str:
+    """``<section id="verdict">``: the decision first, then the numbers behind it
+    (``intro``: HTML before the decision; ``extra``: more key / value rows, HTML)."""
     d = decision(result)
     kind = d["decision"]
     g = _d(result, "guard")
@@ -221,13 +223,14 @@ def verdict_section(result: dict) -> str:
     notes += tnotes
     rows.append(("What sets the scale", esc(result.get("scale") or "not recorded")))
     rows.append(("Calibrated on", _created(result)))
+    rows += list(extra)
     style = {"calibrated": "v-ok", "nominal": "v-warn"}.get(kind, "v-bad")
     checked = bool(g) and finite(g.get("calibrated_rms_mm"))
     fragile = _d(result, "trust").get("verdict") == "fragile"
     if kind == "calibrated" and (notes or fragile or not checked):
         style = "v-warn"
     return (f'<section id="verdict" class="{style}" data-decision="{esc(kind)}">'
-            "<h2>Verdict</h2>"
+            f"<h2>{title}</h2>{intro}"
             f'<p class="decision">{esc(DECISIONS[kind])}</p>'
             f"<p>{esc(d['reason'])}</p>"
             + "".join(f"<div class='warn'>{n}</div>" for n in notes)

@@ -173,7 +173,7 @@ def plot_line_example(result: LineResult, path: str | os.PathLike) -> None:
 
     order = np.argsort(result.along)
     s = result.along[order]
-    fig, axes = plt.subplots(2, 1, figsize=(7.0, 6.0), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 6.6), sharex=True, layout="constrained")
     panels = ((axes[0], "line equation, base on axis 1", result.baseline_from_real,
                result.baseline_from_own, result.baseline_line_error),
               (axes[1], "paper's method, base frame on the line", result.paper_from_real,
@@ -185,11 +185,12 @@ def plot_line_example(result: LineResult, path: str | os.PathLike) -> None:
         ax.set_title(f"{title}: line off by {np.degrees(ang):.3f} deg, {off:+.3f} mm",
                      fontsize=9)
         ax.set_ylabel("deviation (mm)")
-        ax.legend(fontsize=8)
     axes[1].set_xlabel("position along the line (mm)")
     fig.suptitle(f"Two-link arm, {result.setup.points} touches, noise "
                  f"{result.setup.noise_mm:g} mm", fontsize=10)
-    fig.tight_layout()
+    # one legend for both panels, below them: never over the data
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=120)
     plt.close(fig)

@@ -34,11 +34,12 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.model import Model
-from planecal.core.problem import std_display, to_display
+from planecal.core.problem import Touches, std_display, to_display
 from planecal.data.io import load_model
 from planecal.data.simulate import TABLE3_ERRORS_DISPLAY, TouchPlan
 from planecal.design.poses import pose_study
 from planecal.identification.crosscheck import crosscheck, mixed_model
+from planecal.identification.pipeline import CalibrationRun
 from planecal.studies.baselines import compare_methods
 from planecal.studies.experiment import (
     PAPER,
@@ -48,6 +49,7 @@ from planecal.studies.experiment import (
     paper_setup,
     run_experiment,
 )
+from planecal.studies.handover import pipeline_run, tracker_points
 from planecal.studies.line2d import LineResult, LineSetup, line_example
 from planecal.studies.scalestudy import PAPER_OPEN_LOOP, scale_length_study
 
@@ -180,6 +182,8 @@ class Reproduction:
     poses: PoseStudy | None
     recommended: tuple[str, ...]  # the scale length the open-loop std recommends, per run
     notes: dict[str, str] = field(default_factory=dict)
+    example: CalibrationRun | None = None  # run 0's NLS through planecal calibrate's pipeline
+    example_points: Touches | None = None  # a simulated laser tracker on run 0's true robot
 
     @property
     def runs(self) -> int:
@@ -448,6 +452,9 @@ def reproduce(rng: np.random.Generator, quick: bool = False, *,
         progress(1)
     if poses is not None:
         quantities.update(_pose_quantities(poses))
+    tracker_seed = int(rng.integers(0, 2**32))
+    example = pipeline_run(out[0]["exp"])
+    example_points = tracker_points(out[0]["exp"], np.random.default_rng(tracker_seed))
     ilm0 = out[0]["all120"]["ilm"]
     notes = {"dir_best": _direction_text(ilm0.error_directions[0]),
              "dir_worst": _direction_text(ilm0.error_directions[-1])}
@@ -455,7 +462,8 @@ def reproduce(rng: np.random.Generator, quick: bool = False, *,
         quick=quick, run_seeds=seeds, pose_seed=pose_seed, setup=setup,
         table1=_table1(nominal), table3=t3, table4=t4, quantities=quantities,
         baselines=baselines, line=out[0]["line"], poses=poses,
-        recommended=tuple(o["study"].recommended for o in out), notes=notes)
+        recommended=tuple(o["study"].recommended for o in out), notes=notes,
+        example=example, example_points=example_points)
 
 
 def _direction_text(direction) -> str:
