@@ -13,6 +13,7 @@ hang guard (``HANG_S``): it stops a stuck browser, it is not a speed requirement
 from __future__ import annotations
 
 import base64
+import fcntl
 import json
 import os
 import select
@@ -34,6 +35,13 @@ class BrowserError(RuntimeError):
     pass
 
 
+def _high(fd: int) -> int:
+    """``fd`` moved to a descriptor number >= 64."""
+    high = fcntl.fcntl(fd, fcntl.F_DUPFD, 64)
+    os.close(fd)
+    return high
+
+
 class Browser:
     """One headless Chromium with one page (use as a context manager)."""
 
@@ -41,12 +49,16 @@ class Browser:
         self.profile = tempfile.mkdtemp(prefix="planecal-chromium-")
         cmd_r, self._cmd_w = os.pipe()
         self._out_r, out_w = os.pipe()
+        # the child's ends above any low descriptor, so that moving them to 3 and 4 in the
+        # shell never overwrites one with the other (bash: dash takes one-digit numbers only)
+        cmd_r, out_w = _high(cmd_r), _high(out_w)
+        self._log = open(os.path.join(self.profile, "chromium.log"), "wb")  # noqa: SIM115
         argv = [str(chromium), *FLAGS, f"--user-data-dir={self.profile}",
                 "--remote-debugging-pipe", "about:blank"]
         self.proc = subprocess.Popen(
-            ["/bin/sh", "-c", f'exec "$@" 3<&{cmd_r} 4>&{out_w}', "sh", *argv],
+            ["bash", "-c", f'exec "$@" 3<&{cmd_r} 4>&{out_w}', "bash", *argv],
             pass_fds=(cmd_r, out_w), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL)
+            stderr=self._log)
         os.close(cmd_r)
         os.close(out_w)
         self._buf = b""
@@ -74,7 +86,7 @@ class Browser:
             if ready:
                 chunk = os.read(self._out_r, 1 << 20)
                 if not chunk:
-                    raise BrowserError("chromium closed its DevTools pipe")
+                    raise BrowserError("chromium closed its DevTools pipe: " + self._tail())
                 self._buf += chunk
 
     def _send(self, method: str, params: dict | None = None, session: str | None = None
@@ -89,6 +101,10 @@ class Browser:
         if "error" in reply:
             raise BrowserError(f"{method}: {reply['error']}")
         return reply.get("result", {})
+
+    def _tail(self) -> str:
+        self._log.flush()
+        return Path(self._log.name).read_bytes()[-800:].decode(errors="replace")
 
     def call(self, method: str, params: dict | None = None) -> dict:
         """A DevTools command on the page's session; its result."""
@@ -161,6 +177,7 @@ class Browser:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self._log.close()
         for fd in (self._cmd_w, self._out_r):
             try:
                 os.close(fd)
