@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test fuzz lint bench bench-peers clean
+.PHONY: demo test fuzz lint bench bench-peers screenshots clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -35,6 +35,12 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/report_time.py
+
+# Screenshots of the report's verdict and 3-D sections in docs/screenshots/ (headless
+# Chromium; the real Motoman case when ../shared/data/motoman is there). Not part of test.
+screenshots: $(STAMP)
+	$(BIN)/python docs/screenshots.py
 
 PEERS := .venv-peers
 PEERS_STAMP := $(PEERS)/.installed

@@ -21,12 +21,18 @@ DPI = 100
 """Pixels per inch of the PNGs (a 7 x 4 in figure is 700 x 400 px)."""
 
 
-def _figure(w: float, h: float):
-    """A new ``w`` x ``h`` inch figure with constrained layout (outside legends fit)."""
-    # heavy: matplotlib (~0.7 s) loads only when a figure is drawn (keeps planecal fast)
+def _figure(w: float, h: float, *, left: float = 0.8, right: float = 0.2,
+            bottom: float = 0.55, top: float = 0.35, hspace: float = 0.2,
+            wspace: float = 0.2):
+    """A new ``w`` x ``h`` inch figure with fixed margins in inches (room for the outside
+    legends; no layout engine, which would double the drawing time)."""
+    # heavy: matplotlib (~0.5 s) loads only when a figure is drawn (keeps planecal fast)
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(w, h), layout="constrained")
+    fig = Figure(figsize=(w, h))
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        hspace=hspace, wspace=wspace)
+    return fig
 
 
 def _png(fig) -> bytes:
@@ -75,7 +81,7 @@ def plane_distance(result: dict) -> bytes | None:
     if before is None or after is None:
         return None
     out = result.get("outliers") or {}
-    fig = _figure(10, 6)
+    fig = _figure(10, 6, right=2.6, top=0.35, hspace=0.3)
     axes = fig.subplots(2, 1, sharex=True)
     removed = out.get("removed") and out.get("touches")
     kept: npt.NDArray[np.bool_] | None = None
@@ -155,13 +161,15 @@ def residual_histogram(result: dict) -> bytes | None:
     if r is None or s is None or r.size == 0:
         return None
     r = r[np.isfinite(r)]
-    fig = _figure(7, 4)
+    fig = _figure(7, 4, top=0.5)
     ax = fig.subplots()
     bins = max(8, min(40, int(np.sqrt(r.size) * 2)))
     counts, edges, _ = ax.hist(r, bins=bins, color="C0", alpha=0.7, label="residuals")
     x = np.linspace(min(edges[0], -4 * s), max(edges[-1], 4 * s), 300)
     width = edges[1] - edges[0]
-    src = "assumed" if (result.get("settings") or {}).get("plane_sigma_mm") else "fitted"
+    settings = result.get("settings") or {}
+    src = ("estimated from the touches" if settings.get("plane_sigma_estimated") else
+           "assumed" if settings.get("plane_sigma_mm") else "fitted")
     pdf = np.array([NormalDist(0.0, s).pdf(float(v)) for v in x])
     ax.plot(x, r.size * width * pdf, "C3", label=f"expected normal, sigma {s:.3f} mm ({src})")
     ax.set_xlabel("distance from plane after calibration (mm)")
@@ -179,7 +187,7 @@ def normal_probability(result: dict) -> bytes | None:
     n = z.size
     std = NormalDist()
     q = np.array([std.inv_cdf(float(p)) for p in (np.arange(1, n + 1) - 0.375) / (n + 0.25)])
-    fig = _figure(5.5, 5)
+    fig = _figure(5.5, 5, top=0.5, left=0.7)
     ax = fig.subplots()
     ax.plot(q, z, "o", ms=3, label="normalised residuals")
     lim = max(3.5, float(np.max(np.abs(np.concatenate([q, z])))))
@@ -196,7 +204,7 @@ def singular_values(result: dict) -> bytes | None:
     s = _arr(result, "singular_values")
     if s is None or s.size == 0:
         return None
-    fig = _figure(7, 3.8)
+    fig = _figure(7, 3.8, left=0.85, top=0.4)
     ax = fig.subplots()
     k = np.arange(1, s.size + 1)
     ax.semilogy(k, np.where(s > 0, s, np.nan), "o-", ms=4)
@@ -209,7 +217,7 @@ def singular_values(result: dict) -> bytes | None:
     cond = result.get("condition_number")
     nai = result.get("noise_amplification_index")
     if cond is not None and nai is not None:
-        ax.set_title(f"condition number {cond:.2f}, noise amplification index {nai:.2e}")
+        ax.set_title(f"condition number {cond:.4g}, noise amplification index {nai:.2e}")
     ax.grid(True, which="major", lw=0.3)
     return _png(fig)
 
@@ -247,7 +255,7 @@ def accuracy(result: dict) -> bytes | None:
                                      "from plane| (mm)", "touches"))
     if not panels:
         return None
-    fig = _figure(5.0 * len(panels), 3.6)
+    fig = _figure(5.0 * len(panels), 3.8, left=0.65, right=0.15, top=0.62, wspace=0.25)
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     for ax, args in zip(axes, panels, strict=True):
         _error_panel(ax, *args)
