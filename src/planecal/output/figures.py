@@ -242,8 +242,10 @@ def accuracy(result: dict) -> bytes | None:
     """Per-point error, nominal against calibrated: the external points' 3-D error
     (RESULT.json ``accuracy``) and the held-out touches' plane distance (the guard's
     cross-validation); one panel each, None when neither is there."""
-    acc = result.get("accuracy") if isinstance(result.get("accuracy"), dict) else {}
-    g = result.get("guard") if isinstance(result.get("guard"), dict) else {}
+    acc = result.get("accuracy")
+    acc = acc if isinstance(acc, dict) else {}
+    g = result.get("guard")
+    g = g if isinstance(g, dict) else {}
     panels = []
     a_nom = as_array((acc.get("nominal") or {}).get("errors_mm"))
     a_cal = as_array((acc.get("calibrated") or {}).get("errors_mm"))

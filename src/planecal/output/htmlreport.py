@@ -61,7 +61,7 @@ def _status(cell: dict) -> tuple[str, bool]:
     if cell.get("not_determined") or cell.get("determined") is False:
         return "<span class='mark nd'>not determined</span>", True
     std = cell.get("std")
-    if finite(std) and abs(std) < NOT_ESTIMATED_STD:
+    if isinstance(std, int | float) and finite(std) and abs(std) < NOT_ESTIMATED_STD:
         return "<span class='mark'>not estimated</span>", False
     return "", True
 

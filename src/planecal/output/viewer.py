@@ -331,25 +331,27 @@ def view_section(result: dict) -> str:
              "drawn in frame -1: the reference plane's normal is up (this result does not "
              "record the robot's base frame)")
     chains = len(v.get("chains") or [])
+    info = []  # label, index, touches, RMS after (mm) or None, per plane
+    for p in planes:
+        label, index = str(p.get("label", "")), int(p.get("index", 0))
+        r = rms.get(label)
+        info.append((esc(label), index, counts.get(index, 0),
+                     float(r) if isinstance(r, int | float) else None))
     desc = (f"The robot (calibrated model) at {chains} of the touch poses, the "
             f"{len(planes)} plane(s) "
-            + ", ".join(f"{esc(p.get('label'))} ({counts.get(p.get('index', -1), 0)} touches, "
-                        f"RMS {rms[p['label']]:.3f} mm)" if isinstance(rms.get(p.get("label")),
-                                                                       float)
-                        else f"{esc(p.get('label'))}" for p in planes)
+            + ", ".join(f"{lab} ({n} touches" + (f", RMS {r:.3f} mm)" if r is not None else ")")
+                        for lab, _, n, r in info)
             + f" and every touch coloured by its signed distance from its plane after "
               f"calibration (blue below, red above); {frame}.")
     res = [abs(r) for r in v.get("residuals_mm") or [] if isinstance(r, int | float)]
     rmax = min(max(res, default=0.0), 3 * (sum(r * r for r in res) / max(len(res), 1)) ** 0.5)
     panels = "".join(
-        f"<figure><canvas id='plane-panel-{int(p.get('index', 0))}' width='320' height='200' "
-        f"role='img' aria-label='Signed residuals of the {esc(p.get('label'))} touches over "
-        "the plane coordinates u, v in mm' data-rendered='0'>Residuals of plane "
-        f"{esc(p.get('label'))}.</canvas><figcaption><span style='color:"
-        f"{PLANE_COLORS[int(p.get('index', 0)) % len(PLANE_COLORS)]}'>&#9632;</span> "
-        f"{esc(p.get('label'))}: {counts.get(p.get('index', -1), 0)} touches"
-        + (f", RMS {rms[p['label']]:.3f} mm" if isinstance(rms.get(p.get("label")), float)
-           else "") + "; u, v in the plane (mm)</figcaption></figure>" for p in planes)
+        f"<figure><canvas id='plane-panel-{k}' width='320' height='200' role='img' "
+        f"aria-label='Signed residuals of the {lab} touches over the plane coordinates u, v "
+        f"in mm' data-rendered='0'>Residuals of plane {lab}.</canvas><figcaption><span "
+        f"style='color:{PLANE_COLORS[k % len(PLANE_COLORS)]}'>&#9632;</span> {lab}: {n} touches"
+        + (f", RMS {r:.3f} mm" if r is not None else "")
+        + "; u, v in the plane (mm)</figcaption></figure>" for lab, k, n, r in info)
     js = VIEW_JS.replace("__COLORS__", json_script(list(PLANE_COLORS)))
     return (f"<p id='view3d-desc'>{desc}</p>"
             "<p class='muted'>Drag, or focus the view and use the arrow keys, to rotate; "
