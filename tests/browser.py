@@ -224,3 +224,15 @@ PAGE_CHECKS = r"""(function () {
   };
 })()"""
 """What the page tests read from a loaded page (one evaluation)."""
+
+KEY_ROTATES = r"""(function () {
+  var c = document.getElementById("view3d"), before = c.toDataURL();
+  c.focus();
+  c.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowLeft", bubbles: true}));
+  var after = c.toDataURL();
+  c.dispatchEvent(new KeyboardEvent("keydown", {key: "0", bubbles: true}));
+  return {focused: document.activeElement === c, changed: before !== after,
+          reset: c.toDataURL() === before, role: c.getAttribute("role"),
+          label: c.getAttribute("aria-label") || "", fallback: c.textContent.length};
+})()"""
+"""Focus the 3-D canvas, press the left arrow (it must redraw turned), then 0 (reset)."""

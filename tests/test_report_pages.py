@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from browser import CHROMIUM, PAGE_CHECKS, Browser
+from browser import CHROMIUM, KEY_ROTATES, PAGE_CHECKS, Browser
 from planecal.cli import main
 from planecal.output.verdict import DECISIONS
 
@@ -166,3 +166,7 @@ def test_page_in_chromium_at_1280_and_400_px(which, request):
             assert r["drawn_fraction"] > 0.02, (where, r["drawn_fraction"])
             assert r["panels"] and all(p == "1" for p in r["panels"]), where
             assert b.errors() == [], (where, b.errors())
+            if width == 1280:  # keyboard rotation and the canvas's text alternative
+                k = b.eval(KEY_ROTATES)
+                assert k["focused"] and k["changed"] and k["reset"], (where, k)
+                assert k["role"] == "img" and "3-D view" in k["label"] and k["fallback"] > 50
