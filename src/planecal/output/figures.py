@@ -165,7 +165,9 @@ def residual_histogram(result: dict) -> bytes | None:
     fig = _figure(7, 4, top=0.5)
     ax = fig.subplots()
     bins = max(8, min(40, int(np.sqrt(r.size) * 2)))
-    counts, edges, _ = ax.hist(r, bins=bins, color="C0", alpha=0.7, label="residuals")
+    # one filled outline, not a patch per bar (cheaper to draw, the same picture)
+    counts, edges, _ = ax.hist(r, bins=bins, color="C0", alpha=0.7, histtype="stepfilled",
+                               label="residuals")
     x = np.linspace(min(edges[0], -4 * s), max(edges[-1], 4 * s), 300)
     width = edges[1] - edges[0]
     settings = result.get("settings") or {}
@@ -209,10 +211,12 @@ def singular_values(result: dict) -> bytes | None:
     ax = fig.subplots()
     k = np.arange(1, s.size + 1)
     ax.semilogy(k, np.where(s > 0, s, np.nan), "o-", ms=4)
-    from matplotlib.ticker import LogLocator, NullLocator  # matplotlib is loaded by now
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator  # loaded by now
 
     ax.yaxis.set_major_locator(LogLocator(numticks=8))
     ax.yaxis.set_minor_locator(NullLocator())  # minor ticks over 18 decades cost 0.4 s
+    # "1e-08" labels: the default 10^x labels are mathtext, whose parser costs 0.2 s
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0e}"))
     ax.set_xlabel("index")
     ax.set_ylabel("singular value (unit columns)")
     cond = result.get("condition_number")
