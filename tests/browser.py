@@ -220,6 +220,12 @@ PAGE_CHECKS = r"""(function () {
     canvas_pixels: [c ? c.width : 0, c ? c.height : 0],
     drawn_fraction: total ? drawn / total : 0,
     panels: panels,
+    stretched: Array.prototype.filter.call(document.images, function (im) {
+      return im.naturalWidth && Math.abs(im.clientWidth / im.clientHeight -
+                                         im.naturalWidth / im.naturalHeight) >
+             0.02 * im.naturalWidth / im.naturalHeight;
+    }).map(function (im) { return im.alt; }),
+    images: document.images.length,
     dpr: window.devicePixelRatio
   };
 })()"""

@@ -165,6 +165,7 @@ def test_page_in_chromium_at_1280_and_400_px(which, request):
             assert r["canvas_pixels"][0] == round(r["canvas_css_width"] * dpr), where
             assert r["drawn_fraction"] > 0.02, (where, r["drawn_fraction"])
             assert r["panels"] and all(p == "1" for p in r["panels"]), where
+            assert r["images"] >= 2 and r["stretched"] == [], (where, r["stretched"])
             assert b.errors() == [], (where, b.errors())
             if width == 1280:  # keyboard rotation and the canvas's text alternative
                 k = b.eval(KEY_ROTATES)

@@ -39,7 +39,7 @@ pre{background:#f5f5f5;padding:8px;white-space:pre-wrap;word-break:break-all;fon
 .warn{background:#fff4d6;border-left:4px solid #e0a000;padding:4px 8px;margin:4px 0}
 img{max-width:100%;height:auto;border:1px solid #ddd;margin:4px 0}
 .figs{display:flex;flex-wrap:wrap;gap:12px;align-items:flex-start}
-.figs img{max-width:min(100%,560px)}
+.figs img{max-width:min(100%,520px)}
 .muted{color:#666;font-size:.85em}
 .mark{display:inline-block;padding:0 4px;border-radius:3px;font-size:.85em;
 background:#eef;color:#224}
