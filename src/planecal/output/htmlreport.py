@@ -319,8 +319,8 @@ def _observability(result: dict) -> str:
                            "tolerance prior)" if prior else ", and its std is large") + ".")
     nai_note = ("O4 = s_min^2 / s_max (Nahvi & Hollerbach), the paper's pose-selection index: "
                 "larger is better when comparing touch sets of the same robot and parameters "
-                "(the paper's PUMA set: 7.7e-4); near 0 means a direction the touches do not "
-                "see.")
+                "(the paper's PUMA touches, a2 fixed: 4.24e-4); near 0 means a direction the "
+                "touches do not see.")
     rows = [["condition number", _f(cond, ".4g"), cond_note],
             ["noise amplification index (O4)", _f(nai, ".3e"), nai_note]]
     names = {"O1": "D-optimality, (s_1...s_L)^(1/L) / sqrt(m)", "O2": "s_min / s_max "
