@@ -237,14 +237,20 @@ def verdict_section(result: dict, *, title: str = "Verdict", intro: str = "",
             + kv_table(rows) + "</section>")
 
 
+def _rms_max(name: str, v: np.ndarray) -> list[str]:
+    """[name, RMS, max |v|] of per-touch distances (mm, 3 decimals)."""
+    v = v[np.isfinite(v)]
+    return [name, num(float(np.sqrt(np.mean(v**2))) if v.size else None, ".3f"),
+            num(float(np.max(np.abs(v))) if v.size else None, ".3f")]
+
+
 def _heldout_stats(g: dict) -> tuple[list[list[str]], str]:
     """Rows (model, RMS, max) of the held-out touches, and a note on what is missing."""
     nom, cal = as_array(g.get("heldout_nominal_mm")), as_array(g.get("heldout_calibrated_mm"))
     if nom is not None and cal is not None and nom.size:
-        return [[name, _mm(float(np.sqrt(np.mean(v**2)))), _mm(float(np.max(np.abs(v))))]
-                for name, v in (("nominal", nom), ("calibrated", cal))], ""
-    return ([["nominal", _mm(g.get("nominal_rms_mm")), "&ndash;"],
-             ["calibrated", _mm(g.get("calibrated_rms_mm")), "&ndash;"]],
+        return [_rms_max(name, v) for name, v in (("nominal", nom), ("calibrated", cal))], ""
+    return ([["nominal", num(g.get("nominal_rms_mm"), ".3f"), "&ndash;"],
+             ["calibrated", num(g.get("calibrated_rms_mm"), ".3f"), "&ndash;"]],
             "The per-touch held-out residuals were not written to this RESULT.json: RMS only.")
 
 
@@ -294,8 +300,7 @@ def accuracy_section(result: dict, images: dict[str, bytes], generic) -> str:
     test_after = as_array(result.get("residuals_test_mm"))
     if test_after is not None and test_after.size:
         before = as_array(result.get("residuals_test_before_mm"))
-        rows = [[name, _mm(float(np.sqrt(np.mean(v**2)))), _mm(float(np.max(np.abs(v))))]
-                for name, v in (("nominal", before), ("calibrated", test_after))
+        rows = [_rms_max(name, v) for name, v in (("nominal", before), ("calibrated", test_after))
                 if v is not None and v.size]
         parts.append(f"<h3>Independent test touches ({test_after.size})</h3>"
                      + table(rows, ["model", "RMS (mm)", "max (mm)"]))
