@@ -16,7 +16,8 @@ from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.identification.accuracy import accuracy
 from planecal.identification.pipeline import calibrate
 from planecal.identification.stages import CalibrationOptions
-from planecal.output.measured import accuracy_dict, outside_span, touched_span_deg
+from planecal.identification.trust import outside_span_mask, touched_span
+from planecal.output.measured import accuracy_dict
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +59,9 @@ def test_points_outside_the_touched_span_are_counted(case):
     span = acc["touched_span"]
     assert span["points_outside"] == 4 and span["joints_outside"] == ["q2"]
     assert span["outside_index"] == [0, 1, 2, 3]
-    lo, hi = touched_span_deg(sim.theta_read)
-    assert outside_span(np.radians([lo]), lo, hi).sum() == 0  # the edge is inside
+    span = touched_span(sim.theta_read, tuple(f"q{k + 1}" for k in range(6)))
+    edge = np.radians([span["min_deg"]])
+    assert outside_span_mask(edge, span).sum() == 0  # the edge is inside
 
 
 def test_calibrate_points_refuses_files_without_xyz(case, tmp_path, capsys):

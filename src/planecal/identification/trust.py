@@ -204,14 +204,21 @@ def touched_span(theta: FloatArray, labels: tuple[str, ...]) -> dict:
             "max_deg": [round(float(v), 6) for v in th.max(axis=0)]}
 
 
-def outside_span(theta: FloatArray, span: dict, margin_deg: float = 0.0
-                 ) -> tuple[int, list[str]]:
-    """How many readings (m, n) rad lie outside ``span`` (``touched_span``), and the joints."""
+def outside_span_mask(theta: FloatArray, span: dict, margin_deg: float = 0.0
+                      ) -> npt.NDArray[np.bool_]:
+    """(m, n) bool: reading of joint k at row i outside ``span`` (``touched_span``) by more
+    than ``margin_deg``."""
     th = np.degrees(np.asarray(theta, dtype=float))
     lo = np.asarray(span["min_deg"], dtype=float) - margin_deg
     hi = np.asarray(span["max_deg"], dtype=float) + margin_deg
     if th.ndim != 2 or th.shape[1] != lo.size:
-        return 0, []
-    out = (th < lo) | (th > hi)
+        return np.zeros(th.shape if th.ndim == 2 else (0, lo.size), dtype=bool)
+    return (th < lo) | (th > hi)
+
+
+def outside_span(theta: FloatArray, span: dict, margin_deg: float = 0.0
+                 ) -> tuple[int, list[str]]:
+    """How many readings (m, n) rad lie outside ``span`` (``touched_span``), and the joints."""
+    out = outside_span_mask(theta, span, margin_deg)
     joints = [str(span["joints"][j]) for j in np.flatnonzero(out.any(axis=0))]
     return int(out.any(axis=1).sum()), joints

@@ -18,6 +18,7 @@ from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.identification.accuracy import AccuracyReport, accuracy
 from planecal.identification.pipeline import CalibrationRun
+from planecal.identification.trust import outside_span_mask, touched_span
 from planecal.robot.describe import RobotDescription
 from planecal.robot.export import to_description
 
@@ -55,19 +56,6 @@ def models_to_score(run: CalibrationRun) -> tuple[Model | RobotDescription,
     return nominal, to_description(conv, run.calibration.model, "general")
 
 
-def touched_span_deg(theta: np.ndarray) -> tuple[list[float], list[float]]:
-    """(min, max) per joint (deg) of joint readings ``theta`` (m, n) rad."""
-    deg = np.degrees(np.asarray(theta, dtype=float))
-    return deg.min(axis=0).round(4).tolist(), deg.max(axis=0).round(4).tolist()
-
-
-def outside_span(theta: np.ndarray, lo: list[float], hi: list[float],
-                 margin_deg: float = SPAN_MARGIN_DEG) -> np.ndarray:
-    """(m, n) bool: reading of joint k at point i outside [lo - margin, hi + margin] (deg)."""
-    deg = np.degrees(np.asarray(theta, dtype=float))
-    return (deg < np.asarray(lo) - margin_deg) | (deg > np.asarray(hi) + margin_deg)
-
-
 def accuracy_dict(run: CalibrationRun, points: Touches, paths: list[str] | None = None
                   ) -> dict:
     """RESULT.json ``accuracy``: the nominal and calibrated robot against ``points``.
@@ -85,9 +73,11 @@ def accuracy_dict(run: CalibrationRun, points: Touches, paths: list[str] | None 
     nominal, calibrated = models_to_score(run)
     reports = {"nominal": accuracy(nominal, points.theta, points.points),
                "calibrated": accuracy(calibrated, points.theta, points.points)}
-    lo, hi = touched_span_deg(run.touches.theta)
-    out = outside_span(points.theta, lo, hi)
+    span = run.touched_span or touched_span(
+        run.touches.theta, tuple(f"q{k + 1}" for k in range(run.touches.theta.shape[1])))
+    out = outside_span_mask(points.theta, span, SPAN_MARGIN_DEG)
     rows = np.flatnonzero(out.any(axis=1))
+    names = list(span["joints"])
     return {
         "points": list(paths) if paths else [points.source],
         "count": points.count,
@@ -96,9 +86,9 @@ def accuracy_dict(run: CalibrationRun, points: Touches, paths: list[str] | None 
         "model_used": "nominal" if run.kept_nominal else "calibrated",
         **{name: _scores(r) for name, r in reports.items()},
         "touched_span": {
-            "joints": [f"q{k + 1}" for k in range(points.theta.shape[1])],
-            "min_deg": lo, "max_deg": hi, "margin_deg": SPAN_MARGIN_DEG,
+            "joints": names, "min_deg": list(span["min_deg"]),
+            "max_deg": list(span["max_deg"]), "margin_deg": SPAN_MARGIN_DEG,
             "points_outside": int(rows.size),
-            "joints_outside": [f"q{k + 1}" for k in np.flatnonzero(out.any(axis=0))],
+            "joints_outside": [names[k] for k in np.flatnonzero(out.any(axis=0))],
             "outside_index": rows[:50].tolist()},
     }
