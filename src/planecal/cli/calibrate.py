@@ -22,6 +22,7 @@ from planecal.cli.common import (
     parse_separations,
 )
 from planecal.core.model import Model
+from planecal.core.problem import Touches
 from planecal.data.io import (
     check_not_input,
     load_model,
@@ -38,8 +39,12 @@ from planecal.data.validate import check_touches
 from planecal.errors import InputError
 from planecal.identification.pipeline import CalibrationRun, calibrate
 from planecal.identification.robust import DEFAULT_THRESHOLD, LOSSES, MODES
-from planecal.identification.stages import PIPELINE_METHODS, CalibrationOptions
-from planecal.output.htmlreport import write_report
+from planecal.identification.stages import (
+    PIPELINE_METHODS,
+    PROBE_REPEATABILITY_MM,
+    CalibrationOptions,
+)
+from planecal.output.htmlreport import report_files, write_report
 from planecal.output.report import (
     PER_TOUCH_LIST_MAX,
     environment,
@@ -91,7 +96,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint-noise-mrad", metavar="S",
                    help="ILM joint reading sigma (mrad), one value or one per joint")
     p.add_argument("--prior-std", metavar="LEN_MM,ANGLE_MRAD[,NAME=V...]",
-                   help="ILM prior std (default 2,2); 'inf' = no prior; per-parameter overrides")
+                   help="ILM prior std (default: the manufacturing tolerances for a robot "
+                        "description, as map; 2,2 for an identification model); 'inf' = no "
+                        "prior; per-parameter overrides")
+    p.add_argument("--probe-repeatability-mm", type=float, metavar="MM",
+                   help="repeatability of one touch, probe and robot together (default "
+                        f"{PROBE_REPEATABILITY_MM:g} mm): the misfit beyond it (or beyond a "
+                        "given --plane-noise-mm) is reported as unmodelled error")
+    p.add_argument("--no-weighting", action="store_true",
+                   help="keep the touches at full weight: skip the prior-data conflict "
+                        "weighting of a tolerance-prior fit (map; ILM of a robot description)")
     p.add_argument("--start", metavar="MODEL",
                    help="ILM prior mean phi_bar (default: the --robot model)")
     p.add_argument("--test", metavar="TEST.csv", help="independent test touches")
@@ -109,6 +123,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(rule: observability.auto_fix); prints what was fixed and why")
     p.add_argument("--report", metavar="DIR",
                    help="write DIR/report.html (self-contained) and the figure PNGs")
+    p.add_argument("--points", action="append", metavar="POINTS.csv",
+                   help="external 3-D points (q1..qn in deg and x,y,z in mm in an "
+                        "instrument's frame, as planecal accuracy reads them; repeat or "
+                        "comma-separate): the nominal and the calibrated robot are scored "
+                        "against them (RESULT.json accuracy, the report's measured accuracy); "
+                        "they are never used by the calibration")
     p.add_argument("--outliers", choices=MODES,
                    help="robust first pass: 'report' lists outlying touches, 'remove' also "
                         "refits without them (they are listed in the result and report)")
@@ -129,7 +149,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "origins corrected")
     p.add_argument("--write-unfit", action="store_true",
                    help="write --model-out and --export even when the fit did not fit "
-                        "(not converged, or chi-square more than 3x above its 99%% region)")
+                        "(not converged, or chi-square more than 3x above its 99%% region) "
+                        "or the trust checks refused it (fragile)")
     p.add_argument("--export-format", choices=EXPORT_FORMATS,
                    help="format of --export (default: from the file name: .urdf -> urdf, "
                         "else dh). dh: your DH table's convention, beta only on the rows that "
@@ -177,7 +198,10 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         prior_std=prior, prior_default=prior_default, start=start, max_iter=args.max_iter,
         outliers=args.outliers,
         outlier_threshold=args.outlier_threshold or DEFAULT_THRESHOLD,
-        outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard)
+        outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard,
+        temper=not args.no_weighting,
+        probe_repeatability=PROBE_REPEATABILITY_MM if args.probe_repeatability_mm is None
+        else args.probe_repeatability_mm)
     return opts, robot
 
 
@@ -217,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
     args.data_paths = paths
     args.data = ",".join(paths)
     robot = load_robot(args.robot)
-    inputs = [*paths, args.test, args.robot, args.start]
+    args.points_paths = split_list(args.points)
+    inputs = [*paths, args.test, args.robot, args.start, *args.points_paths]
     for out in (args.out, args.model_out, args.export):
         check_not_input(out, inputs)
     if args.method != "ilm" and (args.joint_noise_mrad or args.prior_std or args.start):
@@ -238,6 +263,7 @@ def run(args: argparse.Namespace) -> int:
         check_export(export_format, robot)
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
+    external = _read_points(args.points_paths, robot.n_joints)
     check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     points = touches.points is not None
     if points:
@@ -255,14 +281,28 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{args.data}: point data (x,y,z) need an identification model")
     elif args.point_noise_mm is not None:
         raise InputError(f"--point-noise-mm is for point data; {args.data} has no x,y,z columns")
+    if points and external is not None:
+        raise InputError(f"{args.data} has x,y,z columns (point model): --points scores a "
+                         "plane calibration against external points; score a point "
+                         "calibration with planecal accuracy")
     opts, robot = options_from_args(args, robot)
     result = calibrate(robot, touches, opts, test=test)
-    record = run_result_dict(result, _provenance(args, paths, points))
+    record = run_result_dict(result, _provenance(args, paths, points), points=external,
+                             points_paths=args.points_paths or None)
+    if "accuracy" in record:
+        record["accuracy"]["files"] = [{"path": p, "sha256": sha256_of(p)}
+                                       for p in args.points_paths]
     if args.out:
         write_json(args.out, record)
     if args.residuals_out:
         write_table(args.residuals_out, per_touch_table(result))
     report = write_report(record, args.report) if args.report else None
+    if result.decision == "refused" and not args.write_unfit:
+        if not args.quiet:
+            _print(result, args, report, record, written=(args.out, args.residuals_out, report))
+        print(f"planecal: refused: {cli_wording(result.decision_reason)}; no model written "
+              "(--write-unfit writes it anyway)", file=sys.stderr)
+        return 1
     if result.did_not_fit and not args.write_unfit:
         if not args.quiet:
             for path in (args.out, report):
@@ -276,13 +316,24 @@ def run(args: argparse.Namespace) -> int:
     if args.export:
         assert result.assembled is not None and result.assembled.conversion is not None
         export_robot(args.export, result.assembled.conversion, result.model,
-                     fmt=export_format, ur_hash=args.ur_hash)
+                     fmt=export_format, ur_hash=args.ur_hash, span=result.touched_span)
     if not args.quiet:
-        _print(result, args, report)
+        _print(result, args, report, record)
     if not result.converged:
         print(f"planecal: did not converge: {result.calibration.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def _read_points(paths: list[str], n_joints: int) -> Touches | None:
+    """The external points of --points (x,y,z columns required), or None."""
+    if not paths:
+        return None
+    external, _ = read_touch_files(paths, n_joints)
+    if external.points is None:
+        raise InputError(f"--points {','.join(paths)}: no x,y,z columns; give measured 3-D "
+                         "points (q1..qn in deg, x,y,z in mm), as planecal accuracy reads them")
+    return external
 
 
 def _model_header(result: CalibrationRun, data: str) -> str:
@@ -315,7 +366,8 @@ def _provenance(args: argparse.Namespace, paths: list[str], points: bool) -> dic
     }
 
 
-def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None) -> None:
+def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None,
+           record: dict, written: tuple | None = None) -> None:
     if result.assembled is None:
         print(point_summary_text(result.calibration))  # type: ignore[arg-type]
     else:
@@ -327,7 +379,17 @@ def _print(result: CalibrationRun, args: argparse.Namespace, report: Path | None
             print(f"  note: {cli_wording(nt)}")
         for w in result.warnings[len(result.calibration.warnings):]:
             print(f"planecal: warning: {cli_wording(w)}", file=sys.stderr)
-    for path in (args.out, args.residuals_out, args.model_out, args.export, report):
+    acc = record.get("accuracy")
+    if isinstance(acc, dict):
+        nom, cal = acc["nominal"], acc["calibrated"]
+        outside = acc["touched_span"]["points_outside"]
+        print(f"measured accuracy at {acc['count']} external points (never used by the "
+              f"calibration; instrument frame and marker fitted per model): 3-D RMS nominal "
+              f"{nom['rms_mm']:.4f} mm -> calibrated {cal['rms_mm']:.4f} mm (max "
+              f"{nom['max_mm']:.4f} -> {cal['max_mm']:.4f} mm)"
+              + (f"; {outside} point(s) outside the touched joint span" if outside else ""))
+    for path in ((args.out, args.residuals_out, args.model_out, args.export, report)
+                 if written is None else written):
         if path:
             print(f"wrote {path}")
 
@@ -342,10 +404,9 @@ def _data_record(paths: list[str]) -> dict:
 
 def _check_options(args: argparse.Namespace) -> None:
     """Contradictory or impossible option combinations, before any work."""
-    inputs = [*args.data_paths, args.test, args.robot, args.start]
+    inputs = [*args.data_paths, args.test, args.robot, args.start, *args.points_paths]
     if args.report:
-        for name in ("report.html", "plane_distance.png", "residual_histogram.png",
-                     "normal_probability.png", "singular_values.png"):
+        for name in report_files():
             check_not_input(Path(args.report) / name, inputs)
         if Path(args.report).exists() and not Path(args.report).is_dir():
             raise InputError(f"--report {args.report}: exists and is not a directory")

@@ -6,6 +6,7 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 
 from __future__ import annotations
 
+import datetime
 import platform
 from dataclasses import dataclass
 
@@ -15,12 +16,14 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.planes import multi_plane_loop
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import PlaneProblem, is_length, std_display, to_display
+from planecal.core.problem import PlaneProblem, Touches, is_length, std_display, to_display
+from planecal.data.io import model_to_dict
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
 from planecal.identification.uncertainty import FRAME_STATEMENT
+from planecal.output.measured import accuracy_dict
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription
@@ -267,7 +270,17 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     cal = run.calibration
     terms = _terms(run)
     rows = description_table(run, terms)
-    L = [summary_text(cal, table=False)]
+    L = [f"decision: {DECISION_TEXT.get(run.decision, run.decision)}: {run.decision_reason}",
+         summary_text(cal, table=False)]
+    if run.verdict != "ok":
+        L += [f"  TRUST: {run.verdict}: {r}" for r in run.trust_reasons]
+    ff = (run.predicted_tip_std or {}).get("frame_free")
+    if ff:
+        parts: dict = (run.predicted_tip_std or {}).get("parts") or {}
+        L.append(f"  predicted 3-D error an external instrument sees (its frame and marker "
+                 f"fitted): {ff['mean']:.3f} mm RMS over {ff['configurations']} touch poses, "
+                 f"worst {ff['max']:.3f} mm (noise {parts.get('noise', 0):.3f}, unmodelled "
+                 f"{parts.get('unmodelled', 0):.3f}, prior {parts.get('prior', 0):.3f} mm)")
     if rows is not None:
         L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
@@ -401,18 +414,97 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
+DECISION_TEXT = {"calibrated": "use the calibrated model", "nominal": "keep the nominal model",
+                 "refused": "refused (nothing exported)", "did_not_fit": "did not fit"}
+"""How each ``CalibrationRun.decision`` reads."""
+
+
+def trust_dict(run: CalibrationRun) -> dict:
+    """RESULT.json ``trust``: the checks that need no ground truth (``identification.trust``,
+    ``identification.conflict``)."""
+    before = run.weighting.before if run.weighting is not None else run.conflict
+    fault = set(before.at_fault) if before is not None else set()
+    rows = []
+    if before is not None:
+        for pc in before.parameters:
+            rows.append({"name": pc.name, "entry": run.parameter_entries.get(pc.name, pc.name),
+                         "z": pc.z, "r": pc.r, "shift_z": pc.shift_z,
+                         "flagged": pc.name in fault})
+    return {
+        "verdict": run.verdict, "reasons": list(run.trust_reasons),
+        "noise": None if run.noise is None else run.noise.as_dict(),
+        "chi2_by_construction": run.chi2_note is not None, "chi2_note": run.chi2_note,
+        "prior_conflict": rows,
+        "conflict": None if run.conflict is None else run.conflict.as_dict(),
+        "weighting": None if run.weighting is None else run.weighting.as_dict(
+            int(run.kept.sum())),
+    }
+
+
+POSTERIOR_CONFIGURATIONS = 200
+"""Most touch configurations a RESULT.json posterior keeps (evenly spaced)."""
+
+
+def posterior_record(run: CalibrationRun) -> dict | None:
+    """RESULT.json ``posterior``: what sequential design needs (``design.sequential``): the
+    calibrated identification model, every parameter value (SI), the free parameters'
+    covariance (mm, rad), the planes' specs, the reference label, the description's
+    base-from-plane transform, the noise behind the touches' information, a sample of the
+    touch configurations (rad) and the parameters at fault."""
+    problem = run.problem
+    if not isinstance(problem, PlaneProblem) or run.assembled is None:
+        return None
+    cal = run.calibration
+    phi = problem.solution_phi(cal.values)
+    theta = problem.theta
+    if theta.shape[0] > POSTERIOR_CONFIGURATIONS:
+        theta = theta[np.linspace(0, theta.shape[0] - 1,
+                                  POSTERIOR_CONFIGURATIONS).round().astype(int)]
+    conv = run.assembled.conversion
+    conflict = run.weighting.before if run.weighting is not None else run.conflict
+    sigma = problem.plane_sigma or (run.noise.misfit_mm if run.noise is not None else None)
+    prior = (cal.settings or {}).get("prior_std") or {}
+    return {
+        "model": model_to_dict(cal.model), "names": list(problem.names),
+        "phi": [float(v) for v in phi], "free": list(cal.free),
+        "covariance": np.asarray(cal.covariance, dtype=float).tolist(),
+        "planes": [{"label": sp.label, "normal": [float(v) for v in sp.normal],
+                    "offset_mm": float(sp.offset), "parallel": bool(sp.parallel),
+                    "offset_known": sp.offset_known} for sp in problem.planes],
+        "reference": run.assembled.labels[0],
+        "base_from_plane": None if conv is None else np.asarray(
+            conv.base_from_plane, dtype=float).tolist(),
+        "plane_sigma_mm": sigma, "configurations_rad": theta.tolist(),
+        "at_fault": [] if conflict is None else list(conflict.at_fault),
+        "prior_std": {nm: float(v) for nm, v in prior.items() if np.isfinite(v)},
+    }
+
+
+def created_now() -> str:
+    """RESULT.json ``created``: the current time, ISO 8601 UTC to the second
+    (``2026-03-01T14:05:09Z``)."""
+    now = datetime.datetime.now(datetime.UTC)
+    return now.isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
 def run_result_dict(run: CalibrationRun, provenance: dict | None = None, *,
+                    points: Touches | None = None,
+                    points_paths: list[str] | None = None,
                     lists: bool | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
     ``provenance`` (version, command, environment, data and input file hashes, ...) is
     added as given: what ``planecal calibrate`` writes is this with its own provenance, so
-    the Python call and the command give the same numbers. ``lists``: as ``result_dict``
-    (default: per-touch lists up to ``PER_TOUCH_LIST_MAX`` touches, summaries above);
-    ``per_touch_table`` has the full lists.
+    the Python call and the command give the same numbers. ``created`` (``created_now``)
+    is added unless the provenance has it. ``points``: external 3-D points (joint readings
+    and x, y, z in an instrument's frame, never used by the calibration) add ``accuracy``
+    (``measured.accuracy_dict``: nominal against calibrated); ``points_paths`` their files.
+    ``lists``: as ``result_dict`` (default: per-touch lists up to ``PER_TOUCH_LIST_MAX``
+    touches, summaries above); ``per_touch_table`` has the full lists.
     """
     cal = run.calibration
     extra = dict(provenance or {})
+    extra.setdefault("created", created_now())
     if run.assembled is None:  # point model
         assert isinstance(cal, PointCalibration)
         return point_result_dict(cal, extra)
@@ -427,9 +519,16 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None, *,
         "guard": None if run.guard is None else {
             "folds": run.guard.folds, "nominal_rms_mm": run.guard.nominal_rms,
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
-            "note": run.guard.note},
+            "note": run.guard.note,
+            **_heldout_lists(run.guard, _listed(run.touches.count, lists))},
     })
+    if points is not None:
+        extra["accuracy"] = accuracy_dict(run, points, points_paths)
     extra["did_not_fit"] = run.did_not_fit
+    extra["decision"] = {"decision": run.decision, "reason": run.decision_reason}
+    extra["trust"] = trust_dict(run)
+    extra["touched_span"] = run.touched_span
+    extra["posterior"] = posterior_record(run)
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
         extra["std_conditional_on"] = list(hs["held"])
@@ -545,6 +644,20 @@ def run_result_test_before(run: CalibrationRun) -> FloatArray:
           else np.asarray(pb.test_plane_of, dtype=np.intp))
     loop = multi_plane_loop(pb.model.params.shape, tp, pb.planes)
     return loop(pb.phi_bar, pb.test_theta)[0][:, 0]
+
+
+def _heldout_lists(g, listed: bool = True) -> dict:
+    """The guard's per-touch held-out residuals (mm, touch order), when it computed them;
+    above ``PER_TOUCH_LIST_MAX`` touches (``listed`` False) null, with their summaries."""
+    if g.nominal_residuals is None or g.calibrated_residuals is None:
+        return {}
+    if not listed:
+        return {"heldout_nominal_mm": None, "heldout_calibrated_mm": None,
+                "heldout_summaries": {
+                    "heldout_nominal_mm": residual_summary(g.nominal_residuals),
+                    "heldout_calibrated_mm": residual_summary(g.calibrated_residuals)}}
+    return {"heldout_nominal_mm": np.round(g.nominal_residuals, 6).tolist(),
+            "heldout_calibrated_mm": np.round(g.calibrated_residuals, 6).tolist()}
 
 
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
