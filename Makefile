@@ -9,6 +9,9 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	# compile the numba kernels into numba's cache now, so that no first run pays for it
+	PLANECAL_KERNEL=auto $(BIN)/python -c "from planecal.core.kinematics import kernel_name; \
+		print('planecal kinematics kernel:', kernel_name())"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -35,6 +38,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/scale.py
 	$(BIN)/python benchmarks/report_time.py
 
 # Screenshots of the report's verdict and 3-D sections in docs/screenshots/ (headless

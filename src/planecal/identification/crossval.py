@@ -157,14 +157,17 @@ def _predict(fit: Fitted, test: Touches, calibrated: bool) -> FloatArray:
 
 
 def kfold_residuals(robot: Model | RobotDescription, touches: Touches,
-                    options: CalibrationOptions, folds: int,
-                    rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+                    options: CalibrationOptions, folds: int, rng: np.random.Generator,
+                    warm: tuple[tuple[str, ...], FloatArray] | None = None
+                    ) -> tuple[FloatArray, FloatArray]:
     """k-fold held-out residuals (nominal, calibrated), (m,) mm each in touch order; folds
     stratified by plane.
 
     Each touch is predicted by the fit of the folds it is not in, on the planes as that
     training fit knows them (the reference plane p_z = 0, the others with their fitted
-    parameters): the plane poses are part of what a calibration claims.
+    parameters): the plane poses are part of what a calibration claims. ``warm``: (names,
+    phi) of the fit to all touches, where every fold's fit starts (``stages.fit``): the same
+    held-out residuals to the fits' stopping tolerance, in fewer steps.
     """
     labels = (np.array(touches.plane, dtype=object) if touches.plane is not None
               else np.array(["reference"] * touches.count, dtype=object))
@@ -178,23 +181,26 @@ def kfold_residuals(robot: Model | RobotDescription, touches: Touches,
         held = np.flatnonzero(fold == k)
         tr = touches.subset(np.flatnonzero(fold != k))
         te = touches.subset(held)
-        fit = fit_touches(robot, tr, options)
+        fit = fit_touches(robot, tr, options, warm=warm)
         nom[held] = _predict(fit, te, False)
         cal[held] = _predict(fit, te, True)
     return nom, cal
 
 
 def kfold_heldout(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
-                  folds: int,
-                  rng: np.random.Generator) -> tuple[float, float]:
-    """Pooled k-fold held-out RMS (nominal, calibrated) of ``kfold_residuals``, mm."""
-    nom, cal = kfold_residuals(robot, touches, options, folds, rng)
+                  folds: int, rng: np.random.Generator,
+                  warm: tuple[tuple[str, ...], FloatArray] | None = None) -> tuple[float, float]:
+    """Pooled k-fold held-out RMS (nominal, calibrated) of ``kfold_residuals``, mm
+    (``warm``: as there)."""
+    nom, cal = kfold_residuals(robot, touches, options, folds, rng, warm)
     return float(np.sqrt(np.mean(nom**2))), float(np.sqrt(np.mean(cal**2)))
 
 
 def guard(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions, *,
           folds: int | None = None, rng: np.random.Generator | None = None,
-          baseline: str = "nominal") -> tuple[Guard, CalibrationOptions | None]:
+          baseline: str = "nominal",
+          warm: tuple[tuple[str, ...], FloatArray] | None = None
+          ) -> tuple[Guard, CalibrationOptions | None]:
     """Check by k-fold cross-validation that calibrating beats the nominal model.
 
     ``baseline`` names the model compared against in the notes ('nominal', or e.g. 'the
@@ -202,13 +208,15 @@ def guard(robot: Model | RobotDescription, touches: Touches, options: Calibratio
 
     Returns the verdict and the options to use: ``options`` when the calibration predicts
     held-out touches at least as well as the nominal model; else ILM with the default prior
-    (2 mm, 2 mrad) if that does; else ``None`` (keep the nominal model).
+    (2 mm, 2 mrad) if that does; else ``None`` (keep the nominal model). ``warm``: the
+    (names, phi) of the calibration being judged, where the folds' fits start (the
+    fallback's folds start cold).
     """
     folds = options.guard_folds if folds is None else folds
     rng = np.random.default_rng(options.guard_seed) if rng is None else rng
     state = rng.bit_generator.state  # the ILM fallback is judged on the same folds
     try:
-        r_nom, r_cal = kfold_residuals(robot, touches, options, folds, rng)
+        r_nom, r_cal = kfold_residuals(robot, touches, options, folds, rng, warm)
         nom, cal = _rms(r_nom), _rms(r_cal)
     except (IdentifiabilityError, InputError) as err:
         return Guard(folds, np.nan, np.nan, "kept", f"cross-validation not possible: {err}"), \

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.core.kinematics import chain
+from planecal.core.kinematics import chain, tip_position
 from planecal.core.planes import tangents
 from planecal.core.problem import PlaneProblem
 from planecal.identification.pipeline import CalibrationRun
@@ -23,6 +23,9 @@ from planecal.robot.convert import invert
 
 CHAIN_POSES = 4
 """Robot poses drawn (spread over the touches)."""
+VIEW_TOUCHES_MAX = 5000
+"""Touches drawn at most: above it, this many evenly spread over the file (``touch_index``
+lists which; a canvas of 1e5 dots shows no more than 5000 do)."""
 
 
 def _r(a: np.ndarray, nd: int = 2) -> list:
@@ -59,15 +62,17 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
     model = cal.model
     theta = problem.theta
     m = theta.shape[0]
-    fk = chain(model.params, theta)
-    tips = fk.tip
+    shown = (np.arange(m) if m <= VIEW_TOUCHES_MAX
+             else np.unique(np.linspace(0, m - 1, VIEW_TOUCHES_MAX).round().astype(int)))
+    pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
+    fk = chain(model.params, theta[pick])
+    tips = tip_position(model.params, theta)
     plane_of = (np.zeros(m, dtype=int) if problem.plane_of is None
                 else np.asarray(problem.plane_of, dtype=int))
     labels = (list(run.assembled.labels) if run.assembled is not None and run.assembled.labels
               else ["plane"])
     labels += [sp.label for sp in problem.planes if sp.label not in labels]
-    pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
-    chains = [_r(fk.origins[:, i, :]) for i in pick]
+    chains = [_r(fk.origins[:, i, :]) for i in range(len(pick))]
     planes = []
     for k, lab in enumerate(labels[:len(problem.planes) + 1]):
         if k == 0:
@@ -94,9 +99,22 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
                        else "frame 0 of the identification model (the first joint's frame)"),
         "chains": chains,
         "chain_touches": [int(i) for i in pick],
-        "tips": _r(tips),
-        "residuals_mm": _r(cal.residuals_after, 5),
-        "plane_of": plane_of.tolist(),
+        "tips": _r(tips[shown]),
+        "residuals_mm": _r(cal.residuals_after if m <= VIEW_TOUCHES_MAX else
+                           _every_touch(run, cal.residuals_after, m)[shown], 5),
+        "plane_of": plane_of[shown].tolist(),
+        "touch_count": int(m),
+        "touch_index": None if m <= VIEW_TOUCHES_MAX else shown.tolist(),
         "plane_labels": [str(x) for x in labels[:len(problem.planes) + 1]],
         "planes": planes,
     }
+
+
+def _every_touch(run: CalibrationRun, kept_values: np.ndarray, m: int) -> np.ndarray:
+    """(m,) plane distances after calibration of every touch of the problem."""
+    every = run.residuals_all_after
+    if every is not None and len(every) == m:
+        return np.asarray(every)
+    out = np.full(m, np.nan)
+    out[: len(kept_values)] = kept_values
+    return out
