@@ -287,3 +287,29 @@ def test_errors_beyond_the_old_prefit_limit_are_recovered():
     assert max(abs(cal.values[n] - true.value(n)) / cal.std[n] for n in cal.free) < 4
     lo, hi = cal.chi2_region
     assert lo <= cal.chi2 <= hi
+
+
+def test_sample_index_is_plane_stratified():
+    from planecal.identification.stages import sample_index
+    planes = np.array([0] * 900 + [1] * 100, dtype=np.intp)
+    rows = sample_index(planes, 200, np.random.default_rng(0))
+    assert np.all(np.diff(rows) > 0) and rows.size == 200
+    assert np.sum(planes[rows] == 1) == 20
+    assert np.array_equal(sample_index(planes, 5000, np.random.default_rng(0)),
+                          np.arange(1000))
+
+
+def test_large_data_statistics_run_on_a_sample(ur5_run):
+    """Above ``sample`` touches the noise estimate, the conflict weighting and the guard run
+    on a stratified sample; the fit uses every touch. White noise: no weighting either way,
+    and the same calibration within a fraction of its std."""
+    touches = ur5_run.touches
+    from planecal.robot.load import load_description
+    desc = load_description("ur5")
+    small = calibrate(desc, touches, CalibrationOptions(sample=50))
+    assert small.calibration.poses == touches.count
+    assert "sample of 50 of the 80 touches" in " ".join(small.notes)
+    assert small.weighting is not None and small.weighting.factor == 1.0
+    full = ur5_run.calibration
+    c = small.calibration
+    assert max(abs(c.values[n] - full.values[n]) / full.std[n] for n in full.free) < 0.5

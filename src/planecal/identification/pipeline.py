@@ -46,6 +46,7 @@ from planecal.identification.stages import (
     prepare,
     resolve_method,
     resolve_prior,
+    sample_index,
     separation_of,
 )
 from planecal.identification.trust import (
@@ -262,15 +263,25 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         guard_opts = replace(options, fixed=problem.fixed, fixed_values={}, auto_fix=False,
                              start=None, prior_std=problem.prior_std,
                              joint_sigma=problem.joint_sigma)
+        guard_touches, share = touches, 1.0
+        if options.sample is not None and touches.count > options.sample:
+            rows = sample_index(problem.plane_index(), options.sample,
+                                np.random.default_rng(options.guard_seed))
+            guard_touches, share = touches.subset(rows), rows.size / touches.count
         if fitted.weighting is not None:  # the folds weigh their touches as the fit did
-            guard_opts = replace(guard_opts, plane_sigma=fitted.problem.plane_sigma,
-                                 temper=False)
+            # (a sample keeps the touches' effective number: its noise scales by sqrt(share))
+            guard_opts = replace(guard_opts, temper=False, sample=None,
+                                 plane_sigma=float(fitted.problem.plane_sigma or 0.0)
+                                 * float(np.sqrt(share)))
         guard_robot = robot
         if isinstance(robot, Model) and options.fixed_values:
             guard_robot = robot.with_values(options.fixed_values)
-        guard_result, use = guard(guard_robot, touches, guard_opts, baseline=baseline, warm=(
-            fitted.problem.names, fitted.problem.solution_phi(cal.values)))
-        notes.append("guard: " + guard_result.note)
+        guard_result, use = guard(guard_robot, guard_touches, guard_opts, baseline=baseline,
+                                  warm=(fitted.problem.names,
+                                        fitted.problem.solution_phi(cal.values)))
+        notes.append("guard: " + guard_result.note + (
+            f" (folds of a plane-stratified sample of {guard_touches.count} of the "
+            f"{touches.count} touches)" if share < 1 else ""))
         if guard_result.action == "ilm-prior" and use is not None:
             problem = replace(problem, plane_sigma=use.plane_sigma, prior_std=None)
             cal = identify(problem, method="ilm", max_iter=options.max_iter)

@@ -25,7 +25,7 @@ from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches, is_length
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled, assemble
-from planecal.identification.conflict import Weighting, weigh_touches
+from planecal.identification.conflict import Weighting, prior_conflict, weigh_touches
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
     METHODS,
@@ -56,6 +56,12 @@ PIPELINE_METHODS = ("auto", *METHODS, "map")
 GUARD_PLANE_SIGMA = 0.25
 """Plane noise (mm) the guard's ILM fallback assumes when none is given (the order of the
 touch scatter of an industrial probe; the paper's sigma_plane)."""
+SAMPLE_TOUCHES = 20_000
+"""Above this many touches, the statistics that need many fits run on a plane-stratified
+sample of this many (seeded by ``guard_seed``): the plane-noise estimate and the prior-data
+conflict weighting of a tolerance-prior fit, and the guard's folds. The fit itself always
+uses every touch (warm-started at the sample's solution). 20,000 touches estimate the plane
+noise to 0.5% and a held-out RMS to about 1%."""
 PROBE_REPEATABILITY_MM = 0.05
 """Default repeatability of one touch (mm, one sigma): the probe's own (1-5 um for a touch
 probe) and the robot's (ISO 9283 pose repeatability, 20-50 um for industrial arms) together,
@@ -112,6 +118,9 @@ class CalibrationOptions:
         information allows, their weight is lowered until they do not.
     probe_repeatability : repeatability of one touch, mm (``PROBE_REPEATABILITY_MM``): what
         the misfit is compared with (``identification.trust``).
+    sample : above this many touches the noise estimate, the conflict weighting and the
+        guard run on a plane-stratified sample of this many (``SAMPLE_TOUCHES``); None: on
+        every touch.
     """
 
     method: str = "auto"
@@ -139,6 +148,7 @@ class CalibrationOptions:
     guard_plane_sigma: float = GUARD_PLANE_SIGMA
     temper: bool = True
     probe_repeatability: float = PROBE_REPEATABILITY_MM
+    sample: int | None = SAMPLE_TOUCHES
 
     def __post_init__(self) -> None:
         if self.method not in PIPELINE_METHODS:
@@ -341,6 +351,73 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
                     held_entries=held, tolerance_prior=tolerance)
 
 
+def sample_index(plane_index: npt.NDArray[np.intp], count: int,
+                 rng: np.random.Generator) -> npt.NDArray[np.intp]:
+    """(count,) sorted rows of a plane-stratified random sample (each plane in proportion,
+    at least 4 touches per plane where it has them)."""
+    m = plane_index.size
+    if count >= m:
+        return np.arange(m, dtype=np.intp)
+    out = []
+    labels, sizes = np.unique(plane_index, return_counts=True)
+    for lab, size in zip(labels, sizes, strict=True):
+        rows = np.flatnonzero(plane_index == lab)
+        take = min(size, max(4, int(round(count * size / m))))
+        out.append(rng.choice(rows, size=take, replace=False))
+    return np.sort(np.concatenate(out)).astype(np.intp)
+
+
+def _tolerance_fit(pb: PlaneProblem, options: CalibrationOptions,
+                   start: FloatArray | None) -> tuple[Calibration, PlaneProblem, float,
+                                                      Weighting | None]:
+    """The tolerance-prior fit, its problem as solved, the plane noise estimate (mm) and the
+    prior-data conflict weighting (``fit``). Above ``options.sample`` touches the noise
+    estimate and the weighting run on a sample (``SAMPLE_TOUCHES``) and the fit of every
+    touch starts at the sample's solution: the touches' effective number found on the
+    sample, m_s / k_s^2, is kept for all of them (more touches of the same poses' shared
+    error add no information), k = sqrt(m / m_eff); if the full fit still shows a
+    conflict, it is weighed again from there."""
+    def weigh(mp_pb: PlaneProblem, sigma: float, cal0: Calibration,
+              warm0: FloatArray | None) -> tuple[Calibration, Weighting]:
+        def refit(k: float) -> Calibration:
+            return identify(replace(mp_pb, plane_sigma=sigma * k), method="ilm",
+                            max_iter=options.max_iter, check_rank=False, warm=warm0)
+        return weigh_touches(cal0, refit)
+
+    if options.sample is None or pb.count <= options.sample:
+        mp = calibrate_with_tolerances(pb, options.tolerances, sigma=options.plane_sigma,
+                                       max_iter=options.max_iter,
+                                       warm=None if options.outliers else start)
+        if not options.temper:
+            return mp.calibration, mp.problem, mp.sigma_mm, None
+        cal, w = weigh(mp.problem, mp.sigma_mm, mp.calibration, None)
+        return cal, replace(mp.problem, plane_sigma=mp.sigma_mm * w.factor), mp.sigma_mm, w
+    rows = sample_index(pb.plane_index(), options.sample,
+                        np.random.default_rng(options.guard_seed))
+    sub = pb.subset(rows)
+    ms = calibrate_with_tolerances(sub, options.tolerances, sigma=options.plane_sigma,
+                                   max_iter=options.max_iter, warm=start)
+    cal_s, w_s = ms.calibration, None
+    if options.temper:
+        cal_s, w_s = weigh(ms.problem, ms.sigma_mm, ms.calibration, None)
+    k = 1.0 if w_s is None or w_s.factor <= 1 else float(
+        np.sqrt(pb.count / (sub.count / w_s.factor**2)))
+    full = replace(pb, prior_std=ms.prior_std, plane_sigma=ms.sigma_mm * k)
+    phi_s = sub.solution_phi(cal_s.values)
+    cal = identify(full, method="ilm", max_iter=options.max_iter, check_rank=False,
+                   warm=phi_s)
+    if not options.temper:
+        return cal, full, ms.sigma_mm, None
+    after = prior_conflict(cal)
+    w = Weighting(k, w_s.before if w_s is not None else after, after, True,
+                  0 if w_s is None else w_s.fits)
+    if after is not None and after.fires:  # the full data's conflict: weigh again from k
+        cal, w2 = weigh(full, ms.sigma_mm * k, cal, full.solution_phi(cal.values))
+        w = Weighting(k * w2.factor, w.before, w2.after, w2.resolved, w.fits + w2.fits)
+        full = replace(full, plane_sigma=ms.sigma_mm * k * w2.factor)
+    return cal, full, ms.sigma_mm, w
+
+
 def fit(prepared: Prepared, options: CalibrationOptions,
         warm: tuple[tuple[str, ...], FloatArray] | None = None) -> Fitted:
     """Stage 2: identify the prepared problem (after a robust first pass if asked).
@@ -369,16 +446,7 @@ def fit(prepared: Prepared, options: CalibrationOptions,
                 keep = np.setdiff1d(np.arange(pb.count), outliers.index)
                 pb = pb.subset(keep)
                 outliers = replace(outliers, removed=True)
-        mp = calibrate_with_tolerances(pb, options.tolerances, sigma=options.plane_sigma,
-                                       max_iter=options.max_iter,
-                                       warm=None if options.outliers else start)
-        cal, problem, weighting = mp.calibration, mp.problem, None
-        if options.temper:
-            def refit(k: float) -> Calibration:
-                return identify(replace(mp.problem, plane_sigma=mp.sigma_mm * k),
-                                 method="ilm", max_iter=options.max_iter, check_rank=False)
-            cal, weighting = weigh_touches(mp.calibration, refit)
-            problem = replace(mp.problem, plane_sigma=mp.sigma_mm * weighting.factor)
+        cal, problem, sigma_fit, weighting = _tolerance_fit(pb, options, start)
         settings = {
             **cal.settings, "tolerances": {
                 "joint_offset_mrad": options.tolerances.offset_rad * 1e3,
@@ -386,7 +454,7 @@ def fit(prepared: Prepared, options: CalibrationOptions,
                 "twist_mrad": options.tolerances.twist_rad * 1e3,
                 "tool_mm": options.tolerances.tool_mm},
             "plane_sigma_estimated": options.plane_sigma is None,
-            "plane_sigma_fit_mm": mp.sigma_mm}
+            "plane_sigma_fit_mm": sigma_fit}
         warnings = cal.warnings
         if weighting is not None:
             settings["touch_weight"] = weighting.as_dict(problem.count)
