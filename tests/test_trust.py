@@ -313,3 +313,20 @@ def test_large_data_statistics_run_on_a_sample(ur5_run):
     full = ur5_run.calibration
     c = small.calibration
     assert max(abs(c.values[n] - full.values[n]) / full.std[n] for n in full.free) < 0.5
+
+
+def test_touches_repeated_with_their_errors_count_once(ur5_run):
+    """80 touches, each repeated 10 times with the same error (readings jittered by 0.02 mm):
+    the conflict test sees that 800 touches carry the information of about 80, and the
+    weighting brings their effective number near it."""
+    from planecal.core.problem import Touches
+    from planecal.robot.load import load_description
+
+    t = ur5_run.touches
+    rng = np.random.default_rng(0)
+    th = np.vstack([t.theta + rng.normal(0, 2e-5, t.theta.shape) for _ in range(10)])
+    tiled = Touches(theta=th, plane=tuple(t.plane) * 10)
+    run = calibrate(load_description("ur5"), tiled, CalibrationOptions(guard=False))
+    w = run.weighting
+    assert w is not None and w.before is not None and w.before.fires
+    assert 40 <= tiled.count / w.factor**2 <= 200
