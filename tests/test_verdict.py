@@ -52,7 +52,14 @@ def test_created_is_iso_utc_and_the_report_shows_it_not_today(result):
     assert "not recorded" in _verdict(old)
 
 
+def _old(result: dict) -> dict:
+    """The result as a RESULT.json written before the trust check had its own keys."""
+    return {k: v for k, v in result.items() if k not in ("decision", "trust")}
+
+
 def test_decision_derived_from_the_keys_every_result_has(result):
+    assert result["decision"]["decision"] == "calibrated"  # the trust check's own word
+    result = _old(result)
     assert decision(result) == {"decision": "calibrated", "derived": True,
                                 "reason": decision(result)["reason"]}
     assert "better than the nominal model" in decision(result)["reason"]
@@ -89,7 +96,8 @@ def test_decision_key_of_the_trust_check_wins(result):
 def test_chi_square_true_by_construction_is_not_a_pass(result):
     cls, text = chi2_check(result)  # NLS with the plane noise given: a real test
     assert cls == "ok" and "inside" in text
-    est = copy.deepcopy(result)
+    assert result["trust"]["chi2_by_construction"] is False
+    est = copy.deepcopy(_old(result))
     est["settings"]["plane_sigma_estimated"] = True
     cls, text = chi2_check(est)
     assert cls != "ok" and "by construction" in text and "tests nothing" in text
