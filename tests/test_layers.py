@@ -26,8 +26,11 @@ TOP_LEVEL = {"planecal": "errors", "planecal.errors": "errors"}
 # CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed.
 # The optional numba kernel: importing it imports numba (~0.4 s) and compiles or loads the
 # kernels, so kinematics imports it at its first call on that kernel.
+# The CLI's main() runs every command in an output set (planecal.data.io, numpy): imported
+# when a command runs (its module has already loaded it), so 'planecal --help' stays light.
 ALLOWED = {("planecal", "planecal.core.model"),
-           ("planecal.core.kinematics", "planecal.core._numba_kernel")}
+           ("planecal.core.kinematics", "planecal.core._numba_kernel"),
+           ("planecal.cli", "planecal.data.io")}
 
 
 @dataclass(frozen=True)

@@ -348,9 +348,12 @@ def test_calibrate_plane_noise_inf(data):
 
 
 def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
-    """Was: a report folder could mix new PNGs with an old report.html. A run that dies
-    after the PNGs leaves no report.html at all (the old one is removed first)."""
+    """Was: a report folder could mix new PNGs with an old report.html. Now (issue 26) a
+    run that dies while writing leaves the folder as it was (all outputs or none: the
+    harness checks that exit 130 wrote nothing); and write_report outside an output set
+    removes the old report.html before the new PNGs, so it never sits beside them."""
     import planecal.output.htmlreport as hr
+    from planecal.data.io import output_set
 
     o = run_cli(["calibrate", "--robot", "puma560", "--data", data / "t.csv", "--fix", "a2",
                  "--out", tmp_path / "R.json"], [data / "t.csv"])
@@ -358,6 +361,7 @@ def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
     rep = tmp_path / "rep"
     rep.mkdir()
     (rep / "report.html").write_text("old report")
+    real = hr.write_text
 
     def dies(path, text):
         raise KeyboardInterrupt
@@ -366,8 +370,21 @@ def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
     o = run_cli(["report", tmp_path / "R.json", "--out", rep], [tmp_path / "R.json"],
                 max_seconds=30, max_mb=800, trace=False, extra_codes=(130,))
     assert o.code == 130
+    assert sorted(p.name for p in rep.iterdir()) == ["report.html"]
+    assert (rep / "report.html").read_text() == "old report"
+    import json
+
+    doc = json.loads((tmp_path / "R.json").read_text())
+    with pytest.raises(KeyboardInterrupt):  # the library without an output set
+        hr.write_report(doc, rep)
     assert not (rep / "report.html").exists()
     assert any(p.suffix == ".png" for p in rep.iterdir())
+    monkeypatch.setattr(hr, "write_text", real)
+    with output_set():  # in a set: the old html is removed at the end, then the new written
+        (rep / "report.html").write_text("old report")
+        hr.write_report(doc, rep)
+        assert (rep / "report.html").read_text() == "old report"
+    assert "<html" in (rep / "report.html").read_text()
 
 
 def test_python_warnings_become_planecal_warnings():

@@ -4,7 +4,8 @@ Each subcommand lives in its own module ``planecal.cli.<name>`` with ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``; only the module of the command that
 runs is imported (``planecal --help`` imports none, so it stays fast). A user mistake
 (``PlanecalError``) prints one line on stderr and exits 2; Ctrl-C exits 130 and leaves
-earlier outputs intact.
+earlier outputs intact. A command's outputs are written all together at its end, or none
+of them (``planecal.data.io.output_set``): a run that refuses leaves no new file.
 """
 
 from __future__ import annotations
@@ -135,10 +136,15 @@ def main(argv: list[str] | None = None) -> int:
     args._argv = list(sys.argv[1:] if argv is None else argv)
     if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
         _terminate_as_interrupt()
+    # every output of the command, or none (issue 26): at module top the import would cost
+    # 'planecal --help' numpy; here the command's module has already imported it
+    from planecal.data.io import output_set
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            rc = int(args._run(args) or 0)
+            with output_set():
+                rc = int(args._run(args) or 0)
         except PlanecalError as err:
             print(f"planecal: error: {cli_wording(' '.join(str(err).split()))}",
                   file=sys.stderr)  # one line

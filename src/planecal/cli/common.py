@@ -11,7 +11,7 @@ import numpy.typing as npt
 from planecal.core.limits import float_option
 from planecal.core.model import Model, ModelError
 from planecal.core.problem import from_display, is_length
-from planecal.data.io import check_outputs
+from planecal.data.io import check_outputs, check_writable
 from planecal.errors import InputError
 from planecal.output.htmlreport import report_files
 
@@ -20,10 +20,13 @@ MAX_FIX_VALUE = 1e7
 
 
 def check_dir_output(option: str, path: str | None) -> None:
-    """A folder output must not be an existing file (refused, never replaced)."""
+    """A folder output must not be an existing file (refused, never replaced), and must be
+    writable (or creatable) by this user."""
 
     if path is not None and Path(path).exists() and not Path(path).is_dir():
         raise InputError(f"{option} {path}: exists and is not a directory; give a folder")
+    if path is not None:
+        check_writable(Path(path) / "-", f"{option} {path}")
 
 
 PLANE_NOISE_MM = (1e-6, 100.0)

@@ -103,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"{nm:>8}{pn:>11.4f}{pi:>11.4f}{std_display(nm, nls.std[nm]):>9.4f}"
                      f"{std_display(nm, ilm.std[nm]):>9.4f}")
 
-    out.mkdir(parents=True, exist_ok=True)
     cal_t = Touches(theta=sim.theta_read[exp.calibration_index])
     test_t = Touches(theta=sim.theta_read[exp.test_index])
     write_touches(out / "touches.csv", cal_t, comments=("planecal demo: calibration touches",))

@@ -8,6 +8,7 @@ trusted. Lengths are mm and angles degrees in every file; radians inside.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import hashlib
 import json
 import math
@@ -16,6 +17,7 @@ import re
 import signal
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -92,7 +94,8 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
     An interrupted or failing write leaves any earlier ``path`` untouched (old and whole or
     new and whole; two runs writing the same path leave one of the two whole files). A
     read-only existing ``path`` is refused, not replaced. Write errors (disk full, read-only
-    folder) are one ``InputError`` line.
+    folder) are one ``InputError`` line. Inside ``output_set()`` the rename waits for the
+    end of the set (all outputs or none).
     """
     path = Path(path)
     if path.is_dir():
@@ -100,10 +103,14 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
     if path.exists() and (not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222):
         raise InputError(f"{path}: the existing output file is read-only; make it writable "
                          "or choose another output path")
+    outputs = _OUTPUT_SET.get()
     tmp: str | None = None
     try:
         try:
+            made = [d for d in (path.parent, *path.parent.parents) if not d.exists()]
             path.parent.mkdir(parents=True, exist_ok=True)
+            if outputs is not None:
+                outputs.made_dirs += reversed(made)
             clean_stale_temps(path)
             # Ctrl-C or SIGTERM between the file's creation and the name's assignment would
             # leave the file behind: the signals wait until ``tmp`` is set
@@ -119,7 +126,11 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
                 fh.flush()
                 os.fsync(fh.fileno())
             os.chmod(tmp, _mode_for(path))  # mkstemp makes 0600 files; keep the usual mode
-            os.replace(tmp, path)
+            if outputs is not None:
+                outputs.staged.append((Path(tmp), path))
+                tmp = None  # the set renames it (or removes it)
+            else:
+                os.replace(tmp, path)
         except OSError as err:
             raise InputError(f"{path}: cannot write: {err.strerror or err}; the earlier file "
                              "(if any) is unchanged; free space or choose another folder"
@@ -128,6 +139,109 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
         if tmp is not None:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
+
+
+# ---------------------------------------------------------------------------------------
+# output sets: every output of a run, or none
+# ---------------------------------------------------------------------------------------
+@dataclass
+class OutputSet:
+    """The outputs of one run, written to temporary files and renamed together at its end
+    (``output_set``). ``staged``: (temporary file, target) in the order written, where
+    (None, target) removes an earlier target; ``made_dirs``: the folders the writes
+    created, outermost first."""
+
+    staged: list[tuple[Path | None, Path]] = field(default_factory=list)
+    made_dirs: list[Path] = field(default_factory=list)
+
+    def commit(self) -> None:
+        """Rename every staged file over its target, in the order written (SIGINT and
+        SIGTERM wait until the last rename)."""
+        done: list[Path] = []
+        with _signals_deferred():
+            for k, (tmp, target) in enumerate(self.staged):
+                try:
+                    if tmp is None:
+                        with contextlib.suppress(FileNotFoundError):
+                            target.unlink()
+                    else:
+                        os.replace(tmp, target)
+                except OSError as err:
+                    for t, _ in self.staged[k:]:
+                        if t is not None:
+                            with contextlib.suppress(OSError):
+                                t.unlink()
+                    written = ", ".join(map(str, done)) or "none"
+                    raise InputError(f"{target}: cannot write: {err.strerror or err}; of "
+                                     f"this run's outputs, written: {written}; the others "
+                                     "are unchanged") from err
+                if tmp is not None:
+                    done.append(target)
+        self.staged.clear()
+
+    def discard(self) -> None:
+        """Remove every staged temporary file and the folders the writes created (if still
+        empty): no output of the run is left, every earlier file is unchanged."""
+        for tmp, _ in self.staged:
+            if tmp is not None:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+        self.staged.clear()
+        for d in reversed(self.made_dirs):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self.made_dirs.clear()
+
+
+_OUTPUT_SET: contextvars.ContextVar[OutputSet | None] = contextvars.ContextVar(
+    "planecal_output_set", default=None)
+
+
+@contextlib.contextmanager
+def output_set() -> Iterator[OutputSet]:
+    """All outputs or none: every file written inside the block (``atomic_open`` and the
+    ``write_*`` functions, ``save_model``, the report, the exports) stays in a temporary
+    file beside its target until the block ends; then they are renamed over their targets
+    together, in the order written. If the block raises (an ``InputError`` after some
+    outputs were written, Ctrl-C, a full disk), none is: the temporary files and the
+    folders the writes created are removed, and every earlier file is unchanged.
+
+    ``planecal.cli.main`` runs every command inside one set. A set inside a set joins it.
+    Only SIGKILL or a crash during the renames themselves (microseconds) can leave a part
+    of a set: each file is then still old-and-whole or new-and-whole, and the order of the
+    writes decides which (the HTML report writes report.html last, after removing the old
+    one). A file written inside the block is not readable at its target until the end.
+    """
+    outer = _OUTPUT_SET.get()
+    if outer is not None:
+        yield outer
+        return
+    outputs = OutputSet()
+    token = _OUTPUT_SET.set(outputs)
+    try:
+        yield outputs
+    except BaseException:
+        _OUTPUT_SET.reset(token)
+        outputs.discard()
+        raise
+    _OUTPUT_SET.reset(token)
+    outputs.commit()
+
+
+def remove_output(path: str | os.PathLike) -> None:
+    """Remove an earlier output file (e.g. an old report.html that new figures would
+    contradict); inside ``output_set()`` at its end, in order with the writes."""
+    path = Path(path)
+    outputs = _OUTPUT_SET.get()
+    if outputs is not None:
+        outputs.staged.append((None, path))
+        return
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+    except OSError as err:
+        raise InputError(f"{path}: cannot remove the earlier output: {err.strerror}") from err
 
 
 @contextlib.contextmanager
@@ -262,6 +376,24 @@ def check_outputs(outputs, inputs, *, folder_names: tuple[str, ...] = ()) -> Non
             seen[r] = option
             if ident is not None:
                 seen[ident] = option
+            check_writable(t, label)
+
+
+def check_writable(path: str | os.PathLike, label: str | None = None) -> None:
+    """Refuse, before any work, an output whose folder cannot be written: the nearest
+    existing folder of ``path`` must be a folder this user may write (the folders below it
+    are created by the write)."""
+    p = Path(path)
+    label = label or str(p)
+    d = p.parent
+    while not d.exists() and d != d.parent:
+        d = d.parent
+    if not d.is_dir():
+        raise InputError(f"{label}: cannot write: {d} is a file, not a folder; choose another "
+                         "output path")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise InputError(f"{label}: cannot write: the folder {d} is read-only for you; "
+                         "choose another output path")
 
 
 def check_not_input(out: str | os.PathLike | None, inputs: list) -> None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from planecal.core.limits import read_input_text
 from planecal.core.problem import is_length
-from planecal.data.io import write_bytes, write_text
+from planecal.data.io import remove_output, write_bytes, write_text
 from planecal.errors import InputError
 from planecal.output.figures import FIGURES, all_figures
 
@@ -519,7 +519,8 @@ def write_report(result: dict, directory: str | os.PathLike) -> Path:
     not passed on: a figure of non-finite data is simply empty). ``report.html`` embeds its
     figures, so it is the report; an old one is removed before the new PNGs are written and
     the new one is written last, so a killed run never leaves an old report.html beside new
-    PNGs (each file is old-and-whole or new-and-whole).
+    PNGs (each file is old-and-whole or new-and-whole). Inside ``output_set()`` (every CLI
+    run) the removal and the writes all happen at the end of the set, in this order.
     """
 
     d = Path(directory)
@@ -529,10 +530,7 @@ def write_report(result: dict, directory: str | os.PathLike) -> Path:
         text = render(result, images)
     path = d / "report.html"
     if images and path.exists():
-        try:
-            path.unlink()
-        except OSError as err:
-            raise InputError(f"{path}: cannot replace the old report: {err.strerror}") from err
+        remove_output(path)
     for name, png in images.items():
         write_bytes(d / f"{name}.png", png)
     write_text(path, text)
