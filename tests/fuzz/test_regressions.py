@@ -196,11 +196,12 @@ def test_urdf_structure_messages(data, tmp_path, old, new, pattern):
 
 # --------------------------------------------------------------------------- hand-made
 def test_recursive_yaml_alias(data, tmp_path):
-    """Was: RecursionError in io.py walk."""
+    """Was: RecursionError in io.py walk; then "each row is a mapping". Now refused when
+    parsed (issue 26), in every YAML planecal reads."""
     m = tmp_path / "m.yaml"
     m.write_text("name: r\nlinks: &a [{d: 1}, *a]\n")
     refused(["observability", "--robot", m, "--data", data / "t.csv"], [m],
-            "each row is a mapping")
+            "m.yaml:2: a YAML alias refers to a value that contains it")
 
 
 def test_billion_laughs_model(data, tmp_path):

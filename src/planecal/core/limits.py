@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 import stat
 from dataclasses import dataclass
+
+import yaml
 
 from planecal.errors import InputError
 
@@ -56,8 +59,11 @@ MAX_URDF_ELEMENTS = Limit("URDF elements", 100_000, "PLANECAL_MAX_URDF_ELEMENTS"
 MAX_SECONDS = Limit("estimated time", 300, "PLANECAL_MAX_SECONDS", "s",
                     "the estimated wall time of one step (simulations, studies)")
 
+MAX_YAML_VALUES = Limit("YAML values", 1_000_000, "PLANECAL_MAX_YAML_VALUES", "values",
+                        "the values of one YAML file with its aliases expanded")
+
 LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS,
-          MAX_SECONDS)
+          MAX_SECONDS, MAX_YAML_VALUES)
 
 BYTES_PER_TOUCH = 8192
 """Working memory of one touch in calibration (Jacobians, residuals, copies): measured
@@ -202,14 +208,98 @@ def read_input_text(path: str | os.PathLike, what: str = "a text file") -> str:
         raise InputError(f"{path}:{line}: not {what} (it is not UTF-8 text)") from err
 
 
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxstring, _SHORT.maxother, _SHORT.maxlong = 3, 60, 60, 60
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = _SHORT.maxset = 6
+
+
 def short_repr(value: object, limit: int = 60) -> str:
-    """repr of ``value`` cut to ``limit`` characters, for messages (safe for huge ints and
-    recursive lists)."""
+    """repr of ``value`` cut to ``limit`` characters, for messages. Bounded work whatever
+    the value: containers are shown to 3 levels and 6 items (a YAML "billion laughs" list is
+    never walked whole), and huge ints and recursive lists are safe."""
     try:
-        text = repr(value)
+        text = _SHORT.repr(value)
     except (ValueError, RecursionError):  # an int beyond Python's digit limit
         text = f"<{type(value).__name__} too large to show>"
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------------
+# YAML
+# ---------------------------------------------------------------------------------------
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when available (10x)
+
+
+def parse_yaml_text(text: str, source: str) -> tuple[yaml.Node | None, object]:
+    """Safe-load ``text``: its node graph and the document; one ``InputError`` line for a
+    syntax error (with the line), a bad character or value, or a document whose aliases
+    expand beyond ``MAX_YAML_VALUES`` or refer to themselves (``check_yaml_expansion``).
+
+    A YAML alias is the same node (and the same Python object) again: nothing here expands
+    it, and the check bounds every later walk of the document."""
+    try:
+        loader = _YAML_LOADER(text)  # one pass: the node graph, then the document from it
+        try:
+            node = loader.get_single_node()
+            if node is not None:
+                check_yaml_expansion(node, source)
+            doc = loader.construct_document(node) if node is not None else None
+        finally:
+            loader.dispose()
+    except yaml.reader.ReaderError as err:  # a control character or bad encoding
+        line = text.count("\n", 0, max(err.position, 0)) + 1
+        raise InputError(f"{source}:{line}: not valid YAML: character {err.character!r} is "
+                         "not allowed") from err
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f"{mark.line + 1}:" if mark is not None else ""
+        why = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise InputError(f"{source}:{at} not valid YAML: {why}") from err
+    except (ValueError, TypeError, OverflowError) as err:  # e.g. a date such as 2001-13-45
+        raise InputError(f"{source}: a value cannot be read: {short_repr(str(err), 200)}"
+                         ) from err
+    except RecursionError as err:
+        raise InputError(f"{source}: the YAML is nested too deeply") from err
+    return node, doc
+
+
+def _yaml_children(n: yaml.Node) -> list[yaml.Node]:
+    if isinstance(n, yaml.MappingNode):
+        return [c for kv in n.value for c in kv]
+    if isinstance(n, yaml.SequenceNode):
+        return list(n.value)
+    return []
+
+
+def check_yaml_expansion(node: yaml.Node, source: str) -> None:
+    """Refuse a YAML node graph whose aliases, expanded, give more than ``MAX_YAML_VALUES``
+    values (a "billion laughs": 1.5 KB that expand to 1e9 values), or an alias inside the
+    value it names (a recursive value). Linear in the nodes of the file: each node is
+    sized once, its aliases by the size already found."""
+    cap = MAX_YAML_VALUES.value
+    size: dict[int, int] = {}
+    open_: set[int] = set()  # nodes on the current path (started, not finished)
+    stack: list[tuple[yaml.Node, bool]] = [(node, False)]
+    while stack:
+        n, finished = stack.pop()
+        key = id(n)
+        if finished:
+            open_.discard(key)
+            total = 1 + sum(size[id(c)] for c in _yaml_children(n))
+            if total > cap:
+                check_limit(MAX_YAML_VALUES, total, f"{source}:{n.start_mark.line + 1}: this "
+                            "value with its YAML aliases (*name) expanded")
+            size[key] = total
+            continue
+        if key in size:
+            continue
+        if key in open_:
+            raise InputError(f"{source}:{n.start_mark.line + 1}: a YAML alias refers to a "
+                             "value that contains it (a recursive value); planecal reads "
+                             "finite values only")
+        open_.add(key)
+        stack.append((n, True))
+        stack += [(c, False) for c in _yaml_children(n) if id(c) not in size]
 
 
 def finite_number(value: object, where: str, bound: float = math.inf,

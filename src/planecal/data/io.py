@@ -29,6 +29,7 @@ from planecal.core.limits import (
     check_limit,
     check_touch_count,
     finite_number,
+    parse_yaml_text,
     read_input_text,
     short_repr,
 )
@@ -522,26 +523,7 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
 
     The line map is keyed by the path of the entry, e.g. ``("links", 3, "d")``.
     """
-    try:
-        loader = _LOADER(text)  # one pass: the node graph, then the document from it
-        try:
-            node = loader.get_single_node()
-            doc = loader.construct_document(node) if node is not None else None
-        finally:
-            loader.dispose()
-    except yaml.reader.ReaderError as err:  # a control character or bad encoding
-        line = text.count("\n", 0, max(err.position, 0)) + 1
-        raise InputError(f"{source}:{line}: not valid YAML: character {err.character!r} is "
-                         "not allowed") from err
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        at = f"{mark.line + 1}:" if mark is not None else ""
-        why = " ".join(str(getattr(err, "problem", None) or err).split())
-        raise InputError(f"{source}:{at} not valid YAML: {why}") from err
-    except (ValueError, TypeError, OverflowError) as err:  # e.g. a date such as 2001-13-45
-        raise InputError(f"{source}: a value cannot be read: {err}") from err
-    except RecursionError as err:
-        raise InputError(f"{source}: the YAML is nested too deeply") from err
+    node, doc = parse_yaml_text(text, source)
     lines: dict[tuple, int] = {}
     seen: set[int] = set()
 
@@ -569,7 +551,6 @@ def _parse_yaml(text: str, source: str) -> tuple[object, dict[tuple, int]]:
 
 
 _MAX_YAML_NODES = 1_000_000
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when available (10x)
 
 
 def load_model(spec: str | os.PathLike) -> Model:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.limits import short_repr
 from planecal.data.io import _parse_yaml, _read_text
 from planecal.errors import InputError
 
@@ -79,11 +80,11 @@ def _vec(value: object, size: int, where: str, what: str) -> FloatArray:
     if isinstance(value, int | float) and not isinstance(value, bool) and size == 2:
         value = [value, value]
     if not isinstance(value, list | tuple) or len(value) != size:
-        raise InputError(f"{where}: {what} must be a list of {size} numbers, got {value!r}")
+        raise InputError(f"{where}: {what} must be a list of {size} numbers, got {short_repr(value)}")
     out = []
     for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise InputError(f"{where}: {what} must be finite numbers, got {v!r}")
+            raise InputError(f"{where}: {what} must be finite numbers, got {short_repr(v)}")
         out.append(float(v))
     return np.array(out)
 
@@ -93,13 +94,19 @@ def plane_from_dict(entry: object, where: str, index: int) -> PlaneDef:
     if not isinstance(entry, dict):
         raise InputError(f"{where}: plane {index + 1} must be a mapping such as "
                          "{label: table, z: 150}")
-    unknown = sorted(str(k) for k in entry if k not in _KEYS)
+    unknown = sorted(short_repr(k) if not isinstance(k, str) else k for k in entry
+                     if k not in _KEYS)
     if unknown:
         raise InputError(f"{where}: unknown key '{unknown[0]}' in plane {index + 1}; keys are "
                          "label, point, normal (or x/y/z: value), region, center")
-    label = str(entry.get("label", f"plane{index + 1}"))
+    label = entry.get("label", f"plane{index + 1}")
+    if isinstance(label, bool) or not (isinstance(label, str) or (isinstance(label, int)
+                                                                  and abs(label) < 10**12)):
+        raise InputError(f"{where}: plane {index + 1}: label must be a word such as table, got "
+                         f"{short_repr(label)}")
+    label = str(label)
     if not _LABEL.fullmatch(label):
-        raise InputError(f"{where}: plane label {label!r} must be letters, digits, _ . - "
+        raise InputError(f"{where}: plane label {short_repr(label)} must be letters, digits, _ . - "
                          "(it goes into the CSV plane column)")
     axis = [k for k in _AXES if k in entry]
     if axis and ("point" in entry or "normal" in entry):
@@ -111,7 +118,7 @@ def plane_from_dict(entry: object, where: str, index: int) -> PlaneDef:
         v = entry[axis[0]]
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             raise InputError(f"{where}: plane '{label}': {axis[0]} must be a number (mm), "
-                             f"got {v!r}")
+                             f"got {short_repr(v)}")
         normal = np.zeros(3)
         normal[_AXES[axis[0]]] = 1.0
         point = normal * float(v)

@@ -368,7 +368,7 @@ def is_description_doc(doc: object) -> bool:
     """True when a parsed YAML document is a robot description (not an identification model)."""
     return isinstance(doc, dict) and (
         doc.get("frame") == "base" or "urdf" in doc or "joints" in doc
-        or str(doc.get("convention", "")).endswith("_dh")
+        or (isinstance(doc.get("convention"), str) and doc["convention"].endswith("_dh"))
     )
 
 

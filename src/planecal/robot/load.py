@@ -13,7 +13,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text, short_repr
+from planecal.core.limits import (
+    MAX_JOINTS,
+    check_limit,
+    parse_yaml_text,
+    read_input_text,
+    short_repr,
+)
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import (
@@ -92,7 +98,7 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
             if not isinstance(row["name"], str | int) or isinstance(row["name"], bool) \
                     or not str(row["name"]).strip() or "." in str(row["name"]):
                 raise InputError(f"{where}.name: a joint name is a non-empty string without "
-                                 f"'.', got {row['name']!r}")
+                                 f"'.', got {short_repr(row['name'])}")
             names.append(str(row["name"]).strip())
         if bad:
             raise InputError(f"{where}: unknown key(s) {_keys(bad)} for {conv}; "
@@ -138,15 +144,4 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
         raise InputError(f"{s}: no such description file or built-in robot "
                          f"(built-ins: {', '.join(builtin_names())})")
     text = read_input_text(path, "a robot description (YAML)")
-    try:
-        doc = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        line = f"{mark.line + 1}:" if mark is not None else ""
-        why = " ".join(str(getattr(err, "problem", None) or err).split())
-        raise InputError(f"{s}:{line} not valid YAML: {why}") from err
-    except (ValueError, TypeError, OverflowError) as err:
-        raise InputError(f"{s}: a value cannot be read: {err}") from err
-    except RecursionError as err:
-        raise InputError(f"{s}: the YAML is nested too deeply") from err
-    return description_from_dict(doc, s)
+    return description_from_dict(parse_yaml_text(text, s)[1], s)
