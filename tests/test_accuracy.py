@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from planecal.data.io import read_touches
+from planecal.errors import InputError
 from planecal.identification.accuracy import accuracy, fit_external_points, flange_poses
 from planecal.robot.convert import to_identification
 from planecal.robot.describe import transform_from_xyz_rpy
@@ -62,6 +63,8 @@ def test_identification_model_and_description_agree():
 
 def test_bad_shapes():
     with pytest.raises(ValueError):
+        fit_external_points(np.zeros((3, 4, 4)), np.zeros((4, 3)))
+    with pytest.raises(InputError, match="3 measured point"):  # too few: the user's data
         fit_external_points(np.zeros((3, 4, 4)), np.zeros((3, 3)))
     with pytest.raises(TypeError):
         flange_poses("motoman", np.zeros((1, 7)))

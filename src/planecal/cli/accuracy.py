@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     robots = {f"nominal ({args.robot})": nominal}
     for m in args.model or []:
         robots[m] = load_robot(m)
-    reports = {name: accuracy(rb, touches.theta, touches.points) for name, rb in robots.items()}
+    reports = {name: accuracy(rb, touches.theta, touches.points, source=",".join(paths))
+               for name, rb in robots.items()}
     if args.out:
         write_json(args.out, {"points": paths, "count": touches.count, "models": {
             name: {"rms_mm": r.rms_mm, "max_mm": r.max_mm,

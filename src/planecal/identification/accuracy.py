@@ -34,6 +34,7 @@ import numpy.typing as npt
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
 from planecal.core.pointmodel import rigid_fit
+from planecal.errors import InputError
 from planecal.identification.crosscheck import distance_stats
 from planecal.robot.describe import RobotDescription, description_frames
 
@@ -41,7 +42,7 @@ FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
     "ExternalFit", "AccuracyReport", "flange_poses", "fit_external_points",
-    "accuracy", "accuracy_of_poses", "marker_points",
+    "accuracy", "accuracy_of_poses", "marker_points", "check_point_set",
 ]
 
 
@@ -189,8 +190,55 @@ def _rotvec(w: FloatArray) -> FloatArray:
     return np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
 
 
+MIN_POINTS = 4
+"""The fit has 9 parameters (instrument frame 6, marker 3) and each point gives 3
+coordinates: 4 points leave 3 residual degrees of freedom, the fewest that score anything."""
+SAME_POINT_MM = 1e-6
+"""Measured points closer than this (RMS about their mean, mm) are one point."""
+LINE_RATIO = 1e-6
+"""Measured points whose second principal spread is below this fraction of the first lie
+on one line."""
+
+
+def check_point_set(poses: FloatArray, points: FloatArray, source: str = "the points"
+                    ) -> None:
+    """Refuse a point set that cannot score a model (one ``InputError`` line).
+
+    - fewer than ``MIN_POINTS`` points, or fewer than ``MIN_POINTS`` different (pose, point)
+      rows (a repeated row adds no information: 212 copies of one row are one point);
+    - measured points that are all one point, or all on one line: a rigid instrument frame
+      is fixed by three points not on one line (points on one plane are enough), and
+      without that its rotation is not determined and any RMS, even 0, means nothing.
+    """
+    m = points.shape[0]
+    if m < MIN_POINTS:
+        raise InputError(
+            f"{source}: {m} measured point(s); the fit has 9 parameters (the instrument "
+            f"frame, 6, and the marker on the last link, 3) and needs at least {MIN_POINTS} "
+            "points (3 coordinates each) to leave a residual to score; measure more points")
+    rows = np.hstack([poses.reshape(m, -1), points])
+    distinct = np.unique(rows, axis=0).shape[0]
+    if distinct < MIN_POINTS:
+        raise InputError(
+            f"{source}: only {distinct} different rows (joint readings and point) among "
+            f"{m}; the 9 fitted parameters of frame and marker need at least {MIN_POINTS} "
+            "different points")
+    s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False) / np.sqrt(m)
+    if s[0] <= SAME_POINT_MM:
+        raise InputError(
+            f"{source}: all {m} measured points are the same point (within {SAME_POINT_MM:g} "
+            "mm): they cannot fix the instrument frame; measure points spread through the "
+            "workspace")
+    if s[1] <= LINE_RATIO * s[0]:
+        raise InputError(
+            f"{source}: the {m} measured points all lie on one line: the instrument frame's "
+            "rotation about it is not determined; measure points that are not on one line "
+            "(spread in at least two directions)")
+
+
 def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int = 100,
-                        tol: float = 1e-12, marker0: FloatArray | None = None) -> ExternalFit:
+                        tol: float = 1e-12, marker0: FloatArray | None = None,
+                        source: str = "the points") -> ExternalFit:
     """Fit the instrument frame (6 dof) and the marker on the last link (3) to points.
 
     Parameters
@@ -198,11 +246,14 @@ def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int 
     poses : (m, 4, 4)
         Last-frame poses of the model (``flange_poses``), mm.
     points : (m, 3)
-        Measured marker points in the instrument frame, mm. m >= 4, not all on one line.
+        Measured marker points in the instrument frame, mm. At least 4 different points,
+        not all on one line (``check_point_set``: ``InputError`` otherwise).
     max_iter, tol
         Gauss-Newton iteration limit and relative step tolerance.
     marker0 : (3,) mm, optional
         Start of the marker (default 0: the flange origin).
+    source : str
+        What the points are (a file name), for the error messages.
     """
     poses = np.asarray(poses, dtype=float)
     y = np.asarray(points, dtype=float)
@@ -210,8 +261,7 @@ def fit_external_points(poses: FloatArray, points: FloatArray, *, max_iter: int 
     if poses.shape != (m, 4, 4) or y.shape != (m, 3):
         raise ValueError(f"poses must be (m, 4, 4) and points (m, 3); got {poses.shape}, "
                          f"{y.shape}")
-    if m < 4:
-        raise ValueError(f"{m} points cannot determine 9 unknowns (frame and marker)")
+    check_point_set(poses, y, source)
 
     Fr = poses[:, :3, :3]
     c = np.zeros(3) if marker0 is None else np.asarray(marker0, dtype=float).copy()
