@@ -45,10 +45,8 @@ import tracemalloc
 from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/cpubound.py
-from cpubound import cpu_rlimit, watch  # noqa: E402
-
-from planecal.data.io import TMP_MARK  # noqa: E402
+from cpubound import cpu_rlimit, watch  # tests/cpubound.py (tests/ is on sys.path)
+from planecal.data.io import TMP_MARK
 
 EXAMPLES = int(os.environ.get("PLANECAL_FUZZ_EXAMPLES", "0") or 0)
 """Examples per fuzz test (``make fuzz`` sets it); 0 = the fixed small budget of make test."""

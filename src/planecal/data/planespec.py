@@ -80,7 +80,8 @@ def _vec(value: object, size: int, where: str, what: str) -> FloatArray:
     if isinstance(value, int | float) and not isinstance(value, bool) and size == 2:
         value = [value, value]
     if not isinstance(value, list | tuple) or len(value) != size:
-        raise InputError(f"{where}: {what} must be a list of {size} numbers, got {short_repr(value)}")
+        raise InputError(f"{where}: {what} must be a list of {size} numbers, got "
+                         f"{short_repr(value)}")
     out = []
     for v in value:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
