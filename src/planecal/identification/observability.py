@@ -503,6 +503,11 @@ def auto_fix(jacobian: FloatArray, names: tuple[str, ...], *, values: FloatArray
         fixed.append(pick)
         reasons.append(why + ".")
         keep.pop(k)
+    if names and not keep:  # e.g. every touch at (nearly) one pose: nothing left to fit
+        raise IdentifiabilityError(
+            "auto-fix: the touches determine none of the free parameters (every one would "
+            "have to be held); the touches are probably all at one pose or nearly so: touch "
+            "the plane(s) at many different poses (planecal plan proposes them)", [])
     return tuple(fixed), reasons
 
 
@@ -522,6 +527,9 @@ def _scale_pick(J: FloatArray, names: tuple[str, ...], ident: Identifiability,
                 protect: tuple[str, ...], rtol: float) -> tuple[str, float]:
     """The scale candidate with the largest O4 once fixed (see ``_scale_candidates``)."""
     assert ident.null_space is not None
+    if not ident.null_space.shape[1]:  # named, but below the basis's rounding (degenerate)
+        pick, _ = _first_unprotected(list(ident.null_directions), protect, ident)
+        return pick, 0.0
     Js = column_scaled(J, rtol=rtol)[0]
     cand = _scale_candidates(Js, names, ident.null_space[:, 0], protect)
     if not cand:

@@ -43,6 +43,7 @@ import numpy.typing as npt
 
 from planecal.core.model import Model, parse_name
 from planecal.core.problem import PlaneProblem, is_length
+from planecal.errors import InputError
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
     NO_PRIOR_FACTOR,
@@ -236,6 +237,12 @@ def calibrate_with_tolerances(problem: PlaneProblem, tolerances: Tolerances | No
         pb = replace(problem, prior_std=prior, plane_sigma=s)
         cal = identify(pb, method="ilm", max_iter=max_iter, check_rank=False)
         assert cal.chi2 is not None and cal.chi2_expected is not None  # ILM always has them
+        if cal.chi2_expected <= 0:
+            raise InputError(
+                f"{cal.poses} touches leave no degree of freedom to estimate the plane noise "
+                f"from (chi-square expectation {cal.chi2_expected:g}: the parameters without a "
+                "tolerance prior take them all); add touches, or give the noise with option "
+                "plane_sigma")
         ratio = cal.chi2 / cal.chi2_expected
         it += 1
         if abs(ratio - 1) < rtol or it >= sigma_iter or s <= SIGMA_FLOOR_MM:
