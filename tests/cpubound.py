@@ -12,6 +12,8 @@ however loaded the machine is, so neither bound depends on the load.
   that of the descendants it waited for) and why it was killed, if it was.
 - ``run(cmd, ...)`` is ``subprocess.run`` with these bounds instead of ``timeout``, and
   ``cpu_seconds`` on the result.
+- ``wait(proc, ...)`` is ``proc.wait()`` with these bounds; ``signal_at_cpu(proc, s)``
+  signals a child once it has used ``s`` CPU seconds (the kill moments of the fault tests).
 - ``tree_cpu(pid)`` is the CPU time used so far by a live process and its descendants
   (Linux ``/proc``; ``None`` elsewhere, where only the per-process ``RLIMIT_CPU`` that
   ``run`` sets and a generous wall backstop remain).
@@ -198,15 +200,29 @@ def run(cmd: list[str], *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
     return res
 
 
-def kill_at_cpu(proc: subprocess.Popen, seconds: float, *, poll: float = 0.002) -> float:
-    """SIGKILL ``proc`` once it has used ``seconds`` of CPU time (or when it ends first);
-    return the CPU time it had used. The moment is in CPU time, so that it falls at the
-    same point of the run however loaded the machine is."""
+def wait(proc: subprocess.Popen, *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
+         group: bool = False) -> Waited:
+    """``proc.wait()`` bounded by CPU time (``watch``); sets ``proc.returncode``."""
+    w = watch(proc.pid, cpu_limit=cpu_limit, idle_seconds=idle_seconds, group=group)
+    proc.returncode = w.returncode
+    return w
+
+
+def signal_at_cpu(proc: subprocess.Popen, seconds: float, sig: int = signal.SIGKILL, *,
+                  poll: float = 0.002) -> float | None:
+    """Send ``sig`` to ``proc`` once it has used ``seconds`` of CPU time; return the CPU
+    time it had used then, or None when it ended first (it is not reaped). The moment is
+    in CPU time, so that it falls at the same point of the run however loaded the machine
+    is (a wall-clock moment drifts with the load)."""
     while proc.poll() is None:
         cpu = tree_cpu(proc.pid)
-        if cpu is None or cpu >= seconds:
-            proc.send_signal(signal.SIGKILL)
-            proc.wait()
-            return cpu if cpu is not None else seconds
+        if cpu is None:  # no /proc: fall back to the wall clock at an idle machine's pace
+            time.sleep(seconds)
+            cpu = seconds
+        if cpu >= seconds:
+            if proc.poll() is not None:
+                return None
+            proc.send_signal(sig)
+            return cpu
         time.sleep(poll)
-    return seconds
+    return None

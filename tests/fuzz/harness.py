@@ -27,8 +27,7 @@ records every warning that reaches ``main()`` (``Outcome.python_warnings``, with
 and source line) and fails the run on any. The other ``planecal: warning:`` lines are the
 command's statements about the data (a touch far from its plane, an ill-conditioned fit, a
 chi-square outside its region, the guard's note): a hostile input often earns one, and they
-are legitimate for any input; the harness checks only their form (one line each). For the
-unmodified base inputs of the fuzz suite no warning of either kind is expected.
+are legitimate for any input; the harness checks only their form (one line each).
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ types, control characters, markup, YAML aliases, XML entities, truncation.
 from __future__ import annotations
 
 import json
+import re
 
 from hypothesis import strategies as st
 
@@ -142,3 +143,77 @@ FLOAT_VALUES = ["0", "0.1", "0.25", "-1", "nan", "inf", "-inf", "1e308", "1e-320
                 "1,2", "0.1,0.1,0.1,0.1,0.1,0.1", "0.1,nan", "1e999", "100", "101"]
 GRID_VALUES = ["2x2", "0x0", "1x0", "1000000x1", "1x1000000", "2x", "x", "2x2x2", "-1x3",
                "3X3", "99999999999999999999x1", "1.5x2", ""]
+
+
+# --- YAML aliases under accepted keys (issue 26: a "billion laughs" under tool: hung) ------
+ALIAS_KEYS = ("tool", "d", "a", "alpha", "theta_offset", "joint_signs", "ball_radius", "base",
+              "xyz", "rpy", "joint_limits", "name", "convention", "gamma", "beta", "label", "z",
+              "x", "point", "normal", "region", "center", "links", "joints", "fixed", "urdf",
+              "base_link", "tip_link", "frame")
+_VALUE = re.compile(r"(?P<key>\b(?:" + "|".join(ALIAS_KEYS) + r"))\s*:\s*(?P<value>\[[^\[\]\n]*\]"
+                    r"|\{[^{}\n]*\}|[^,{}\[\]\n#]+)")
+
+
+def laughs(depth: int, width: int = 9, leaf: str = "1") -> str:
+    """A flow-style YAML value whose aliases expand to width**depth leaves (anchors L0..)."""
+    text = f"&L0 [{', '.join([leaf] * width)}]"
+    for k in range(1, depth):
+        text = f"&L{k} [{text}" + f", *L{k - 1}" * (width - 1) + "]"
+    return text
+
+
+@st.composite
+def aliased_yaml(draw, base: str) -> str:
+    """``base`` with the value of one accepted key replaced by an alias construct: a
+    "billion laughs" of some depth, a recursive alias, an alias to another value of the
+    file (valid YAML that must read as if written out), or an undefined alias."""
+    spots = list(_VALUE.finditer(base))
+    if not spots:
+        return base
+    m = spots[draw(st.integers(0, len(spots) - 1))]
+    old = m.group("value").strip()
+    kind = draw(st.sampled_from(["laughs", "laughs", "recursive", "same", "undefined",
+                                 "anchor-use"]))
+    if kind == "laughs":
+        new = laughs(draw(st.integers(1, 10)), draw(st.sampled_from([2, 3, 9])),
+                     draw(st.sampled_from(["1", "0", "{d: 1}", "[1, 2, 3]", "x", old])))
+    elif kind == "recursive":
+        new = draw(st.sampled_from(["&R [1, *R]", "&R {d: *R}", "&R [*R, *R, *R]"]))
+    elif kind == "same":  # anchor the old value and refer to it: the same document
+        new = f"&S {old}"
+    elif kind == "undefined":
+        new = "*nowhere"
+    else:  # another spot refers to this one's anchor
+        others = [o for o in spots if o.start() > m.end()]
+        if not others:
+            return base[:m.start("value")] + f"&S {old}" + base[m.end("value"):]
+        o = others[draw(st.integers(0, len(others) - 1))]
+        return (base[:m.start("value")] + f"&S {old}" + base[m.end("value"):o.start("value")]
+                + "*S" + base[o.end("value"):])
+    return base[:m.start("value")] + new + base[m.end("value"):]
+
+
+# --- accuracy points (issue 26: 2 points gave a traceback, 212 identical ones RMS 0) -------
+@st.composite
+def point_csvs(draw, base: str) -> str:
+    """A points CSV (q1..qn,x,y,z): mutated lines, or a degenerate set (few rows, one row
+    repeated, all points equal or on one line)."""
+    kind = draw(st.sampled_from(["mutated", "mutated", "few", "repeat", "same", "line"]))
+    if kind == "mutated":
+        return draw(mutated_lines(base))
+    lines = base.splitlines()
+    head = [ln for ln in lines if ln.startswith("#") or ln.startswith("q")]
+    rows = [ln for ln in lines if ln and not ln.startswith("#") and not ln.startswith("q")]
+    if kind == "few":
+        rows = rows[:draw(st.integers(0, 5))]
+    elif kind == "repeat":
+        rows = [rows[0]] * draw(st.integers(1, 300)) + rows[:draw(st.integers(0, 4))]
+    else:
+        out = []
+        for i, r in enumerate(rows):
+            cells = r.split(",")
+            x = 10.0 * i if kind == "line" else 0.0
+            cells[-3:] = [f"{x:g}", f"{2 * x:g}", f"{-x:g}"]
+            out.append(",".join(cells))
+        rows = out
+    return "\n".join(head + rows) + "\n"

@@ -7,7 +7,10 @@
 - Two runs writing the same --out leave one of the two whole files, never a mix.
 - Every text of a RESULT.json is HTML-escaped in the report.
 
-``PLANECAL_FAULT_KILLS`` sets the number of kill moments (``make fuzz`` raises it).
+``PLANECAL_FAULT_KILLS`` sets the number of kill moments (``make fuzz`` raises it). The
+moments are points in the child's CPU time (``cpubound.signal_at_cpu``: a fraction of an
+uninterrupted run's CPU time), not in wall time, so that they fall at the same points of the
+run however loaded the machine is; every wait is bounded by CPU time, never by wall time.
 """
 
 from __future__ import annotations
@@ -17,10 +20,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+
+import cpubound
 
 KILLS = int(os.environ.get("PLANECAL_FAULT_KILLS", "6"))
 SRC = str(Path(__file__).resolve().parents[2] / "src")
@@ -39,15 +43,20 @@ def _env() -> dict:
     return env
 
 
+CPU_LIMIT = 120.0
+"""CPU seconds any one run of these tests may use (a hang bound; a run takes 1-5 s)."""
+
+
 def _run(d: Path, seed: int) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(_argv(d, seed), env=_env(), check=True, capture_output=True, timeout=120)
-    return time.perf_counter() - t0
+    """Run simulate; return its CPU time (s)."""
+    return cpubound.run(_argv(d, seed), cpu_limit=CPU_LIMIT, env=_env(), check=True
+                        ).cpu_seconds
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """Old outputs (seed 1) and new outputs (seed 2) of uninterrupted runs, and the time."""
+    """Old outputs (seed 1) and new outputs (seed 2) of uninterrupted runs, and the CPU
+    time of one run."""
     old, new = tmp_path_factory.mktemp("old"), tmp_path_factory.mktemp("new")
     _run(old, 1)
     seconds = _run(new, 2)
@@ -65,9 +74,9 @@ def test_killed_runs_leave_old_or_new_whole_outputs(reference, tmp_path):
             (d / n).write_bytes(old[n])
         proc = subprocess.Popen(_argv(d, 2), env=_env(), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
-        time.sleep(seconds * (0.3 + 0.9 * k / max(KILLS - 1, 1)))  # 30%..120% of a run
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        # 30%..120% of a run's CPU time
+        cpubound.signal_at_cpu(proc, seconds * (0.3 + 0.9 * k / max(KILLS - 1, 1)))
+        cpubound.wait(proc, cpu_limit=CPU_LIMIT)
         for n in OUTPUTS:
             got = (d / n).read_bytes()
             assert got in (old[n], new[n]), f"kill {k}: {n} is neither old nor new (mixed)"
@@ -88,7 +97,7 @@ def test_concurrent_runs_never_mix(reference, tmp_path):
     procs = [subprocess.Popen(_argv(d, seed), env=_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE) for seed in (2, 3)]
     for p in procs:
-        assert p.wait(timeout=120) == 0, p.stderr.read()
+        assert cpubound.wait(p, cpu_limit=CPU_LIMIT).returncode == 0, p.stderr.read()
     other = tmp_path / "three"
     other.mkdir()
     _run(other, 3)
@@ -190,9 +199,9 @@ def test_sigterm_removes_its_temp_files(reference, tmp_path):
             (d / n).write_bytes(old[n])
         proc = subprocess.Popen(_argv(d, 2), env=_env(), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
-        time.sleep(seconds * (0.5 + 0.25 * k))
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=60) in (0, 130, -signal.SIGTERM)
+        cpubound.signal_at_cpu(proc, seconds * (0.5 + 0.25 * k), signal.SIGTERM)
+        assert cpubound.wait(proc, cpu_limit=CPU_LIMIT).returncode in (0, 130,
+                                                                        -signal.SIGTERM)
         for n in OUTPUTS:
             assert (d / n).read_bytes() in (old[n], new[n])
         assert sorted(p.name for p in d.iterdir()) == sorted(OUTPUTS)
@@ -222,15 +231,15 @@ def _whole(path: Path) -> bool:
 def _kill_runs(argv: list[str], folder: Path, old: dict[str, bytes], seconds: float,
                kills: int) -> None:
     """Run ``argv`` ``kills`` times, each killed (SIGKILL) at another moment between 30% and
-    120% of an uninterrupted run; after each, every output is the old file or a whole one."""
+    120% of an uninterrupted run's CPU time ``seconds``; after each, every output is the old
+    file or a whole one."""
     for k in range(kills):
         for n, b in old.items():
             (folder / n).write_bytes(b)
         proc = subprocess.Popen(argv, env=_env(), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
-        time.sleep(seconds * (0.3 + 0.9 * k / max(kills - 1, 1)))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        cpubound.signal_at_cpu(proc, seconds * (0.3 + 0.9 * k / max(kills - 1, 1)))
+        cpubound.wait(proc, cpu_limit=CPU_LIMIT)
         for n, b in old.items():
             got = (folder / n).read_bytes() if (folder / n).exists() else b""
             assert got == b or _whole(folder / n), f"kill {k}: {n} is neither old nor whole"
@@ -239,19 +248,17 @@ def _kill_runs(argv: list[str], folder: Path, old: dict[str, bytes], seconds: fl
 def test_killed_calibrate_leaves_old_or_whole_outputs(tmp_path):
     d = tmp_path
     for seed in (1, 2):
-        subprocess.run(_cli("simulate", "--robot", "puma560", "--seed", seed, "--out",
-                            d / f"t{seed}.csv"), env=_env(), check=True, capture_output=True)
+        cpubound.run(_cli("simulate", "--robot", "puma560", "--seed", seed, "--out",
+                          d / f"t{seed}.csv"), cpu_limit=CPU_LIMIT, env=_env(), check=True)
     out = d / "out"
     out.mkdir()
     base = ["calibrate", "--robot", "puma560", "--fix", "a2", "--plane-noise-mm", "0.25",
             "--no-guard", "--out", out / "R.json", "--model-out", out / "M.yaml"]
-    subprocess.run(_cli(*base, "--data", d / "t1.csv"), env=_env(), check=True,
-                   capture_output=True)
+    cpubound.run(_cli(*base, "--data", d / "t1.csv"), cpu_limit=CPU_LIMIT, env=_env(),
+                 check=True)
     old = {n: (out / n).read_bytes() for n in ("R.json", "M.yaml")}
-    t0 = time.perf_counter()
-    subprocess.run(_cli(*base, "--data", d / "t2.csv"), env=_env(), check=True,
-                   capture_output=True)
-    seconds = time.perf_counter() - t0
+    seconds = cpubound.run(_cli(*base, "--data", d / "t2.csv"), cpu_limit=CPU_LIMIT,
+                           env=_env(), check=True).cpu_seconds
     _kill_runs(_cli(*base, "--data", d / "t2.csv"), out, old, seconds, KILLS)
 
 
@@ -259,13 +266,11 @@ def test_killed_calibrate_leaves_old_or_whole_outputs(tmp_path):
 def test_killed_paper_leaves_old_or_whole_outputs(tmp_path):
     """``planecal paper --quick`` killed at KILLS moments (``make fuzz``: 100)."""
     out = tmp_path / "paper"
-    subprocess.run(_cli("paper", "--quick", "--seed", 1, "--out", out, "--quiet"), env=_env(),
-                   check=True, capture_output=True)
+    cpubound.run(_cli("paper", "--quick", "--seed", 1, "--out", out, "--quiet"),
+                 cpu_limit=CPU_LIMIT, env=_env(), check=True)
     old = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     assert "index.md" in old and "reproduction.json" in old
-    t0 = time.perf_counter()
-    subprocess.run(_cli("paper", "--quick", "--seed", 2, "--out", out, "--quiet"),
-                   env=_env(), check=True, capture_output=True)
-    seconds = time.perf_counter() - t0
+    seconds = cpubound.run(_cli("paper", "--quick", "--seed", 2, "--out", out, "--quiet"),
+                           cpu_limit=CPU_LIMIT, env=_env(), check=True).cpu_seconds
     _kill_runs(_cli("paper", "--quick", "--seed", 2, "--out", out, "--quiet"), out, old,
                seconds, KILLS)

@@ -21,7 +21,9 @@ from strategies import (
     FLOAT_VALUES,
     GRID_VALUES,
     INT_VALUES,
+    aliased_yaml,
     mutated_lines,
+    point_csvs,
     result_docs,
     urdf_texts,
     yaml_texts,
@@ -60,10 +62,22 @@ def base(tmp_path_factory):
     (d / "robot.urdf").write_text(description_to_urdf(load_description("ur5")))
     (d / "urdf.yaml").write_text("name: ur5 urdf\nframe: base\nurdf: robot.urdf\n"
                                  "base_link: base_link\ntip_link: link_6\ntool: [15, 0, 100]\n")
-    o = run_cli(["calibrate", "--robot", "puma560", "--data", d / "touches.csv", "--fix", "a2",
-                 "--plane-noise-mm", "0.25", "--outliers", "report", "--out",
-                 d / "RESULT.json"], [d / "touches.csv"])
-    assert o.code == 0, o.err
+    (d / "planes.yaml").write_text("- {label: table, z: 150, region: [300, 200]}\n"
+                                   "- {label: wall, point: [500, 0, 400], normal: [1, 0, 0]}\n")
+    assert run_cli(["simulate", "--robot", "puma560", "--measure", "points", "--points", "30",
+                    "--seed", "8", "--out", d / "points.csv"]).code == 0
+    # the unmodified inputs: clean runs (no Python warning: run_cli checks it; calibrate's
+    # statements about these touches, the scale and three outliers, are legitimate)
+    for argv, inputs in (
+            (["calibrate", "--robot", "puma560", "--data", d / "touches.csv", "--fix", "a2",
+              "--plane-noise-mm", "0.25", "--outliers", "report", "--out", d / "RESULT.json"],
+             [d / "touches.csv"]),
+            (["accuracy", "--robot", "puma560", "--points", d / "points.csv", "--quiet"],
+             [d / "points.csv"]),
+            (["simulate", "--robot", "ur5", "--planes", d / "planes.yaml", "--grid", "2x2",
+              "--random", "1", "--out", d / "planes_touches.csv"], [d / "planes.yaml"])):
+        o = run_cli(argv, inputs)
+        assert o.code == 0 and (o.err == "" or argv[0] == "calibrate"), o.err
     return d
 
 
@@ -78,12 +92,13 @@ def test_fuzz_touch_csv(base):
     text = (base / "touches.csv").read_text()
 
     @fuzz(50)
-    @given(mutated_lines(text), st.sampled_from(["calibrate", "observability"]))
+    @given(mutated_lines(text), st.sampled_from(["calibrate", "calibrate --auto-fix",
+                                                 "observability"]))
     def check(csv, command):
         p = _case(base, "t.csv", csv)
-        argv = ([command, "--robot", "puma560", "--data", p, "--fix", "a2"]
-                + (["--plane-noise-mm", "0.25", "--out", p.parent / "R.json"]
-                   if command == "calibrate" else ["--quiet"]))
+        argv = ([*command.split(), "--robot", "puma560", "--data", p, "--fix", "a2"]
+                + (["--plane-noise-mm", "0.25", "--out", p.parent / "R.json", "--model-out",
+                    p.parent / "M.yaml"] if command.startswith("calibrate") else ["--quiet"]))
         run_cli(argv, [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
@@ -111,11 +126,13 @@ def test_fuzz_description_yaml(base):
     text = (base / "ur5.yaml").read_text()
 
     @fuzz(30)
-    @given(yaml_texts(text))
-    def check(yml):
+    @given(yaml_texts(text), st.sampled_from(["observability", "observability", "calibrate"]))
+    def check(yml, command):
         p = _case(base, "d.yaml", yml)
-        run_cli(["observability", "--robot", p, "--data", base / "touches.csv", "--quiet"],
-                [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+        argv = [command, "--robot", p, "--data", base / "touches.csv"]
+        argv += (["--quiet"] if command == "observability" else  # the export is read back
+                 ["--no-guard", "--out", p.parent / "R.json", "--export", p.parent / "e.yaml"])
+        run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
 
@@ -206,3 +223,64 @@ def test_fuzz_option_values(base):
         run_cli(argv, [base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
+
+
+def test_fuzz_planes_yaml(base):
+    """planes.yaml (issue 26): mutated lines and YAML aliases, through simulate and plan."""
+    text = (base / "planes.yaml").read_text()
+
+    @fuzz(30)
+    @given(st.one_of(yaml_texts(text), aliased_yaml(text)), st.sampled_from(["simulate", "plan"]))
+    def check(yml, command):
+        p = _case(base, "planes.yaml", yml)
+        if command == "simulate":
+            argv = ["simulate", "--robot", "ur5", "--planes", p, "--grid", "2x2", "--random",
+                    "1", "--out", p.parent / "s.csv"]
+        else:
+            argv = ["plan", "--robot", "ur5", "--planes", p, "--count", "30", "--candidates",
+                    "60", "--quiet", "--out", p.parent / "plan.csv"]
+        run_cli(argv, [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_yaml_aliases(base):
+    """YAML aliases under every accepted key (issue 26: a billion laughs under tool: ran
+    for minutes and gigabytes): laughs of every depth, recursive, shared and undefined."""
+    texts = {name: (base / name).read_text() for name in ("model.yaml", "ur5.yaml",
+                                                          "urdf.yaml", "planes.yaml")}
+
+    @fuzz(40)
+    @given(st.sampled_from(sorted(texts)).flatmap(
+        lambda name: st.tuples(st.just(name), aliased_yaml(texts[name]))))
+    def check(case):
+        name, yml = case
+        p = _case(base, name, yml)
+        if name == "urdf.yaml":
+            (p.parent / "robot.urdf").write_text((base / "robot.urdf").read_text())
+        if name == "planes.yaml":
+            argv = ["simulate", "--robot", "ur5", "--planes", p, "--grid", "2x2", "--random",
+                    "1", "--out", p.parent / "s.csv"]
+        else:
+            argv = ["observability", "--robot", p, "--data", base / "touches.csv", "--quiet"]
+            if name == "model.yaml":
+                argv += ["--fix", "a2"]
+        run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_accuracy_points(base):
+    """accuracy --points (issue 26): mutated CSVs and degenerate sets (few, repeated, equal
+    or collinear points) are one line or a score; RESULT read back."""
+    text = (base / "points.csv").read_text()
+
+    @fuzz(30)
+    @given(point_csvs(text))
+    def check(csv):
+        p = _case(base, "points.csv", csv)
+        run_cli(["accuracy", "--robot", "puma560", "--points", p, "--out", p.parent / "a.json",
+                 "--quiet"], [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+

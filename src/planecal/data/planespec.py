@@ -20,7 +20,6 @@ and line.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.limits import short_repr
+from planecal.core.limits import finite_number, short_repr
 from planecal.data.io import _parse_yaml, _read_text
 from planecal.errors import InputError
 
@@ -76,18 +75,17 @@ class PlaneDef:
         return f"'{self.label}': point ({p}) mm, normal ({n})"
 
 
+MAX_PLANE_MM = 1e7
+"""|coordinate| of a plane's point, normal, region or centre at most this (mm, 10 km)."""
+
+
 def _vec(value: object, size: int, where: str, what: str) -> FloatArray:
     if isinstance(value, int | float) and not isinstance(value, bool) and size == 2:
         value = [value, value]
     if not isinstance(value, list | tuple) or len(value) != size:
         raise InputError(f"{where}: {what} must be a list of {size} numbers, got "
                          f"{short_repr(value)}")
-    out = []
-    for v in value:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise InputError(f"{where}: {what} must be finite numbers, got {short_repr(v)}")
-        out.append(float(v))
-    return np.array(out)
+    return np.array([finite_number(v, f"{where}: {what}", MAX_PLANE_MM, "mm") for v in value])
 
 
 def plane_from_dict(entry: object, where: str, index: int) -> PlaneDef:
@@ -116,10 +114,8 @@ def plane_from_dict(entry: object, where: str, index: int) -> PlaneDef:
     if len(axis) > 1:
         raise InputError(f"{where}: plane '{label}': give one of x, y, z, not {axis}")
     if axis:
-        v = entry[axis[0]]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise InputError(f"{where}: plane '{label}': {axis[0]} must be a number (mm), "
-                             f"got {short_repr(v)}")
+        v = finite_number(entry[axis[0]], f"{where}: plane '{label}': {axis[0]}",
+                          MAX_PLANE_MM, "mm")
         normal = np.zeros(3)
         normal[_AXES[axis[0]]] = 1.0
         point = normal * float(v)
