@@ -104,17 +104,14 @@ def kill_tree(pid: int, group: bool) -> None:
 
 @dataclass(frozen=True)
 class Waited:
-    status: int
-    """The raw wait status (``os.waitstatus_to_exitcode`` gives the return code)."""
+    returncode: int
+    """The exit code, or -N for a child ended by signal N."""
     cpu_seconds: float
-    """CPU time (user + system) of the child and the descendants it waited for."""
+    """CPU time (user + system) of the child and the descendants it waited for (NaN when
+    the child had already been reaped by someone else)."""
     killed: str | None
     """Why the child was killed (over its CPU bound, or blocked), None if it ended."""
     maxrss_mb: float
-
-    @property
-    def returncode(self) -> int:
-        return os.waitstatus_to_exitcode(self.status)
 
 
 def watch(pid: int, *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
@@ -148,7 +145,8 @@ def watch(pid: int, *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
                 break
         time.sleep(delay)
         delay = min(2 * delay, 0.05)
-    return Waited(status, rusage_cpu(ru), killed, ru.ru_maxrss / 1024)
+    return Waited(os.waitstatus_to_exitcode(status), rusage_cpu(ru), killed,
+                  ru.ru_maxrss / 1024)
 
 
 def cpu_rlimit(seconds: float) -> None:
@@ -203,6 +201,8 @@ def run(cmd: list[str], *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
 def wait(proc: subprocess.Popen, *, cpu_limit: float, idle_seconds: float = IDLE_SECONDS,
          group: bool = False) -> Waited:
     """``proc.wait()`` bounded by CPU time (``watch``); sets ``proc.returncode``."""
+    if proc.returncode is not None:  # already reaped (e.g. by proc.poll())
+        return Waited(proc.returncode, float("nan"), None, float("nan"))
     w = watch(proc.pid, cpu_limit=cpu_limit, idle_seconds=idle_seconds, group=group)
     proc.returncode = w.returncode
     return w

@@ -2,7 +2,8 @@
 
 Every ```sh block is a command a reader can paste: here it runs under ``bash`` with ``set
 -euo pipefail``, with the directory of the ``planecal`` script next to ``sys.executable``
-(the venv's bin) first on ``PATH``, a timeout, and must exit 0. Blocks that are not meant
+(the venv's bin) first on ``PATH``, a bound on its CPU time (``cpubound``: never on wall
+time, so that a loaded machine cannot fail it), and must exit 0. Blocks that are not meant
 to run are fenced ```text (commands that need your own data, ``make``, ``pip``) or
 ```yaml (file contents) in the docs themselves, visibly.
 
@@ -27,17 +28,19 @@ import os
 import re
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+import cpubound
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 REAL_DATA = SHARED / "data" / "motoman"
 BIN = Path(sys.executable).parent
-TIMEOUT_S = 300
+CPU_LIMIT_S = 300
+"""CPU seconds one docs script (its whole process tree) may use: a hang bound."""
 
 SUBSTITUTIONS: tuple[tuple[str, str, str], ...] = (
     ("planecal montecarlo --trials 500", "planecal montecarlo --trials 20",
@@ -76,14 +79,16 @@ def _env() -> dict[str, str]:
     return env
 
 
-def run_bash(script: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(["bash", "-c", "set -euo pipefail\n" + script], cwd=cwd,
-                          env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+def run_bash(script: str, cwd: Path) -> cpubound.Completed:
+    return cpubound.run(["bash", "-c", "set -euo pipefail\n" + script], cwd=cwd,
+                        env=_env(), text=True, cpu_limit=CPU_LIMIT_S)
 
 
-def _check(res: subprocess.CompletedProcess, where: str) -> None:
-    assert res.returncode == 0, (f"{where}: exit {res.returncode}\n--- stdout (end)\n"
-                                 f"{res.stdout[-3000:]}\n--- stderr (end)\n{res.stderr[-3000:]}")
+def _check(res: subprocess.CompletedProcess | cpubound.Completed, where: str) -> None:
+    killed = getattr(res, "killed", None)
+    assert killed is None and res.returncode == 0, (
+        f"{where}: {killed or f'exit {res.returncode}'}\n--- stdout (end)\n"
+        f"{res.stdout[-3000:]!s}\n--- stderr (end)\n{res.stderr[-3000:]!s}")
 
 
 @dataclass
@@ -94,15 +99,11 @@ class Job:
     cwd: Path
     out: Path
     err: Path
-    started: float
 
     def result(self) -> subprocess.CompletedProcess:
-        try:
-            self.proc.wait(timeout=max(1.0, TIMEOUT_S - (time.monotonic() - self.started)))
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            pytest.fail(f"timed out after {TIMEOUT_S} s")
+        w = cpubound.wait(self.proc, cpu_limit=CPU_LIMIT_S, group=True)
+        if w.killed:
+            pytest.fail(f"killed: {w.killed}\n{self.err.read_text()[-3000:]}")
         return subprocess.CompletedProcess(self.proc.args, self.proc.returncode,
                                            self.out.read_text(), self.err.read_text())
 
@@ -111,8 +112,10 @@ def start_bash(script: str, cwd: Path) -> Job:
     out, err = cwd.parent / f"{cwd.name}.stdout", cwd.parent / f"{cwd.name}.stderr"
     with out.open("w") as fo, err.open("w") as fe:
         proc = subprocess.Popen(["bash", "-c", "set -euo pipefail\n" + script], cwd=cwd,
-                                env=_env(), stdout=fo, stderr=fe, text=True)
-    return Job(proc=proc, cwd=cwd, out=out, err=err, started=time.monotonic())
+                                env=_env(), stdout=fo, stderr=fe, text=True,
+                                start_new_session=True,
+                                preexec_fn=lambda: cpubound.cpu_rlimit(CPU_LIMIT_S))
+    return Job(proc=proc, cwd=cwd, out=out, err=err)
 
 
 README_BLOCKS = blocks("README.md")
@@ -152,7 +155,7 @@ def started(tmp_path_factory: pytest.TempPathFactory):
     yield jobs
     for job in jobs.values():
         if job.proc.poll() is None:
-            job.proc.kill()
+            cpubound.kill_tree(job.proc.pid, True)
             job.proc.wait()
 
 

@@ -8,13 +8,13 @@ The numba tests skip when numba is not importable (``pip install 'planecal[fast]
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import threading
 
 import numpy as np
 import pytest
 
+import cpubound
 from planecal.core import kinematics
 from planecal.core.kinematics import (
     KERNEL_ENV,
@@ -378,12 +378,12 @@ def test_use_kernel_restores_the_environment(monkeypatch):
     assert os.environ[KERNEL_ENV] == "auto"
 
 
-def _python(code: str, kernel: str | None, **env: str) -> subprocess.CompletedProcess:
+def _python(code: str, kernel: str | None, **env: str) -> cpubound.Completed:
     environ = {k: v for k, v in os.environ.items() if k != KERNEL_ENV} | env
     if kernel is not None:
         environ[KERNEL_ENV] = kernel
-    return subprocess.run([sys.executable, "-W", "error", "-c", code], env=environ,
-                          capture_output=True, text=True, timeout=120)
+    return cpubound.run([sys.executable, "-W", "error", "-c", code], env=environ, text=True,
+                        cpu_limit=120)
 
 
 NO_NUMBA = "import sys; sys.modules['numba'] = None\n"  # as if numba were not installed

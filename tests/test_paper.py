@@ -1,7 +1,7 @@
 """planecal paper: the reproduction report (quick mode; the full run is marked slow)."""
 
 import json
-import time
+import resource
 from dataclasses import replace
 
 import numpy as np
@@ -127,9 +127,15 @@ def test_figure3_absent_says_so(repro, tmp_path):
 
 @pytest.mark.slow
 def test_full_run_under_two_minutes(tmp_path):
-    t0 = time.perf_counter()
+    """The README's "< 2 min": 120 s of CPU time (one process; a loaded machine stretches
+    the wall time, not this)."""
+    def cpu() -> float:
+        return sum(getattr(resource.getrusage(who), f) for who in (
+            resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN) for f in ("ru_utime", "ru_stime"))
+
+    t0 = cpu()
     assert main(["paper", "--out", str(tmp_path), "--quiet"]) == 0
-    assert time.perf_counter() - t0 < 120
+    assert cpu() - t0 < 120
     text = (tmp_path / "index.md").read_text()
     assert "10 independent runs" in text
 

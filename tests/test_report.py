@@ -4,12 +4,12 @@ import base64
 import json
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import cpubound
 from planecal.cli import main
 from planecal.core.kinematics import tip_jacobian
 from planecal.core.problem import Touches
@@ -123,7 +123,7 @@ def test_report_renders_in_headless_chromium(run_dir, tmp_path):
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}",
            "--window-size=1200,3000", (run_dir / "rep" / "report.html").as_uri()]
-    subprocess.run(cmd, capture_output=True, timeout=120, check=False)
+    cpubound.run(cmd, cpu_limit=120)  # a hang bound in CPU, not wall, time
     assert shot.exists() and shot.stat().st_size > 50_000
     import matplotlib.image
 

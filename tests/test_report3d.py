@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import cpubound
 from planecal.core.kinematics import chain
 from planecal.core.problem import Touches
 from planecal.data.io import load_model
@@ -94,12 +94,12 @@ def test_plane_colours_follow_the_touches(two_plane_result):
     assert idx[3] == idx[30] == -1 and idx[kept].tolist() == [0] * 20 + [1] * 20
 
 
-def _chromium(*args: str, tmp: Path) -> subprocess.CompletedProcess:
+def _chromium(*args: str, tmp: Path) -> cpubound.Completed:
     cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", '--host-resolver-rules=MAP * ~NOTFOUND',
            f"--user-data-dir={tmp}", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    return cpubound.run(cmd, text=True, cpu_limit=120)  # a hang bound in CPU, not wall, time
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(),

@@ -253,7 +253,7 @@ def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
     except (OSError, ValueError):
         res = {"code": -9, "peak": 0, "python_warnings": []}
         if w.killed is None:
-            err += f"\n(the child died without a result: wait status {w.status})"
+            err += f"\n(the child died without a result: exit {w.returncode})"
     finally:
         for f in files:
             with contextlib.suppress(OSError):

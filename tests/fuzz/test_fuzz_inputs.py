@@ -1,8 +1,9 @@
 """Fuzzing the CLI with every input format and hostile option values (issue 17, item 4).
 
-Each example runs ``planecal`` in-process (``harness.run_cli``) and checks: exit 0 or 2
-(1 only where documented), no traceback, one line on exit 2, no Python warning text,
-bounded wall time and traced memory, inputs unchanged. ``make test`` runs a fixed budget
+Each example runs ``planecal`` in a forked child (``harness.run_cli``) and checks: exit 0 or
+2 (1 only where documented), no traceback, one line on exit 2, no Python warning reaching
+main(), bounded CPU time (the child is killed past it) and traced memory, inputs unchanged,
+nothing written on exit 2, the outputs read back. ``make test`` runs a fixed budget
 (derandomized, about 250 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
 """
 

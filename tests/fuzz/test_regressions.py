@@ -1,6 +1,6 @@
 """Every failure of issue 17 as a regression example.
 
-Each case states the wall time and the traced memory it may use (``run_cli`` fails the
+Each case states the CPU time and the traced memory it may use (``run_cli`` fails the
 test beyond them) and the message it must give. Before the fixes these were tracebacks,
 hangs (> 30 s) or runs of 1-5 GB.
 """
@@ -20,7 +20,7 @@ from planecal.data.io import load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
 
 QUICK = {"max_seconds": 5.0, "max_mb": 50.0}
-"""A refusal: under 5 s and 50 MB of traced memory."""
+"""A refusal: under 5 s of CPU time and 50 MB of traced memory."""
 
 
 @pytest.fixture(scope="module")
@@ -231,8 +231,10 @@ def test_description_mixed_key_types_and_huge_int(data, tmp_path):
 
 
 def test_100k_row_model_is_refused_fast(data, tmp_path):
-    """Was: > 400 s (quadratic membership in model.defined_names). Now about 6 s (two
-    libyaml parses of a 1.1 MB file), untraced: tracemalloc would triple the time."""
+    """Was: > 400 s (quadratic membership in model.defined_names); then 29 s of wall time
+    at load 6-10 failed a 20 s wall bound (issue 26). Now one libyaml parse of the 1.1 MB
+    file with its alias check and line map (load_robot parsed it twice): 5.9 s of CPU time
+    measured at load 22, bounded in CPU time; untraced: tracemalloc would triple it."""
     m = tmp_path / "m.yaml"
     m.write_text("name: long\nlinks:\n" + "  - {d: 1}\n" * 100_000)
     refused(["observability", "--robot", m, "--data", data / "t.csv"], [m],

@@ -804,7 +804,9 @@ def load_robot(spec: str | os.PathLike) -> Model | RobotDescription:
     if s in builtin_names() and not Path(s).exists():
         doc, source = yaml.safe_load(builtin_text(s)), f"<built-in {s}>"
     elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
-        doc = load_yaml(s)
+        doc, lines = _parse_yaml(_read_text(s), s)
+        if not is_description_doc(doc):  # an identification model: the same parse
+            return model_from_dict(doc, s, lines)
     else:
         doc = None
     if is_description_doc(doc):
