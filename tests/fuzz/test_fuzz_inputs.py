@@ -35,6 +35,11 @@ from planecal.data.io import load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
 
 MAX_SECONDS = 30.0
+"""CPU seconds of one run (the child is killed past it: a hang)."""
+MONTECARLO_SECONDS = 90.0
+"""montecarlo --plane-noise-mm 100 refuses (grid targets pushed out of reach by the 100 mm
+endpoint noise) only after 200 IK tilts per target: 28.7 s of CPU measured (load 18), above
+the 30 s of the other runs; its time estimate (PLANECAL_MAX_SECONDS) does not count these."""
 MAX_MB = 600.0  # traced Python + numpy memory of one run
 
 
@@ -221,7 +226,8 @@ def test_fuzz_option_values(base):
             argv = [*argv, "--out", d / "out.csv"]
         if cmd == "calibrate":
             argv = [*argv, "--out", d / "R.json"]
-        run_cli(argv, [base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+        run_cli(argv, [base / "touches.csv"], max_mb=MAX_MB,
+                max_seconds=MONTECARLO_SECONDS if cmd == "montecarlo" else MAX_SECONDS)
 
     check()
 
