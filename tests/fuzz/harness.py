@@ -44,7 +44,7 @@ import tracemalloc
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cpubound import cpu_rlimit, watch  # tests/cpubound.py (tests/ is on sys.path)
+from cpubound import IDLE_SECONDS, cpu_rlimit, watch  # tests/cpubound.py (tests/ is on sys.path)
 from planecal.data.io import TMP_MARK
 
 EXAMPLES = int(os.environ.get("PLANECAL_FUZZ_EXAMPLES", "0") or 0)
@@ -222,13 +222,14 @@ def _vm_size_mb() -> float | None:
 
 def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
             max_mb: float = 500.0, trace: bool = True, extra_codes=(), watch_dirs=(),
-            parse_outputs: bool = True) -> Outcome:
+            parse_outputs: bool = True, idle_seconds: float = IDLE_SECONDS) -> Outcome:
     """Run ``planecal ARGV`` in a forked child; check it (``check``) and return what it did.
 
     ``max_seconds`` bounds the run's CPU time (the child is killed past it, and the run
     fails); ``max_mb`` its peak traced memory. ``trace``: measure the memory with
     tracemalloc (numpy arrays included); off for matplotlib-heavy runs, where tracing
-    triples the time. ``watch_dirs``: more folders a refusal must leave unchanged."""
+    triples the time. ``watch_dirs``: more folders a refusal must leave unchanged.
+    ``idle_seconds``: a child that uses no CPU this long is blocked (killed, failed)."""
     argv = [str(a) for a in argv]
     before = _digest(inputs)
     dirs = _watched(argv, watch_dirs)
@@ -245,7 +246,7 @@ def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
         _child(argv, trace, *files, max_seconds)
     with contextlib.suppress(OSError):
         os.setpgid(pid, pid)
-    w = watch(pid, cpu_limit=max_seconds, group=True)
+    w = watch(pid, cpu_limit=max_seconds, idle_seconds=idle_seconds, group=True)
     out = Path(files[1]).read_text(encoding="utf-8", errors="replace")
     err = Path(files[2]).read_text(encoding="utf-8", errors="replace")
     try:
