@@ -200,3 +200,76 @@ def test_model_round_trip_still_loads(tmp_path):
     save_model(tmp_path / "m.yaml", m)
     m2 = load_model(tmp_path / "m.yaml")
     assert np.allclose(m.params, m2.params) and m.conventions == m2.conventions
+
+
+# --- output sets: every output of a run, or none (issue 26) ---------------------------
+def test_output_set_renames_together_in_order(tmp_path):
+    from planecal.data.io import output_set, remove_output
+
+    (tmp_path / "old.html").write_text("old")
+    (tmp_path / "a.txt").write_text("a0")
+    with output_set() as outs:
+        write_text(tmp_path / "a.txt", "a1")
+        remove_output(tmp_path / "old.html")
+        write_text(tmp_path / "new" / "deep" / "b.txt", "b1")
+        with output_set() as inner:  # a set inside a set joins it
+            assert inner is outs
+            write_text(tmp_path / "c.txt", "c1")
+        # nothing is at its target before the end; the temporary files are beside them
+        assert (tmp_path / "a.txt").read_text() == "a0"
+        assert (tmp_path / "old.html").exists() and not (tmp_path / "c.txt").exists()
+        assert [t.name for t in (tgt for _, tgt in outs.staged)] == [
+            "a.txt", "old.html", "b.txt", "c.txt"]
+    assert (tmp_path / "a.txt").read_text() == "a1"
+    assert (tmp_path / "new" / "deep" / "b.txt").read_text() == "b1"
+    assert (tmp_path / "c.txt").read_text() == "c1" and not (tmp_path / "old.html").exists()
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a.txt", "b.txt", "c.txt", "deep",
+                                                           "new"]
+
+
+@pytest.mark.parametrize("exc", [InputError("refused late"), KeyboardInterrupt()])
+def test_output_set_discards_on_error(tmp_path, exc):
+    from planecal.data.io import output_set, remove_output
+
+    (tmp_path / "a.txt").write_text("a0")
+    (tmp_path / "report.html").write_text("old")
+    with pytest.raises(type(exc)), output_set():
+        write_text(tmp_path / "a.txt", "a1")
+        remove_output(tmp_path / "report.html")
+        write_json(tmp_path / "made" / "sub" / "r.json", {"x": 1})
+        raise exc
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "report.html"]
+    assert (tmp_path / "a.txt").read_text() == "a0"  # the earlier files unchanged
+
+
+def test_output_set_commit_failure_says_what_was_written(tmp_path, monkeypatch):
+    from planecal.data.io import output_set
+
+    real = os.replace
+    calls = []
+
+    def second_fails(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError(5, "Input/output error")
+        real(src, dst)
+
+    with pytest.raises(InputError, match=r"b.txt: cannot write: Input/output error; of this "
+                                         r"run's outputs, written: .*a.txt; the others are "
+                                         "unchanged"):
+        with output_set():
+            write_text(tmp_path / "a.txt", "a")
+            write_text(tmp_path / "b.txt", "b")
+            write_text(tmp_path / "c.txt", "c")
+            monkeypatch.setattr(os, "replace", second_fails)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]  # no temp file left
+
+
+def test_check_writable_refuses_before_work(tmp_path):
+    from planecal.data.io import check_writable
+
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(InputError, match="is a file, not a folder"):
+        check_writable(f / "sub" / "o.csv")
+    check_writable(tmp_path / "not" / "yet" / "o.csv")  # folders below are made later
