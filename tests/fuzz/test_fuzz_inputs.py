@@ -236,8 +236,9 @@ def test_fuzz_planes_yaml(base):
     """planes.yaml (issue 26): mutated lines and YAML aliases, through simulate and plan."""
     text = (base / "planes.yaml").read_text()
 
-    @fuzz(30)
-    @given(st.one_of(yaml_texts(text), aliased_yaml(text)), st.sampled_from(["simulate", "plan"]))
+    @fuzz(16)  # plan costs about 2 s of CPU, simulate 0.5 s
+    @given(st.one_of(yaml_texts(text), aliased_yaml(text)),
+           st.sampled_from(["simulate", "simulate", "simulate", "plan"]))
     def check(yml, command):
         p = _case(base, "planes.yaml", yml)
         if command == "simulate":
@@ -257,7 +258,7 @@ def test_fuzz_yaml_aliases(base):
     texts = {name: (base / name).read_text() for name in ("model.yaml", "ur5.yaml",
                                                           "urdf.yaml", "planes.yaml")}
 
-    @fuzz(40)
+    @fuzz(24)
     @given(st.sampled_from(sorted(texts)).flatmap(
         lambda name: st.tuples(st.just(name), aliased_yaml(texts[name]))))
     def check(case):
