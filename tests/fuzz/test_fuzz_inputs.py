@@ -32,6 +32,7 @@ from strategies import (
 
 from planecal.core.problem import Touches
 from planecal.data.io import load_model, touches_to_csv
+from planecal.output.robotfile import EXPORT_FORMATS
 from planecal.robot.builtin import builtin_text
 
 MAX_SECONDS = 30.0
@@ -132,12 +133,15 @@ def test_fuzz_description_yaml(base):
     text = (base / "ur5.yaml").read_text()
 
     @fuzz(30)
-    @given(yaml_texts(text), st.sampled_from(["observability", "observability", "calibrate"]))
-    def check(yml, command):
+    @given(yaml_texts(text), st.sampled_from(["observability", "observability", "calibrate"]),
+           st.sampled_from(EXPORT_FORMATS))
+    def check(yml, command, fmt):
         p = _case(base, "d.yaml", yml)
         argv = [command, "--robot", p, "--data", base / "touches.csv"]
+        export = p.parent / ("e.urdf" if fmt.startswith("urdf") else "e.yaml")
         argv += (["--quiet"] if command == "observability" else  # the export is read back
-                 ["--no-guard", "--out", p.parent / "R.json", "--export", p.parent / "e.yaml"])
+                 ["--no-guard", "--out", p.parent / "R.json", "--export", export,
+                  "--export-format", fmt] + (["--ur-hash", "calib_26"] if fmt == "ur" else []))
         run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
