@@ -33,9 +33,6 @@ from typing import cast
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg.lapack import dpotrf as _potrf
-from scipy.linalg.lapack import dpotri as _potri
-from scipy.linalg.lapack import dpotrs as _potrs
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -49,29 +46,35 @@ Evaluation = tuple[FloatArray, FloatArray, FloatArray]
 class MemoLoop:
     """A loop function that remembers its evaluations: the first one (the start, used by the
     identifiability check, the solver's first step and the "before" residuals) and the last
-    three (the solution: solver statistics, the check after the fit, the result's Jacobian).
+    two (the solution: solver statistics, the check after the fit, the result's Jacobian;
+    two, since a fit that stops unconverged may have evaluated a rejected trial last).
 
-    Keyed on the bytes of (phi, theta); the cached arrays are never written to by the users,
-    so a hit returns the very arrays of the first evaluation (same numbers, no copy).
+    Keyed on the bytes of phi and on theta by value: the very array (the usual case: every
+    caller passes the problem's readings), else one that compares equal. The theta arrays
+    are kept by reference, not copied (at 1e6 touches a copy is 48 MB per entry): the
+    readings a memo has seen must not be written to while it lives (one ``identify`` call;
+    planecal never writes them). The cached arrays are never written to by the users, so a
+    hit returns the very arrays of the first evaluation (same numbers, no copy).
     """
 
     def __init__(self, g: LoopFunction):
         self.g = g
-        self.first: tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation] | None = None
-        self.recent: list[tuple[tuple[bytes, tuple[int, ...], bytes], Evaluation]] = []
+        self.first: tuple[bytes, FloatArray, Evaluation] | None = None
+        self.recent: list[tuple[bytes, FloatArray, Evaluation]] = []
 
     def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
         phi = np.asarray(phi, dtype=float)
         theta = np.asarray(theta, dtype=float)
-        key = (phi.tobytes(), theta.shape, theta.tobytes())
-        for k, v in ([self.first] if self.first else []) + self.recent:
-            if k == key:
+        key = phi.tobytes()
+        for k, th, v in ([self.first] if self.first else []) + self.recent:
+            if k == key and th.shape == theta.shape and (
+                    th is theta or np.array_equal(th, theta)):
                 return v
         val = self.g(phi, theta)
         if self.first is None:
-            self.first = (key, val)
+            self.first = (key, theta, val)
         else:
-            self.recent = [(key, val)] + self.recent[:2]
+            self.recent = [(key, theta, val)] + self.recent[:1]
         return val
 
 
@@ -100,6 +103,10 @@ class LoopProblem:
     k_free_only : bool
         ``g`` returns K of the free parameters only, (m, C, N) in the order of ``free``,
         instead of all N_all (it computes less; default False).
+    phi_start : (N_all,) or None
+        Where the iteration starts (a warm start, e.g. the solution of a similar problem);
+        None: at ``phi_bar``. The solution does not depend on it (to the stopping tolerance)
+        where the problem has one minimum; only the number of steps does.
     """
 
     g: LoopFunction
@@ -111,6 +118,7 @@ class LoopProblem:
     sigma_y: FloatArray
     prior_std: FloatArray
     k_free_only: bool = False
+    phi_start: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -163,6 +171,72 @@ def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
     return Q, L
 
 
+@functools.cache
+def _lapack():
+    """scipy's LAPACK wrappers, loaded at the first fit: importing scipy.linalg costs ~0.15 s,
+    which ``planecal --help`` and commands that never fit should not pay."""
+    from scipy.linalg import lapack  # deferred: heavy (see the docstring)
+
+    return lapack
+
+
+TALL_ROWS = 20_000
+"""``svd_values_vectors`` of a matrix with more rows than this (and more rows than columns)
+works on its (N, N) triangular factor R (A = Q R): the same singular values and right vectors
+to rounding (~1e-15 relative), without the (m, N) left vectors no caller uses (216 MB at 1e6
+touches and 27 columns) and in BLAS-3 products instead of a Householder sweep over m rows."""
+
+
+def tall_r(A: FloatArray) -> FloatArray:
+    """(N, N) upper-triangular R with A = Q R, Q (m, N) orthonormal, for a tall ``A`` (m, N).
+
+    CholeskyQR2 (R1 from the Cholesky factor of A^T A, then once more on Q1 = A R1^-1: as
+    accurate as Householder QR while cond(A) < ~1e7) of A with its columns scaled to unit
+    norm (A = A' G, R = R' G: column scales do not limit it), when the first factor's pivots
+    span less than ``STEP_PIVOT_RATIO``; Householder QR otherwise."""
+    A = np.asarray(A, dtype=float)
+    g = np.sqrt(np.einsum("ij,ij->j", A, A))
+    if np.all(g > 0):
+        return cast(FloatArray, _chol_qr2(A / g) * g)
+    return _chol_qr2(A)
+
+
+def _chol_qr2(A: FloatArray) -> FloatArray:
+    c, info = _potrf(A.T @ A, lower=False)
+    piv = np.abs(np.diag(c)) if info == 0 else np.zeros(1)
+    if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
+        return cast(FloatArray, np.linalg.qr(A, mode="r"))
+    R1 = np.triu(c)
+    Q1t = _lapack().dtrtrs(R1, A.T, lower=0, trans=1)[0]  # R1^T Q1^T = A^T: (N, m)
+    c2, info2 = _potrf(Q1t @ Q1t.T, lower=False)
+    if info2 != 0:
+        return cast(FloatArray, np.linalg.qr(A, mode="r"))
+    return cast(FloatArray, np.triu(c2) @ R1)
+
+
+def svd_values_vectors(A: FloatArray, full_matrices: bool = False
+                       ) -> tuple[FloatArray, FloatArray]:
+    """(s, vt) of ``np.linalg.svd(A)`` without U; through ``tall_r`` above ``TALL_ROWS``
+    rows."""
+    m, N = A.shape
+    if m > TALL_ROWS and m > N:
+        A = tall_r(A)
+    _, s, vt = np.linalg.svd(A, full_matrices=full_matrices)
+    return s, vt
+
+
+def _potrf(H: FloatArray, lower: bool = True):
+    return _lapack().dpotrf(H, lower=lower)
+
+
+def _potrs(c: FloatArray, b: FloatArray, lower: bool = True):
+    return _lapack().dpotrs(c, b, lower=lower)
+
+
+def _potri(c: FloatArray, lower: bool = True):
+    return _lapack().dpotri(c, lower=lower)
+
+
 def _diagonal_q(sigma_y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(Q (1, C, C), L (C,)) of exact joints, made once per sigma_y (read-only: a fit asks at
     every evaluation)."""
@@ -195,7 +269,7 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
           q_k: FloatArray, WK: FloatArray, We: FloatArray, d: FloatArray,
-          S: FloatArray) -> FloatArray:
+          S: FloatArray, cache: dict | None = None) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
     b = -(We + WK d) (M,), P = diag(prior_mask).
 
@@ -204,15 +278,44 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     matrix is well conditioned for an identifiable problem and the step is exact to rounding.
     When it is not (``STEP_PIVOT_RATIO``, or the factorisation fails) the stacked system is
     solved by ``lstsq`` (SVD).
+
+    Above ``TALL_ROWS`` rows: first the same normal equations in Jacobi-equilibrated form
+    (H' = G^-1 H G^-1, G = diag(H)^1/2): a prior std far wider than the data's reach (a
+    set-up parameter's) makes H's diagonal span many decades at many touches, which the
+    pivot test refuses although the problem is well posed; H' removes exactly that. Then,
+    if H' fails the test too, ``lstsq`` of the stacked system with D replaced by its
+    triangular factor R and b by Q^T b (one Householder QR of [D | b], kept in ``cache``
+    for the damped retries of the same step): the same minimisers and null space, so the
+    same minimum-norm step (with ``lstsq``'s cut-off of the full system). Either gives the
+    step to rounding; below ``TALL_ROWS`` rows nothing changes (bit-stable small fits).
     """
     H = DtD.copy()
     H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
     c = _safe_cholesky(H)
+    rhs = Dtb + mu * q_k if mu else Dtb
     if c is not None:
-        x, info = _potrs(c, Dtb + mu * q_k if mu else Dtb, lower=True)
+        x, info = _potrs(c, rhs, lower=True)
         if info == 0:
             return cast(FloatArray, x)
     N = DtD.shape[0]
+    M = WK.shape[0]
+    if M > TALL_ROWS and M > N:
+        g = np.sqrt(np.diag(H))
+        if np.all(g > 0):
+            cs = _safe_cholesky(H / np.outer(g, g))
+            if cs is not None:
+                y, info = _potrs(cs, rhs / g, lower=True)
+                if info == 0:
+                    return cast(FloatArray, y / g)
+        if cache is None or "R" not in cache:
+            Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
+                                               mode="r"))
+            cache = {} if cache is None else cache
+            cache["R"], cache["Qtb"] = Rb[:N, :N], Rb[:N, N]
+        A = np.vstack([cache["R"], np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
+        rhs = np.concatenate([cache["Qtb"], np.zeros(N), np.sqrt(mu) * q_k])
+        cut = np.finfo(float).eps * (M + 2 * N)  # lstsq's default for the full system
+        return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=cut)[0])
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
     rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
@@ -241,12 +344,10 @@ def _inverse_pd(H: FloatArray) -> FloatArray:
     return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
 
 
-def _corrections(e: FloatArray, K: FloatArray, dd: FloatArray, Q: FloatArray, L: FloatArray,
-                 Jq: FloatArray, sig_t: FloatArray, sig_y: FloatArray
-                 ) -> tuple[FloatArray, FloatArray]:
+def _corrections(r: FloatArray, Q: FloatArray, L: FloatArray, Jq: FloatArray,
+                 sig_t: FloatArray, sig_y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(v_theta (m, n), v_y (m, C)): v = -Sigma_x J^T lambda with lambda_i = Q_i^-1 r_i,
     r = e + K dd (``dd`` = phi_bar - phi + delta on the free parameters, mm/rad)."""
-    r = e + K @ dd
     lam: FloatArray
     if L.ndim == 1:  # diagonal Q = Sigma_y
         lam = r / L**2
@@ -313,7 +414,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     exact_joints = not sig_t.any()
     phi_bar_f = pb.phi_bar[free]
 
-    phi = pb.phi_bar.copy()
+    phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
     theta = pb.theta_bar.copy()
     y = pb.y_bar.copy()
     converged = False
@@ -328,8 +429,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     # and the linearisation point whenever theta = theta_bar, e.g. with exact joints)
     ev_bar: tuple[FloatArray, FloatArray, FloatArray] | None = None
     theta_is_bar = True
-    # (e, K, dd, Q, L, Jq) of the last accepted step: its measurement corrections
-    last: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+    # (r = e + K dd, Q, L, Jq) of the last accepted step: its measurement corrections (r,
+    # not K: an (m, N) array less held from one step to the next)
+    last: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None
     last = None
     for it in range(1, max_iter + 1):
         iterations = it
@@ -366,8 +468,9 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
         accepted = False
+        step_cache: dict = {}
         for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S)
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S, step_cache)
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             merit_c, ev_c = _merit(pb, phi_c, S, prior_mask, sig_t, sig_y)
@@ -382,7 +485,8 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         # the corrections v of the measurements at the step (lambda_i = Q^-1 (w + K delta)):
         # with exact joints they move nothing the next step uses, so they are computed once,
         # from the last accepted step, after the loop
-        last = (e, K, d + S * q, Q, L, Jq)
+        last = (e + K @ (d + S * q), Q, L, Jq)
+        del K, WK  # before the next step allocates its own (m, N) arrays
         phi = phi_c
         ev_bar = ev_c
         if exact_joints:  # v_theta = 0, theta = theta_bar
@@ -407,14 +511,17 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     g, K_all, Jq = ev_bar if theta_is_bar and ev_bar is not None else pb.g(phi, theta)
     K = K_all if pb.k_free_only else K_all[:, :, free]
     Q, L = _whiten(Jq, sig_t, sig_y)
-    WK = _apply_winv(L, K)
-    D = (WK * S).reshape(m * K.shape[1], free.size)
+    WK = _apply_winv(L, K)  # a new array (never a view of K): scaled in place below
+    C = K.shape[1]
+    del K
+    WK *= S
+    D = WK.reshape(m * C, free.size)
     chi2_meas = float(np.sum(v_theta**2 / np.where(sig_t > 0, sig_t**2, np.inf))
                       + np.sum(v_y**2 / sig_y**2))
     q_final = (phi[free] - phi_bar_f) / S
     chi2 = chi2_meas + float(np.sum((q_final * prior_mask) ** 2))
     if directions:
-        _, s, vt = np.linalg.svd(D, full_matrices=False)
+        s, vt = svd_values_vectors(D)
     else:
         s, vt = np.zeros(0), np.zeros((0, free.size))
     info = D.T @ D

@@ -24,7 +24,11 @@ Stated bounds (physics, not tuning):
   planes (20 times the paper's 0.25 mm probe noise; a real probe scatters by a fraction of a
   millimetre). A fit that still misses by more describes no robot that made these touches.
 - The scale: the pairwise distances of the calibrated tips must match the nominal ones to
-  ``SCALE_CHANGE_FRACTION`` (median ratio).
+  ``SCALE_CHANGE_FRACTION`` (median ratio). All pairs of at most ``SCALE_SAMPLE_TOUCHES``
+  touches are compared: every touch up to that count, above it that many touches drawn
+  without replacement by a generator seeded ``SCALE_SAMPLE_SEED`` (the same touches for the
+  same count, so the check is repeatable; ~2e6 pairs and ~32 MB at any size, where all pairs
+  of 1e5 touches would need 75 GB).
 
 Set-up parameters (frame -1, ``gamma1``, the planes' ``u, v, e``) are unknowns of the
 set-up, not of the robot, and are not bounded.
@@ -34,13 +38,13 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.distance import pdist
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model, parse_name
 from planecal.core.planes import fit_plane_points
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import PlanecalError
+from planecal.identification.crosscheck import pair_distances, pair_sample
 from planecal.identification.priors import parameter_group
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,6 +56,8 @@ LENGTH_CHANGE_MM = 5.0
 LENGTH_CHANGE_FRACTION = 0.02
 TWIST_CHANGE_DEG = 2.0
 SCALE_CHANGE_FRACTION = 0.02
+SCALE_SAMPLE_TOUCHES = 2000
+SCALE_SAMPLE_SEED = 0
 RESIDUAL_LIMIT_MM = 5.0
 
 
@@ -77,33 +83,55 @@ def plane_scatter(model: Model, theta: FloatArray, plane_index: npt.NDArray[np.i
     return out
 
 
-def check_nominal(problem: PlaneProblem, touches: Touches) -> None:
-    """Refuse data that the nominal model does not describe (before any fit)."""
+def nominal_misfit_hint(problem: PlaneProblem, touches: Touches) -> str | None:
+    """The sentence that explains a refusal when the nominal model does not describe the
+    touches (its tips on some plane lie more than ``NOMINAL_MISFIT_FRACTION`` of the robot's
+    size from their own best-fit plane), or None when it does.
+
+    Not a refusal by itself: errors far outside any tolerance (the paper's Table 3 PUMA over
+    wide joint ranges, 31 mm RMS) are what NLS and ILM recover. The pipeline judges the fitted
+    result (``check_fit``, ``check_calibrated``) and gives this as the likely cause.
+    """
     size = robot_size(problem.model)
     bound = max(NOMINAL_MISFIT_MIN_MM, NOMINAL_MISFIT_FRACTION * size)
     scatter = plane_scatter(problem.model, problem.theta, problem.plane_index())
     labels = problem.labels
     worst = max(scatter, key=lambda k: scatter[k]) if scatter else None
     if worst is None or scatter[worst] <= bound:
-        return
+        return None
     single = touches.plane is None or len(set(touches.plane)) == 1
     causes = ("a wrong joint offset or sign in the robot description (e.g. a theta_offset "
               "off by 90 deg), readings in other units or another joint order")
     if single:
         causes += ", or touches of several planes in one file without a 'plane' column"
     name = touches.source or "the touches"
-    raise ImplausibleError(
-        f"{name}: the nominal model does not describe these touches: on plane "
-        f"'{labels[worst]}' its tip points lie {scatter[worst]:.1f} mm RMS from their own "
-        f"best-fit plane, far above any probe noise (limit {bound:.1f} mm, "
-        f"{NOMINAL_MISFIT_FRACTION:.0%} of the robot's {size:.0f} mm of links); likely "
-        f"causes: {causes}")
+    return (f"{name}: the nominal model does not describe these touches: on plane "
+            f"'{labels[worst]}' its tip points lie {scatter[worst]:.1f} mm RMS from their own "
+            f"best-fit plane, far above any probe noise (limit {bound:.1f} mm, "
+            f"{NOMINAL_MISFIT_FRACTION:.0%} of the robot's {size:.0f} mm of links); likely "
+            f"causes: {causes}")
 
 
-def check_fit(rms_after: float, touches: Touches) -> None:
-    """Refuse a fit that still misses the planes by more than ``RESIDUAL_LIMIT_MM`` RMS."""
+def check_nominal(problem: PlaneProblem, touches: Touches) -> None:
+    """Refuse data that the nominal model does not describe (``nominal_misfit_hint``).
+
+    ``pipeline.calibrate`` no longer calls it before the fit (it refuses only what the fit
+    cannot recover); kept for callers that want the pre-fit check.
+    """
+    hint = nominal_misfit_hint(problem, touches)
+    if hint:
+        raise ImplausibleError(hint)
+
+
+def check_fit(rms_after: float, touches: Touches, hint: str | None = None) -> None:
+    """Refuse a fit that still misses the planes by more than ``RESIDUAL_LIMIT_MM`` RMS
+    (``hint``: ``nominal_misfit_hint``, said first when there is one)."""
     if rms_after <= RESIDUAL_LIMIT_MM:
         return
+    if hint:
+        raise ImplausibleError(f"{hint}; the calibration still misses the planes by "
+                               f"{rms_after:.1f} mm RMS (limit {RESIDUAL_LIMIT_MM:g} mm): no "
+                               "plausible robot made these touches")
     single = touches.plane is None or len(set(touches.plane)) == 1
     raise ImplausibleError(
         f"{touches.source or 'the touches'}: the calibrated model still misses the planes by "
@@ -115,11 +143,13 @@ def check_fit(rms_after: float, touches: Touches) -> None:
 
 
 def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
-                     real_robot: bool) -> None:
+                     real_robot: bool, hint: str | None = None) -> None:
     """Refuse a calibrated model that collapsed, mirrored, stretched or moved implausibly.
 
     ``real_robot``: the robot came from a description (DH/URDF of a real robot): its lengths
-    and twists are bounded by the machining bounds of the module docstring.
+    and twists are bounded by the machining bounds of the module docstring. The scale check
+    compares the pairwise distances of the touches of ``crosscheck.pair_sample`` (memory
+    and time bounded at any count).
     """
     problems: list[str] = []
     for nm in nominal.names:
@@ -147,9 +177,10 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
             dv = float(np.degrees(np.angle(np.exp(1j * (v1 - v0)))))
             if abs(dv) > TWIST_CHANGE_DEG:
                 problems.append(f"{nm} moved {dv:+.2f} deg (limit {TWIST_CHANGE_DEG:g} deg)")
-    t0 = tip_position(nominal.params, theta)
-    t1 = tip_position(calibrated.params, theta)
-    d0, d1 = pdist(t0), pdist(t1)
+    sample = theta[pair_sample(len(theta), SCALE_SAMPLE_TOUCHES, SCALE_SAMPLE_SEED)]
+    t0 = tip_position(nominal.params, sample)
+    t1 = tip_position(calibrated.params, sample)
+    d0, d1 = pair_distances(t0), pair_distances(t1)
     keep = d0 > 1.0
     if keep.any():
         ratio = float(np.median(d1[keep] / d0[keep]))
@@ -159,7 +190,8 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
                             f"{'shrank' if ratio < 1 else 'grew'}")
     if problems:
         raise ImplausibleError(
-            "the calibration is not a plausible robot, so nothing is written: "
+            (f"{hint}; " if hint else "")
+            + "the calibration is not a plausible robot, so nothing is written: "
             + "; ".join(problems[:4]) + ("; ..." if len(problems) > 4 else "")
             + ". Plane touches cannot see such changes (they fit every plane while the "
             "robot degenerates); check the nominal model, give a known length or plane "

@@ -6,21 +6,24 @@ tables in mm and mrad, as in seed Tables 3 and 4.
 
 from __future__ import annotations
 
+import datetime
 import platform
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy
 
 from planecal.core.kinematics import tip_position
+from planecal.core.planes import multi_plane_loop
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import is_length, std_display, to_display
+from planecal.core.problem import PlaneProblem, Touches, is_length, std_display, to_display
+from planecal.data.io import model_to_dict
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
 from planecal.identification.uncertainty import FRAME_STATEMENT
+from planecal.output.measured import accuracy_dict
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription
@@ -64,6 +67,8 @@ def _deg(name: str, v: float) -> float:
 
 def environment() -> dict:
     """Versions that decide the numbers: Python, numpy, scipy, platform (for RESULT.json)."""
+    import scipy  # deferred: only its version is needed, when a result is written
+
 
 
     return {"python": platform.python_version(), "numpy": np.__version__,
@@ -82,15 +87,63 @@ def _fixed_values(cal) -> dict:
     return out
 
 
+PER_TOUCH_LIST_MAX = 20_000
+"""RESULT.json lists per-touch values (``residuals_after_mm``, ``residuals_before_mm``,
+``normalised_residuals``, ``theta_corrected_deg``, the outliers' per-touch lists) for at most
+this many touches, and the test lists for at most this many test touches. Above it each of
+those keys is null and ``per_touch`` holds their summaries (``residual_summary``); the full
+lists go to a side file on request (``per_touch_table``, ``planecal calibrate
+--residuals-out``). At 20,000 touches the lists are ~1.5 MB of JSON; at 1e6, ~150 MB and
+most of the run's time, for numbers no reader can take in one by one."""
+HISTOGRAM_BINS = 50
+
+
+def residual_summary(values: npt.ArrayLike | None) -> dict | None:
+    """Summary of a per-touch list (mm, or unitless for normalised residuals): count, mean,
+    std, rms, min, max, the 50/90/95/99 % quantiles of |value| and a ``HISTOGRAM_BINS``-bin
+    histogram (``edges``, ``counts``). None for None."""
+    if values is None:
+        return None
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"count": 0}
+    counts, edges = np.histogram(v, bins=HISTOGRAM_BINS)
+    q = np.quantile(np.abs(v), [0.5, 0.9, 0.95, 0.99])
+    return {"count": int(v.size), "mean": float(v.mean()), "std": float(v.std()),
+            "rms": float(np.sqrt(np.mean(v * v))), "min": float(v.min()),
+            "max": float(v.max()),
+            "abs_quantiles": {"50": float(q[0]), "90": float(q[1]), "95": float(q[2]),
+                              "99": float(q[3])},
+            "histogram": {"edges": edges.tolist(), "counts": counts.tolist()}}
+
+
+def _listed(count: int, lists: bool | None) -> bool:
+    return count <= PER_TOUCH_LIST_MAX if lists is None else lists
+
+
 def result_dict(cal: Calibration, extra: dict | None = None,
-                test_theta: npt.NDArray[np.float64] | None = None) -> dict:
+                test_theta: npt.NDArray[np.float64] | None = None, *,
+                lists: bool | None = None) -> dict:
     """RESULT.json content. Keys named in the issues are public contracts; only add keys.
 
     ``parameters``, ``corrections`` and ``std`` are keyed by parameter name, in mm and deg.
     ``std_mrad`` repeats ``std`` with angles in mrad (seed Table 4). ``nominal`` holds the
     nominal value of each free parameter (mm, deg). ``test_theta`` (mt, n) rad, the test
     touches, adds ``residuals_test_before_mm`` (the nominal model's plane distances).
+    ``lists``: write the per-touch lists (default: up to ``PER_TOUCH_LIST_MAX`` touches;
+    above it they are null and ``per_touch`` summarises them).
     """
+    listed = _listed(cal.poses, lists)
+    test_count = 0 if cal.residuals_test is None else len(cal.residuals_test)
+    test_listed = _listed(test_count, lists)
+
+    def listing(a: npt.NDArray[np.float64] | None, ok: bool) -> list | None:
+        return None if a is None or not ok else a.tolist()
+
+    test_before = None
+    if test_theta is not None and len(test_theta):
+        test_before = tip_position(cal.nominal.params, np.asarray(test_theta))[:, 2]
     out = {
         "method": cal.method,
         "robot": cal.nominal.name,
@@ -122,25 +175,33 @@ def result_dict(cal: Calibration, extra: dict | None = None,
         "poses": cal.poses,
         "correlation": {"names": list(cal.free), "matrix": cal.correlation.tolist()},
         "high_correlations": [{"a": a, "b": b, "rho": r} for a, b, r in cal.high_correlations],
-        "residuals_after_mm": cal.residuals_after.tolist(),
-        "residuals_before_mm": cal.residuals_before.tolist(),
-        "normalised_residuals": cal.normalised_residuals.tolist(),
+        "residuals_after_mm": listing(cal.residuals_after, listed),
+        "residuals_before_mm": listing(cal.residuals_before, listed),
+        "normalised_residuals": listing(cal.normalised_residuals, listed),
         "settings": cal.settings,
         "warnings": list(cal.warnings),
         "nominal": {nm: _deg(nm, cal.values[nm] - cal.corrections[nm]) for nm in cal.free},
-        "residuals_test_mm": None if cal.residuals_test is None else cal.residuals_test.tolist(),
+        "residuals_test_mm": listing(cal.residuals_test, test_listed),
     }
-    if test_theta is not None and len(test_theta):
-        out["residuals_test_before_mm"] = tip_position(cal.nominal.params,
-                                                       np.asarray(test_theta))[:, 2].tolist()
+    if test_before is not None:
+        out["residuals_test_before_mm"] = listing(test_before, test_listed)
     if cal.theta_corrected is not None:
-        out["theta_corrected_deg"] = np.degrees(cal.theta_corrected).tolist()
+        out["theta_corrected_deg"] = listing(np.degrees(cal.theta_corrected), listed)
     if cal.error_directions:
         out["error_directions"] = [
             {"singular_value": d.singular_value, "remaining": d.remaining,
              "parameters": list(d.parameters), "weights": list(d.weights)}
             for d in cal.error_directions
         ]
+    summaries = {"residuals_after_mm": residual_summary(cal.residuals_after),
+                 "residuals_before_mm": residual_summary(cal.residuals_before),
+                 "normalised_residuals": residual_summary(cal.normalised_residuals),
+                 "residuals_test_mm": residual_summary(cal.residuals_test)}
+    if test_before is not None:
+        summaries["residuals_test_before_mm"] = residual_summary(test_before)
+    per_touch = {"count": cal.poses, "listed": listed, "list_limit": PER_TOUCH_LIST_MAX,
+                 "test_count": test_count, "test_listed": test_listed, "summaries": summaries}
+    out["per_touch"] = per_touch
     if extra:
         out.update(extra)
     return out
@@ -209,7 +270,17 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     cal = run.calibration
     terms = _terms(run)
     rows = description_table(run, terms)
-    L = [summary_text(cal, table=False)]
+    L = [f"decision: {DECISION_TEXT.get(run.decision, run.decision)}: {run.decision_reason}",
+         summary_text(cal, table=False)]
+    if run.verdict != "ok":
+        L += [f"  TRUST: {run.verdict}: {r}" for r in run.trust_reasons]
+    ff = (run.predicted_tip_std or {}).get("frame_free")
+    if ff:
+        parts: dict = (run.predicted_tip_std or {}).get("parts") or {}
+        L.append(f"  predicted 3-D error an external instrument sees (its frame and marker "
+                 f"fitted): {ff['mean']:.3f} mm RMS over {ff['configurations']} touch poses, "
+                 f"worst {ff['max']:.3f} mm (noise {parts.get('noise', 0):.3f}, unmodelled "
+                 f"{parts.get('unmodelled', 0):.3f}, prior {parts.get('prior', 0):.3f} mm)")
     if rows is not None:
         L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
@@ -343,15 +414,97 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
-def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
+DECISION_TEXT = {"calibrated": "use the calibrated model", "nominal": "keep the nominal model",
+                 "refused": "refused (nothing exported)", "did_not_fit": "did not fit"}
+"""How each ``CalibrationRun.decision`` reads."""
+
+
+def trust_dict(run: CalibrationRun) -> dict:
+    """RESULT.json ``trust``: the checks that need no ground truth (``identification.trust``,
+    ``identification.conflict``)."""
+    before = run.weighting.before if run.weighting is not None else run.conflict
+    fault = set(before.at_fault) if before is not None else set()
+    rows = []
+    if before is not None:
+        for pc in before.parameters:
+            rows.append({"name": pc.name, "entry": run.parameter_entries.get(pc.name, pc.name),
+                         "z": pc.z, "r": pc.r, "shift_z": pc.shift_z,
+                         "flagged": pc.name in fault})
+    return {
+        "verdict": run.verdict, "reasons": list(run.trust_reasons),
+        "noise": None if run.noise is None else run.noise.as_dict(),
+        "chi2_by_construction": run.chi2_note is not None, "chi2_note": run.chi2_note,
+        "prior_conflict": rows,
+        "conflict": None if run.conflict is None else run.conflict.as_dict(),
+        "weighting": None if run.weighting is None else run.weighting.as_dict(
+            int(run.kept.sum())),
+    }
+
+
+POSTERIOR_CONFIGURATIONS = 200
+"""Most touch configurations a RESULT.json posterior keeps (evenly spaced)."""
+
+
+def posterior_record(run: CalibrationRun) -> dict | None:
+    """RESULT.json ``posterior``: what sequential design needs (``design.sequential``): the
+    calibrated identification model, every parameter value (SI), the free parameters'
+    covariance (mm, rad), the planes' specs, the reference label, the description's
+    base-from-plane transform, the noise behind the touches' information, a sample of the
+    touch configurations (rad) and the parameters at fault."""
+    problem = run.problem
+    if not isinstance(problem, PlaneProblem) or run.assembled is None:
+        return None
+    cal = run.calibration
+    phi = problem.solution_phi(cal.values)
+    theta = problem.theta
+    if theta.shape[0] > POSTERIOR_CONFIGURATIONS:
+        theta = theta[np.linspace(0, theta.shape[0] - 1,
+                                  POSTERIOR_CONFIGURATIONS).round().astype(int)]
+    conv = run.assembled.conversion
+    conflict = run.weighting.before if run.weighting is not None else run.conflict
+    sigma = problem.plane_sigma or (run.noise.misfit_mm if run.noise is not None else None)
+    prior = (cal.settings or {}).get("prior_std") or {}
+    return {
+        "model": model_to_dict(cal.model), "names": list(problem.names),
+        "phi": [float(v) for v in phi], "free": list(cal.free),
+        "covariance": np.asarray(cal.covariance, dtype=float).tolist(),
+        "planes": [{"label": sp.label, "normal": [float(v) for v in sp.normal],
+                    "offset_mm": float(sp.offset), "parallel": bool(sp.parallel),
+                    "offset_known": sp.offset_known} for sp in problem.planes],
+        "reference": run.assembled.labels[0],
+        "base_from_plane": None if conv is None else np.asarray(
+            conv.base_from_plane, dtype=float).tolist(),
+        "plane_sigma_mm": sigma, "configurations_rad": theta.tolist(),
+        "at_fault": [] if conflict is None else list(conflict.at_fault),
+        "prior_std": {nm: float(v) for nm, v in prior.items() if np.isfinite(v)},
+    }
+
+
+def created_now() -> str:
+    """RESULT.json ``created``: the current time, ISO 8601 UTC to the second
+    (``2026-03-01T14:05:09Z``)."""
+    now = datetime.datetime.now(datetime.UTC)
+    return now.isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def run_result_dict(run: CalibrationRun, provenance: dict | None = None, *,
+                    points: Touches | None = None,
+                    points_paths: list[str] | None = None,
+                    lists: bool | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
     ``provenance`` (version, command, environment, data and input file hashes, ...) is
     added as given: what ``planecal calibrate`` writes is this with its own provenance, so
-    the Python call and the command give the same numbers.
+    the Python call and the command give the same numbers. ``created`` (``created_now``)
+    is added unless the provenance has it. ``points``: external 3-D points (joint readings
+    and x, y, z in an instrument's frame, never used by the calibration) add ``accuracy``
+    (``measured.accuracy_dict``: nominal against calibrated); ``points_paths`` their files.
+    ``lists``: as ``result_dict`` (default: per-touch lists up to ``PER_TOUCH_LIST_MAX``
+    touches, summaries above); ``per_touch_table`` has the full lists.
     """
     cal = run.calibration
     extra = dict(provenance or {})
+    extra.setdefault("created", created_now())
     if run.assembled is None:  # point model
         assert isinstance(cal, PointCalibration)
         return point_result_dict(cal, extra)
@@ -366,9 +519,16 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
         "guard": None if run.guard is None else {
             "folds": run.guard.folds, "nominal_rms_mm": run.guard.nominal_rms,
             "calibrated_rms_mm": run.guard.calibrated_rms, "action": run.guard.action,
-            "note": run.guard.note},
+            "note": run.guard.note,
+            **_heldout_lists(run.guard, _listed(run.touches.count, lists))},
     })
+    if points is not None:
+        extra["accuracy"] = accuracy_dict(run, points, points_paths)
     extra["did_not_fit"] = run.did_not_fit
+    extra["decision"] = {"decision": run.decision, "reason": run.decision_reason}
+    extra["trust"] = trust_dict(run)
+    extra["touched_span"] = run.touched_span
+    extra["posterior"] = posterior_record(run)
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
         extra["std_conditional_on"] = list(hs["held"])
@@ -404,10 +564,100 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     if run.outliers is not None:
         extra["outliers"] = outlier_dict(run.outliers, cal, run.touches.theta,
                                          run.touches.lines, after=run.residuals_all_after)
+        if not _listed(run.touches.count, lists):
+            for k in ("normalised_all", "residuals_robust_mm", "residuals_all_after_mm"):
+                extra["outliers"][k] = None
     test = run.test
     problem = run.problem
     planes = getattr(problem, "planes", ())
-    return result_dict(cal, extra, test_theta=None if test is None or planes else test.theta)
+    return result_dict(cal, extra, test_theta=None if test is None or planes else test.theta,
+                       lists=lists)
+
+
+PER_TOUCH_COLUMNS = ("touch", "line", "plane", "set", "kept", "residual_before_mm",
+                     "residual_after_mm", "normalised_residual")
+"""Columns of ``per_touch_table`` (and of ``--residuals-out``), then q1..qn_corrected_deg
+for ILM fits."""
+
+
+def per_touch_table(run: CalibrationRun) -> dict[str, npt.NDArray]:
+    """Every touch's numbers, the full lists behind RESULT.json's ``per_touch`` summaries.
+
+    Column -> (m + mt,) array, calibration touches first, then the test touches: ``touch``
+    (1-based in its file set), ``line`` (file line, 0 when unknown), ``plane`` (label),
+    ``set`` ('calibration' or 'test'), ``kept`` (1 when the final fit used the touch; 0 for
+    a removed outlier and for test touches), ``residual_before_mm`` (nominal model) and
+    ``residual_after_mm`` (calibrated model: every touch, kept or removed),
+    ``normalised_residual`` (NaN where not fitted) and, for ILM fits, ``q<k>_corrected_deg``
+    (the corrected joint readings, NaN where not fitted). Plane touches only.
+    """
+    cal, t = run.calibration, run.touches
+    m = t.count
+    kept = np.asarray(run.kept, dtype=bool)
+    after = (run.residuals_all_after if run.residuals_all_after is not None
+             else np.full(m, np.nan))
+
+    def on_kept(values: npt.ArrayLike | None, shape: tuple[int, ...] = ()) -> FloatArray:
+        out = np.full((m, *shape), np.nan)
+        if values is not None:
+            out[kept] = np.asarray(values, dtype=float)
+        return out
+
+    before = on_kept(cal.residuals_before)
+    normalised = on_kept(cal.normalised_residuals)
+    labels = np.array(t.plane if t.plane is not None else ["reference"] * m, dtype=object)
+    cols: dict[str, list[npt.NDArray]] = {
+        "touch": [np.arange(1, m + 1)], "line": [np.asarray(t.lines or (0,) * m, dtype=int)],
+        "plane": [labels], "set": [np.full(m, "calibration", dtype=object)],
+        "kept": [kept.astype(int)], "residual_before_mm": [before],
+        "residual_after_mm": [after], "normalised_residual": [normalised]}
+    corrected = None
+    if cal.theta_corrected is not None:
+        corrected = on_kept(np.degrees(cal.theta_corrected), (t.theta.shape[1],))
+    test = run.test
+    if test is not None and cal.residuals_test is not None:
+        mt = test.count
+        test_labels = (test.plane if test.plane is not None else ["reference"] * mt)
+        nominal = run_result_test_before(run)
+        for k, v in (("touch", np.arange(1, mt + 1)),
+                     ("line", np.asarray(test.lines or (0,) * mt, dtype=int)),
+                     ("plane", np.array(test_labels, dtype=object)),
+                     ("set", np.full(mt, "test", dtype=object)), ("kept", np.zeros(mt, int)),
+                     ("residual_before_mm", nominal),
+                     ("residual_after_mm", np.asarray(cal.residuals_test, dtype=float)),
+                     ("normalised_residual", np.full(mt, np.nan))):
+            cols[k].append(v)
+        if corrected is not None:
+            corrected = np.vstack([corrected, np.full((mt, corrected.shape[1]), np.nan)])
+    table = {k: np.concatenate(v) for k, v in cols.items()}
+    if corrected is not None:
+        for j in range(corrected.shape[1]):
+            table[f"q{j + 1}_corrected_deg"] = corrected[:, j]
+    return table
+
+
+def run_result_test_before(run: CalibrationRun) -> FloatArray:
+    """(mt,) plane distances of the test touches with the nominal model (mm)."""
+    pb = run.problem
+    assert isinstance(pb, PlaneProblem) and pb.test_theta is not None
+    tp = (np.zeros(len(pb.test_theta), dtype=np.intp) if pb.test_plane_of is None
+          else np.asarray(pb.test_plane_of, dtype=np.intp))
+    loop = multi_plane_loop(pb.model.params.shape, tp, pb.planes)
+    return loop(pb.phi_bar, pb.test_theta)[0][:, 0]
+
+
+def _heldout_lists(g, listed: bool = True) -> dict:
+    """The guard's per-touch held-out residuals (mm, touch order), when it computed them;
+    above ``PER_TOUCH_LIST_MAX`` touches (``listed`` False) null, with their summaries."""
+    if g.nominal_residuals is None or g.calibrated_residuals is None:
+        return {}
+    if not listed:
+        return {"heldout_nominal_mm": None, "heldout_calibrated_mm": None,
+                "heldout_summaries": {
+                    "heldout_nominal_mm": residual_summary(g.nominal_residuals),
+                    "heldout_calibrated_mm": residual_summary(g.calibrated_residuals)}}
+    return {"heldout_nominal_mm": np.round(g.nominal_residuals, 6).tolist(),
+            "heldout_calibrated_mm": np.round(g.calibrated_residuals, 6).tolist()}
 
 
 def point_result_dict(cal: PointCalibration, extra: dict | None = None) -> dict:
