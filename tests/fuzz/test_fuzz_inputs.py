@@ -1,8 +1,9 @@
 """Fuzzing the CLI with every input format and hostile option values (issue 17, item 4).
 
-Each example runs ``planecal`` in-process (``harness.run_cli``) and checks: exit 0 or 2
-(1 only where documented), no traceback, one line on exit 2, no Python warning text,
-bounded wall time and traced memory, inputs unchanged. ``make test`` runs a fixed budget
+Each example runs ``planecal`` in a forked child (``harness.run_cli``) and checks: exit 0 or
+2 (1 only where documented), no traceback, one line on exit 2, no Python warning reaching
+main(), bounded CPU time (the child is killed past it) and traced memory, inputs unchanged,
+nothing written on exit 2, the outputs read back. ``make test`` runs a fixed budget
 (derandomized, about 250 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
 """
 
@@ -21,7 +22,9 @@ from strategies import (
     FLOAT_VALUES,
     GRID_VALUES,
     INT_VALUES,
+    aliased_yaml,
     mutated_lines,
+    point_csvs,
     result_docs,
     urdf_texts,
     yaml_texts,
@@ -29,9 +32,15 @@ from strategies import (
 
 from planecal.core.problem import Touches
 from planecal.data.io import load_model, touches_to_csv
+from planecal.output.robotfile import EXPORT_FORMATS
 from planecal.robot.builtin import builtin_text
 
 MAX_SECONDS = 30.0
+"""CPU seconds of one run (the child is killed past it: a hang)."""
+MONTECARLO_SECONDS = 90.0
+"""montecarlo --plane-noise-mm 100 refuses (grid targets pushed out of reach by the 100 mm
+endpoint noise) only after 200 IK tilts per target: 28.7 s of CPU measured (load 18), above
+the 30 s of the other runs; its time estimate (PLANECAL_MAX_SECONDS) does not count these."""
 MAX_MB = 600.0  # traced Python + numpy memory of one run
 
 
@@ -60,10 +69,22 @@ def base(tmp_path_factory):
     (d / "robot.urdf").write_text(description_to_urdf(load_description("ur5")))
     (d / "urdf.yaml").write_text("name: ur5 urdf\nframe: base\nurdf: robot.urdf\n"
                                  "base_link: base_link\ntip_link: link_6\ntool: [15, 0, 100]\n")
-    o = run_cli(["calibrate", "--robot", "puma560", "--data", d / "touches.csv", "--fix", "a2",
-                 "--plane-noise-mm", "0.25", "--outliers", "report", "--out",
-                 d / "RESULT.json"], [d / "touches.csv"])
-    assert o.code == 0, o.err
+    (d / "planes.yaml").write_text("- {label: table, z: 150, region: [300, 200]}\n"
+                                   "- {label: wall, point: [500, 0, 400], normal: [1, 0, 0]}\n")
+    assert run_cli(["simulate", "--robot", "puma560", "--measure", "points", "--points", "30",
+                    "--seed", "8", "--out", d / "points.csv"]).code == 0
+    # the unmodified inputs: clean runs (no Python warning: run_cli checks it; calibrate's
+    # statements about these touches, the scale and three outliers, are legitimate)
+    for argv, inputs in (
+            (["calibrate", "--robot", "puma560", "--data", d / "touches.csv", "--fix", "a2",
+              "--plane-noise-mm", "0.25", "--outliers", "report", "--out", d / "RESULT.json"],
+             [d / "touches.csv"]),
+            (["accuracy", "--robot", "puma560", "--points", d / "points.csv", "--quiet"],
+             [d / "points.csv"]),
+            (["simulate", "--robot", "ur5", "--planes", d / "planes.yaml", "--grid", "2x2",
+              "--random", "1", "--out", d / "planes_touches.csv"], [d / "planes.yaml"])):
+        o = run_cli(argv, inputs)
+        assert o.code == 0 and (o.err == "" or argv[0] == "calibrate"), o.err
     return d
 
 
@@ -78,12 +99,13 @@ def test_fuzz_touch_csv(base):
     text = (base / "touches.csv").read_text()
 
     @fuzz(50)
-    @given(mutated_lines(text), st.sampled_from(["calibrate", "observability"]))
+    @given(mutated_lines(text), st.sampled_from(["calibrate", "calibrate --auto-fix",
+                                                 "observability"]))
     def check(csv, command):
         p = _case(base, "t.csv", csv)
-        argv = ([command, "--robot", "puma560", "--data", p, "--fix", "a2"]
-                + (["--plane-noise-mm", "0.25", "--out", p.parent / "R.json"]
-                   if command == "calibrate" else ["--quiet"]))
+        argv = ([*command.split(), "--robot", "puma560", "--data", p, "--fix", "a2"]
+                + (["--plane-noise-mm", "0.25", "--out", p.parent / "R.json", "--model-out",
+                    p.parent / "M.yaml"] if command.startswith("calibrate") else ["--quiet"]))
         run_cli(argv, [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
@@ -111,11 +133,16 @@ def test_fuzz_description_yaml(base):
     text = (base / "ur5.yaml").read_text()
 
     @fuzz(30)
-    @given(yaml_texts(text))
-    def check(yml):
+    @given(yaml_texts(text), st.sampled_from(["observability", "observability", "calibrate"]),
+           st.sampled_from(EXPORT_FORMATS))
+    def check(yml, command, fmt):
         p = _case(base, "d.yaml", yml)
-        run_cli(["observability", "--robot", p, "--data", base / "touches.csv", "--quiet"],
-                [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+        argv = [command, "--robot", p, "--data", base / "touches.csv"]
+        export = p.parent / ("e.urdf" if fmt.startswith("urdf") else "e.yaml")
+        argv += (["--quiet"] if command == "observability" else  # the export is read back
+                 ["--no-guard", "--out", p.parent / "R.json", "--export", export,
+                  "--export-format", fmt] + (["--ur-hash", "calib_26"] if fmt == "ur" else []))
+        run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
 
     check()
 
@@ -203,6 +230,69 @@ def test_fuzz_option_values(base):
             argv = [*argv, "--out", d / "out.csv"]
         if cmd == "calibrate":
             argv = [*argv, "--out", d / "R.json"]
-        run_cli(argv, [base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+        run_cli(argv, [base / "touches.csv"], max_mb=MAX_MB,
+                max_seconds=MONTECARLO_SECONDS if cmd == "montecarlo" else MAX_SECONDS)
 
     check()
+
+
+def test_fuzz_planes_yaml(base):
+    """planes.yaml (issue 26): mutated lines and YAML aliases, through simulate and plan."""
+    text = (base / "planes.yaml").read_text()
+
+    @fuzz(16)  # plan costs about 2 s of CPU, simulate 0.5 s
+    @given(st.one_of(yaml_texts(text), aliased_yaml(text)),
+           st.sampled_from(["simulate", "simulate", "simulate", "plan"]))
+    def check(yml, command):
+        p = _case(base, "planes.yaml", yml)
+        if command == "simulate":
+            argv = ["simulate", "--robot", "ur5", "--planes", p, "--grid", "2x2", "--random",
+                    "1", "--out", p.parent / "s.csv"]
+        else:
+            argv = ["plan", "--robot", "ur5", "--planes", p, "--count", "30", "--candidates",
+                    "60", "--quiet", "--out", p.parent / "plan.csv"]
+        run_cli(argv, [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_yaml_aliases(base):
+    """YAML aliases under every accepted key (issue 26: a billion laughs under tool: ran
+    for minutes and gigabytes): laughs of every depth, recursive, shared and undefined."""
+    texts = {name: (base / name).read_text() for name in ("model.yaml", "ur5.yaml",
+                                                          "urdf.yaml", "planes.yaml")}
+
+    @fuzz(24)
+    @given(st.sampled_from(sorted(texts)).flatmap(
+        lambda name: st.tuples(st.just(name), aliased_yaml(texts[name]))))
+    def check(case):
+        name, yml = case
+        p = _case(base, name, yml)
+        if name == "urdf.yaml":
+            (p.parent / "robot.urdf").write_text((base / "robot.urdf").read_text())
+        if name == "planes.yaml":
+            argv = ["simulate", "--robot", "ur5", "--planes", p, "--grid", "2x2", "--random",
+                    "1", "--out", p.parent / "s.csv"]
+        else:
+            argv = ["observability", "--robot", p, "--data", base / "touches.csv", "--quiet"]
+            if name == "model.yaml":
+                argv += ["--fix", "a2"]
+        run_cli(argv, [p, base / "touches.csv"], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+
+
+def test_fuzz_accuracy_points(base):
+    """accuracy --points (issue 26): mutated CSVs and degenerate sets (few, repeated, equal
+    or collinear points) are one line or a score; RESULT read back."""
+    text = (base / "points.csv").read_text()
+
+    @fuzz(30)
+    @given(point_csvs(text))
+    def check(csv):
+        p = _case(base, "points.csv", csv)
+        run_cli(["accuracy", "--robot", "puma560", "--points", p, "--out", p.parent / "a.json",
+                 "--quiet"], [p], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+
+    check()
+

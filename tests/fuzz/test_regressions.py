@@ -1,6 +1,6 @@
 """Every failure of issue 17 as a regression example.
 
-Each case states the wall time and the traced memory it may use (``run_cli`` fails the
+Each case states the CPU time and the traced memory it may use (``run_cli`` fails the
 test beyond them) and the message it must give. Before the fixes these were tracebacks,
 hangs (> 30 s) or runs of 1-5 GB.
 """
@@ -20,7 +20,7 @@ from planecal.data.io import load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
 
 QUICK = {"max_seconds": 5.0, "max_mb": 50.0}
-"""A refusal: under 5 s and 50 MB of traced memory."""
+"""A refusal: under 5 s of CPU time and 50 MB of traced memory."""
 
 
 @pytest.fixture(scope="module")
@@ -207,11 +207,12 @@ def test_urdf_structure_messages(data, tmp_path, old, new, pattern):
 
 # --------------------------------------------------------------------------- hand-made
 def test_recursive_yaml_alias(data, tmp_path):
-    """Was: RecursionError in io.py walk."""
+    """Was: RecursionError in io.py walk; then "each row is a mapping". Now refused when
+    parsed (issue 26), in every YAML planecal reads."""
     m = tmp_path / "m.yaml"
     m.write_text("name: r\nlinks: &a [{d: 1}, *a]\n")
     refused(["observability", "--robot", m, "--data", data / "t.csv"], [m],
-            "each row is a mapping")
+            "m.yaml:2: a YAML alias refers to a value that contains it")
 
 
 def test_billion_laughs_model(data, tmp_path):
@@ -241,8 +242,10 @@ def test_description_mixed_key_types_and_huge_int(data, tmp_path):
 
 
 def test_100k_row_model_is_refused_fast(data, tmp_path):
-    """Was: > 400 s (quadratic membership in model.defined_names). Now about 6 s (two
-    libyaml parses of a 1.1 MB file), untraced: tracemalloc would triple the time."""
+    """Was: > 400 s (quadratic membership in model.defined_names); then 29 s of wall time
+    at load 6-10 failed a 20 s wall bound (issue 26). Now one libyaml parse of the 1.1 MB
+    file with its alias check and line map (load_robot parsed it twice): 5.9 s of CPU time
+    measured at load 22, bounded in CPU time; untraced: tracemalloc would triple it."""
     m = tmp_path / "m.yaml"
     m.write_text("name: long\nlinks:\n" + "  - {d: 1}\n" * 100_000)
     refused(["observability", "--robot", m, "--data", data / "t.csv"], [m],
@@ -359,9 +362,12 @@ def test_calibrate_plane_noise_inf(data):
 
 
 def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
-    """Was: a report folder could mix new PNGs with an old report.html. A run that dies
-    after the PNGs leaves no report.html at all (the old one is removed first)."""
+    """Was: a report folder could mix new PNGs with an old report.html. Now (issue 26) a
+    run that dies while writing leaves the folder as it was (all outputs or none: the
+    harness checks that exit 130 wrote nothing); and write_report outside an output set
+    removes the old report.html before the new PNGs, so it never sits beside them."""
     import planecal.output.htmlreport as hr
+    from planecal.data.io import output_set
 
     o = run_cli(["calibrate", "--robot", "puma560", "--data", data / "t.csv", "--fix", "a2",
                  "--out", tmp_path / "R.json"], [data / "t.csv"])
@@ -369,6 +375,7 @@ def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
     rep = tmp_path / "rep"
     rep.mkdir()
     (rep / "report.html").write_text("old report")
+    real = hr.write_text
 
     def dies(path, text):
         raise KeyboardInterrupt
@@ -377,8 +384,21 @@ def test_report_never_mixes_old_html_with_new_pngs(data, tmp_path, monkeypatch):
     o = run_cli(["report", tmp_path / "R.json", "--out", rep], [tmp_path / "R.json"],
                 max_seconds=30, max_mb=800, trace=False, extra_codes=(130,))
     assert o.code == 130
+    assert sorted(p.name for p in rep.iterdir()) == ["report.html"]
+    assert (rep / "report.html").read_text() == "old report"
+    import json
+
+    doc = json.loads((tmp_path / "R.json").read_text())
+    with pytest.raises(KeyboardInterrupt):  # the library without an output set
+        hr.write_report(doc, rep)
     assert not (rep / "report.html").exists()
     assert any(p.suffix == ".png" for p in rep.iterdir())
+    monkeypatch.setattr(hr, "write_text", real)
+    with output_set():  # in a set: the old html is removed at the end, then the new written
+        (rep / "report.html").write_text("old report")
+        hr.write_report(doc, rep)
+        assert (rep / "report.html").read_text() == "old report"
+    assert "<html" in (rep / "report.html").read_text()
 
 
 def test_python_warnings_become_planecal_warnings():

@@ -103,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"{nm:>8}{pn:>11.4f}{pi:>11.4f}{std_display(nm, nls.std[nm]):>9.4f}"
                      f"{std_display(nm, ilm.std[nm]):>9.4f}")
 
-    out.mkdir(parents=True, exist_ok=True)
     cal_t, test_t = touches_of(exp)
     # the report: the same NLS fit through the pipeline (guard, predicted tip std, 3-D view),
     # scored against a simulated laser tracker (never used by the calibration)
