@@ -11,7 +11,7 @@ from planecal.data.io import load_model
 from planecal.errors import InputError
 from planecal.robot.convert import fit_plane, to_identification
 from planecal.robot.describe import description_fk, description_to_yaml, from_standard_dh
-from planecal.robot.export import ExportError, to_description
+from planecal.robot.export import ExportError, placed_base_from_plane, to_description
 from planecal.robot.load import description_from_dict, load_description
 from planecal.robot.urdf import description_from_urdf, description_to_urdf
 
@@ -202,8 +202,12 @@ def test_calibrated_export(arm):
     rng = np.random.default_rng(11)
     cal = _calibrated(conv, rng)
     r = rng.uniform(-3, 3, (50, desc.n_joints))
-    bfp = conv.base_from_plane
+    bfp = placed_base_from_plane(conv, cal)  # the calibrated first link on the nominal one
     want = tip_position(cal.params, r) @ bfp[:3, :3].T + bfp[:3, 3]
+    plane = conv.base_from_plane  # the nominal plane fit: placement='plane'
+    np.testing.assert_allclose(
+        description_fk(to_description(conv, cal, hayati="beta", placement="plane"), r),
+        tip_position(cal.params, r) @ plane[:3, :3].T + plane[:3, 3], atol=1e-9)
     with pytest.raises(ExportError, match="Hayati row with beta"):
         to_description(conv, cal)
     beta = to_description(conv, cal, hayati="beta")
@@ -221,8 +225,14 @@ def test_calibrated_export(arm):
             atol=1e-4)
     gen = to_description(conv, cal, "general")
     np.testing.assert_allclose(description_fk(gen, r), want, atol=1e-9)
-    with pytest.raises(InputError, match="standard_dh"):
-        to_description(conv, cal, "modified_dh", hayati="beta")
+    # modified DH with Hayati's beta before the joint rotation: exact, and read back
+    mod = to_description(conv, cal, "modified_dh", hayati="beta")
+    np.testing.assert_allclose(description_fk(mod, r), want, atol=1e-9)
+    again = description_from_dict(yaml.safe_load(description_to_yaml(mod)), "m.yaml")
+    np.testing.assert_allclose(description_fk(again, r), want, atol=1e-7)
+    # the first link sits where the nominal one is: base, joint 1's offset and d nominal
+    np.testing.assert_array_equal(beta.base, desc.base)
+    np.testing.assert_array_equal(beta.table[0, :2], desc.table[0, :2])
 
 
 def test_urdf_export_round_trip(tmp_path):

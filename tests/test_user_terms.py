@@ -23,7 +23,7 @@ from planecal.output.report import description_table, run_result_dict, run_summa
 from planecal.output.robotfile import export_robot
 from planecal.robot.convert import to_identification
 from planecal.robot.describe import description_fk, rot_z, xyz_rpy_from_transform
-from planecal.robot.export import to_description
+from planecal.robot.export import placed_base_from_plane, to_description
 from planecal.robot.load import description_from_dict, load_description
 from planecal.robot.terms import Entry, parse_entry, with_entries
 from planecal.robot.urdf import description_from_urdf, description_to_urdf
@@ -161,7 +161,9 @@ def test_an_entry_that_cannot_be_held_alone_is_refused():
     desc = load_description("ur5")
     touches = _touches(desc, [("floor", [0, 0, 1], [0, 0, -150])], np.random.default_rng(2),
                        count=30)
-    with pytest.raises(InputError, match="cannot be held alone"):
+    # UR5 axes 2-4 are parallel: only the sum of their d's is determined
+    with pytest.raises(InputError, match="joint2.d is not determined by plane touches: .*"
+                                         "parallel axes"):
         calibrate(desc, touches, CalibrationOptions(fixed_entries={"joint2.d": 5.0}))
 
 
@@ -238,8 +240,9 @@ def motoman_run():
 
 
 def _want(run, r):
+    """The calibrated tips in the base frame, its first link placed on the nominal one."""
     conv = run.assembled.conversion
-    bfp = conv.base_from_plane
+    bfp = placed_base_from_plane(conv, run.model)
     return tip_position(run.model.params, r) @ bfp[:3, :3].T + bfp[:3, 3]
 
 

@@ -72,6 +72,12 @@ class Assembled:
     notes: tuple[str, ...]
     plane_fits: dict
 
+    @property
+    def held_reasons(self) -> dict[str, str]:
+        """Parameter -> why it is held, for the parameters held for frozen joints."""
+        return {nm: f"joint {_row_of(nm)} never moves in these touches, so this cannot be "
+                    "separated from its neighbours' parameters" for nm in self.held}
+
 
 SEPARATION_TOLERANCE_MM = 10.0
 SEPARATION_TOLERANCE_FRACTION = 0.2

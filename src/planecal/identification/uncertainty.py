@@ -76,9 +76,10 @@ SCALE_NOMINAL_WARNING = (
     "give a measured length (e.g. option fixed=joint4.d=302.7, in mm) or the known "
     "separation of two parallel planes (option separations)")
 FRAME_STATEMENT = (
-    "the base frame is not calibrated by a plane: a plane fixes 3 of its 6 degrees of "
-    "freedom, and the exported base frame is the nominal one placed by the fit of the "
-    "reference plane to the nominal tip points")
+    "the base frame is not calibrated by a plane: touches see the robot relative to the "
+    "planes, never relative to its base, so the exported robot keeps its first link where "
+    "the nominal description has it (axis 1, joint 1's offset and its height along axis 1: "
+    "the entries marked not determined) and everything after it is calibrated")
 
 
 def scale_info(problem: PlaneProblem, cal: Calibration, *, given: tuple[str, ...] = (),

@@ -24,15 +24,16 @@ from planecal.identification.uncertainty import FRAME_STATEMENT
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription
-from planecal.robot.export import to_description
 from planecal.robot.terms import (
     COLUMNS,
+    Entry,
     calibrated_description,
     has_table,
     joint_names,
     table_jacobian,
     table_std,
     tool_std,
+    undetermined_entries,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -227,13 +228,28 @@ def _cell(value_si: float, is_len: bool, digits: int = 9) -> float:
 @dataclass(frozen=True)
 class _DescriptionTerms:
     """What the user's-terms tables of one run share: the conversion, the user's
-    description, the calibrated one in its convention, and the table Jacobian."""
+    description, the calibrated one in its convention, the table Jacobian and the entries
+    plane touches do not determine (entry -> reason)."""
 
     conv: Conversion
     user: RobotDescription
     calibrated: RobotDescription
     convention: str
     J: FloatArray
+    undetermined: dict[Entry, str]
+
+
+def held_reasons(run: CalibrationRun) -> dict[str, str]:
+    """Identification parameter -> why it is held, for what the run held without a value
+    the user gave: frozen joints, auto-fix, ``fixed`` names."""
+    out: dict[str, str] = {}
+    for nm in run.options.fixed:
+        out[nm] = f"held at its nominal value (option fixed={nm})"
+    for nm, why in zip(run.auto_fixed, run.auto_fix_reasons, strict=False):
+        out[nm] = "auto-fix holds it at its nominal value: the touches cannot determine it"
+    if run.assembled is not None:
+        out.update(run.assembled.held_reasons)
+    return out
 
 
 def _terms(run: CalibrationRun) -> _DescriptionTerms | None:
@@ -245,8 +261,15 @@ def _terms(run: CalibrationRun) -> _DescriptionTerms | None:
     conv = asm.conversion
     calibrated, convention = calibrated_description(conv, run.model)
     user = run.description if run.description is not None else conv.description
-    _, J = table_jacobian(conv, run.model, run.calibration.free)
-    return _DescriptionTerms(conv, user, calibrated, convention, J)
+    free = run.calibration.free
+    _, J = table_jacobian(conv, run.model, free)
+    undetermined = undetermined_entries(conv, run.model, free, held_reasons(run))
+    return _DescriptionTerms(conv, user, calibrated, convention, J, undetermined)
+
+
+STATUS_TEXT = {"given": "held (given)", "nominal": "held (nominal)",
+               "not_determined": "not determined"}
+"""The std column of a held or not-determined entry in the printed table."""
 
 
 def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = None
@@ -254,10 +277,16 @@ def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = Non
     """RESULT.json ``description_table``: the user's DH table, nominal and calibrated.
 
     One row per joint: ``joint`` (1-based), ``name`` (the description's joint name or None),
-    ``entry`` ('joint4': the prefix of ``--fix joint4.d=...``), and per column
-    (theta_offset, d, a, alpha; ``beta`` only on a row that needs it) ``nominal``,
-    ``calibrated``, ``correction`` (mm or deg), ``std`` (mm or mrad), ``unit``,
-    ``std_unit`` and ``held`` (None, 'given' or 'nominal'). The calibrated table is
+    ``entry`` ('joint4': the prefix of ``--fix joint4.d=...``), ``convention`` (the user's:
+    standard_dh or modified_dh), and per column (theta_offset, d, a, alpha; ``beta`` only on
+    a row that needs it; for modified DH a, alpha and beta are a_{j-1}, alpha_{j-1},
+    beta_{j-1} as the user writes them) ``nominal``, ``calibrated``, ``correction`` (mm or
+    deg), ``std`` (mm or mrad), ``unit``, ``std_unit``, ``held`` (None, 'given' or
+    'nominal'), ``status`` ('calibrated', 'given', 'nominal' or 'not_determined') and
+    ``reason`` (why an entry is not determined, else None). A not-determined entry (the
+    base frame and the planes own it, a joint that never moves, ...:
+    ``robot.terms.undetermined_entries``) is kept at its nominal value, ``held`` 'nominal',
+    ``std`` None (no std: the touches say nothing about it). The calibrated table is
     ``export.to_description`` of the calibrated model in the description's convention; the
     std propagates the calibration covariance through the central-difference Jacobian of
     that table w.r.t. the identification parameters. None when the robot has no DH table.
@@ -266,14 +295,10 @@ def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = Non
     terms = _terms(run) if terms is None else terms
     if terms is None:
         return None
-    conv, user, calibrated, convention = (terms.conv, terms.user, terms.calibrated,
-                                          terms.convention)
+    user, calibrated, convention = terms.user, terms.calibrated, terms.convention
     cal = run.calibration
     assert user.table is not None and calibrated.table is not None
     nominal_table = np.asarray(user.table, dtype=float)
-    if convention != user.convention:  # modified DH that needs a beta: both as standard DH
-        nominal_table = np.asarray(to_description(conv, conv.model, "standard_dh",
-                                                  hayati="beta").table, dtype=float)
     n = user.n_joints
     std = table_std(terms.J, cal.covariance, n)
     names = joint_names(user)
@@ -283,16 +308,21 @@ def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = Non
     for j in range(n):
         row: dict = {"joint": j + 1, "name": names[j] if names else None,
                      "entry": f"joint{j + 1}", "convention": convention}
-        cols = list(COLUMNS) + (["beta"] if abs(calibrated.table[j, 4]) > 1e-12 else [])
+        cols = list(COLUMNS) + (["beta"] if abs(calibrated.table[j, 4]) > 1e-12 or
+                                abs(nominal_table[j, 4]) > 1e-12 else [])
         for k, c in enumerate(cols):
             is_len = c in ("d", "a")
-            nom = _cell(nominal_table[j, k] if k < nominal_table.shape[1] else 0.0, is_len)
+            nom = _cell(nominal_table[j, k], is_len)
             val = _cell(calibrated.table[j, k], is_len)
             h = held.get((j, c))
+            why = None if h or c == "beta" else terms.undetermined.get(Entry(j, c))
+            status = h or ("not_determined" if why else "calibrated")
+            sd = 0.0 if h else None if why else _clean(std[j, k] * (1.0 if is_len else 1e3), 9)
             row[c] = {"nominal": nom, "calibrated": val, "correction": _clean(val - nom, 9),
-                      "std": 0.0 if h else _clean(std[j, k] * (1.0 if is_len else 1e3), 9),
-                      "unit": "mm" if is_len else "deg",
-                      "std_unit": "mm" if is_len else "mrad", "held": h}
+                      "std": sd, "unit": "mm" if is_len else "deg",
+                      "std_unit": "mm" if is_len else "mrad",
+                      "held": h or ("nominal" if why else None), "status": status,
+                      "reason": why}
         out.append(row)
     return out
 
@@ -300,46 +330,71 @@ def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = Non
 def description_tool(run: CalibrationRun, terms: _DescriptionTerms | None = None
                      ) -> dict | None:
     """RESULT.json ``description_tool``: the probe point in the last frame (x, y, z mm),
-    nominal, calibrated, correction and std, like ``description_table``."""
+    nominal, calibrated, correction and std, like ``description_table`` (also ``status``
+    'calibrated' or 'not_determined', and ``reason``; a not-determined axis has std None)."""
     terms = _terms(run) if terms is None else terms
     if terms is None:
         return None
     user, calibrated = terms.user, terms.calibrated
     sd = tool_std(terms.J, run.calibration.covariance, user.n_joints)
-    return {ax: {"nominal": _clean(user.tool[i]), "calibrated": _clean(calibrated.tool[i]),
-                 "correction": _clean(calibrated.tool[i] - user.tool[i]),
-                 "std": _clean(sd[i]), "unit": "mm", "std_unit": "mm"}
-            for i, ax in enumerate("xyz")}
+    out = {}
+    for i, ax in enumerate("xyz"):
+        why = terms.undetermined.get(ax)
+        out[ax] = {"nominal": _clean(user.tool[i]), "calibrated": _clean(calibrated.tool[i]),
+                   "correction": _clean(calibrated.tool[i] - user.tool[i]),
+                   "std": None if why else _clean(sd[i]), "unit": "mm", "std_unit": "mm",
+                   "status": "not_determined" if why else "calibrated", "reason": why}
+    return out
+
+
+_TEXT_ORDER = {"standard_dh": (*COLUMNS, "beta"),
+               "modified_dh": ("alpha", "a", "beta", "theta_offset", "d")}
+"""Column order of the printed table: as the user writes the rows."""
 
 
 def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
                            tool: dict | None = None) -> str:
     """Text of ``description_table``: one line per entry (mm and deg; std mm and mrad),
-    then the tool point (``tool``: ``description_tool``'s, or computed from ``run``)."""
+    the not-determined entries and why, then the tool point (``tool``:
+    ``description_tool``'s, or computed from ``run``)."""
     conv = rows[0].get("convention", "") if rows else ""
     L = [f"your DH table ({conv}; lengths mm, angles deg, std mm / mrad):",
-         f"{'entry':>22} {'nominal':>11} {'calibrated':>11} {'correction':>11} {'std':>9}"]
+         f"{'entry':>22} {'nominal':>11} {'calibrated':>11} {'correction':>11} {'std':>14}"]
+    reasons: dict[str, list[str]] = {}
     for row in rows:
         who = row["entry"] + (f" ({row['name']})" if row.get("name") else "")
-        for c in (*COLUMNS, "beta"):
+        for c in _TEXT_ORDER.get(conv, (*COLUMNS, "beta")):
             if c not in row:
                 continue
             e = row[c]
-            std = {"given": "held (given)", "nominal": "held (nominal)"}.get(
-                e["held"] or "", fmt(e["std"], 4, 9))
+            status = e.get("status") or e["held"] or ""
+            std = STATUS_TEXT[status] if status in STATUS_TEXT else fmt(e["std"], 4, 9)
+            unit = e["unit"] if e["unit"] == "mm" else "deg (std mrad)"
             L.append(f"{who + '.' + c:>22} {fmt(e['nominal'], 4, 11)} "
-                     f"{fmt(e['calibrated'], 4, 11)} {fmt(e['correction'], 4, 11)} {std:>9}"
-                     f"  {e['unit']}")
+                     f"{fmt(e['calibrated'], 4, 11)} {fmt(e['correction'], 4, 11)} "
+                     f"{std:>14}  {unit}")
+            if status == "not_determined":
+                reasons.setdefault(str(e.get("reason")), []).append(f"{row['entry']}.{c}")
+    for why, entries in reasons.items():
+        L.append(f"  not determined by plane touches, kept at nominal in the table and every "
+                 f"export: {', '.join(entries)}: {why}")
     if any("beta" in row for row in rows):
-        L.append("  beta: Hayati's extra rotation Ry(beta) after the row (nearly parallel "
-                 "axes), rows " + ", ".join(r["entry"] for r in rows if "beta" in r))
+        where = ("after the row" if conv != "modified_dh" else
+                 "before the joint rotation, with the row's alpha and a")
+        L.append(f"  beta: Hayati's extra rotation Ry(beta) {where} (nearly parallel axes), "
+                 "rows " + ", ".join(r["entry"] for r in rows if "beta" in r))
     if tool is None and run is not None:
         tool = description_tool(run)
     if tool:
         L.append("  tool point (mm): " + ", ".join(
             f"{ax} {fmt(tool[ax]['calibrated'], 4)} (correction "
-            f"{fmt(tool[ax]['correction'], 4)}, std {fmt(tool[ax]['std'], 4)})"
-            for ax in "xyz"))
+            f"{fmt(tool[ax]['correction'], 4)}, "
+            + ("not determined" if tool[ax].get("std") is None else
+               f"std {fmt(tool[ax]['std'], 4)}") + ")" for ax in "xyz"))
+        for ax in "xyz":
+            if tool[ax].get("std") is None:
+                L.append(f"  tool {ax} not determined by plane touches, kept at nominal: "
+                         f"{tool[ax].get('reason')}")
     return "\n".join(L)
 
 

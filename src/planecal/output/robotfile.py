@@ -3,11 +3,13 @@
 Formats (``EXPORT_FORMATS``; ``resolve_export_format`` picks one from the file name):
 
 - ``dh``: the description's own convention (standard or modified DH), in its base frame.
-  A row gets a ``beta`` key (Hayati's Ry(beta) after the row: Rz Tz Tx Rx Ry) only where
-  the calibrated axes need it (nearly parallel neighbours, a Hayati row of the
-  identification model); every other row is a plain DH row. The file header says which rows
-  need beta. Modified DH cannot hold a beta: such a calibration is written as standard DH.
-- ``standard_dh``, ``modified_dh``: that convention (``modified_dh`` refuses a beta).
+  A row gets a ``beta`` key (Hayati's extra rotation Ry(beta)) only where the calibrated
+  axes need it (nearly parallel neighbours, a Hayati row of the identification model);
+  every other row is a plain DH row. Standard DH: Ry(beta) after the row (Rz Tz Tx Rx Ry).
+  Modified DH: beta belongs with the row's alpha and a (alpha_{j-1}, a_{j-1}), Ry(beta)
+  before the joint rotation (Rx Tx Ry Rz Tz). The file header says which rows carry beta
+  and how.
+- ``standard_dh``, ``modified_dh``: that convention.
 - ``dh_common_normal``: the alternative for a target without beta: plain standard DH rows
   rebuilt from the calibrated axes with common normals (exact, but nearly parallel axes
   give large d values, stated in the header).
@@ -33,17 +35,19 @@ from planecal.data.io import write_text
 from planecal.errors import InputError
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import description_to_yaml
-from planecal.robot.export import ExportError, to_description
+from planecal.robot.export import to_description
 from planecal.robot.ur import ur_kinematics_yaml
 from planecal.robot.urdf import description_to_urdf, patch_urdf, patched_tool
 
 EXPORT_FORMATS = ("dh", "standard_dh", "modified_dh", "dh_common_normal", "urdf",
                   "urdf_calibration", "ur")
 
-BASE_NOTE = ("base: {xyz: [x, y, z] mm, rpy: [roll, pitch, yaw] deg} is the transform from "
-             "the robot base frame to frame 0 (on axis 1), R = Rz(yaw) Ry(pitch) Rx(roll) "
-             "(URDF fixed-axis rpy); a plane does not calibrate the base frame: it is the "
-             "nominal base placed by the fit of the reference plane")
+BASE_NOTE = ("base: {xyz: [x, y, z] mm, rpy: [roll, pitch, yaw] deg} (written when not the "
+             "identity) is the transform from the robot base frame to frame 0, R = Rz(yaw) "
+             "Ry(pitch) Rx(roll) (URDF fixed-axis rpy); a plane does not calibrate the base "
+             "frame: the calibrated robot is placed with its first link where the nominal "
+             "one is (base, joint 1's offset and d, for modified DH also its alpha and a at "
+             "their nominal values; plane touches cannot determine them)")
 
 
 def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None) -> str:
@@ -136,20 +140,17 @@ def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | 
                      "normals (exact up to the written decimals); largest |d| "
                      f"{desc.meta.get('max_abs_d', 0.0):.6g} mm (nearly parallel axes meet "
                      "far away: a controller may refuse such a table; then use urdf)")
-    elif convention == "modified_dh":
-        try:
-            desc = to_description(conv, model, "modified_dh")
-        except ExportError as err:  # a beta is needed
-            if fmt == "modified_dh":
-                raise InputError(f"--export-format modified_dh: {err}") from err
-            desc = to_description(conv, model, "standard_dh", hayati="beta")
-            convention = "standard_dh"
-            notes.append("written as standard DH: modified DH has no beta, which these "
-                         "calibrated axes need")
     else:
-        desc = to_description(conv, model, "standard_dh", hayati="beta")
+        desc = to_description(conv, model, convention, hayati="beta")
     rows = _beta_rows(desc)
-    if rows:
+    if rows and convention == "modified_dh":
+        notes.append(
+            f"beta (Hayati's Ry(beta), modified DH: Rx(alpha) Tx(a) Ry(beta) Rz(theta) Tz(d), "
+            f"beta with the row's alpha_(j-1) and a_(j-1)) only on row(s) "
+            f"{', '.join(map(str, rows))}, whose axes j-1 and j are nearly parallel after "
+            "calibration; every other row is plain modified DH. A target without beta: "
+            "--export-format dh_common_normal (plain standard DH, exact, large d) or urdf")
+    elif rows:
         notes.append(
             f"beta (Hayati's Ry(beta) after the row: Rz Tz Tx Rx Ry) only on row(s) "
             f"{', '.join(map(str, rows))}, whose calibrated axes are nearly parallel to the "

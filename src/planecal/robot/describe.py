@@ -17,7 +17,11 @@ controller or the touch CSV reports, rad), ``s_j = +-1`` its sign and ``c_j`` it
   An optional ``beta`` per row appends ``Ry(beta)`` (Hayati's extension; written by
   ``export.to_description(..., hayati='beta')``).
 - modified DH (Craig), row j = ``{alpha, a, theta_offset, d}`` with alpha, a meaning
-  alpha_{j-1}, a_{j-1}: ``A_j = Rx(alpha) Tx(a) Rz(q_j) Tz(d)``.
+  alpha_{j-1}, a_{j-1}: ``A_j = Rx(alpha) Tx(a) Rz(q_j) Tz(d)``. An optional ``beta`` (also
+  meaning beta_{j-1}) inserts Hayati's ``Ry(beta)`` after ``Tx(a)``:
+  ``A_j = Rx(alpha) Tx(a) Ry(beta) Rz(q_j) Tz(d)``, the same extra rotation as standard DH's
+  ``Ry(beta)`` at the end of row j-1 (written by ``export.to_description(...,
+  'modified_dh', hayati='beta')`` only on a row whose axes j-1, j are nearly parallel).
 - URDF: the joint origins between ``base_link`` and ``tip_link``, fixed joints folded in;
   each revolute axis ``u`` is turned onto z by a constant rotation folded into the
   neighbouring ``F``. Readings are the URDF joint positions (m -> mm on the way in).
@@ -62,7 +66,7 @@ _DESC_KEYS = frozenset({
     "joint_signs", "urdf", "base_link", "tip_link", "joint_offsets",
 })
 _STD_ROW = frozenset({"theta_offset", "d", "a", "alpha", "beta"})
-_MOD_ROW = frozenset({"alpha", "a", "theta_offset", "d"})
+_MOD_ROW = frozenset({"alpha", "a", "theta_offset", "d", "beta"})
 
 
 class DescriptionError(PlanecalError):
@@ -111,6 +115,12 @@ def xyz_rpy_from_transform(t: FloatArray) -> tuple[FloatArray, FloatArray]:
         yaw = math.atan2(r[1, 0], r[0, 0])
         roll = math.atan2(r[2, 1], r[2, 2])
     return t[:3, 3].copy(), np.array([roll, pitch, yaw])
+
+
+def modified_link(row: FloatArray) -> FloatArray:
+    """The part ``Rx(alpha) Tx(a) Ry(beta)`` of a modified DH row [theta_offset, d, a, alpha,
+    beta] (mm, rad) that comes before its joint rotation."""
+    return rot_x(row[3]) @ trans(row[2], 0, 0) @ rot_y(row[4])
 
 
 def std_dh_row(d: float, a: float, alpha: float, beta: float = 0.0) -> FloatArray:
@@ -300,23 +310,22 @@ def from_modified_dh(
     ball_radius: float | None = None,
     source: str = "",
 ) -> RobotDescription:
-    """Description from a modified (Craig) DH table (n, 4).
+    """Description from a modified (Craig) DH table (n, 4 or 5).
 
-    Columns [theta_offset, d, a_{j-1}, alpha_{j-1}], mm and rad.
+    Columns [theta_offset, d, a_{j-1}, alpha_{j-1}(, beta_{j-1})], mm and rad: row j is
+    ``Rx(alpha) Tx(a) Ry(beta) Rz(q_j) Tz(d)`` (beta, Hayati's, only for nearly parallel
+    axes j-1 and j; 0 otherwise).
     """
     table = np.array(table, dtype=float)
-    if table.shape[1] == 5:
-        if np.any(table[:, 4] != 0):
-            raise DescriptionError("modified DH rows have no beta")
-        table = table[:, :4]
-    table = np.hstack([table, np.zeros((table.shape[0], 1))])
+    if table.shape[1] == 4:
+        table = np.hstack([table, np.zeros((table.shape[0], 1))])
     base = np.eye(4) if base is None else np.asarray(base, dtype=float)
     n = table.shape[0]
-    fixed = [base @ rot_x(table[0, 3]) @ trans(table[0, 2], 0, 0)]
+    fixed = [base @ modified_link(table[0])]
     for j in range(n):
         f = trans(0, 0, table[j, 1])
         if j + 1 < n:
-            f = f @ rot_x(table[j + 1, 3]) @ trans(table[j + 1, 2], 0, 0)
+            f = f @ modified_link(table[j + 1])
         fixed.append(f)
     return RobotDescription(
         name=name, fixed=np.array(fixed), signs=np.ones(n) if signs is None else signs,

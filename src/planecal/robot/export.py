@@ -4,6 +4,19 @@ The inverse direction of ``planecal.robot.convert.to_identification``: ``to_desc
 model as a standard or modified DH table, or as a general description (the model's own
 frames, exact for every row; write it with ``planecal.robot.urdf.description_to_urdf``).
 
+**Where the calibrated robot is placed in its base frame** (``placement``). Plane touches see
+the robot relative to the planes, never relative to its base: the pose of the reference
+plane in the base frame is only the fit of the *nominal* tip points (``Conversion``). In the
+identification model the set-up part of the chain is row 0 (the plane to axis 1), ``gamma1``
+(the turn about axis 1) and ``d1`` (the slide along it): ``shoulder_frame`` = A_0 Rz(gamma1)
+Tz(d1) at zero readings, the frame on axis 1 where joint 1's link starts (x along the common
+normal to axis 2). Their calibrated values are where the plane is, not where the robot is,
+so by default (``placement='robot'``) the calibrated shoulder frame is put where the nominal
+one is in the base frame (``placed_base_from_plane``): the base transform, joint 1's offset
+and d (and, for modified DH, joint 1's alpha and a) are written at their nominal values, and
+everything from the shoulder frame on is calibrated. ``placement='plane'`` keeps the nominal
+plane fit (the earlier behaviour: the plane's misfit then lands in the first row).
+
 It imports ``planecal.robot.convert`` (never the other way round).
 """
 
@@ -22,11 +35,18 @@ from planecal.robot.describe import (
     description_frames,
     from_modified_dh,
     from_standard_dh,
+    modified_link,
     rot_x,
+    rot_y,
     rot_z,
     std_dh_row,
     trans,
 )
+
+PLACEMENTS = ("robot", "plane")
+SNAP = 1e-9
+"""A written value within this (mm, rad) of the nominal one is written as the nominal one
+(the float noise of placing the shoulder frame)."""
 
 
 class ExportError(PlanecalError):
@@ -37,6 +57,49 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def shoulder_frame(model: Model) -> FloatArray:
+    """(4, 4) the end of the chain's set-up part in frame -1: A_0 Rz(gamma1) Tz(d1).
+
+    Row 0 places axis 1 relative to the reference plane; ``gamma1`` and ``d1`` turn about and
+    slide along axis 1 to where joint 1's own link starts (for a DH row 1, the foot of the
+    common normal of axes 1 and 2, x along it), at zero reading of joint 1.
+    """
+    g0, d0, a0, al0, b0 = model.params[0]
+    a_0 = rot_z(g0) @ trans(0, 0, d0) @ trans(a0, 0, 0) @ rot_x(al0) @ rot_y(b0)
+    return a_0 @ rot_z(model.params[1, 0]) @ trans(0, 0, model.params[1, 1])
+
+
+def placed_base_from_plane(conv: Conversion, model: Model) -> FloatArray:
+    """(4, 4) the base-from-plane transform that puts ``model``'s shoulder frame where the
+    nominal model's is in the robot base frame (``placement='robot'``, module docstring).
+
+    For ``model = conv.model`` this is ``conv.base_from_plane``.
+    """
+    return conv.base_from_plane @ shoulder_frame(conv.model) @ invert(shoulder_frame(model))
+
+
+def standard_view(desc: RobotDescription) -> RobotDescription | None:
+    """A DH description as a standard DH table with the same frames (None without a table).
+
+    Standard DH is returned as it is. Modified DH row j, Rx(alpha_{j-1}) Tx(a_{j-1})
+    Ry(beta_{j-1}) Rz(q_j) Tz(d_j), regroups exactly as standard row j = (theta_offset_j,
+    d_j, a_j, alpha_j, beta_j) taken from modified row j+1, the last row with a = alpha =
+    beta = 0, and the base times modified row 1's Rx Tx Ry.
+    """
+    if desc.table is None or desc.convention not in ("standard_dh", "modified_dh"):
+        return None
+    if desc.convention == "standard_dh":
+        return desc
+    t = np.asarray(desc.table, dtype=float)
+    std = np.zeros_like(t)
+    std[:, :2] = t[:, :2]
+    std[:-1, 2:] = t[1:, 2:]
+    return from_standard_dh(desc.name, std, desc.tool, signs=desc.signs,
+                            base=desc.base @ modified_link(t[0]),
+                            joint_limits=desc.joint_limits, ball_radius=desc.ball_radius,
+                            source=desc.source)
+
+
 def to_description(
     conv: Conversion,
     model: Model,
@@ -45,14 +108,16 @@ def to_description(
     hayati: str = "raise",
     beta_tol: float = 1e-12,
     name: str | None = None,
+    placement: str = "robot",
 ) -> RobotDescription:
     """A (calibrated) model written back as a DH description in the robot's base frame.
 
-    The base frame is the one of ``conv`` (``conv.base_from_plane`` applied to the model's
-    frame -1), so ``description_fk(out, r) == base_from_plane @ tip_position(model, r)``
-    exactly. The joint signs and the last (flange) row of the input description are kept
-    when it was DH; the tool point absorbs the rest. A base transform (``base`` key) holds
-    frame 0 (on axis 1).
+    ``description_fk(out, r) == B @ tip_position(model, r)`` exactly, with B =
+    ``placed_base_from_plane(conv, model)`` (``placement='robot'``, the default) or
+    ``conv.base_from_plane`` (``'plane'``). The joint signs and the last (flange) row of the
+    input description are kept when it was DH (for modified DH its last row's
+    theta_offset and d); the tool point absorbs the rest. With the robot placement the
+    base transform and joint 1's set-up entries are the input's (module docstring).
 
     Parameters
     ----------
@@ -62,22 +127,26 @@ def to_description(
     hayati : 'raise' | 'beta' | 'common_normal'
         What to do with a Hayati row whose |beta| > ``beta_tol`` rad, which plain DH cannot
         express with the same frames. 'raise' (default): ``ExportError`` naming the row.
-        'beta': write a standard DH row with an extra ``beta`` (Rz Tz Tx Rx Ry; standard_dh
-        only). 'common_normal': rebuild every row from the calibrated axes with plain DH
-        common normals (exact, but nearly parallel axes give huge d values, reported in
+        'beta': write Hayati's extra rotation as a ``beta`` column on that row only
+        (standard DH: Rz Tz Tx Rx Ry; modified DH, on the next row: Rx Tx Ry Rz Tz).
+        'common_normal': rebuild every row from the calibrated axes with plain DH common
+        normals (exact, but nearly parallel axes give huge d values, reported in
         ``meta['max_abs_d']``).
+    placement : 'robot' | 'plane'
+        Where the calibrated robot sits in its base frame (module docstring).
     """
     if convention not in ("standard_dh", "modified_dh", "general"):
         raise InputError(f"convention {convention!r}: use standard_dh, modified_dh or general")
     if hayati not in ("raise", "beta", "common_normal"):
         raise InputError(f"hayati {hayati!r}: use raise, beta or common_normal")
-    if hayati == "beta" and convention == "modified_dh":
-        raise InputError("hayati='beta' is only defined for standard_dh")
+    if placement not in PLACEMENTS:
+        raise InputError(f"placement {placement!r}: use {' or '.join(PLACEMENTS)}")
     desc = conv.description
     n = model.n_joints
     if n != desc.n_joints:
         raise InputError(f"model has {n} joints, the description {desc.n_joints}")
-    bfp = conv.base_from_plane
+    bfp = placed_base_from_plane(conv, model) if placement == "robot" else \
+        conv.base_from_plane
     ch = chain(model.params, np.zeros((1, n)))
     frames = []
     for k in range(n + 1):  # model frames 0..n in the base frame
@@ -101,6 +170,7 @@ def to_description(
             "away). Use hayati='beta' (DH + beta column) or hayati='common_normal', or "
             "write a URDF"
         )
+    view = standard_view(desc)
     if hayati == "common_normal" and bad:
         points = np.array([frames[k][:3, 3] for k in range(n)])
         dirs = np.array([frames[k][:3, 2] for k in range(n)])
@@ -108,6 +178,7 @@ def to_description(
         table[:, :4] = rows[:, :4]
         frames = frames2
         meta["max_abs_d"] = float(np.max(np.abs(rows[:, 1])))
+        view = None  # every row rebuilt: nothing of the input's is kept
     else:
         for j in range(1, n + 1):
             g, d, a, al, be = model.params[j]
@@ -126,13 +197,14 @@ def to_description(
             table[j, 1] = -table[j, 1]
             table[j, 3] = _wrap(table[j, 3] + math.pi)
     table[:, 0] = [_wrap(v) for v in table[:, 0]]
-    if desc.convention == "standard_dh" and desc.table is not None:
-        base = _align_to_input(desc, base, table)
-    # keep the input's flange row when it was standard DH, and put the tool point after it
-    if desc.convention == "standard_dh" and desc.table is not None:
+    if view is not None:
+        base = _align_to_input(view, base, table)
+        # keep the input's flange row, and put the tool point after it
         dgamma = model.params[n, 0] - conv.model.params[n, 0]
-        table[n - 1] = desc.table[n - 1]
-        table[n - 1, 0] = _wrap(desc.table[n - 1, 0] + signs[n - 1] * dgamma)
+        assert view.table is not None
+        table[n - 1] = view.table[n - 1]
+        table[n - 1, 0] = _wrap(view.table[n - 1, 0] + signs[n - 1] * dgamma)
+        base = _snap(base, table, view)
     tool = np.zeros(3)
     out = from_standard_dh(name or model.name, table, tool, signs=signs, base=base,
                            joint_limits=model.joint_limits, ball_radius=desc.ball_radius,
@@ -144,19 +216,47 @@ def to_description(
                                joint_limits=model.joint_limits, ball_radius=desc.ball_radius,
                                source=desc.source)
     else:
-        mod = np.zeros((n, 5))
-        mod[:, 0], mod[:, 1] = table[:, 0], table[:, 1]
-        mod[1:, 2], mod[1:, 3] = table[:-1, 2], table[:-1, 3]
-        tail = rot_x(table[n - 1, 3]).copy()
-        tail[0, 3] = table[n - 1, 2]
-        tool = (tail @ np.append(tool, 1.0))[:3]
-        out = from_modified_dh(out.name, mod, tool, signs=signs, base=base,
-                               joint_limits=model.joint_limits, ball_radius=desc.ball_radius,
-                               source=desc.source)
+        out = _as_modified(out.name, table, tool, base, desc, model)
     if desc.meta.get("joint_names"):
         meta["joint_names"] = tuple(desc.meta["joint_names"])
     object.__setattr__(out, "meta", meta)
     return out
+
+
+def _snap(base: FloatArray, table: FloatArray, view: RobotDescription) -> FloatArray:
+    """The base and joint 1's theta_offset and d written as the input's where they agree
+    to ``SNAP`` (in place for the table; returns the base)."""
+    assert view.table is not None
+    if np.allclose(base, view.base, rtol=0.0, atol=SNAP):
+        base = np.array(view.base, dtype=float)
+    for k in (0, 1):
+        if abs(table[0, k] - view.table[0, k]) < SNAP:
+            table[0, k] = view.table[0, k]
+    return base
+
+
+def _as_modified(name: str, table: FloatArray, tool: FloatArray, base: FloatArray,
+                 desc: RobotDescription, model: Model) -> RobotDescription:
+    """The standard DH table (n, 5) with its base and tool as a modified DH description.
+
+    Row 1's alpha, a and beta are the input's when it was modified DH (else 0), the base
+    takes the rest; standard row j's a, alpha, beta move to modified row j+1, the last
+    row's to the tool point.
+    """
+    n = table.shape[0]
+    mod = np.zeros((n, 5))
+    mod[:, :2] = table[:, :2]
+    mod[1:, 2:] = table[:-1, 2:]
+    if desc.convention == "modified_dh" and desc.table is not None:
+        mod[0, 2:] = desc.table[0, 2:]
+    base = base @ invert(modified_link(mod[0]))
+    if desc.convention == "modified_dh" and np.allclose(base, desc.base, rtol=0.0, atol=SNAP):
+        base = np.array(desc.base, dtype=float)
+    tail = trans(table[n - 1, 2], 0, 0) @ rot_x(table[n - 1, 3]) @ rot_y(table[n - 1, 4])
+    tool = (tail @ np.append(tool, 1.0))[:3]
+    return from_modified_dh(name, mod, tool, signs=desc.signs, base=base,
+                            joint_limits=model.joint_limits, ball_radius=desc.ball_radius,
+                            source=desc.source)
 
 
 def _general(desc: RobotDescription, model: Model, frame0: FloatArray,
@@ -186,6 +286,7 @@ def _align_to_input(desc: RobotDescription, base: FloatArray, table: FloatArray)
     they give back the input table. Returns the new base.
     """
     ref = description_frames(desc, np.zeros((1, desc.n_joints)))[:, 0]
+    assert desc.table is not None  # a standard_view
     z = base[:3, 2]
     xr = ref[0][:3, 0] - (ref[0][:3, 0] @ z) * z
     if np.linalg.norm(xr) > 1e-9:
@@ -206,7 +307,6 @@ def _align_to_input(desc: RobotDescription, base: FloatArray, table: FloatArray)
     # exactly parallel axes (Hayati row with alpha = beta = 0): the offset along them may sit
     # in either row; put it where the input had it
     inp = desc.table
-    assert inp is not None  # the caller checks
     for j in range(n - 1):
         if abs(table[j, 3]) < 1e-12 and abs(table[j, 4]) < 1e-12 and abs(table[j, 1]) < 1e-12:
             table[j, 1] = inp[j, 1]

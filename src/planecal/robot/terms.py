@@ -13,6 +13,13 @@ model (``core.model.Model``, frame -1 on the plane). This module goes back and f
   model's parameters: it propagates the calibration covariance to the user's entries
   (``table_std``), and tells which identification parameter(s) an entry is
   (``entry_parameters``).
+- ``undetermined_entries`` finds, by the same Jacobian, the entries plane touches cannot
+  determine: those the set-up moves (the pose of the planes in the robot's base frame; the
+  identification model's row 0, ``gamma1`` and ``d1``: ``export.shoulder_frame``), those
+  that only parameters held for unobservability act on (a joint that never moves), and those
+  no parameter acts on (an entry the tool point absorbs, one part of an offset along parallel
+  axes). They are kept at their nominal value in the table and in every export, have no
+  std, and ``--fix`` refuses them with the reason.
 
 Units: mm and rad.
 """
@@ -27,8 +34,13 @@ import numpy as np
 from planecal.core.model import Model
 from planecal.errors import InputError
 from planecal.robot.convert import Conversion, FloatArray
-from planecal.robot.describe import RobotDescription, from_modified_dh, from_standard_dh
-from planecal.robot.export import ExportError, to_description
+from planecal.robot.describe import (
+    RobotDescription,
+    description_frames,
+    from_modified_dh,
+    from_standard_dh,
+)
+from planecal.robot.export import to_description
 
 COLUMNS = ("theta_offset", "d", "a", "alpha")
 """Columns of a DH table in the user's terms (modified DH: a, alpha are a_{j-1}, alpha_{j-1})."""
@@ -127,19 +139,19 @@ def entry_value(desc: RobotDescription, entry: Entry) -> float:
 # ---------------------------------------------------------------------------------------
 # the table written back, and its Jacobian
 # ---------------------------------------------------------------------------------------
-def calibrated_description(conv: Conversion, model: Model) -> tuple[RobotDescription, str]:
+def calibrated_description(conv: Conversion, model: Model, placement: str = "robot"
+                           ) -> tuple[RobotDescription, str]:
     """``model`` written back in the description's own convention (DH tables only).
 
-    Hayati rows keep their ``beta`` (standard DH; a modified-DH table with a nonzero beta is
-    written as standard DH + beta). Returns the description and its convention.
+    Rows whose calibrated axes need Hayati's ``beta`` keep it (``export.to_description``,
+    ``hayati='beta'``: standard DH after the row, modified DH before the joint rotation).
+    Returns the description and its convention.
     """
     convention = conv.description.convention
-    if convention == "modified_dh":
-        try:
-            return to_description(conv, model, "modified_dh"), convention
-        except ExportError:
-            convention = "standard_dh"
-    return to_description(conv, model, "standard_dh", hayati="beta"), "standard_dh"
+    if convention not in ("standard_dh", "modified_dh"):
+        convention = "standard_dh"
+    return to_description(conv, model, convention, hayati="beta",
+                          placement=placement), convention
 
 
 def _table_vector(desc: RobotDescription) -> FloatArray:
@@ -148,15 +160,17 @@ def _table_vector(desc: RobotDescription) -> FloatArray:
     return np.concatenate([np.asarray(desc.table, dtype=float).ravel(), desc.tool])
 
 
-def table_jacobian(conv: Conversion, model: Model, names: tuple[str, ...]
-                   ) -> tuple[FloatArray, FloatArray]:
+def table_jacobian(conv: Conversion, model: Model, names: tuple[str, ...], *,
+                   placement: str = "robot") -> tuple[FloatArray, FloatArray]:
     """Central-difference Jacobian of the written-back table w.r.t. model parameters.
 
     Returns (value (n*5+3,), J (n*5+3, len(names))): rows are the table entries in row-major
     order of ``RobotDescription.table`` (theta_offset, d, a, alpha, beta per joint), then the
     tool point x, y, z; names not in the model (plane parameters) give zero columns.
+    ``placement``: that of ``export.to_description`` (the default places the calibrated
+    shoulder frame at the nominal one, so the set-up parameters act on no entry).
     """
-    desc, convention = calibrated_description(conv, model)
+    desc, convention = calibrated_description(conv, model, placement)
     value = _table_vector(desc)
     J = np.zeros((value.size, len(names)))
     vec = model.vector
@@ -168,8 +182,8 @@ def table_jacobian(conv: Conversion, model: Model, names: tuple[str, ...]
         plus, minus = vec.copy(), vec.copy()
         plus[i] += h
         minus[i] -= h
-        dp = _table_vector(_written(conv, model.with_vector(plus), convention))
-        dm = _table_vector(_written(conv, model.with_vector(minus), convention))
+        dp = _table_vector(calibrated_description(conv, model.with_vector(plus), placement)[0])
+        dm = _table_vector(calibrated_description(conv, model.with_vector(minus), placement)[0])
         diff = dp - dm
         angles = np.zeros(value.size, dtype=bool)
         angles[:-3] = np.tile([True, False, False, True, True], desc.n_joints)
@@ -178,14 +192,23 @@ def table_jacobian(conv: Conversion, model: Model, names: tuple[str, ...]
     return value, J
 
 
-def _written(conv: Conversion, model: Model, convention: str) -> RobotDescription:
-    if convention == "modified_dh":
-        return to_description(conv, model, "modified_dh")
-    return to_description(conv, model, "standard_dh", hayati="beta")
-
-
 def _is_length_name(nm: str) -> bool:
     return nm[0] in "da" and not nm.startswith("alpha")
+
+
+def _support(row: FloatArray, names: tuple[str, ...], is_length: bool
+             ) -> list[tuple[str, float]]:
+    """(name, derivative) of the names that act on one table entry (``SUPPORT_TOL``)."""
+    out = []
+    for nm, w in zip(names, row, strict=True):
+        scale = 1.0
+        if is_length and not _is_length_name(nm):
+            scale = 1e-3
+        elif not is_length and _is_length_name(nm):
+            scale = 1e3
+        if abs(w) * scale > SUPPORT_TOL:
+            out.append((nm, float(w)))
+    return out
 
 
 def entry_parameters(conv: Conversion, model: Model, entry: Entry,
@@ -193,16 +216,103 @@ def entry_parameters(conv: Conversion, model: Model, entry: Entry,
     """The identification parameters (among ``names``) that the entry depends on, with the
     derivative of the entry w.r.t. each (mm/mm, rad/rad, mm/rad or rad/mm)."""
     _, J = table_jacobian(conv, model, names)
-    row = J[entry.joint * 5 + table_column(entry)]
+    return _support(J[entry.joint * 5 + table_column(entry)], names, entry.is_length)
+
+
+def setup_names(model: Model) -> tuple[str, ...]:
+    """The identification model's set-up parameters: row 0 (the reference plane to axis 1),
+    ``gamma1`` and ``d1`` (about and along axis 1, to where joint 1's link starts), defined
+    ones included (``export.shoulder_frame``). The written-back table does not depend on
+    them (``placement='robot'``)."""
+    return tuple(nm for nm in model.names if nm.endswith("0") and nm[-2:-1].isalpha()) + (
+        "gamma1", "d1")
+
+
+PLACEMENT_REASON = (
+    "changing it moves the whole robot rigidly in its base frame, which plane touches cannot "
+    "tell from the planes' own poses (the base frame and the planes own it)")
+LAST_ROW_REASON = "the tool point, given in this row's frame, absorbs it"
+TOOL_REASON = "the last row's theta_offset carries the probe's angle about the last axis"
+NOTHING_REASON = ("no calibrated parameter acts on it alone (an offset along parallel axes "
+                  "whose sum sits in another row)")
+_RIGID_READINGS = np.array([[0.0], [0.9], [-1.7], [2.6]])
+"""Joint readings (rad, one column broadcast to every joint, times the joint number) at
+which ``rigid_entries`` compares the chain's frames."""
+
+
+def rigid_entries(desc: RobotDescription) -> tuple[Entry, ...]:
+    """The table entries whose change moves every link frame (after joint 1) and the tool by
+    one and the same rigid motion, at any joint readings.
+
+    Such an entry places the whole robot in its base frame: joint 1's theta_offset and d
+    (standard DH), also joint 1's alpha and a (modified DH), a d along axes parallel to axis
+    1. Each plane's own pose absorbs a rigid motion of the robot, so plane touches never
+    determine these. Found by central differences of ``description_frames``.
+    """
+    if not has_table(desc):
+        return ()
+    n = desc.n_joints
+    r = _RIGID_READINGS * np.arange(1, n + 1)
     out = []
-    for nm, w in zip(names, row, strict=True):
-        scale = 1.0
-        if entry.is_length and not _is_length_name(nm):
-            scale = 1e-3
-        elif not entry.is_length and _is_length_name(nm):
-            scale = 1e3
-        if abs(w) * scale > SUPPORT_TOL:
-            out.append((nm, float(w)))
+    for j in range(n):
+        for c in COLUMNS:
+            e = Entry(j, c)
+            h = STEP_MM if e.is_length else STEP_RAD
+            v = entry_value(desc, e)
+            fp = description_frames(with_entries(desc, {e: v + h}), r)[1:]
+            fm = description_frames(with_entries(desc, {e: v - h}), r)[1:]
+            f0 = description_frames(desc, r)[1:]
+            inv = np.linalg.inv(f0)
+            twist = ((fp - fm) / (2 * h)) @ inv  # (n, m, 4, 4): the motion of each frame
+            ref = twist[0, 0]
+            if np.abs(ref).max() > 1e-6 and np.abs(twist - ref).max() <= 1e-6 * (
+                    1.0 + np.abs(twist).max()):
+                out.append(e)
+    return tuple(out)
+
+
+def undetermined_entries(conv: Conversion, model: Model, free: tuple[str, ...],
+                         held: dict[str, str] | None = None) -> dict[Entry | str, str]:
+    """The DH-table entries (and tool axes 'x', 'y', 'z') plane touches do not determine,
+    each with the reason (one phrase).
+
+    Found by computation, not by a list:
+
+    - the entry places the whole robot rigidly in its base frame (``rigid_entries``): the
+      set-up parameters (``setup_names``) and the planes' poses absorb it;
+    - else no parameter of ``free`` (set-up parameters excluded) acts on it in the table
+      as written: the central-difference Jacobian ``table_jacobian`` of the table w.r.t.
+      the identification parameters has a zero row. ``held`` (name -> why it is held, e.g.
+      'joint 3 never moves in these touches') names the reason when a held parameter acts
+      on it; an entry of the last row is absorbed by the tool point; else
+      ``NOTHING_REASON``.
+
+    ``free``: identification names (plane parameters are ignored). Returns entry -> reason.
+    """
+    held = dict(held or {})
+    setup = setup_names(model)
+    robot = tuple(nm for nm in free if nm in model.names and nm not in setup)
+    holders = tuple(nm for nm in held if nm in model.names and nm not in robot)
+    _, J = table_jacobian(conv, model, robot + holders)
+    rigid = set(rigid_entries(conv.description))
+    n = model.n_joints
+    out: dict[Entry | str, str] = {}
+    for j in range(n):
+        for c in COLUMNS:
+            e = Entry(j, c)
+            if e in rigid:
+                out[e] = PLACEMENT_REASON
+                continue
+            acting = _support(J[5 * j + table_column(e)], robot + holders, e.is_length)
+            if any(nm in robot for nm, _ in acting):
+                continue
+            why = [held[nm] for nm, _ in acting if nm in held]
+            out[e] = why[0] if why else LAST_ROW_REASON if j == n - 1 else NOTHING_REASON
+    for i, ax in enumerate("xyz"):
+        acting = _support(J[5 * n + i], robot + holders, True)
+        if not any(nm in robot for nm, _ in acting):
+            why = [held[nm] for nm, _ in acting if nm in held]
+            out[ax] = why[0] if why else TOOL_REASON
     return out
 
 
@@ -281,25 +391,33 @@ def set_entries(desc: RobotDescription, specs: dict[str, float | None]
     return with_entries(desc, values), out
 
 
-def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple[str, ...]
-                 ) -> tuple[HeldEntry, ...]:
+def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple[str, ...],
+                 held: dict[str, str] | None = None) -> tuple[HeldEntry, ...]:
     """Which identification parameters (among ``candidates``) make each entry held.
 
     An entry whose written-back value depends on one identification parameter holds that
     one. An entry that depends on several holds all of them (more than the entry alone:
-    said in its note). An entry on which no candidate acts cannot be held
-    (``InputError`` saying why).
+    said in its note). An entry plane touches do not determine (``undetermined_entries``;
+    ``held``: name -> why, the parameters already held for unobservability) is refused
+    (``InputError`` with the reason): it is kept at its nominal value anyway.
     """
     out = []
+    if parsed:
+        undetermined = undetermined_entries(conv, model, candidates, held)
     for spec, e, value, nominal, given in parsed:
-        params = entry_parameters(conv, model, e, candidates)
         what = f"{e.label} = {display(e, value)} ({'given' if given else 'nominal'})"
+        if e in undetermined:
+            raise InputError(
+                f"option fixed={spec}: {e.label} is not determined by plane touches: "
+                f"{undetermined[e]}; it is kept at its nominal value "
+                f"({display(e, nominal)}) in the table and in every export, so there is "
+                "nothing to hold (a measured value belongs in the description file)")
+        params = entry_parameters(conv, model, e, candidates)
         if not params:
             raise InputError(
-                f"option fixed={spec}: {e.label} cannot be held alone: no identification parameter "
-                "acts on it (it is absorbed by the base frame, by the tool point after the "
-                "last row, or it is an offset along parallel axes whose sum sits in another "
-                "row); if its value is known, write it in the description file")
+                f"option fixed={spec}: {e.label} cannot be held alone: no calibrated "
+                "parameter acts on it; if its value is known, write it in the description "
+                "file")
         if len(params) == 1:
             note = f"{what}: holds the identification parameter {params[0][0]}"
         else:
