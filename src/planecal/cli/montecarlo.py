@@ -136,6 +136,7 @@ def _write(args: argparse.Namespace, mc: MonteCarlo | DescriptionMonteCarlo,
         if isinstance(mc, DescriptionMonteCarlo):  # trials left out (unreachable, refused)
             for meth, sm in doc.items():
                 sm["left_out"] = mc.failed.get(meth, 0)
+                sm["left_out_reasons"] = mc.failed_reasons.get(meth, {})
         write_json(args.json, doc)
     if not args.quiet:
         print("\n".join(lines))

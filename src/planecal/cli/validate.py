@@ -75,16 +75,9 @@ def run(args: argparse.Namespace) -> int:
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                       separations=parse_separations(args.separation))
     splits = validate(robot, runs, opts)
-    lines = validation_lines(splits)
+    lines = validation_lines(splits)  # the table and one verdict line
     worse = [s for s in splits if s.error is None and not s.better]
     failed = [s for s in splits if s.error is not None]
-    good = len(splits) - len(worse) - len(failed)
-    lines.append(f"{good} of {len(splits)} splits predict held-out touches at "
-                 "least as well as the nominal model" if not worse else
-                 f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
-                 "overfits; fix more parameters or add touches")
-    if failed:
-        lines.append(f"{len(failed)} split(s) not calibrated (the reason is on their line)")
     if args.json:
         write_json(args.json, {"splits": [
             {"name": s.name, "train": s.train, "test": s.test, "nominal_rms_mm": s.nominal_rms,

@@ -15,7 +15,7 @@ Units: mm and rad.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,7 +26,7 @@ from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.assemble import Assembled
+from planecal.identification.assemble import Assembled, assemble
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, did_not_fit, identify
 from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
@@ -47,9 +47,20 @@ from planecal.identification.uncertainty import (
     prior_bound,
     scale_info,
 )
-from planecal.robot.terms import HeldEntry, entry_of_parameters, entry_value
+from planecal.robot.terms import (
+    LENGTH_COLUMNS,
+    Entry,
+    HeldEntry,
+    entry_of_parameters,
+    entry_value,
+    has_table,
+    undetermined_entries,
+    in_user_terms,
+    parameter_terms,
+)
 
 if TYPE_CHECKING:  # annotations only
+    from planecal.robot.convert import Conversion
     from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -92,6 +103,9 @@ class CalibrationRun:
         None for an identification model.
     held_entries : the DH-table entries held in the user's terms, and what they hold.
     scale_detail : ``uncertainty.scale_info`` (source, lengths, measured, warning).
+    parameter_terms : identification parameter -> the user's term for it (a description;
+        ``robot.terms.parameter_terms``): the notes, warnings and auto-fix reasons of a
+        description's run are already written with it.
     """
 
     calibration: Calibration
@@ -118,6 +132,7 @@ class CalibrationRun:
     description: RobotDescription | None = None
     held_entries: tuple[HeldEntry, ...] = ()
     scale_detail: dict | None = None
+    parameter_terms: dict[str, str] = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:
@@ -184,6 +199,52 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         return _calibrate_points(robot, touches, options, test)
     _check_plane_options(options)
     options = resolve_method(robot, options)
+    if isinstance(robot, Model):
+        return _calibrate_plane(robot, touches, options, test)
+    try:
+        run = _calibrate_plane(robot, touches, options, test)
+    except (InputError, IdentifiabilityError) as err:  # named in the user's terms
+        terms = _terms_for_error(robot, touches, options)
+        text = in_user_terms(str(err), terms)
+        if text == str(err):
+            raise
+        if isinstance(err, IdentifiabilityError):
+            raise IdentifiabilityError(text, err.directions) from err
+        raise InputError(text) from err
+    return in_users_terms(run)
+
+
+def _terms_for_error(robot: RobotDescription, touches: Touches,
+                     options: CalibrationOptions) -> dict[str, str]:
+    """``parameter_terms`` for the message of a refused run (its own assembly)."""
+    try:
+        asm = assemble(robot, touches, reference=options.reference)
+    except PlanecalError:
+        return {}
+    assert asm.conversion is not None  # a description
+    return parameter_terms(asm.conversion, asm.problem.model)
+
+
+def in_users_terms(run: CalibrationRun) -> CalibrationRun:
+    """A run of a robot description with its notes, warnings and auto-fix reasons in the
+    user's terms (``robot.terms.in_user_terms``; ``parameter_terms`` records the mapping).
+    The notes of the conversion to the identification model stay in
+    ``run.assembled.notes`` only (they are about its own parameters)."""
+    asm = run.assembled
+    if asm is None or asm.conversion is None:
+        return run
+    terms = parameter_terms(asm.conversion, asm.problem.model)
+    internal = set(asm.conversion.notes)
+    return replace(
+        run, parameter_terms=terms,
+        notes=tuple(in_user_terms(nt, terms) for nt in run.notes if nt not in internal),
+        warnings=tuple(in_user_terms(w, terms) for w in run.warnings),
+        auto_fix_reasons=tuple(in_user_terms(w, terms) for w in run.auto_fix_reasons))
+
+
+def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
+                     options: CalibrationOptions, test: Touches | None) -> CalibrationRun:
+    """Plane touches: prepare, fit, guard and the checks (``calibrate``)."""
     real_robot = not isinstance(robot, Model)
     prepared = prepare(robot, touches, options, test)
     problem = prepared.problem
@@ -288,7 +349,26 @@ def _scale(problem: PlaneProblem, cal: Calibration, asm: Assembled,
                 if e.is_length:
                     terms[nm] = (e.label, entry_value(conv.description, e),
                                  nm in options.fixed_values)
-    return scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms)
+    info = scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms)
+    if info["warning"] and conv is not None and has_table(conv.description):
+        info = scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms,
+                          hint=_longest_entry(conv, cal))
+    return info
+
+
+def _longest_entry(conv: Conversion, cal: Calibration) -> tuple[str, float] | None:
+    """The user's determined link-length entry of largest magnitude (not the last row,
+    which the probe shares): (label, nominal mm), the example of the scale warning."""
+    desc = conv.description
+    skip = undetermined_entries(conv, cal.nominal, cal.free)
+    best = None
+    for j in range(desc.n_joints - 1):
+        for c in LENGTH_COLUMNS:
+            e = Entry(j, c)
+            v = entry_value(desc, e)
+            if e not in skip and (best is None or abs(v) > abs(best[1])):
+                best = (e.label, v)
+    return best
 
 
 def _calibrate_points(robot: Model | RobotDescription, touches: Touches,

@@ -282,7 +282,8 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
     if parsed:
         assert asm.conversion is not None  # a description
         model = asm.problem.model
-        candidates = tuple(nm for nm in asm.problem.free if nm in model.names)
+        # what the touches could determine: not what a frozen joint makes unobservable
+        candidates = tuple(nm for nm in model.free_names() if nm not in asm.held)
         held = hold_entries(asm.conversion, model, parsed, candidates, asm.held_reasons)
         more = tuple(nm for h in held for nm, _ in h.parameters)
         asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(

@@ -73,8 +73,11 @@ def prior_bound(cal: Calibration) -> list[str]:
 SCALE_NOMINAL_WARNING = (
     "the absolute scale rests on unmeasured nominal length(s) ({what}): plane touches "
     "cannot see the robot's size, so every calibrated length is only as right as they are; "
-    "give a measured length (e.g. option fixed=joint4.d=302.7, in mm) or the known "
-    "separation of two parallel planes (option separations)")
+    "give a measured length ({hint}) or the known separation of two parallel planes "
+    "(option separations)")
+SCALE_HINT = "option fixed={name}=MM with the length you measured; {name}, nominal {value:g} " \
+    "mm, is this robot's longest calibrated link length"
+"""The example of the scale warning, for this robot's own longest calibrated length."""
 FRAME_STATEMENT = (
     "the base frame is not calibrated by a plane: touches see the robot relative to the "
     "planes, never relative to its base, so the exported robot keeps its first link where "
@@ -82,8 +85,23 @@ FRAME_STATEMENT = (
     "the entries marked not determined) and everything after it is calibrated")
 
 
+MIRROR_STATEMENT = (
+    "the handedness: a robot and its mirror image (every joint sign and joint offset "
+    "flipped, every twist negated, the tool's y negated) touch the mirrored planes at the "
+    "same joint readings, so plane touches cannot tell them apart; the joint signs and "
+    "twists of the description are taken as given (check a joint's direction by moving it)")
+
+
+def longest_length(cal: Calibration) -> tuple[str, float] | None:
+    """The free link length (not set-up, not the probe) of largest magnitude: (name, mm)."""
+    lengths = [(nm, cal.values[nm]) for nm in cal.free if nm in cal.nominal.names
+               and is_length(nm) and parameter_group(nm, cal.nominal) == "length"]
+    return max(lengths, key=lambda t: abs(t[1]), default=None)
+
+
 def scale_info(problem: PlaneProblem, cal: Calibration, *, given: tuple[str, ...] = (),
-               terms: dict[str, tuple[str, float, bool]] | None = None) -> dict:
+               terms: dict[str, tuple[str, float, bool]] | None = None,
+               hint: tuple[str, float] | None = None) -> dict:
     """What sets the absolute scale of this calibration.
 
     Parameters
@@ -91,6 +109,8 @@ def scale_info(problem: PlaneProblem, cal: Calibration, *, given: tuple[str, ...
     given : identification names whose held value the user gave (measured).
     terms : identification name -> (the user's entry label, e.g. 'joint4.d', its value mm,
         given) for held lengths that are a DH-table entry of a robot description.
+    hint : (name, nominal mm) of the length the warning suggests measuring (a description's
+        entry, e.g. ('joint4.d', 335.0)); default ``longest_length``.
 
     Returns
     -------
@@ -133,7 +153,11 @@ def scale_info(problem: PlaneProblem, cal: Calibration, *, given: tuple[str, ...
         statement = "no length is held: the scale is determined only through the prior"
         source = "prior"
         nominal = ["the prior mean of the link lengths"]
-    warning = None if measured else SCALE_NOMINAL_WARNING.format(what="; ".join(nominal))
+    hint = hint or longest_length(cal)
+    example = "option fixed=NAME=MM" if hint is None else SCALE_HINT.format(
+        name=hint[0], value=round(hint[1], 4))
+    warning = None if measured else SCALE_NOMINAL_WARNING.format(what="; ".join(nominal),
+                                                                 hint=example)
     return {"statement": statement, "source": source, "lengths": lengths,
             "measured": measured, "warning": warning}
 
@@ -154,7 +178,8 @@ def limits_text(problem: PlaneProblem, cal: Calibration, tip: dict[str, float | 
              "frame: " + FRAME_STATEMENT,
              "not checked by plane touches: the base frame (a plane fixes 3 of its 6 degrees "
              "of freedom) and the geometry between planes (each plane's pose is fitted); "
-             "check 3-D accuracy with external points (planecal accuracy)"]
+             "check 3-D accuracy with external points (planecal accuracy)",
+             "not checked by plane touches: " + MIRROR_STATEMENT]
     bound = prior_bound(cal)
     if bound:
         lines.append(f"resting on the prior, not on the data ({len(bound)}): "

@@ -20,7 +20,7 @@ from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
-from planecal.identification.uncertainty import FRAME_STATEMENT
+from planecal.identification.uncertainty import FRAME_STATEMENT, MIRROR_STATEMENT
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription
@@ -29,6 +29,7 @@ from planecal.robot.terms import (
     Entry,
     calibrated_description,
     has_table,
+    in_user_terms,
     joint_names,
     table_jacobian,
     table_std,
@@ -210,7 +211,10 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     cal = run.calibration
     terms = _terms(run)
     rows = description_table(run, terms)
-    L = [summary_text(cal, table=False)]
+    head = summary_text(cal, table=False)
+    L = [head if internal else in_user_terms(head, run.parameter_terms)]
+    if internal and run.assembled is not None and run.assembled.conversion is not None:
+        L += [f"  identification model: {nt}" for nt in run.assembled.conversion.notes]
     if rows is not None:
         L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
@@ -415,6 +419,8 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
         "warnings": list(run.warnings),
         "assembly": {"planes": list(asm.labels), "frozen_joints": list(asm.frozen_joints),
                      "held_for_frozen_joints": list(asm.held), "notes": list(run.notes),
+                     "identification_notes": [] if asm.conversion is None else
+                     list(asm.conversion.notes),
                      "case": None if asm.conversion is None else asm.conversion.case},
         "planes": cal.planes,
         "rms_per_plane_mm": cal.rms_per_plane,
@@ -434,6 +440,8 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
     terms = _terms(run)
     rows = description_table(run, terms)
     extra["identification_parameters_note"] = IDENTIFICATION_NOTE
+    if run.parameter_terms:
+        extra["parameter_terms"] = dict(run.parameter_terms)
     if rows is not None:
         extra["description_table"] = rows
         extra["description_tool"] = description_tool(run, terms)
@@ -453,7 +461,7 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
         extra["prior_bound"] = list(run.prior_bound)
         extra["not_checked_by_planes"] = [
             "the base frame (a plane fixes 3 of its 6 degrees of freedom)",
-            "the geometry between planes (each plane's pose is fitted)"]
+            "the geometry between planes (each plane's pose is fitted)", MIRROR_STATEMENT]
     if run.options.auto_fix:
         extra["auto_fix"] = [f"auto-fix: fixed {why}" for why in run.auto_fix_reasons]
     if run.outliers is not None:

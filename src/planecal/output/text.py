@@ -77,10 +77,12 @@ def montecarlo_lines(mc: MonteCarlo | DescriptionMonteCarlo) -> list[str]:
     """The printed table of a Monte Carlo (``studies.experiment.montecarlo`` or, for a robot
     description, ``studies.descmc.description_montecarlo``), per method (mm / mrad)."""
     out = []
+    reasons = getattr(mc, "failed_reasons", {})
     for meth, failed in getattr(mc, "failed", {}).items():
         if failed:
-            out.append(f"{meth.upper()}: {failed} trials left out (a planned pose out of the "
-                       "true robot's reach, or the calibration refused)")
+            why = "; ".join(f"{k} x {w}" for w, k in reasons.get(meth, {}).items())
+            out.append(f"{meth.upper()}: {failed} trial{'s' if failed > 1 else ''} left out"
+                       + (f": {why}" if why else ""))
     for meth, s in mc.summaries.items():
         lo, hi = chi2_region(s.chi2_expected)
         inside = float(np.mean((s.chi2 >= lo) & (s.chi2 <= hi)))
@@ -136,9 +138,21 @@ def validation_lines(splits: list[Split]) -> list[str]:
         else:
             lines.append(f"{s.name:40}{s.nominal_rms:>10.4f}{s.calibrated_rms:>12.4f}"
                          f"{s.fit_rms:>8.4f}  {'better' if s.better else 'WORSE than nominal'}")
-    worse = [s for s in splits if s.error is None and not s.better]
-    lines.append(f"{len(splits) - len(worse)} of {len(splits)} splits predict held-out touches at "
-                 "least as well as the nominal model" if not worse else
-                 f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
-                 "overfits; fix more parameters or add touches")
+    lines.append(validation_verdict(splits))
     return lines
+
+
+def validation_verdict(splits: list[Split]) -> str:
+    """One sentence: how many splits predict held-out touches at least as well as the
+    nominal model, how many worse, how many could not be calibrated."""
+    worse = [s for s in splits if s.error is None and not s.better]
+    failed = [s for s in splits if s.error is not None]
+    good = len(splits) - len(worse) - len(failed)
+    text = (f"{good} of {len(splits)} splits predict held-out touches at least as well as "
+            "the nominal model")
+    if worse:
+        text += (f"; {len(worse)} predict worse than the nominal model: the calibration "
+                 "overfits; fix more parameters or add touches")
+    if failed:
+        text += f"; {len(failed)} not calibrated (the reason is on their line)"
+    return text

@@ -27,6 +27,7 @@ Units: mm and rad.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -444,3 +445,49 @@ def entry_of_parameters(conv: Conversion, model: Model, names: tuple[str, ...]
             if len(big) == 1 and names[big[0]] not in out:
                 out[names[big[0]]] = e
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# messages in the user's terms
+# ---------------------------------------------------------------------------------------
+SETUP_TERMS = {"gamma0": "the reference plane's turn (set-up)",
+               "d0": "the reference plane's distance from axis 1 (set-up)",
+               "a0": "the reference plane's offset (set-up)",
+               "alpha0": "the reference plane's tilt (set-up)",
+               "beta0": "the reference plane's tilt (set-up)",
+               "gamma1": "the reference plane's turn about axis 1 (set-up)",
+               "d1": "the reference plane's height along axis 1 (set-up)"}
+"""What the identification model's set-up parameters are, in words (``setup_names``)."""
+_NAME = re.compile(r"(?<![\w.])(gamma|alpha|beta|d|a)(\d+)(?![\w.])")
+
+
+def parameter_terms(conv: Conversion, model: Model) -> dict[str, str]:
+    """Identification parameter name -> the user's term for it, for messages.
+
+    Set-up parameters are named in words (``SETUP_TERMS``); every other parameter by the
+    entries of the written-back table (and ``tool.x/y/z``) it moves (central-difference
+    Jacobian, ``SUPPORT_TOL``): 'joint4.d', or 'joint2.a/joint3.d' for one that moves
+    several. A parameter that moves none keeps its name.
+    """
+    setup = setup_names(model)
+    names = tuple(nm for nm in model.free_names() if nm not in setup)
+    _, J = table_jacobian(conv, model, names)
+    n = model.n_joints
+    labels = [f"joint{j + 1}.{c}" for j in range(n) for c in (*COLUMNS, "beta")]
+    labels += ["tool.x", "tool.y", "tool.z"]
+    lengths = [c in LENGTH_COLUMNS for _ in range(n) for c in (*COLUMNS, "beta")] + [True] * 3
+    out = {nm: SETUP_TERMS[nm] for nm in setup if nm in SETUP_TERMS}
+    for k, nm in enumerate(names):
+        moved = [labels[i] for i in range(len(labels))
+                 if _support(J[i, k:k + 1], (nm,), lengths[i])]
+        if moved:
+            out[nm] = "/".join(moved[:3]) + ("/..." if len(moved) > 3 else "")
+    return out
+
+
+def in_user_terms(text: str, terms: dict[str, str]) -> str:
+    """``text`` with every identification parameter name that ``terms`` knows (``d4``,
+    ``alpha0``) replaced by the user's term (``parameter_terms``)."""
+    if not terms:
+        return text
+    return _NAME.sub(lambda m: terms.get(m.group(0), m.group(0)), text)

@@ -25,7 +25,7 @@ of the error, mean reported std, and the 95% coverage. Units mm and rad.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -88,6 +88,9 @@ class DescriptionMonteCarlo:
     setup: DescriptionSetup
     summaries: dict[str, MonteCarloSummary]
     failed: dict[str, int]  # trials per method whose calibration raised (refused)
+    failed_reasons: dict[str, dict[str, int]] = field(default_factory=dict)
+    """method -> {why a trial was left out: how many}: 'a planned pose is out of the true
+    robot's reach', or the refusal's own message (its first 160 characters)."""
 
 
 def description_setup(nominal: RobotDescription, sides: tuple[TouchSide, ...],
@@ -153,9 +156,13 @@ def method_options(setup: DescriptionSetup, method: str) -> CalibrationOptions:
                               guard=False)
 
 
-def description_trial(setup: DescriptionSetup, seed: int) -> dict[str, tuple | None]:
+UNREACHABLE = "a planned pose is out of the true robot's reach"
+"""Why a trial is left out when the simulation of its true robot fails."""
+
+
+def description_trial(setup: DescriptionSetup, seed: int) -> dict[str, tuple | str]:
     """One trial (see the module docstring): per method (names, error, std, chi2,
-    chi2_expected, rms_after, converged), or None when the calibration was refused."""
+    chi2_expected, rms_after, converged), or, for a trial left out, why (a str)."""
     rng = np.random.default_rng(seed)
     true = perturb(setup.nominal, setup.errors, rng)
     s = setup.plane_noise_mm
@@ -166,15 +173,15 @@ def description_trial(setup: DescriptionSetup, seed: int) -> dict[str, tuple | N
                             rng, plane_noise_mm=(s, s, s),
                             joint_noise_rad=setup.joint_noise_rad)
     except SimulationError:  # a planned pose out of this true robot's reach
-        return {meth: None for meth in setup.methods}
+        return {meth: UNREACHABLE for meth in setup.methods}
     truth = assemble(true, Touches(theta=exact.theta_true, plane=exact.plane)).problem.model
     touches = Touches(theta=sim.theta_read, plane=sim.plane)
-    out: dict[str, tuple | None] = {}
+    out: dict[str, tuple | str] = {}
     for meth in setup.methods:
         try:
             cal = fit_touches(setup.nominal, touches, method_options(setup, meth)).calibration
-        except PlanecalError:  # refused (plausibility, identifiability): counted
-            out[meth] = None
+        except PlanecalError as err:  # refused (plausibility, identifiability): counted
+            out[meth] = "the calibration refused: " + " ".join(str(err).split())[:160]
             continue
         names = tuple(nm for nm in cal.free if not is_plane_param(nm))
         aligned = align_branch(truth, cal.model)
@@ -225,7 +232,7 @@ def _wrap(x: FloatArray | float) -> FloatArray:
     return np.asarray((np.asarray(x) + np.pi) % (2 * np.pi) - np.pi)
 
 
-def _trial_star(args: tuple) -> dict[str, tuple | None]:
+def _trial_star(args: tuple) -> dict[str, tuple | str]:
     return description_trial(*args)
 
 
@@ -244,10 +251,13 @@ def description_montecarlo(setup: DescriptionSetup, trials: int, rng: np.random.
                      scheduler=scheduler, progress=progress)
     summaries: dict[str, MonteCarloSummary] = {}
     failed: dict[str, int] = {}
+    reasons: dict[str, dict[str, int]] = {}
     z = stats.norm.ppf(0.975)
     for meth in setup.methods:
-        done: list[tuple] = [d for o in outs if (d := o[meth]) is not None]
+        done: list[tuple] = [d for o in outs if isinstance(d := o[meth], tuple)]
         failed[meth] = trials - len(done)
+        why = [str(o[meth]) for o in outs if not isinstance(o[meth], tuple)]
+        reasons[meth] = {w: why.count(w) for w in dict.fromkeys(why)}
         if len(done) < 2:
             continue
         order = list(dict.fromkeys(nm for d in done for nm in d[0]))
@@ -268,4 +278,5 @@ def description_montecarlo(setup: DescriptionSetup, trials: int, rng: np.random.
             chi2_expected=float(np.mean([d[4] for d in done])),
             rms_after=np.array([d[5] for d in done], dtype=np.float64),
             converged=int(sum(bool(d[6]) for d in done)))
-    return DescriptionMonteCarlo(setup=replace(setup), summaries=summaries, failed=failed)
+    return DescriptionMonteCarlo(setup=replace(setup), summaries=summaries, failed=failed,
+                                 failed_reasons=reasons)
