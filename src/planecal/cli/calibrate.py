@@ -7,7 +7,6 @@ one pipeline), prints the summary and writes the outputs.
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ from planecal.cli.common import (
     parse_prior,
     parse_separations,
 )
+from planecal.cli.fixing import parse_description_fix
 from planecal.core.model import Model
 from planecal.data.io import (
     check_not_input,
@@ -52,7 +52,6 @@ from planecal.output.robotfile import (
     resolve_export_format,
 )
 from planecal.robot.describe import RobotDescription
-from planecal.robot.terms import is_entry_spec, parse_entry
 
 HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
@@ -168,34 +167,6 @@ def options_from_args(args: argparse.Namespace, robot: Model | RobotDescription
         outlier_threshold=args.outlier_threshold or DEFAULT_THRESHOLD,
         outlier_loss=args.outlier_loss or "cauchy", guard=not args.no_guard)
     return opts, robot
-
-
-def parse_description_fix(items: list[str], robot: RobotDescription
-                           ) -> tuple[tuple[str, ...], dict[str, float | None]]:
-    """``--fix`` for a robot description: DH-table entries (``joint4.d=302.7``, mm or deg,
-    or names only) and identification-model names (names only)."""
-    names: list[str] = []
-    entries: dict[str, float | None] = {}
-    for item in items:
-        spec, eq, val = (t.strip() for t in item.partition("="))
-        if is_entry_spec(spec):
-            entry = parse_entry(spec, robot)  # one-line error naming what is allowed
-            value = None
-            if eq:
-                try:
-                    value = float(val)
-                except ValueError:
-                    raise InputError(f"--fix {item}: '{val}' is not a number (mm or deg)") \
-                        from None
-                value = value if entry.is_length else math.radians(value)
-            entries[spec] = value
-        elif eq:
-            raise InputError(f"--fix {item}: with a robot description give identification "
-                             "names only (held at the nominal value), or an entry of your DH "
-                             "table with its value, e.g. joint4.d=302.7")
-        else:
-            names.append(spec)
-    return tuple(names), entries
 
 
 def run(args: argparse.Namespace) -> int:

@@ -6,9 +6,9 @@ import argparse
 
 import numpy as np
 
-from planecal.cli.common import PLANE_NOISE_MM, parse_fix
+from planecal.cli.common import PLANE_NOISE_MM
+from planecal.cli.fixing import parse_robot_fix
 from planecal.core.limits import float_option, seed_option
-from planecal.core.model import Model
 from planecal.data.io import (
     check_outputs,
     load_robot,
@@ -16,9 +16,10 @@ from planecal.data.io import (
     write_json,
 )
 from planecal.data.validate import check_touches
-from planecal.identification.assemble import assemble
 from planecal.identification.observability import observability_report
+from planecal.identification.stages import assemble_in_terms
 from planecal.output.text import observability_lines
+from planecal.robot.terms import parameter_terms
 
 HELP = ("observability indices, singular values, weakest directions, identifiability and "
         "predicted parameter std of a touch set, at the nominal model")
@@ -31,7 +32,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="touch CSV (q1..qn in degrees, optional plane column); comma-separate "
                         "several files")
     p.add_argument("--fix", action="append", metavar="NAME[=VALUE]",
-                   help="hold parameters (comma-separated; value in mm or deg), e.g. a2")
+                   help="hold parameters (comma-separated; value in mm or deg): an "
+                        "identification model's names, e.g. a2, or for a robot description "
+                        "an entry of your DH table, e.g. joint4.d=302.7, as planecal "
+                        "calibrate")
+    p.add_argument("--internal", action="store_true",
+                   help="a robot description: name the identification model's own "
+                        "parameters (default: your DH table's entries and the set-up)")
     p.add_argument("--plane-noise-mm", type=float, default=0.25, metavar="S",
                    help="plane/probe noise sigma for the predicted std (default 0.25 mm)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random halves")
@@ -50,24 +57,26 @@ def run(args: argparse.Namespace) -> int:
     check_outputs([("--json", args.json)], [args.data, args.robot])
 
     robot = load_robot(args.robot)
-    if isinstance(robot, Model):
-        fixed, robot = parse_fix(args.fix, robot)
-    else:
-        fixed = tuple(p.strip() for f in args.fix or [] for p in f.split(",") if p.strip())
+    fixed, entries, robot = parse_robot_fix(args.fix, robot)
     touches, _ = read_touch_files(args.data, robot.n_joints)
     check_touches(touches, robot)  # validate first: units, joint limits, duplicated poses
-    asm = assemble(robot, touches, fixed=fixed, reference=args.reference_plane,
-                   parallel=tuple(p for p in (args.parallel or "").split(",") if p),
-                   plane_sigma=args.plane_noise_mm)
+    asm, _ = assemble_in_terms(robot, touches, fixed=fixed or (), fixed_entries=entries,
+                               reference=args.reference_plane,
+                               parallel=tuple(p for p in (args.parallel or "").split(",") if p),
+                               plane_sigma=args.plane_noise_mm)
     check_touches(touches, asm.problem.model)  # units, joint limits, duplicated poses
     report = observability_report(asm.problem, args.plane_noise_mm,
                                   np.random.default_rng(args.seed))
     res = report.as_dict()
     res["assembly_notes"] = list(asm.notes)
+    terms = {} if asm.conversion is None or args.internal else \
+        parameter_terms(asm.conversion, asm.problem.model)
+    if terms:
+        res["parameter_terms"] = terms
     if args.json:
         write_json(args.json, res)
     if not args.quiet:
-        print("\n".join(observability_lines(report)))
+        print("\n".join(observability_lines(report, terms)))
         if args.json:
             print(f"wrote {args.json}")
     return 0

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from planecal.cli.common import check_dir_output, parse_fix
+from planecal.cli.fixing import parse_robot_fix
 from planecal.cli.progress import progress
 from planecal.core.limits import MAX_SECONDS, MAX_TOUCHES, check_limit, int_option, seed_option
 from planecal.data.describesim import TouchSide, robot_side
-from planecal.data.io import check_outputs, load_model, load_robot, split_list, write_text
+from planecal.data.io import check_outputs, load_model, load_robot, write_text
 from planecal.data.planespec import planes_from_options
 from planecal.data.simulate import TouchPlan, true_robot
 from planecal.design.plan import description_pose_study
@@ -60,9 +61,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grid-draws", type=int, default=10,
                    help="identification model: tilt draws per grid shape (default 10; a "
                         "description has no grid comparison)")
-    p.add_argument("--fix", action="append", metavar="NAME", default=None,
+    p.add_argument("--fix", action="append", metavar="NAME[=VALUE]", default=None,
                    help="parameters held (default a2; for a description: chosen by "
-                        "auto-fix, e.g. the scale; identification names, e.g. a3)")
+                        "auto-fix, e.g. the scale): identification names, e.g. a3, or for "
+                        "a description an entry of your DH table, e.g. joint4.d=302.7, as "
+                        "planecal calibrate")
     p.add_argument("--region-mm", metavar="XMIN,XMAX,YMIN,YMAX",
                    help="identification model: plane region in frame -1 (default "
                         "-600,600,-500,500); a description takes region from the planes file")
@@ -195,10 +198,7 @@ def _run_description(args: argparse.Namespace, robot: RobotDescription,
     tilt = DESCRIPTION_TILT_DEG if args.tilt_max_deg is None else float(args.tilt_max_deg)
     if not 0.0 <= tilt < 90.0:
         raise InputError(f"--tilt-max-deg {tilt:g}: must be in [0, 90)")
-    fixed = None if args.fix is None else tuple(split_list(args.fix))
-    if fixed is not None and any("=" in f for f in fixed):
-        raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
-                         "description give the names only (held at the nominal value)")
+    fixed, entries, robot = parse_robot_fix(args.fix, robot)
     lo, hi, step = sizes_spec
     rng = np.random.default_rng(args.seed)
     sides = _sides(robot, args, tilt, rng)
@@ -209,7 +209,7 @@ def _run_description(args: argparse.Namespace, robot: RobotDescription,
             robot, sides, rng, candidates=args.candidates, sizes=sizes, draws=args.draws,
             fixed=fixed, tilt_max_deg=tilt, progress=update,
             jobs=args.jobs,
-            scheduler=args.scheduler)
+            scheduler=args.scheduler, fixed_entries=entries or None)
     dt = time.perf_counter() - t0
     lines = [f"robot {robot.name} on planes " + "; ".join(s.describe() for s in sides),
              f"{len(study.free)} free parameters"

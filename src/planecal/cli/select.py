@@ -6,7 +6,7 @@ import argparse
 
 import numpy as np
 
-from planecal.cli.common import parse_fix
+from planecal.cli.fixing import parse_robot_fix
 from planecal.cli.posestudy import parse_region
 from planecal.cli.progress import progress
 from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
@@ -17,7 +17,6 @@ from planecal.data.io import (
     check_outputs,
     load_robot,
     read_touches,
-    split_list,
     write_touches,
 )
 from planecal.data.planespec import planes_from_options
@@ -39,7 +38,10 @@ def add_common(p: argparse.ArgumentParser) -> None:
                         "model YAML or robot description (DH/URDF YAML)")
     p.add_argument("--count", type=int, required=True, help="number of poses to choose")
     p.add_argument("--fix", action="append", metavar="NAME[=VALUE]",
-                   help="parameters held (default: chosen by auto-fix, e.g. the scale)")
+                   help="parameters held (default: chosen by auto-fix, e.g. the scale): an "
+                        "identification model's names (a2=432.3), or for a robot description "
+                        "an entry of your DH table, joint<k>.<column>[=VALUE] or "
+                        "<joint name>.<column>, as planecal calibrate")
     p.add_argument("--index", choices=INDEX_CHOICES, default="O4",
                    help="index to maximise (default O4, the noise amplification index)")
     p.add_argument("--planes", metavar="PLANES.yaml",
@@ -114,17 +116,14 @@ def generate(robot: Model | RobotDescription, count: int, args: argparse.Namespa
 def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touches,
            count: int, index: str, rng: np.random.Generator, quiet: bool = False
            ) -> tuple[IntArray, list[str]]:
-    """Selected row numbers and the report lines (``design.select.select_touches``)."""
-    if isinstance(robot, Model):
-        fixed, robot = parse_fix(fix, robot)
-    else:
-        fixed = tuple(split_list(fix))
-        if any("=" in f for f in fixed):
-            raise InputError("--fix NAME=VALUE needs an identification model; with a robot "
-                             "description give the names only (held at the nominal value)")
+    """Selected row numbers and the report lines (``design.select.select_touches``).
+
+    ``fix``: the --fix items (an identification model's names; a description's DH-table
+    entries in the user's terms, or names); None: auto-fix."""
+    fixed, entries, robot = parse_robot_fix(fix, robot)
     with progress(None, "select", quiet=quiet, unit="round") as update:
-        sel = select_touches(robot, touches, count, index, None if fix is None else fixed, rng,
-                             progress=update)
+        sel = select_touches(robot, touches, count, index, fixed, rng, progress=update,
+                             fixed_entries=entries or None)
     return sel.indices, selection_lines(sel)
 
 

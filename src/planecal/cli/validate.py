@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.cli.calibrate import parse_description_fix
 from planecal.cli.common import parse_fix, parse_separations
+from planecal.cli.fixing import parse_description_fix
 from planecal.core.model import Model
 from planecal.data.io import (
     check_outputs,

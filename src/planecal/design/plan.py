@@ -20,8 +20,10 @@ from planecal.data.simulate import TouchPlan, candidate_poses
 from planecal.design.parallel import map_tasks
 from planecal.design.poses import PoseStudy, fit_trend, subset_index
 from planecal.errors import InputError, PlanecalError
-from planecal.identification.assemble import assemble
+from planecal.identification.assemble import Assembled
 from planecal.identification.observability import auto_fix
+from planecal.identification.stages import assemble_in_terms
+from planecal.robot.terms import auto_fix_in_terms, parameter_terms
 from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -86,26 +88,42 @@ def generate_candidates(robot: Model | RobotDescription, count: int, rng: np.ran
 
 
 def design_problem_jacobian(desc: RobotDescription, touches: Touches,
-                            fixed: tuple[str, ...] | None
+                            fixed: tuple[str, ...] | None,
+                            fixed_entries: dict[str, float | None] | None = None
                             ) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
-    """The design Jacobian of ``touches`` on ``desc`` with ``fixed`` held (None: auto-fix).
+    """The design Jacobian of ``touches`` on ``desc`` with ``fixed`` held (None and no
+    ``fixed_entries``: auto-fix).
 
-    Returns J (m, N), the N free names and one line per parameter auto-fix held (empty when
-    ``fixed`` is given). The problem is the one ``assemble`` builds (reference plane fitted
-    to the nominal tips, one more plane per label).
+    ``fixed_entries``: DH-table entries held in the user's terms (``stages.
+    assemble_in_terms``). Returns J (m, N), the N free names and one line per parameter
+    auto-fix held, in the user's terms (empty when something is held). The problem is the
+    one ``assemble`` builds (reference plane fitted to the nominal tips, one more plane per
+    label).
     """
-    problem = assemble(desc, touches, fixed=tuple(fixed or ())).problem
+    asm, _ = assemble_in_terms(desc, touches, fixed=tuple(fixed or ()),
+                               fixed_entries=fixed_entries)
+    problem = asm.problem
     J, _ = problem.projected_jacobian()
     free, values = problem.free, problem.phi_bar[problem.free_index()]
     reasons: tuple[str, ...] = ()
-    if fixed is None:
+    if fixed is None and not fixed_entries:
         more, why = auto_fix(J, free, values=values)
         if more:
             keep = [k for k, nm in enumerate(free) if nm not in more]
             free = tuple(free[k] for k in keep)
             J = J[:, keep]
-            reasons = tuple(why)
+            reasons = reasons_in_terms(asm, why)
     return J, free, reasons
+
+
+def reasons_in_terms(asm: Assembled, reasons: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Auto-fix reasons of a description's assembly in the user's terms (unchanged for an
+    identification model)."""
+    if asm.conversion is None:
+        return tuple(reasons)
+    model = asm.problem.model
+    return auto_fix_in_terms(asm.conversion, model, reasons,
+                             parameter_terms(asm.conversion, model))
 
 
 def description_pose_study(desc: RobotDescription, sides: tuple[TouchSide, ...],
@@ -113,7 +131,8 @@ def description_pose_study(desc: RobotDescription, sides: tuple[TouchSide, ...],
                            sizes: Iterable[int] = range(30, 201, 10), draws: int = 100,
                            fixed: tuple[str, ...] | None = None, tilt_max_deg: float = 45.0,
                            progress: Callable[[int], object] | None = None,
-                           jobs: int | None = None, scheduler: str | None = None
+                           jobs: int | None = None, scheduler: str | None = None,
+                           fixed_entries: dict[str, float | None] | None = None
                            ) -> tuple[PoseStudy, tuple[str, ...]]:
     """The pose study (paper Figure 3) for a robot description on its planes.
 
@@ -133,7 +152,7 @@ def description_pose_study(desc: RobotDescription, sides: tuple[TouchSide, ...],
     if draws < 1:
         raise PlanecalError("draws must be >= 1")
     cand = candidate_touches(desc, sides, candidates, tilt_max_deg, rng)
-    J, free, reasons = design_problem_jacobian(desc, cand, fixed)
+    J, free, reasons = design_problem_jacobian(desc, cand, fixed, fixed_entries)
     M = J.shape[0]
     if jobs is not None or scheduler is not None:
         seeds = np.random.SeedSequence(int(rng.integers(0, 2**63 - 1))).spawn(sizes_arr.size)

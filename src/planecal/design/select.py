@@ -22,8 +22,9 @@ from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.design.poses import IntArray, Selection, select, subset_index
 from planecal.errors import InputError
-from planecal.identification.assemble import assemble
+from planecal.design.plan import reasons_in_terms
 from planecal.identification.observability import Indices, auto_fix, indices
+from planecal.identification.stages import assemble_in_terms
 from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -65,23 +66,28 @@ class TouchSelection:
 def select_touches(robot: Model | RobotDescription, touches: Touches, count: int,
                    index: str = "O4", fixed: tuple[str, ...] | None = None,
                    rng: np.random.Generator | None = None, *,
-                   progress: Callable[[int], object] | None = None) -> TouchSelection:
+                   progress: Callable[[int], object] | None = None,
+                   fixed_entries: dict[str, float | None] | None = None) -> TouchSelection:
     """Choose ``count`` of ``touches`` maximising ``index`` (O1..O5) on the nominal robot.
 
-    ``fixed``: parameters held (an identification model's at the values in ``robot``); None
-    holds what auto-fix chooses (at least the scale: one length). ``rng`` draws the random
-    reference (default seed 0). ``progress`` is called with the exchange rounds.
+    ``fixed``: parameters held (an identification model's at the values in ``robot``);
+    ``fixed_entries``: a description's DH-table entries held in the user's terms
+    (``stages.assemble_in_terms``); neither holds what auto-fix chooses (at least the scale:
+    one length; its reasons in the user's terms for a description). ``rng`` draws the
+    random reference (default seed 0). ``progress`` is called with the exchange rounds.
     """
     if index not in INDEX_CHOICES:
         raise InputError(f"option index={index}: choose from {', '.join(INDEX_CHOICES)}")
     rng = np.random.default_rng(0) if rng is None else rng
-    problem = assemble(robot, touches, fixed=fixed or ()).problem
+    asm, _ = assemble_in_terms(robot, touches, fixed=fixed or (), fixed_entries=fixed_entries)
+    problem = asm.problem
     J, _ = problem.projected_jacobian()
     free = problem.free
     more: tuple[str, ...] = ()
-    reasons: list[str] = []
-    if fixed is None:
-        more, reasons = auto_fix(J, free, values=problem.phi_bar[problem.free_index()])
+    reasons: tuple[str, ...] = ()
+    if fixed is None and not fixed_entries:
+        more, why = auto_fix(J, free, values=problem.phi_bar[problem.free_index()])
+        reasons = reasons_in_terms(asm, why)
         if more:
             keep = [k for k, nm in enumerate(free) if nm not in more]
             free = tuple(free[k] for k in keep)
@@ -96,6 +102,6 @@ def select_touches(robot: Model | RobotDescription, touches: Touches, count: int
     ref = subset_index(J, np.argsort(rng.random((RANDOM_REFERENCE, touches.count)),
                                      axis=1)[:, :count], index)
     return TouchSelection(indices=res.indices, candidates=touches.count, index=index,
-                          problem=problem, free=free, auto_fixed=more, reasons=tuple(reasons),
+                          problem=problem, free=free, auto_fixed=more, reasons=reasons,
                           exchange=res, seconds=dt, reference=ref,
                           selected=indices(J[res.indices]))

@@ -28,9 +28,10 @@ from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import rigid_fit
 from planecal.errors import InputError
+from planecal.robot.describe import description_fk
 
-if TYPE_CHECKING:  # annotations only: imported at run time inside the functions
-    pass
+if TYPE_CHECKING:  # annotations only
+    from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -84,6 +85,8 @@ class CrossCheck:
     aligned_rms_a_mm, aligned_rms_b_mm : each model's RMS tip error against ``true`` after
         the best rigid alignment (None without a true model).
     rms_a_true_mm, rms_b_true_mm : the inter-distance RMS of each model against ``true``.
+    base_rms_a_mm, base_rms_b_mm : RMS tip error against ``true`` in the robot's own base
+        frame, without any fit (descriptions only: a model's frame -1 is on its plane).
     """
 
     rms_mm: float
@@ -97,6 +100,8 @@ class CrossCheck:
     aligned_rms_b_mm: float | None = None
     rms_a_true_mm: float | None = None
     rms_b_true_mm: float | None = None
+    base_rms_a_mm: float | None = None
+    base_rms_b_mm: float | None = None
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -110,11 +115,23 @@ def distance_stats(pa: FloatArray, pb: FloatArray) -> tuple[float, float, float]
             float(np.mean(diff)))
 
 
-def crosscheck(model_a: Model, model_b: Model, theta: FloatArray, *,
-               true: Model | None = None) -> CrossCheck:
-    """Compare two models by the inter-point distances of their tips at ``theta`` (m, n) rad.
+def robot_tips(robot: Model | RobotDescription, theta: FloatArray) -> FloatArray:
+    """(m, 3) tip points (mm) at readings ``theta`` (m, n) rad: frame -1 of a model, the
+    robot base frame of a description."""
+    if isinstance(robot, Model):
+        return tip_position(robot.params, theta)
+    return description_fk(robot, theta)
 
-    Needs m >= 2. With ``true`` (simulation) each model is also compared with the truth.
+
+def crosscheck(model_a: Model | RobotDescription, model_b: Model | RobotDescription,
+               theta: FloatArray, *, true: Model | RobotDescription | None = None
+               ) -> CrossCheck:
+    """Compare two robots by the inter-point distances of their tips at ``theta`` (m, n) rad.
+
+    Each robot is an identification model or a description (its DH table or URDF in its
+    own base frame). Needs m >= 2. With ``true`` (simulation) each is also compared with the
+    truth: after the best rigid fit, and, when both it and ``true`` are descriptions (the
+    same robot base frame), directly in the robot's base frame (``base_rms_*_mm``).
     """
 
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -124,17 +141,22 @@ def crosscheck(model_a: Model, model_b: Model, theta: FloatArray, *,
         if mdl.n_joints != theta.shape[1]:
             raise InputError(f"model '{mdl.name}' has {mdl.n_joints} joints, the poses have "
                              f"{theta.shape[1]}")
-    pa, pb = tip_position(model_a.params, theta), tip_position(model_b.params, theta)
+    pa, pb = robot_tips(model_a, theta), robot_tips(model_b, theta)
     rms, mx, mean = distance_stats(pa, pb)
     m = theta.shape[0]
     out = CrossCheck(rms_mm=rms, max_mm=mx, mean_mm=mean, pairs=m * (m - 1) // 2, poses=m,
                      name_a=model_a.name, name_b=model_b.name)
     if true is not None:
-        pt = tip_position(true.params, theta)
+        pt = robot_tips(true, theta)
         out = replace(out, aligned_rms_a_mm=aligned_rms(pa, pt),
                       aligned_rms_b_mm=aligned_rms(pb, pt),
                       rms_a_true_mm=distance_stats(pa, pt)[0],
                       rms_b_true_mm=distance_stats(pb, pt)[0])
+        if not isinstance(true, Model):
+            base = {k: float(np.sqrt(np.mean(np.sum((p - pt) ** 2, axis=1))))
+                    for k, r, p in (("a", model_a, pa), ("b", model_b, pb))
+                    if not isinstance(r, Model)}
+            out = replace(out, base_rms_a_mm=base.get("a"), base_rms_b_mm=base.get("b"))
     return out
 
 

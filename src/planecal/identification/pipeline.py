@@ -51,6 +51,7 @@ from planecal.robot.terms import (
     LENGTH_COLUMNS,
     Entry,
     HeldEntry,
+    auto_fix_in_terms,
     entry_of_parameters,
     entry_value,
     has_table,
@@ -239,7 +240,8 @@ def in_users_terms(run: CalibrationRun) -> CalibrationRun:
         run, parameter_terms=terms,
         notes=tuple(in_user_terms(nt, terms) for nt in run.notes if nt not in internal),
         warnings=tuple(in_user_terms(w, terms) for w in run.warnings),
-        auto_fix_reasons=tuple(in_user_terms(w, terms) for w in run.auto_fix_reasons))
+        auto_fix_reasons=auto_fix_in_terms(asm.conversion, asm.problem.model,
+                                           run.auto_fix_reasons, terms))
 
 
 def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,

@@ -262,22 +262,26 @@ def resolve_method(robot: Model | RobotDescription,
     return replace(options, method="nls" if isinstance(robot, Model) else "map")
 
 
-def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
-            test: Touches | None = None) -> Prepared:
-    """Stage 1: the identification problem as it will be solved (see the module docstring)."""
-    options = resolve_method(robot, options)
-    if isinstance(robot, Model) and options.fixed_values:
-        robot = robot.with_values(options.fixed_values)
+def assemble_in_terms(robot: Model | RobotDescription, touches: Touches, *,
+                      fixed: tuple[str, ...] = (),
+                      fixed_entries: dict[str, float | None] | None = None,
+                      **kwargs) -> tuple[Assembled, tuple[HeldEntry, ...]]:
+    """``assemble`` with DH-table entries of a description held in the user's terms.
+
+    ``fixed_entries``: entry -> value (mm, rad) or None (nominal), as
+    ``CalibrationOptions.fixed_entries``: the values are set in the description before
+    conversion, and the identification parameters each entry is are held
+    (``robot.terms.hold_entries``, which refuses an entry plane touches do not determine).
+    ``kwargs`` go to ``assemble``. Returns the assembly and the held entries.
+    """
     parsed: list = []
-    if options.fixed_entries:
+    if fixed_entries:
         if isinstance(robot, Model):
-            raise InputError(f"option fixed={next(iter(options.fixed_entries))}: DH-table entries "
+            raise InputError(f"option fixed={next(iter(fixed_entries))}: DH-table entries "
                              "are for a robot description; an identification model's "
                              "parameters are fixed by name (e.g. a2=432.3)")
-        robot, parsed = set_entries(robot, options.fixed_entries)
-    asm = assemble(robot, touches, fixed=options.fixed, reference=options.reference,
-                   parallel=options.parallel, separations=options.separations,
-                   plane_sigma=options.plane_sigma)
+        robot, parsed = set_entries(robot, fixed_entries)
+    asm = assemble(robot, touches, fixed=fixed, **kwargs)
     held: tuple[HeldEntry, ...] = ()
     if parsed:
         assert asm.conversion is not None  # a description
@@ -288,6 +292,20 @@ def prepare(robot: Model | RobotDescription, touches: Touches, options: Calibrat
         more = tuple(nm for h in held for nm, _ in h.parameters)
         asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(
             asm.problem.fixed + more))), notes=asm.notes + tuple(h.note for h in held))
+    return asm, held
+
+
+def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
+            test: Touches | None = None) -> Prepared:
+    """Stage 1: the identification problem as it will be solved (see the module docstring)."""
+    options = resolve_method(robot, options)
+    if isinstance(robot, Model) and options.fixed_values:
+        robot = robot.with_values(options.fixed_values)
+    asm, held = assemble_in_terms(robot, touches, fixed=options.fixed,
+                                  fixed_entries=options.fixed_entries,
+                                  reference=options.reference, parallel=options.parallel,
+                                  separations=options.separations,
+                                  plane_sigma=options.plane_sigma)
     pb = asm.problem
     if not isinstance(robot, Model) and options.fixed_values:
         pb = replace(pb, model=pb.model.with_values(options.fixed_values))

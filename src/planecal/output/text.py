@@ -16,12 +16,22 @@ from planecal.design.select import RANDOM_REFERENCE, TouchSelection
 from planecal.identification.crossval import Split
 from planecal.identification.identify import chi2_region
 from planecal.identification.observability import ObservabilityReport
+from planecal.robot.terms import in_user_terms
 from planecal.studies.descmc import DescriptionMonteCarlo
 from planecal.studies.experiment import MonteCarlo
 
 
-def observability_lines(report: ObservabilityReport) -> list[str]:
-    """The printed report of ``identification.observability.observability_report``."""
+def observability_lines(report: ObservabilityReport, terms: dict[str, str] | None = None
+                        ) -> list[str]:
+    """The printed report of ``identification.observability.observability_report``;
+    ``terms``: identification name -> the user's term (``robot.terms.parameter_terms``), for
+    a robot description."""
+    terms = terms or {}
+    lines = _observability_lines(report, terms)
+    return [in_user_terms(line, terms) for line in lines]
+
+
+def _observability_lines(report: ObservabilityReport, names: dict[str, str]) -> list[str]:
     ind, idn = report.indices, report.identifiability
     o = ind.as_dict()
     out = [f"planecal observability: {report.robot}, {report.poses} touches, "
@@ -45,9 +55,10 @@ def observability_lines(report: ObservabilityReport) -> list[str]:
     m = report.poses
     out.append(f"predicted std for sigma_plane = {sig} mm (mm / mrad); the same kind of "
                f"poses, {m // 2} (random halves, median), {m} (this set), {2 * m} (x 1/sqrt 2):")
-    out.append(f"{'param':>8}{m // 2:>12}{m:>12}{2 * m:>12}")
+    w = max([8] + [len(names.get(nm, nm)) for nm in report.free])
+    out.append(f"{'param':>{w}}{m // 2:>12}{m:>12}{2 * m:>12}")
     for k, nm in enumerate(report.free):
-        out.append(f"{nm:>8}{std_display(nm, report.half_std[k]):>12.4g}"
+        out.append(f"{names.get(nm, nm):>{w}}{std_display(nm, report.half_std[k]):>12.4g}"
                    f"{std_display(nm, report.std[k]):>12.4g}"
                    f"{std_display(nm, report.double_std[k]):>12.4g}")
     return out

@@ -420,11 +420,11 @@ def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple
                 "parameter acts on it; if its value is known, write it in the description "
                 "file")
         if len(params) == 1:
-            note = f"{what}: holds the identification parameter {params[0][0]}"
+            note = f"{what}: held exactly in the calibration"
         else:
-            note = (f"{what} is a combination of the identification parameters "
-                    f"{', '.join(p for p, _ in params)}: it cannot be held alone, so all of "
-                    "them are held (more than the entry itself)")
+            note = (f"{what} cannot be held alone: it is a combination of {len(params)} "
+                    f"identification parameters ({', '.join(p for p, _ in params)}), all of "
+                    "which are held (more than the entry itself)")
         out.append(HeldEntry(spec=spec, label=e.label, entry=e, value=value, nominal=nominal,
                              given=given, parameters=tuple(params), note=note))
     return tuple(out)
@@ -450,13 +450,13 @@ def entry_of_parameters(conv: Conversion, model: Model, names: tuple[str, ...]
 # ---------------------------------------------------------------------------------------
 # messages in the user's terms
 # ---------------------------------------------------------------------------------------
-SETUP_TERMS = {"gamma0": "the reference plane's turn (set-up)",
-               "d0": "the reference plane's distance from axis 1 (set-up)",
-               "a0": "the reference plane's offset (set-up)",
-               "alpha0": "the reference plane's tilt (set-up)",
-               "beta0": "the reference plane's tilt (set-up)",
-               "gamma1": "the reference plane's turn about axis 1 (set-up)",
-               "d1": "the reference plane's height along axis 1 (set-up)"}
+SETUP_TERMS = {"gamma0": "set-up: plane turn about its normal",
+               "d0": "set-up: plane distance to axis 1",
+               "a0": "set-up: plane offset",
+               "alpha0": "set-up: plane tilt 1",
+               "beta0": "set-up: plane tilt 2",
+               "gamma1": "set-up: plane turn about axis 1",
+               "d1": "set-up: plane height on axis 1"}
 """What the identification model's set-up parameters are, in words (``setup_names``)."""
 _NAME = re.compile(r"(?<![\w.])(gamma|alpha|beta|d|a)(\d+)(?![\w.])")
 
@@ -491,3 +491,22 @@ def in_user_terms(text: str, terms: dict[str, str]) -> str:
     if not terms:
         return text
     return _NAME.sub(lambda m: terms.get(m.group(0), m.group(0)), text)
+
+
+_HELD_AT = re.compile(r"; held at [-+0-9.eE]+ (mm|deg)")
+
+
+def auto_fix_in_terms(conv: Conversion, model: Model, reasons: tuple[str, ...] | list[str],
+                      terms: dict[str, str]) -> tuple[str, ...]:
+    """Auto-fix reasons ('a2: ...; held at -425 mm.') in the user's terms: the name by
+    ``terms``, the value held as the entry's own nominal value ('held at joint2.a = -425 mm
+    (nominal)'), or 'held at its nominal value' when no one entry is that parameter."""
+    out = []
+    one = entry_of_parameters(conv, model, model.free_names()) if reasons else {}
+    for why in reasons:
+        entry = one.get(why.partition(":")[0].strip())
+        held = "; held at its nominal value" if entry is None else \
+            f"; held at {entry.label} = {display(entry, entry_value(conv.description, entry))} " \
+            "(nominal)"
+        out.append(in_user_terms(_HELD_AT.sub(held, why), terms))
+    return tuple(out)
