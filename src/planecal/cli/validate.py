@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from planecal.cli import cli_wording
 from planecal.cli.common import parse_fix, parse_separations
 from planecal.cli.fixing import parse_description_fix
 from planecal.core.model import Model
@@ -17,7 +18,7 @@ from planecal.data.io import (
 )
 from planecal.errors import InputError
 from planecal.identification.crossval import validate
-from planecal.identification.stages import CalibrationOptions
+from planecal.identification.stages import CalibrationOptions, assemble_in_terms
 from planecal.output.text import validation_lines
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
@@ -74,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
                               reference=args.reference_plane,
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                       separations=parse_separations(args.separation))
+    if entries:  # an entry no split can hold is refused once, before any split runs
+        assemble_in_terms(robot, merge_touches(list(runs.values())), fixed=fixed,
+                          fixed_entries=entries, reference=opts.reference)
     splits = validate(robot, runs, opts)
     lines = validation_lines(splits)  # the table and one verdict line
     worse = [s for s in splits if s.error is None and not s.better]
@@ -86,5 +90,5 @@ def run(args: argparse.Namespace) -> int:
              "calibrated_per_plane_mm": s.calibrated_per_plane, "free": s.free,
              "fixed": list(s.fixed), "error": s.error} for s in splits]})
     if not args.quiet:
-        print("\n".join(lines))
+        print("\n".join(cli_wording(line) for line in lines))
     return 0 if not worse and not failed else 1

@@ -229,16 +229,26 @@ def _safe_cholesky(H: FloatArray) -> FloatArray | None:
     return cast(FloatArray, c) if piv.min() > STEP_PIVOT_RATIO * piv.max() else None
 
 
-def _inverse_pd(H: FloatArray) -> FloatArray:
-    """(N, N) inverse of the symmetric information matrix ``H``: by Cholesky when it is safely
-    positive definite (``_safe_cholesky``), else the pseudo-inverse (rank deficient)."""
-    c = _safe_cholesky(H)
+def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_]
+                   ) -> FloatArray:
+    """(N, N) posterior covariance of q, (D^T D + P^T P)^-1 (``info``), P = diag(prior_mask).
+
+    By Cholesky when ``info`` is safely positive definite (``_safe_cholesky``). Otherwise
+    from the SVD of the stacked [D; P] = U s V^T as V diag(1/s^2) V^T, which never forms
+    D^T D: where the data see one combination of parameters with a huge weight and the rest
+    only through the prior, forming D^T D + I loses the prior's 1 below the rounding of the
+    data's part, and its pseudo-inverse would report a direction only the prior bounds as
+    known exactly (std 1e-11 instead of the prior's). A direction neither the data nor a
+    prior see (s ~ 0) is dropped, as by the pseudo-inverse (the rank check refuses it)."""
+    c = _safe_cholesky(info)
     if c is not None:
-        inv, info = _potri(c, lower=True)
-        if info == 0:
-            low = np.tril(inv)
-            return cast(FloatArray, low + np.tril(inv, -1).T)
-    return cast(FloatArray, np.linalg.pinv(H, hermitian=True))
+        inv, err = _potri(c, lower=True)
+        if err == 0:
+            return cast(FloatArray, np.tril(inv) + np.tril(inv, -1).T)
+    A = np.vstack([D, np.diag(prior_mask.astype(float))])
+    _, s, vt = np.linalg.svd(A, full_matrices=False)
+    keep = s > s[0] * max(A.shape) * np.finfo(float).eps if s.size else s > 0
+    return cast(FloatArray, (vt[keep].T / s[keep] ** 2) @ vt[keep])
 
 
 def _corrections(e: FloatArray, K: FloatArray, dd: FloatArray, Q: FloatArray, L: FloatArray,
@@ -419,7 +429,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         s, vt = np.zeros(0), np.zeros((0, free.size))
     info = D.T @ D
     info[np.diag_indices_from(info)] += prior_mask
-    cov_q = _inverse_pd(info)
+    cov_q = _posterior_cov(info, D, prior_mask)
     covariance = (S[:, None] * cov_q) * S[None, :]
     g0, _, Jq0 = ev_bar if ev_bar is not None else pb.g(phi, pb.theta_bar)
     misclosure = g0 - pb.y_bar

@@ -332,6 +332,15 @@ def table_std(J: FloatArray, cov: FloatArray, n: int) -> FloatArray:
 # ---------------------------------------------------------------------------------------
 # holding entries
 # ---------------------------------------------------------------------------------------
+GIVEN_TOLERANCE_MM = 10.0
+GIVEN_TOLERANCE_FRACTION = 0.2
+GIVEN_TOLERANCE_RAD = math.radians(10.0)
+"""A value given for an entry (``--fix joint4.d=VALUE``) must lie within max(10 mm, 20%)
+(lengths) or 10 deg (angles) of the description's: farther is a wrong unit, entry or
+description, and holding it would stretch the robot (the nominal check would then refuse
+the touches with a less direct message)."""
+
+
 @dataclass(frozen=True)
 class HeldEntry:
     """A DH-table entry the user holds, and what it holds in the identification model.
@@ -370,6 +379,15 @@ def clean(v: float, digits: int = 4) -> float:
     return 0.0 if r == 0 else r
 
 
+def not_determined_error(spec: str, entry: Entry, reason: str, nominal: float) -> InputError:
+    """The refusal of ``--fix`` on an entry plane touches do not determine."""
+    return InputError(
+        f"option fixed={spec}: {entry.label} is not determined by plane touches: {reason}; "
+        f"it is kept at its nominal value ({display(entry, nominal)}) in the table and in "
+        "every export, so there is nothing to hold (a measured value belongs in the "
+        "description file)")
+
+
 def set_entries(desc: RobotDescription, specs: dict[str, float | None]
                 ) -> tuple[RobotDescription, list[tuple[str, Entry, float, float, bool]]]:
     """Parse ``specs`` (entry -> value mm/rad, or None for nominal) and set the values.
@@ -379,14 +397,25 @@ def set_entries(desc: RobotDescription, specs: dict[str, float | None]
     """
     out = []
     values: dict[Entry, float] = {}
+    rigid = rigid_entries(desc) if specs else ()
     for spec, v in specs.items():
         e = parse_entry(spec, desc)
         if e in values:
             raise InputError(f"option fixed={spec}: {e.label} is given twice")
         nominal = entry_value(desc, e)
+        if e in rigid:
+            raise not_determined_error(spec, e, PLACEMENT_REASON, nominal)
         value = nominal if v is None else float(v)
         if not math.isfinite(value):
             raise InputError(f"option fixed={spec}: the value must be finite")
+        limit = max(GIVEN_TOLERANCE_MM, GIVEN_TOLERANCE_FRACTION * abs(nominal)) \
+            if e.is_length else GIVEN_TOLERANCE_RAD
+        if abs(value - nominal) > limit:
+            raise InputError(
+                f"option fixed={spec}: {e.label} = {display(e, value)} is far from the "
+                f"description's {display(e, nominal)} (limit {display(e, limit)}): a held "
+                "entry is a measured value of this robot, near its nominal one; check the "
+                "value, its unit (mm, deg) and the entry, or correct the description")
         values[e] = value
         out.append((spec, e, value, nominal, v is not None))
     return with_entries(desc, values), out
@@ -408,11 +437,7 @@ def hold_entries(conv: Conversion, model: Model, parsed: list, candidates: tuple
     for spec, e, value, nominal, given in parsed:
         what = f"{e.label} = {display(e, value)} ({'given' if given else 'nominal'})"
         if e in undetermined:
-            raise InputError(
-                f"option fixed={spec}: {e.label} is not determined by plane touches: "
-                f"{undetermined[e]}; it is kept at its nominal value "
-                f"({display(e, nominal)}) in the table and in every export, so there is "
-                "nothing to hold (a measured value belongs in the description file)")
+            raise not_determined_error(spec, e, undetermined[e], nominal)
         params = entry_parameters(conv, model, e, candidates)
         if not params:
             raise InputError(
