@@ -290,12 +290,14 @@ def _scale_candidates(Js: FloatArray, names: tuple[str, ...], weights: FloatArra
     """Lengths that can fix the scale, best first, with the O4 of the rest once fixed.
 
     Candidates are the robot-link lengths in the direction (not base row 0, whose lengths
-    depend on where the plane is, nor the probe row); all its lengths if there is none.
+    depend on where the plane is, nor d1, free only in the perpendicular base case where it
+    is the plane's height along axis 1, nor the probe row); all its lengths if there is none.
     """
     rows = [_row(nm) for nm in names]
     inside = [k for k, nm in enumerate(names) if is_length(nm) and abs(weights[k]) > 1e-3
               and nm not in protect]
-    links = [k for k in inside if 0 < rows[k] < max(rows)]  # plane offsets (row -1) excluded
+    links = [k for k in inside if 0 < rows[k] < max(rows)  # plane offsets (row -1) excluded
+             and names[k] != "d1"]
     o4 = {k: indices(np.delete(Js, k, axis=1), scaled=True).O4 for k in links or inside}
     o4 = {k: v if v > 1e-12 else 0.0 for k, v in o4.items()}  # 0 while other nulls remain
     best = sorted(o4, key=lambda k: (-o4[k], -abs(weights[k])))  # ties: larger share
