@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         out = cc.as_dict()
         out.update({"version": __version__, "command": "planecal " + " ".join(args._argv),
                     "models": list(args.model), "mixed": bool(args.mixed),
-                    "internal_parameters": list(internal_names(b)) if args.mixed else None,
+                    "internal_parameters": list(internal_names(b))
+                    if args.mixed and isinstance(b, Model) else None,
                     "data": {"path": args.data, "sha256": sha256_of(args.data)}})
         write_json(args.json, out)
     if not args.quiet:

@@ -198,7 +198,7 @@ def _run_description(args: argparse.Namespace, robot: RobotDescription,
     tilt = DESCRIPTION_TILT_DEG if args.tilt_max_deg is None else float(args.tilt_max_deg)
     if not 0.0 <= tilt < 90.0:
         raise InputError(f"--tilt-max-deg {tilt:g}: must be in [0, 90)")
-    fixed, entries, robot = parse_robot_fix(args.fix, robot)
+    fixed, entries, _ = parse_robot_fix(args.fix, robot)
     lo, hi, step = sizes_spec
     rng = np.random.default_rng(args.seed)
     sides = _sides(robot, args, tilt, rng)

@@ -23,8 +23,8 @@ from planecal.errors import InputError, PlanecalError
 from planecal.identification.assemble import Assembled
 from planecal.identification.observability import auto_fix
 from planecal.identification.stages import assemble_in_terms
-from planecal.robot.terms import auto_fix_in_terms, parameter_terms
 from planecal.robot.describe import RobotDescription
+from planecal.robot.terms import auto_fix_in_terms, parameter_terms
 
 FloatArray = npt.NDArray[np.float64]
 

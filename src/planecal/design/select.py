@@ -20,9 +20,9 @@ import numpy.typing as npt
 
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches
+from planecal.design.plan import reasons_in_terms
 from planecal.design.poses import IntArray, Selection, select, subset_index
 from planecal.errors import InputError
-from planecal.design.plan import reasons_in_terms
 from planecal.identification.observability import Indices, auto_fix, indices
 from planecal.identification.stages import assemble_in_terms
 from planecal.robot.describe import RobotDescription

@@ -55,9 +55,9 @@ from planecal.robot.terms import (
     entry_of_parameters,
     entry_value,
     has_table,
-    undetermined_entries,
     in_user_terms,
     parameter_terms,
+    undetermined_entries,
 )
 
 if TYPE_CHECKING:  # annotations only

@@ -240,7 +240,7 @@ class _DescriptionTerms:
     calibrated: RobotDescription
     convention: str
     J: FloatArray
-    undetermined: dict[Entry, str]
+    undetermined: dict[Entry | str, str]
 
 
 def held_reasons(run: CalibrationRun) -> dict[str, str]:
@@ -249,7 +249,7 @@ def held_reasons(run: CalibrationRun) -> dict[str, str]:
     out: dict[str, str] = {}
     for nm in run.options.fixed:
         out[nm] = f"held at its nominal value (option fixed={nm})"
-    for nm, why in zip(run.auto_fixed, run.auto_fix_reasons, strict=False):
+    for nm in run.auto_fixed:
         out[nm] = "auto-fix holds it at its nominal value: the touches cannot determine it"
     if run.assembled is not None:
         out.update(run.assembled.held_reasons)

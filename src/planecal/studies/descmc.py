@@ -180,8 +180,8 @@ def description_trial(setup: DescriptionSetup, seed: int) -> dict[str, tuple | s
     for meth in setup.methods:
         try:
             cal = fit_touches(setup.nominal, touches, method_options(setup, meth)).calibration
-        except PlanecalError as err:  # refused (plausibility, identifiability): counted
-            out[meth] = "the calibration refused: " + " ".join(str(err).split())[:160]
+        except PlanecalError as exc:  # refused (plausibility, identifiability): counted
+            out[meth] = "the calibration refused: " + " ".join(str(exc).split())[:160]
             continue
         names = tuple(nm for nm in cal.free if not is_plane_param(nm))
         aligned = align_branch(truth, cal.model)
