@@ -187,6 +187,15 @@ def test_tutorial_runs(started: dict[str, Job]) -> None:
         assert (tut / name).exists(), name
     assert "joint4.d = 302.7 mm (given)" in res.stdout
     assert "refused, as it should be" in res.stdout
+    # section 10: modified DH end to end
+    for name in ("lrmate_plan.csv", "lrmate_result.json", "lrmate_calibrated.yaml",
+                 "lrmate_report/report.html"):
+        assert (tut / name).exists(), name
+    assert "your DH table (modified_dh" in res.stdout and "not determined" in res.stdout
+    assert "convention: modified_dh" in (tut / "lrmate_calibrated.yaml").read_text()
+    base = re.search(r"in its own base frame \(no fit\): A ([\d.]+) mm, B ([\d.]+) mm",
+                     res.stdout)
+    assert base and float(base.group(2)) < float(base.group(1)), res.stdout[-2000:]
 
 
 @pytest.mark.parametrize("doc", ["README.md", "docs/tutorial.md"])

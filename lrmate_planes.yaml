@@ -1,0 +1,3 @@
+- {label: table, z: 0}
+- {label: wall, x: 450}
+- {label: side, y: -350}
