@@ -26,7 +26,9 @@ def test_posestudy_of_a_description(tmp_path: Path, capsys) -> None:
     assert main(["posestudy", "--robot", "ur5", *PLANES, "--candidates", "300",
                  "--sizes", "30,90,30", "--draws", "20", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "auto-fix holds: a" in text and "300 candidate poses" in text
+    assert "300 candidate poses" in text
+    # in the user's terms: UR5's joint2.a as its table has it (issue 22: not "a2 ... 425")
+    assert "auto-fix holds: joint2.a" in text and "joint2.a = -425 mm (nominal)" in text
     rows = (out / "posestudy.csv").read_text().splitlines()
     random = [r for r in rows if r.startswith("random,")]
     assert [int(r.split(",")[1]) for r in random] == [30, 60, 90]
