@@ -126,6 +126,7 @@ def test_calibrate_shows_the_users_own_modified_dh_table(lrmate, capsys):
     assert any("mirror image" in s for s in res["not_checked_by_planes"])
     report = d / "report" / "report.html"
     assert report.is_file() and "LR Mate 200iD-like arm" in report.read_text()
+    assert "not determined" in report.read_text()  # the marks of description_table
 
 
 def test_fix_export_and_the_robots_own_base_frame(lrmate, capsys):

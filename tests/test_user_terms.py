@@ -361,3 +361,45 @@ def test_ur_kinematics_yaml_round_trip(tmp_path):
             R = R @ rz(s["yaw"]) @ ry(s["pitch"]) @ rx(s["roll"]) @ rz(r[k, j])
         tip = p + R @ tool
         np.testing.assert_allclose(tip, want[k], atol=1e-6)
+
+
+# -- the smaller items of issue 22 ------------------------------------------------------------
+def test_validate_prints_one_verdict_that_counts_every_split():
+    """Issue 22: validate printed its verdict twice ("8 of 8 splits better" and "0 of 8")."""
+    from planecal.identification.crossval import Split
+    from planecal.output.text import validation_lines
+
+    ok = Split("a", "t", "h", 1.0, 0.5, {}, {}, 0.4, 20, ())
+    bad = Split("b", "t", "h", 1.0, 2.0, {}, {}, 0.4, 20, ())
+    failed = Split("c", "t", "h", np.nan, np.nan, {}, {}, np.nan, 0, (), error="refused")
+    lines = validation_lines([ok, bad, failed])
+    verdicts = [ln for ln in lines if "splits predict" in ln]
+    assert verdicts == ["1 of 3 splits predict held-out touches at least as well as the "
+                        "nominal model; 1 predict worse than the nominal model: the "
+                        "calibration overfits; fix more parameters or add touches; 1 not "
+                        "calibrated (the reason is on their line)"]
+
+
+def test_montecarlo_says_why_trials_were_left_out():
+    """Issue 22: "5 trials left out" with no reason."""
+    from planecal.output.text import montecarlo_lines
+    from planecal.studies.descmc import UNREACHABLE, DescriptionMonteCarlo
+
+    mc = DescriptionMonteCarlo(setup=None, summaries={}, failed={"map": 5}, failed_reasons={
+        "map": {UNREACHABLE: 3, "the calibration refused: a length jumps": 2}})
+    (line,) = montecarlo_lines(mc)
+    assert line == ("MAP: 5 trials left out: 3 x a planned pose is out of the true robot's "
+                    "reach; 2 x the calibration refused: a length jumps")
+
+
+def test_the_scale_hint_is_this_robots_own(irb):
+    """Issue 22: every robot's scale warning said "e.g. --fix joint4.d=302.7" (the tutorial
+    IRB 120's). It names this robot's longest calibrated link length."""
+    desc = load_description("ur5")
+    touches = _touches(desc, [("floor", [0, 0, 1], [0, 0, -150]),
+                              ("wall", [1, 0, 0], [450, 0, 0])], np.random.default_rng(1),
+                       count=40)
+    run = calibrate(desc, touches, CalibrationOptions(guard=False))
+    warning = run.scale_detail["warning"]
+    assert "fixed=joint2.a=MM" in warning and "nominal -425 mm" in warning, warning
+    assert "302.7" not in warning

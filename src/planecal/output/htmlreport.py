@@ -190,17 +190,22 @@ def _description_table(rows: Any, tool: Any) -> str:
             if not isinstance(cell, dict):
                 continue
             held = cell.get("held")
+            undetermined = cell.get("status") == "not_determined"
             body.append([joint, _e(col), _e(cell.get("unit")), _f(cell.get("nominal")),
                          _f(cell.get("calibrated")), _f(cell.get("correction")),
+                         "not determined" if undetermined else
                          "held" if held else _f(cell.get("std")),
-                         _e(cell.get("std_unit")), _e(held or "")])
+                         _e(cell.get("std_unit")),
+                         _e(cell.get("reason") if undetermined else held or "")])
     if isinstance(tool, dict):
         for axis in ("x", "y", "z"):
             cell = tool.get(axis)
             if isinstance(cell, dict):
+                undetermined = cell.get("status") == "not_determined"
                 body.append([_e("tool"), _e(axis), "mm", _f(cell.get("nominal")),
                              _f(cell.get("calibrated")), _f(cell.get("correction")),
-                             _f(cell.get("std")), "mm", ""])
+                             "not determined" if undetermined else _f(cell.get("std")), "mm",
+                             _e(cell.get("reason") if undetermined else "")])
     return _rows(body, ["joint", "entry", "unit", "nominal", "calibrated", "correction",
                         "std", "std unit", "held"])
 
