@@ -28,7 +28,12 @@ from planecal.core.model import Model
 from planecal.core.planes import fit_plane_points, multi_plane_loop
 from planecal.core.problem import Touches
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.stages import CalibrationOptions, Fitted, fit_touches
+from planecal.identification.stages import (
+    CalibrationOptions,
+    Fitted,
+    fit_touches,
+    message_in_terms,
+)
 
 if TYPE_CHECKING:  # annotations only
     from planecal.robot.describe import RobotDescription
@@ -84,7 +89,7 @@ def _split(name: str, robot: Model | RobotDescription, train: Touches, test: Tou
         fit = fit_touches(robot, train, options)
     except PlanecalError as err:
         return Split(name, train_desc, test_desc, np.nan, np.nan, {}, {}, np.nan, 0, (),
-                     error=str(err))
+                     error=message_in_terms(robot, train, options.reference, str(err)))
     nominal = fit.assembled.problem.model
     nom, nom_per = heldout_rms(nominal, test.theta, test.plane)
     cal, cal_per = heldout_rms(fit.calibration.model, test.theta, test.plane)

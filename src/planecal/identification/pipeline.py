@@ -26,7 +26,7 @@ from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
 from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
-from planecal.identification.assemble import Assembled, assemble
+from planecal.identification.assemble import Assembled
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, did_not_fit, identify
 from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
@@ -35,6 +35,7 @@ from planecal.identification.robust import Outliers, detect_outliers
 from planecal.identification.stages import (
     CalibrationOptions,
     fit,
+    message_in_terms,
     prepare,
     resolve_method,
     resolve_prior,
@@ -205,25 +206,13 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     try:
         run = _calibrate_plane(robot, touches, options, test)
     except (InputError, IdentifiabilityError) as err:  # named in the user's terms
-        terms = _terms_for_error(robot, touches, options)
-        text = in_user_terms(str(err), terms)
+        text = message_in_terms(robot, touches, options.reference, str(err))
         if text == str(err):
             raise
         if isinstance(err, IdentifiabilityError):
             raise IdentifiabilityError(text, err.directions) from err
         raise InputError(text) from err
     return in_users_terms(run)
-
-
-def _terms_for_error(robot: RobotDescription, touches: Touches,
-                     options: CalibrationOptions) -> dict[str, str]:
-    """``parameter_terms`` for the message of a refused run (its own assembly)."""
-    try:
-        asm = assemble(robot, touches, reference=options.reference)
-    except PlanecalError:
-        return {}
-    assert asm.conversion is not None  # a description
-    return parameter_terms(asm.conversion, asm.problem.model)
 
 
 def in_users_terms(run: CalibrationRun) -> CalibrationRun:

@@ -43,7 +43,13 @@ from planecal.identification.robust import (
     identify_robust,
 )
 from planecal.robot.describe import RobotDescription
-from planecal.robot.terms import HeldEntry, hold_entries, set_entries
+from planecal.robot.terms import (
+    HeldEntry,
+    hold_entries,
+    in_user_terms,
+    parameter_terms,
+    set_entries,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -293,6 +299,21 @@ def assemble_in_terms(robot: Model | RobotDescription, touches: Touches, *,
         asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(
             asm.problem.fixed + more))), notes=asm.notes + tuple(h.note for h in held))
     return asm, held
+
+
+def message_in_terms(robot: Model | RobotDescription, touches: Touches,
+                     reference: str | None, text: str) -> str:
+    """A refusal's message for a description with its identification names in the user's
+    terms (``robot.terms.parameter_terms`` of its own assembly); unchanged for a model, or
+    when the assembly itself fails."""
+    if isinstance(robot, Model) or not any(c.isdigit() for c in text):
+        return text
+    try:
+        asm = assemble(robot, touches, reference=reference)
+    except PlanecalError:
+        return text
+    assert asm.conversion is not None  # a description
+    return in_user_terms(text, parameter_terms(asm.conversion, asm.problem.model))
 
 
 def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,

@@ -243,6 +243,9 @@ class _DescriptionTerms:
     undetermined: dict[Entry | str, str]
 
 
+AUTO_FIX_REASON = "auto-fix holds it at its nominal value: the touches cannot determine it"
+
+
 def held_reasons(run: CalibrationRun) -> dict[str, str]:
     """Identification parameter -> why it is held, for what the run held without a value
     the user gave: frozen joints, auto-fix, ``fixed`` names."""
@@ -250,7 +253,7 @@ def held_reasons(run: CalibrationRun) -> dict[str, str]:
     for nm in run.options.fixed:
         out[nm] = f"held at its nominal value (option fixed={nm})"
     for nm in run.auto_fixed:
-        out[nm] = "auto-fix holds it at its nominal value: the touches cannot determine it"
+        out[nm] = AUTO_FIX_REASON
     if run.assembled is not None:
         out.update(run.assembled.held_reasons)
     return out
@@ -320,6 +323,8 @@ def description_table(run: CalibrationRun, terms: _DescriptionTerms | None = Non
             val = _cell(calibrated.table[j, k], is_len)
             h = held.get((j, c))
             why = None if h or c == "beta" else terms.undetermined.get(Entry(j, c))
+            if why == AUTO_FIX_REASON:  # held at nominal by auto-fix, like --fix ENTRY
+                h = "nominal"
             status = h or ("not_determined" if why else "calibrated")
             sd = 0.0 if h else None if why else _clean(std[j, k] * (1.0 if is_len else 1e3), 9)
             row[c] = {"nominal": nom, "calibrated": val, "correction": _clean(val - nom, 9),
