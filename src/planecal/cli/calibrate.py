@@ -57,7 +57,9 @@ HELP = "calibrate a robot from plane touches (NLS or the Implicit Loop Method)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", required=True, help="built-in name (puma560) or model YAML")
+    p.add_argument("--robot", required=True,
+                   help="built-in name (puma560, ur5, kuka_kr16, motoman_right, puma560_dh), "
+                        "model YAML or robot description (standard/modified DH or URDF YAML)")
     p.add_argument("--data", required=True, action="append",
                    help="touch CSV (q1..qn in degrees; optional plane column); repeat or "
                         "comma-separate for several files")
