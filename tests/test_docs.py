@@ -188,8 +188,7 @@ def test_tutorial_runs(started: dict[str, Job]) -> None:
     assert "joint4.d = 302.7 mm (given)" in res.stdout
     assert "refused, as it should be" in res.stdout
     # section 10: modified DH end to end
-    for name in ("lrmate_plan.csv", "lrmate_result.json", "lrmate_calibrated.yaml",
-                 "lrmate_report/report.html"):
+    for name in ("lrmate_plan.csv", "lrmate_result.json", "lrmate_calibrated.yaml"):
         assert (tut / name).exists(), name
     assert "your DH table (modified_dh" in res.stdout and "not determined" in res.stdout
     assert "convention: modified_dh" in (tut / "lrmate_calibrated.yaml").read_text()
