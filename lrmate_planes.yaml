@@ -1,3 +1,0 @@
-- {label: table, z: 0}
-- {label: wall, x: 450}
-- {label: side, y: -350}
