@@ -287,3 +287,46 @@ def test_errors_beyond_the_old_prefit_limit_are_recovered():
     assert max(abs(cal.values[n] - true.value(n)) / cal.std[n] for n in cal.free) < 4
     lo, hi = cal.chi2_region
     assert lo <= cal.chi2 <= hi
+
+
+def test_sample_index_is_plane_stratified():
+    from planecal.identification.stages import sample_index
+    planes = np.array([0] * 900 + [1] * 100, dtype=np.intp)
+    rows = sample_index(planes, 200, np.random.default_rng(0))
+    assert np.all(np.diff(rows) > 0) and rows.size == 200
+    assert np.sum(planes[rows] == 1) == 20
+    assert np.array_equal(sample_index(planes, 5000, np.random.default_rng(0)),
+                          np.arange(1000))
+
+
+def test_large_data_statistics_run_on_a_sample(ur5_run):
+    """Above ``sample`` touches the noise estimate, the conflict weighting and the guard run
+    on a stratified sample; the fit uses every touch. White noise: no weighting either way,
+    and the same calibration within a fraction of its std."""
+    touches = ur5_run.touches
+    from planecal.robot.load import load_description
+    desc = load_description("ur5")
+    small = calibrate(desc, touches, CalibrationOptions(sample=50))
+    assert small.calibration.poses == touches.count
+    assert "sample of 50 of the 80 touches" in " ".join(small.notes)
+    assert small.weighting is not None and small.weighting.factor == 1.0
+    full = ur5_run.calibration
+    c = small.calibration
+    assert max(abs(c.values[n] - full.values[n]) / full.std[n] for n in full.free) < 0.5
+
+
+def test_touches_repeated_with_their_errors_count_once(ur5_run):
+    """80 touches, each repeated 10 times with the same error (readings jittered by 0.02 mm):
+    the conflict test sees that 800 touches carry the information of about 80, and the
+    weighting brings their effective number near it."""
+    from planecal.core.problem import Touches
+    from planecal.robot.load import load_description
+
+    t = ur5_run.touches
+    rng = np.random.default_rng(0)
+    th = np.vstack([t.theta + rng.normal(0, 2e-5, t.theta.shape) for _ in range(10)])
+    tiled = Touches(theta=th, plane=tuple(t.plane) * 10)
+    run = calibrate(load_description("ur5"), tiled, CalibrationOptions(guard=False))
+    w = run.weighting
+    assert w is not None and w.before is not None and w.before.fires
+    assert 40 <= tiled.count / w.factor**2 <= 200

@@ -24,7 +24,11 @@ Stated bounds (physics, not tuning):
   planes (20 times the paper's 0.25 mm probe noise; a real probe scatters by a fraction of a
   millimetre). A fit that still misses by more describes no robot that made these touches.
 - The scale: the pairwise distances of the calibrated tips must match the nominal ones to
-  ``SCALE_CHANGE_FRACTION`` (median ratio).
+  ``SCALE_CHANGE_FRACTION`` (median ratio). All pairs of at most ``SCALE_SAMPLE_TOUCHES``
+  touches are compared: every touch up to that count, above it that many touches drawn
+  without replacement by a generator seeded ``SCALE_SAMPLE_SEED`` (the same touches for the
+  same count, so the check is repeatable; ~2e6 pairs and ~32 MB at any size, where all pairs
+  of 1e5 touches would need 75 GB).
 
 Set-up parameters (frame -1, ``gamma1``, the planes' ``u, v, e``) are unknowns of the
 set-up, not of the robot, and are not bounded.
@@ -34,13 +38,13 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.distance import pdist
 
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model, parse_name
 from planecal.core.planes import fit_plane_points
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.errors import PlanecalError
+from planecal.identification.crosscheck import pair_distances, pair_sample
 from planecal.identification.priors import parameter_group
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,6 +56,8 @@ LENGTH_CHANGE_MM = 5.0
 LENGTH_CHANGE_FRACTION = 0.02
 TWIST_CHANGE_DEG = 2.0
 SCALE_CHANGE_FRACTION = 0.02
+SCALE_SAMPLE_TOUCHES = 2000
+SCALE_SAMPLE_SEED = 0
 RESIDUAL_LIMIT_MM = 5.0
 
 
@@ -141,7 +147,9 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
     """Refuse a calibrated model that collapsed, mirrored, stretched or moved implausibly.
 
     ``real_robot``: the robot came from a description (DH/URDF of a real robot): its lengths
-    and twists are bounded by the machining bounds of the module docstring.
+    and twists are bounded by the machining bounds of the module docstring. The scale check
+    compares the pairwise distances of the touches of ``crosscheck.pair_sample`` (memory
+    and time bounded at any count).
     """
     problems: list[str] = []
     for nm in nominal.names:
@@ -169,9 +177,10 @@ def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,
             dv = float(np.degrees(np.angle(np.exp(1j * (v1 - v0)))))
             if abs(dv) > TWIST_CHANGE_DEG:
                 problems.append(f"{nm} moved {dv:+.2f} deg (limit {TWIST_CHANGE_DEG:g} deg)")
-    t0 = tip_position(nominal.params, theta)
-    t1 = tip_position(calibrated.params, theta)
-    d0, d1 = pdist(t0), pdist(t1)
+    sample = theta[pair_sample(len(theta), SCALE_SAMPLE_TOUCHES, SCALE_SAMPLE_SEED)]
+    t0 = tip_position(nominal.params, sample)
+    t1 = tip_position(calibrated.params, sample)
+    d0, d1 = pair_distances(t0), pair_distances(t1)
     keep = d0 > 1.0
     if keep.any():
         ratio = float(np.median(d1[keep] / d0[keep]))
