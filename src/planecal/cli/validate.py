@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.cli.calibrate import parse_description_fix
+from planecal.cli import cli_wording
 from planecal.cli.common import parse_fix, parse_separations
+from planecal.cli.fixing import parse_description_fix
 from planecal.core.model import Model
 from planecal.data.io import (
     check_outputs,
@@ -17,7 +18,7 @@ from planecal.data.io import (
 )
 from planecal.errors import InputError
 from planecal.identification.crossval import validate
-from planecal.identification.stages import CalibrationOptions
+from planecal.identification.stages import CalibrationOptions, assemble_in_terms
 from planecal.output.text import validation_lines
 
 HELP = ("cross-validate a calibration: leave one plane out, and run against run; held-out "
@@ -74,17 +75,13 @@ def run(args: argparse.Namespace) -> int:
                               reference=args.reference_plane,
                       parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                       separations=parse_separations(args.separation))
+    if entries:  # an entry no split can hold is refused once, before any split runs
+        assemble_in_terms(robot, merge_touches(list(runs.values())), fixed=fixed,
+                          fixed_entries=entries, reference=opts.reference)
     splits = validate(robot, runs, opts)
-    lines = validation_lines(splits)
+    lines = validation_lines(splits)  # the table and one verdict line
     worse = [s for s in splits if s.error is None and not s.better]
     failed = [s for s in splits if s.error is not None]
-    good = len(splits) - len(worse) - len(failed)
-    lines.append(f"{good} of {len(splits)} splits predict held-out touches at "
-                 "least as well as the nominal model" if not worse else
-                 f"{len(worse)} split(s) predict worse than the nominal model: the calibration "
-                 "overfits; fix more parameters or add touches")
-    if failed:
-        lines.append(f"{len(failed)} split(s) not calibrated (the reason is on their line)")
     if args.json:
         write_json(args.json, {"splits": [
             {"name": s.name, "train": s.train, "test": s.test, "nominal_rms_mm": s.nominal_rms,
@@ -93,5 +90,5 @@ def run(args: argparse.Namespace) -> int:
              "calibrated_per_plane_mm": s.calibrated_per_plane, "free": s.free,
              "fixed": list(s.fixed), "error": s.error} for s in splits]})
     if not args.quiet:
-        print("\n".join(lines))
+        print("\n".join(cli_wording(line) for line in lines))
     return 0 if not worse and not failed else 1

@@ -43,6 +43,7 @@ from planecal.identification.stages import (
     CalibrationOptions,
     fit,
     fit_touches,
+    message_in_terms,
     prepare,
     resolve_method,
     resolve_prior,
@@ -65,9 +66,22 @@ from planecal.identification.uncertainty import (
     prior_bound,
     scale_info,
 )
-from planecal.robot.terms import HeldEntry, entry_of_parameters, entry_value, joint_names
+from planecal.robot.terms import (
+    LENGTH_COLUMNS,
+    Entry,
+    HeldEntry,
+    auto_fix_in_terms,
+    entry_of_parameters,
+    entry_value,
+    has_table,
+    in_user_terms,
+    joint_names,
+    parameter_terms,
+    undetermined_entries,
+)
 
 if TYPE_CHECKING:  # annotations only
+    from planecal.robot.convert import Conversion
     from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
@@ -110,6 +124,9 @@ class CalibrationRun:
         None for an identification model.
     held_entries : the DH-table entries held in the user's terms, and what they hold.
     scale_detail : ``uncertainty.scale_info`` (source, lengths, measured, warning).
+    parameter_terms : identification parameter -> the user's term for it (a description;
+        ``robot.terms.parameter_terms``): the notes, warnings and auto-fix reasons of a
+        description's run are already written with it.
     decision : 'calibrated' (use the calibrated model), 'nominal' (keep the nominal model),
         'refused' (a fragile result: nothing to export) or 'did_not_fit'; decision_reason :
         one sentence why.
@@ -157,6 +174,7 @@ class CalibrationRun:
     chi2_note: str | None = None
     touched_span: dict | None = None
     parameter_entries: dict[str, str] = field(default_factory=dict)
+    parameter_terms: dict[str, str] = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:
@@ -224,6 +242,45 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         return _calibrate_points(robot, touches, options, test)
     _check_plane_options(options)
     options = resolve_method(robot, options)
+    if isinstance(robot, Model):
+        return _calibrate_plane(robot, touches, options, test, baseline)
+    try:
+        run = _calibrate_plane(robot, touches, options, test, baseline)
+    except (InputError, IdentifiabilityError) as err:  # named in the user's terms
+        text = message_in_terms(robot, touches, options.reference, str(err))
+        if text == str(err):
+            raise
+        if isinstance(err, IdentifiabilityError):
+            raise IdentifiabilityError(text, err.directions) from err
+        raise InputError(text) from err
+    return in_users_terms(run)
+
+
+def in_users_terms(run: CalibrationRun) -> CalibrationRun:
+    """A run of a robot description with its notes, warnings and auto-fix reasons in the
+    user's terms (``robot.terms.in_user_terms``; ``parameter_terms`` records the mapping).
+    The notes of the conversion to the identification model stay in
+    ``run.assembled.notes`` only (they are about its own parameters)."""
+    asm = run.assembled
+    if asm is None or asm.conversion is None:
+        return run
+    terms = parameter_terms(asm.conversion, asm.problem.model)
+    internal = set(asm.conversion.notes)
+    return replace(
+        run, parameter_terms=terms,
+        notes=tuple(in_user_terms(nt, terms) for nt in run.notes if nt not in internal),
+        warnings=tuple(in_user_terms(w, terms) for w in run.warnings),
+        trust_reasons=tuple(in_user_terms(w, terms) for w in run.trust_reasons),
+        decision_reason=in_user_terms(run.decision_reason, terms),
+        auto_fix_reasons=auto_fix_in_terms(asm.conversion, asm.problem.model,
+                                           run.auto_fix_reasons, terms))
+
+
+def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
+                     options: CalibrationOptions, test: Touches | None,
+                     baseline: str = "nominal") -> CalibrationRun:
+    """Plane touches: prepare, fit, guard and the checks (``calibrate``); ``baseline``
+    names what the guard compares against ('nominal' or 'the start model')."""
     real_robot = not isinstance(robot, Model)
     prepared = prepare(robot, touches, options, test)
     problem = prepared.problem
@@ -515,7 +572,26 @@ def _scale(problem: PlaneProblem, cal: Calibration, asm: Assembled,
                 if e.is_length:
                     terms[nm] = (e.label, entry_value(conv.description, e),
                                  nm in options.fixed_values)
-    return scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms)
+    info = scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms)
+    if info["warning"] and conv is not None and has_table(conv.description):
+        info = scale_info(problem, cal, given=tuple(options.fixed_values), terms=terms,
+                          hint=_longest_entry(conv, cal))
+    return info
+
+
+def _longest_entry(conv: Conversion, cal: Calibration) -> tuple[str, float] | None:
+    """The user's determined link-length entry of largest magnitude (not the last row,
+    which the probe shares): (label, nominal mm), the example of the scale warning."""
+    desc = conv.description
+    skip = undetermined_entries(conv, cal.nominal, cal.free)
+    best = None
+    for j in range(desc.n_joints - 1):
+        for c in LENGTH_COLUMNS:
+            e = Entry(j, c)
+            v = entry_value(desc, e)
+            if e not in skip and (best is None or abs(v) > abs(best[1])):
+                best = (e.label, v)
+    return best
 
 
 def _calibrate_points(robot: Model | RobotDescription, touches: Touches,

@@ -44,7 +44,13 @@ from planecal.identification.robust import (
     identify_robust,
 )
 from planecal.robot.describe import RobotDescription
-from planecal.robot.terms import HeldEntry, hold_entries, set_entries
+from planecal.robot.terms import (
+    HeldEntry,
+    hold_entries,
+    in_user_terms,
+    parameter_terms,
+    set_entries,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -289,31 +295,65 @@ def resolve_method(robot: Model | RobotDescription,
     return replace(options, method="nls" if isinstance(robot, Model) else "map")
 
 
+def assemble_in_terms(robot: Model | RobotDescription, touches: Touches, *,
+                      fixed: tuple[str, ...] = (),
+                      fixed_entries: dict[str, float | None] | None = None,
+                      **kwargs) -> tuple[Assembled, tuple[HeldEntry, ...]]:
+    """``assemble`` with DH-table entries of a description held in the user's terms.
+
+    ``fixed_entries``: entry -> value (mm, rad) or None (nominal), as
+    ``CalibrationOptions.fixed_entries``: the values are set in the description before
+    conversion, and the identification parameters each entry is are held
+    (``robot.terms.hold_entries``, which refuses an entry plane touches do not determine).
+    ``kwargs`` go to ``assemble``. Returns the assembly and the held entries.
+    """
+    parsed: list = []
+    if fixed_entries:
+        if isinstance(robot, Model):
+            raise InputError(f"option fixed={next(iter(fixed_entries))}: DH-table entries "
+                             "are for a robot description; an identification model's "
+                             "parameters are fixed by name (e.g. a2=432.3)")
+        robot, parsed = set_entries(robot, fixed_entries)
+    asm = assemble(robot, touches, fixed=fixed, **kwargs)
+    held: tuple[HeldEntry, ...] = ()
+    if parsed:
+        assert asm.conversion is not None  # a description
+        model = asm.problem.model
+        # what the touches could determine: not what a frozen joint makes unobservable
+        candidates = tuple(nm for nm in model.free_names() if nm not in asm.held)
+        held = hold_entries(asm.conversion, model, parsed, candidates, asm.held_reasons)
+        more = tuple(nm for h in held for nm, _ in h.parameters)
+        asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(
+            asm.problem.fixed + more))), notes=asm.notes + tuple(h.note for h in held))
+    return asm, held
+
+
+def message_in_terms(robot: Model | RobotDescription, touches: Touches,
+                     reference: str | None, text: str) -> str:
+    """A refusal's message for a description with its identification names in the user's
+    terms (``robot.terms.parameter_terms`` of its own assembly); unchanged for a model, or
+    when the assembly itself fails."""
+    if isinstance(robot, Model) or not any(c.isdigit() for c in text):
+        return text
+    try:
+        asm = assemble(robot, touches, reference=reference)
+    except PlanecalError:
+        return text
+    assert asm.conversion is not None  # a description
+    return in_user_terms(text, parameter_terms(asm.conversion, asm.problem.model))
+
+
 def prepare(robot: Model | RobotDescription, touches: Touches, options: CalibrationOptions,
             test: Touches | None = None) -> Prepared:
     """Stage 1: the identification problem as it will be solved (see the module docstring)."""
     options = resolve_method(robot, options)
     if isinstance(robot, Model) and options.fixed_values:
         robot = robot.with_values(options.fixed_values)
-    parsed: list = []
-    if options.fixed_entries:
-        if isinstance(robot, Model):
-            raise InputError(f"option fixed={next(iter(options.fixed_entries))}: DH-table entries "
-                             "are for a robot description; an identification model's "
-                             "parameters are fixed by name (e.g. a2=432.3)")
-        robot, parsed = set_entries(robot, options.fixed_entries)
-    asm = assemble(robot, touches, fixed=options.fixed, reference=options.reference,
-                   parallel=options.parallel, separations=options.separations,
-                   plane_sigma=options.plane_sigma)
-    held: tuple[HeldEntry, ...] = ()
-    if parsed:
-        assert asm.conversion is not None  # a description
-        model = asm.problem.model
-        candidates = tuple(nm for nm in model.free_names())
-        held = hold_entries(asm.conversion, model, parsed, candidates)
-        more = tuple(nm for h in held for nm, _ in h.parameters)
-        asm = replace(asm, problem=replace(asm.problem, fixed=tuple(dict.fromkeys(
-            asm.problem.fixed + more))), notes=asm.notes + tuple(h.note for h in held))
+    asm, held = assemble_in_terms(robot, touches, fixed=options.fixed,
+                                  fixed_entries=options.fixed_entries,
+                                  reference=options.reference, parallel=options.parallel,
+                                  separations=options.separations,
+                                  plane_sigma=options.plane_sigma)
     pb = asm.problem
     if not isinstance(robot, Model) and options.fixed_values:
         pb = replace(pb, model=pb.model.with_values(options.fixed_values))

@@ -54,6 +54,9 @@ def _mrad(deg: Any) -> Any:
 
 def _status(cell: dict) -> tuple[str, bool]:
     """(mark HTML, whether the std is meaningful) of one description entry."""
+    if cell.get("status") == "not_determined":  # plane touches cannot see it: kept nominal
+        return (f"<span class='mark nd' title='{_e(cell.get('reason') or '')}'>not determined "
+                "by plane touches (kept at nominal)</span>", False)
     held = cell.get("held")
     if held:
         how = {"given": "held (given)", "nominal": "held (nominal)"}.get(str(held), "held")
