@@ -6,16 +6,23 @@ import argparse
 
 import numpy as np
 
-from planecal.cli.select import add_common, choose, generate
-from planecal.cli.touch_program import add_program_arguments, check_program_args, write_program
+from planecal.cli.select import add_common, check_clearance_options, choose, generate, keep_out_of
+from planecal.cli.touch_program import (
+    add_program_arguments,
+    check_program_args,
+    check_program_robot,
+    program_text,
+)
 from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
 from planecal.core.problem import Touches
-from planecal.data.io import check_outputs, load_robot, write_touches
+from planecal.data.io import check_outputs, load_robot, touches_to_csv, write_text
 from planecal.errors import InputError
+from planecal.output.program import program_targets, touch_order
 from planecal.robot.describe import RobotDescription, description_fk
 
 HELP = ("propose N touch poses on one or several planes (joint angles and probe tip points) "
-        "chosen for observability on the nominal robot; any robot")
+        "chosen for observability on the nominal robot, clear of the robot's base and the "
+        "planes; any robot")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,20 +41,38 @@ def run(args: argparse.Namespace) -> int:
     int_option(args.count, "--count", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
     int_option(args.candidates, "--candidates", 1, int(MAX_TOUCHES.value), MAX_TOUCHES)
     seed_option(args.seed)
-    check_outputs([("--out", args.out)], [args.robot, args.planes])
-    check_program_args(args, [args.robot, args.planes])  # --program (issue 16.2)
+    check_clearance_options(args)
+    check_program_args(args)  # --program (issue 16.2)
+    check_outputs([("--out", args.out), ("--program-out", args.program_out)],
+                  [args.robot, args.planes])
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
     robot = load_robot(args.robot)
+    check_program_robot(args, robot)  # URScript for a UR arm only, before any work
     rng = np.random.default_rng(args.seed)
-    touches = generate(robot, args.candidates, args, rng)
+    where = keep_out_of(robot, args, rng)
+    touches = generate(robot, args.candidates, args, rng, where)
+    targets = None
+    if args.program is not None:  # plan only touches whose programme keeps clear
+        targets = program_targets(robot, touches, where[1])
+        ok = targets.ok
+        if ok.sum() < args.count:
+            example = next(r for r in targets.reasons if r)
+            raise InputError(f"only {int(ok.sum())} of {touches.count} candidates can be "
+                             f"programmed (the others: e.g. {example}); give more "
+                             "--candidates, planes the robot reaches better, or fewer --count")
+        touches, targets = touches.subset(ok), targets.subset(ok)
     sel, lines = choose(robot, args.fix, touches, args.count, args.index, rng,
                         quiet=args.quiet)
+    if targets is not None:  # the programme's order: plane by plane, short joint moves
+        chosen = touches.subset(sel)
+        sel = np.asarray(sel)[touch_order(targets.subset(sel).q_above, chosen.plane)]
     plan = touches.subset(sel)
     names = tuple(f"P{i + 1:03d}" for i in range(plan.count))
     plan = Touches(theta=plan.theta, pose=names, plane=plan.plane, points=plan.points)
     head = (f"planecal plan: {args.count} touch poses for robot {robot.name}, chosen from "
-            f"{args.candidates} random reachable poses (seed {args.seed}) by {args.index}")
+            f"{touches.count} random reachable poses (seed {args.seed}) by {args.index}; "
+            f"{where[1].describe()}")
     if isinstance(robot, RobotDescription):
         tips = description_fk(robot, plan.theta)
         comments = (head, "q1..qn: joint readings (deg) of the nominal robot; plane: the "
@@ -60,11 +85,16 @@ def run(args: argparse.Namespace) -> int:
         comments = (head, "q1..qn: joint angles (deg) of the nominal model; x,y,z: probe tip "
                     "point on the plane, frame -1 (mm). Teach the robot to touch each point; "
                     "record the joint readings.")
-    write_touches(args.out, plan, comments=comments)
-    program_line = write_program(args, robot, plan)  # --program (issue 16.2)
+    csv = touches_to_csv(plan, comments=comments)
+    program = None
+    if targets is not None:  # both texts made before either file is written
+        program = program_text(args, robot, plan, targets.subset(sel), where[1])
+    write_text(args.out, csv)
+    if program is not None:
+        write_text(args.program_out, program[0])
     if not args.quiet:
         print("\n".join(lines))
         print(f"wrote {args.count} poses to {args.out}")
-        if program_line:
-            print(program_line)
+        if program is not None:
+            print(program[1])
     return 0

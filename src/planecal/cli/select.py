@@ -9,7 +9,7 @@ import numpy as np
 from planecal.cli.common import parse_fix
 from planecal.cli.posestudy import parse_region
 from planecal.cli.progress import progress
-from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
+from planecal.core.limits import MAX_TOUCHES, float_option, int_option, seed_option
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.describesim import TouchSide, robot_side
@@ -21,6 +21,14 @@ from planecal.data.io import (
     write_touches,
 )
 from planecal.data.planespec import planes_from_options
+from planecal.design.clearance import (
+    BODY_CLEARANCE_MM,
+    MAX_CLEARANCE_MM,
+    PLANE_CLEARANCE_MM,
+    KeepOut,
+    description_keep_out,
+    model_keep_out,
+)
 from planecal.design.plan import DESCRIPTION_TILT_DEG, default_tilt, generate_candidates
 from planecal.design.poses import IntArray
 from planecal.design.select import INDEX_CHOICES, select_touches
@@ -57,6 +65,15 @@ def add_common(p: argparse.ArgumentParser) -> None:
                    help="maximum probe tilt from the plane normal of generated poses (default "
                         f"60 for an identification model, {DESCRIPTION_TILT_DEG:g} for a "
                         "description)")
+    p.add_argument("--clearance-mm", type=float, default=BODY_CLEARANCE_MM, metavar="MM",
+                   help="generated touches: keep every probe tip point and its approach point "
+                        "this far from the first joint axis, a cylinder about it holding the "
+                        f"robot's base (mm; default {BODY_CLEARANCE_MM:g}; 0: no check)")
+    p.add_argument("--plane-clearance-mm", type=float, default=PLANE_CLEARANCE_MM,
+                   metavar="MM",
+                   help="generated touches: keep the tip, its approach point, the arm's joint "
+                        "origins and flange this far on the robot's side of every plane (mm; "
+                        f"default {PLANE_CLEARANCE_MM:g})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -73,6 +90,11 @@ def touch_sides(robot: RobotDescription, args: argparse.Namespace,
                          "description give region: [U, V] (mm) in the planes file")
     tilt = tilt_of(args, robot)
     return tuple(robot_side(robot, pl, tilt, rng) for pl in planes)
+
+
+def check_clearance_options(args: argparse.Namespace) -> None:
+    float_option(args.clearance_mm, "--clearance-mm", 0.0, MAX_CLEARANCE_MM)
+    float_option(args.plane_clearance_mm, "--plane-clearance-mm", 0.0, MAX_CLEARANCE_MM)
 
 
 def tilt_of(args: argparse.Namespace, robot: Model | RobotDescription) -> float:
@@ -96,19 +118,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the chosen touches (touch CSV)")
 
 
-def generate(robot: Model | RobotDescription, count: int, args: argparse.Namespace,
-             rng: np.random.Generator) -> Touches:
-    """``design.plan.generate_candidates`` with the planes, region and tilt of the options."""
-    if count < 1:
-        raise InputError("--generate/--candidates count must be >= 1")
+def keep_out_of(robot: Model | RobotDescription, args: argparse.Namespace,
+                rng: np.random.Generator) -> tuple[tuple[TouchSide, ...], KeepOut]:
+    """The planes as touched (a description) and what generated touches keep clear of."""
+    clear = {"body_mm": args.clearance_mm, "plane_mm": args.plane_clearance_mm}
     if isinstance(robot, RobotDescription):
-        return generate_candidates(robot, count, rng, sides=touch_sides(robot, args, rng),
-                                   tilt_max_deg=tilt_of(args, robot))
+        sides = touch_sides(robot, args, rng)
+        return sides, description_keep_out(robot, sides, **clear)
     if args.planes or args.plane:
         raise InputError("--planes/--plane are for a robot description; an identification "
                          "model's plane is p_z = 0 of frame -1 (use --region-mm)")
+    return (), model_keep_out(robot, **clear)
+
+
+def generate(robot: Model | RobotDescription, count: int, args: argparse.Namespace,
+             rng: np.random.Generator,
+             where: tuple[tuple[TouchSide, ...], KeepOut] | None = None) -> Touches:
+    """``design.plan.generate_candidates`` with the planes, region, tilt and clearances of
+    the options (``where``: ``keep_out_of``'s result, computed here when None)."""
+    if count < 1:
+        raise InputError("--generate/--candidates count must be >= 1")
+    sides, keep_out = where if where is not None else keep_out_of(robot, args, rng)
+    if isinstance(robot, RobotDescription):
+        return generate_candidates(robot, count, rng, sides=sides,
+                                   tilt_max_deg=tilt_of(args, robot), keep_out=keep_out)
     return generate_candidates(robot, count, rng, tilt_max_deg=tilt_of(args, robot),
-                               region_mm=parse_region(args.region_mm).get("region_mm"))
+                               region_mm=parse_region(args.region_mm).get("region_mm"),
+                               keep_out=keep_out)
 
 
 def choose(robot: Model | RobotDescription, fix: list[str] | None, touches: Touches,
@@ -134,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
     if args.generate is not None:
         int_option(args.generate, "--generate", 1, top, MAX_TOUCHES)
     seed_option(args.seed)
+    check_clearance_options(args)
     inputs = [args.candidates, args.robot, args.planes]
     check_outputs([("--out", args.out)], inputs)
     model = load_robot(args.robot)

@@ -30,6 +30,7 @@ from planecal.core.limits import (
     read_input_text,
     short_repr,
 )
+from planecal.core.names import check_name, one_line, yaml_quoted
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
 from planecal.core.problem import Touches, to_display
 from planecal.errors import InputError
@@ -365,9 +366,10 @@ def model_from_dict(doc: object, source: str, lines: dict[tuple, int] | None = N
     if not isinstance(fixed, list) or not all(isinstance(f, str) for f in fixed):
         raise InputError(
             f"{at('fixed')}: 'fixed' must be a list of parameter names such as [a2]")
-    name = doc.get("name", Path(source).stem)
+    name = doc.get("name", one_line(Path(source).stem))
     if not isinstance(name, str):
         raise InputError(f"{at('name')}: 'name' must be a string")
+    name = check_name(name, "robot name", at("name"))
     try:
         return Model(name=name, params=params, conventions=tuple(conventions),
                      joint_limits=limits, fixed=tuple(fixed), meta={"source": source})
@@ -477,7 +479,7 @@ def model_to_dict(model: Model) -> dict:
 
 def dump_model(model: Model) -> str:
     doc = model_to_dict(model)
-    lines = [f"name: {json.dumps(doc['name'])}", "links:"]
+    lines = [f"name: {yaml_quoted(doc['name'])}", "links:"]
     for row in doc["links"]:
         inner = ", ".join(f"{k}: {v}" for k, v in row.items())
         lines.append(f"  - {{{inner}}}")
@@ -489,7 +491,7 @@ def dump_model(model: Model) -> str:
 
 
 def save_model(path: str | os.PathLike, model: Model, header: str = "") -> None:
-    text = "".join(f"# {h}\n" for h in header.splitlines()) + dump_model(model)
+    text = "".join(f"# {one_line(h)}\n" for h in header.splitlines()) + dump_model(model)
     write_text(path, text)
 
 
@@ -562,10 +564,14 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
             for k, c in enumerate(("x", "y", "z")):
                 points[r, k] = _cell(cells[cols.index(c)], src, lineno, cols.index(c), c,
                                      MAX_POINT_MM, "mm")
-        if "plane" in cols:
-            plane.append(cells[cols.index("plane")])
-        if "pose" in cols:
-            pose.append(cells[cols.index("pose")])
+        for col, names in (("plane", plane), ("pose", pose)):
+            if col in cols:
+                cell = cells[cols.index(col)]
+                if one_line(cell) != cell:
+                    raise InputError(f"{src}:{lineno}: column {cols.index(col) + 1} ({col}): "
+                                     f"{short_repr(cell)} holds a control character; use "
+                                     "printable characters")
+                names.append(cell)
         lines.append(lineno)
     return Touches(
         theta=np.radians(theta),
@@ -613,20 +619,31 @@ def touches_to_csv(touches: Touches, comments: tuple[str, ...] = ()) -> str:
     cols += [f"q{i}" for i in range(1, n + 1)]
     if touches.points is not None:
         cols += ["x", "y", "z"]
-    out = [f"# {c}" for c in comments]
+    out = [f"# {one_line(c)}" for c in comments]  # a name with a line break stays a comment
     out.append(",".join(cols))
     deg = np.degrees(touches.theta)
     for r in range(touches.count):
         cells: list[str] = []
         if touches.pose is not None:
-            cells.append(str(touches.pose[r]))
+            cells.append(_csv_name(touches.pose[r], "pose name", r, True))
         if touches.plane is not None:
-            cells.append(str(touches.plane[r]))
+            cells.append(_csv_name(touches.plane[r], "plane label", r, touches.pose is None))
         cells += [f"{v:.10f}" for v in deg[r]]
         if touches.points is not None:
             cells += [f"{v:.6f}" for v in touches.points[r]]
         out.append(",".join(cells))
     return "\n".join(out) + "\n"
+
+
+def _csv_name(value: object, what: str, row: int, first: bool) -> str:
+    """A pose or plane cell: no ',' or line break (the CSV has no quoting), and no leading
+    '#' in the first column (the row would read as a comment)."""
+    text = str(value)
+    if "," in text or one_line(text) != text or (first and text.lstrip().startswith("#")):
+        raise InputError(f"touch {row + 1}: the {what} {short_repr(text)} cannot be written "
+                         "to a touch CSV (it holds ',', a line break or control character, "
+                         "or starts with '#'); rename it")
+    return text
 
 
 def write_touches(path: str | os.PathLike, touches: Touches,

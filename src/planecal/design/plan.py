@@ -8,6 +8,7 @@ a robot description. Pose selection (``design.select``) chooses among them.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -17,12 +18,13 @@ from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.describesim import TouchSide, simulate_description
 from planecal.data.simulate import TouchPlan, candidate_poses
+from planecal.design.clearance import KeepOut, description_arm, model_arm, violations
 from planecal.design.parallel import map_tasks
 from planecal.design.poses import PoseStudy, fit_trend, subset_index
 from planecal.errors import InputError, PlanecalError
 from planecal.identification.assemble import assemble
 from planecal.identification.observability import auto_fix
-from planecal.robot.describe import RobotDescription
+from planecal.robot.describe import RobotDescription, description_fk
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -37,31 +39,97 @@ def default_tilt(robot: Model | RobotDescription) -> float:
     return DESCRIPTION_TILT_DEG if isinstance(robot, RobotDescription) else MODEL_TILT_DEG
 
 
+KEEP_OUT_ROUNDS = 8
+"""Rounds of drawing more candidates to replace those that do not keep clear."""
+MIN_KEEP_RATE = 0.02
+"""Below this share of random candidates keeping clear, a plane is refused (its region lies
+in the robot's body or behind another plane)."""
+
+Draw = Callable[[int], tuple[FloatArray, FloatArray, tuple[str, ...] | None, FloatArray]]
+"""draw(k) -> k candidates: theta (k, n) rad, tips (k, 3) mm, plane labels, arm (k, f, 3)."""
+
+
+def keep_clear(draw: Draw, count: int, keep_out: KeepOut, what: str
+               ) -> tuple[FloatArray, FloatArray]:
+    """``count`` candidates of ``draw`` that keep clear of ``keep_out`` (``violations``).
+
+    Draws more while too few keep clear (at most ``KEEP_OUT_ROUNDS`` rounds, each sized by
+    the share kept so far). Returns theta (count, n) and tips (count, 3); an ``InputError``
+    naming ``what`` and an example reason when fewer than ``count`` keep clear, or fewer
+    than ``MIN_KEEP_RATE`` of those drawn.
+    """
+    keep_t: list[FloatArray] = []
+    keep_p: list[FloatArray] = []
+    drawn, kept, example = 0, 0, ""
+    for _ in range(KEEP_OUT_ROUNDS):
+        ask = count if not drawn else min(
+            int(np.ceil(1.2 * (count - kept) / max(kept / drawn, MIN_KEEP_RATE))) + 1,
+            20 * count)
+        theta, tips, labels, arm = draw(ask)
+        why = violations(keep_out, tips, labels, arm=arm)
+        ok = np.array([not r for r in why], dtype=bool)
+        example = example or next((r for r in why if r), "")
+        drawn += ok.size
+        kept += int(ok.sum())
+        keep_t.append(theta[ok])
+        keep_p.append(tips[ok])
+        if kept >= count or kept < MIN_KEEP_RATE * drawn:
+            break
+    if kept < count:
+        raise InputError(
+            f"{what}: only {kept} of {drawn} random reachable touches keep clear of the "
+            f"robot's base and of the planes (e.g. {example}); give the plane a center and "
+            "region away from the robot, or change --clearance-mm / --plane-clearance-mm "
+            f"({keep_out.describe()})")
+    return np.vstack(keep_t)[:count], np.vstack(keep_p)[:count]
+
+
 def candidate_touches(desc: RobotDescription, sides: tuple[TouchSide, ...], count: int,
-                      tilt_max_deg: float, rng: np.random.Generator) -> Touches:
+                      tilt_max_deg: float, rng: np.random.Generator,
+                      keep_out: KeepOut | None = None) -> Touches:
     """``count`` noise-free random reachable touch poses spread over the planes (nominal IK).
 
-    The count is split evenly over the planes (the first planes get the remainder).
+    The count is split evenly over the planes (the first planes get the remainder). With
+    ``keep_out`` (``design.clearance``), only touches that keep clear of the robot's base
+    and of the planes (``keep_clear``).
     """
     k = len(sides)
     per = [count // k + (1 if i < count % k else 0) for i in range(k)]
-    parts = [simulate_description(desc, (s,), rng, random=c, tilt_max_deg=tilt_max_deg)
-             for s, c in zip(sides, per, strict=True) if c > 0]
-    theta = np.vstack([p.theta_true for p in parts])
-    labels = tuple(lab for p in parts for lab in p.plane)
-    return Touches(theta=theta, plane=labels, pose=tuple(f"c{i}" for i in range(len(theta))),
-                   points=None)
+    thetas, labels = [], []
+    for side, c in zip(sides, per, strict=True):
+        if c <= 0:
+            continue
+
+        def draw(m: int, side: TouchSide = side) -> tuple[FloatArray, FloatArray,
+                                                          tuple[str, ...], FloatArray]:
+            th = simulate_description(desc, (side,), rng, random=m,
+                                      tilt_max_deg=tilt_max_deg).theta_true
+            return (th, description_fk(desc, th), (side.plane.label,) * m,
+                    description_arm(desc, th))
+
+        if keep_out is None:
+            th = draw(c)[0]
+        else:
+            th = keep_clear(draw, c, keep_out, f"plane '{side.plane.label}'")[0]
+        thetas.append(th)
+        labels += [side.plane.label] * c
+    theta = np.vstack(thetas)
+    return Touches(theta=theta, plane=tuple(labels),
+                   pose=tuple(f"c{i}" for i in range(len(theta))), points=None)
 
 
 def generate_candidates(robot: Model | RobotDescription, count: int, rng: np.random.Generator,
                         *, sides: tuple[TouchSide, ...] = (), tilt_max_deg: float | None = None,
-                        region_mm: tuple[float, float, float, float] | None = None) -> Touches:
+                        region_mm: tuple[float, float, float, float] | None = None,
+                        keep_out: KeepOut | None = None) -> Touches:
     """``count`` noise-free random reachable touch poses of the nominal ``robot``.
 
     An identification model: on its plane p_z = 0 of frame -1 over ``region_mm`` (default
     ``TouchPlan``'s), with the tip points x, y, z in frame -1; a description: spread over
     the planes ``sides`` (``data.describesim.robot_side``; plane column, no points).
     ``tilt_max_deg``: largest probe tilt from the plane normal (default ``default_tilt``).
+    ``keep_out``: only touches that keep clear of the robot's base and the planes
+    (``design.clearance``: ``description_keep_out`` or ``model_keep_out``); None: any.
     """
     if count < 1:
         raise InputError(f"candidate count {count}: must be >= 1")
@@ -73,16 +141,24 @@ def generate_candidates(robot: Model | RobotDescription, count: int, rng: np.ran
         if region_mm is not None:
             raise InputError("a region in frame -1 is for an identification model; for a "
                              "robot description give each plane's region")
-        return candidate_touches(robot, sides, count, tilt, rng)
+        return candidate_touches(robot, sides, count, tilt, rng, keep_out)
     if sides:
         raise InputError("touch planes in the base frame are for a robot description; an "
                          "identification model's plane is p_z = 0 of frame -1")
     kw: dict[str, Any] = {} if region_mm is None else {"region_mm": region_mm}
     plan = TouchPlan(grid=(0, 0), random=count, plane_noise_mm=(0.0, 0.0, 0.0),
                      joint_noise_rad=0.0, tilt_max_deg=tilt, **kw)
-    sim = candidate_poses(robot, count, plan, rng)
-    return Touches(theta=sim.theta_true, pose=tuple(f"c{i}" for i in range(count)),
-                   points=sim.target)
+    model = robot
+
+    def draw(m: int) -> tuple[FloatArray, FloatArray, None, FloatArray]:
+        sim = candidate_poses(model, m, replace(plan, random=m), rng)
+        return sim.theta_true, sim.target, None, model_arm(model, sim.theta_true)
+
+    if keep_out is None:
+        theta, points = draw(count)[:2]
+    else:
+        theta, points = keep_clear(draw, count, keep_out, "the plane")
+    return Touches(theta=theta, pose=tuple(f"c{i}" for i in range(count)), points=points)
 
 
 def design_problem_jacobian(desc: RobotDescription, touches: Touches,

@@ -18,17 +18,27 @@ URScript uses the controller's SI units (m, m/s, rad, rad/s).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
+from planecal.core.names import one_line
+from planecal.core.problem import Touches
 from planecal.data.ik import numerical_ik
 from planecal.data.numik import limits_of, pose, solve
+from planecal.design.clearance import (
+    KeepOut,
+    description_arm,
+    model_arm,
+    plane_clearance,
+    violations,
+)
 from planecal.errors import InputError
-from planecal.robot.describe import RobotDescription
+from planecal.robot.describe import RobotDescription, description_frames
+from planecal.robot.ur import description_not_ur, not_universal_robot
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,6 +57,8 @@ class ProgramSettings:
     retract_speed_mm_s : speed of the retract along the normal.
     joint_speed_deg_s, joint_accel_deg_s2 : free joint moves between approach points.
     linear_accel_mm_s2 : acceleration of the linear moves.
+    move_speed_mm_s : speed of the linear moves up to and down from a via pair (where a
+        joint move between approach points would come near a plane, ``free_moves``).
     """
 
     approach_mm: float = 50.0
@@ -56,6 +68,7 @@ class ProgramSettings:
     joint_speed_deg_s: float = 20.0
     joint_accel_deg_s2: float = 40.0
     linear_accel_mm_s2: float = 100.0
+    move_speed_mm_s: float = 100.0
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
@@ -101,6 +114,15 @@ def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
     joint limits (a reading may move by whole turns to get there). The probe orientation of
     each touch is kept; damped Newton from the touch pose.
     """
+    (q_above, q_beyond), ok = _model_moved(model, theta, normals,
+                                           (settings.approach_mm, -settings.overshoot_mm))
+    return q_above, q_beyond, ok
+
+
+def _model_moved(model: Model, theta: FloatArray, normals: FloatArray,
+                 dists: tuple[float, ...]) -> tuple[list[FloatArray], npt.NDArray[np.bool_]]:
+    """Readings with the tip moved by each of ``dists`` (mm) along the normals, the
+    orientation kept (damped Newton from ``theta``), and whether all converged in limits."""
     theta = np.atleast_2d(np.asarray(theta, float))
     n = np.asarray(normals, float).reshape(-1, 3)
     n = n / np.linalg.norm(n, axis=1, keepdims=True)
@@ -108,7 +130,7 @@ def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
     tip, rot = fk.tip, fk.tip_rotation
     ok = np.ones(theta.shape[0], bool)
     out = []
-    for dist in (settings.approach_mm, -settings.overshoot_mm):
+    for dist in dists:
         q, conv = numerical_ik(model, tip + dist * n, rot, theta, tol_mm=1e-8)
         ok &= conv
         if model.joint_limits is not None:
@@ -119,7 +141,7 @@ def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
             q = np.where((q < lo) | (q > hi), shifted, q)
             ok &= np.all((q >= lo - 1e-9) & (q <= hi + 1e-9), axis=1)
         out.append(q)
-    return out[0], out[1], ok
+    return out, ok
 
 
 def description_approach_targets(desc: RobotDescription, theta: FloatArray,
@@ -133,6 +155,15 @@ def description_approach_targets(desc: RobotDescription, theta: FloatArray,
     the last link frame of the planned touch (probe axis and spin), by damped least squares
     from the planned readings within the joint limits (``data.numik.solve``).
     """
+    (q_above, q_beyond), ok = _description_moved(
+        desc, theta, normals, (settings.approach_mm, -settings.overshoot_mm))
+    return q_above, q_beyond, ok
+
+
+def _description_moved(desc: RobotDescription, theta: FloatArray, normals: FloatArray,
+                       dists: tuple[float, ...]
+                       ) -> tuple[list[FloatArray], npt.NDArray[np.bool_]]:
+    """``_model_moved`` for a description (numerical IK within the joint limits)."""
     theta = np.atleast_2d(np.asarray(theta, float))
     n = np.asarray(normals, float).reshape(-1, 3)
     n = n / np.linalg.norm(n, axis=1, keepdims=True)
@@ -146,7 +177,7 @@ def description_approach_targets(desc: RobotDescription, theta: FloatArray,
     turned = np.where((turned >= lo) & (turned <= hi), turned, theta)
     ok = np.ones(theta.shape[0], bool)
     out = []
-    for dist in (settings.approach_mm, -settings.overshoot_mm):
+    for dist in dists:
         target = p.tip + dist * n
         q, conv = solve(desc, target, p.axis, theta, xaxis=xaxis, max_iter=200,
                         tol_mm=1e-8)
@@ -157,7 +188,237 @@ def description_approach_targets(desc: RobotDescription, theta: FloatArray,
             q[bad[c2]], conv[bad[c2]] = q2[c2], True
         ok &= conv
         out.append(q)
-    return out[0], out[1], ok
+    return out, ok
+
+
+def moved_targets(robot: Model | RobotDescription, theta: FloatArray, normals: FloatArray,
+                  dist: float) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """(m, n) readings with the tip ``dist`` mm along the (m, 3) normals from where
+    ``theta`` puts it, the last frame's orientation kept, and (m,) converged in limits."""
+    if isinstance(robot, RobotDescription):
+        (q,), ok = _description_moved(robot, theta, normals, (dist,))
+    else:
+        (q,), ok = _model_moved(robot, theta, normals, (dist,))
+    return q, ok
+
+
+def urscript_refusal(robot: Model | RobotDescription) -> str | None:
+    """Why URScript cannot be written for ``robot`` (None: it is a Universal Robots arm,
+    ``robot.ur.not_universal_robot``)."""
+    if isinstance(robot, RobotDescription):
+        return description_not_ur(robot)
+    fk = chain(robot.params, np.zeros((1, robot.n_joints)))
+    return not_universal_robot(robot.name, fk.rotations[1:robot.n_joints + 1, 0, :, 2])
+
+
+def check_program_format(fmt: str, robot: Model | RobotDescription) -> None:
+    """Refuse a programme format the robot cannot run (InputError), before any work."""
+    if fmt not in FORMATS:
+        raise InputError(f"programme format {fmt!r}: choose from {', '.join(FORMATS)}")
+    why = urscript_refusal(robot) if fmt == "urscript" else None
+    if why is not None:
+        raise InputError(f"--program urscript: URScript runs only on Universal Robots "
+                         f"controllers, and '{robot.name}' is not a UR arm: {why}. Use "
+                         "--program json (joint targets and approach vectors for any "
+                         "controller or MoveIt)")
+
+
+@dataclass(frozen=True)
+class ProgramTargets:
+    """The programme of each planned touch (``program_targets``).
+
+    Attributes
+    ----------
+    q_touch, q_above, q_beyond : (m, n) rad, the planned readings, the approach target and
+        the end of the guarded move
+    tips : (m, 3) mm, the planned probe tip points (frame of ``frame``)
+    normals : (m, 3) unit plane normals towards the robot (same frame)
+    reasons : (m,) why a touch cannot be programmed ('' when it can): a target out of reach
+        or of the joint limits, or an approach that does not keep clear
+        (``design.clearance.violations``)
+    frame : 'plane' (an identification model's frame -1) or 'base' (a description)
+    """
+
+    q_touch: FloatArray
+    q_above: FloatArray
+    q_beyond: FloatArray
+    tips: FloatArray
+    normals: FloatArray
+    reasons: tuple[str, ...]
+    frame: str
+
+    @property
+    def ok(self) -> npt.NDArray[np.bool_]:
+        return np.array([not r for r in self.reasons], dtype=bool)
+
+    def subset(self, index: npt.ArrayLike) -> ProgramTargets:
+        i = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index)
+        return ProgramTargets(self.q_touch[i], self.q_above[i], self.q_beyond[i],
+                              self.tips[i], self.normals[i],
+                              tuple(self.reasons[k] for k in i), self.frame)
+
+
+def _arm_and_tip(robot: Model | RobotDescription, q: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
+    """(m, f, 3) joint origins and flange, (m, 3) tip, in the robot's frame."""
+    if isinstance(robot, RobotDescription):
+        return description_arm(robot, q), pose(robot, q).tip
+    return model_arm(robot, q), chain(robot.params, q).tip
+
+
+def program_targets(robot: Model | RobotDescription, touches: Touches, keep_out: KeepOut,
+                    settings: ProgramSettings | None = None) -> ProgramTargets:
+    """Approach and guarded-move targets of every touch, and why a touch cannot be run.
+
+    The normals are the planes' (``keep_out.inward``, negated: towards the robot); the
+    targets come from ``approach_targets`` (an identification model) or
+    ``description_approach_targets`` (a description). A touch is refused when a target is
+    out of reach or of the joint limits, or when the approach (the approach point, the
+    segment down to the touch, the arm at the touch and at the approach target) does not
+    keep clear of the robot's base and the planes (``design.clearance.violations``).
+    """
+    s = settings or ProgramSettings()
+    if abs(keep_out.approach_mm - s.approach_mm) > 1e-9:
+        keep_out = replace(keep_out, approach_mm=s.approach_mm)
+    theta = np.atleast_2d(touches.theta)
+    own = _plane_rows(keep_out, touches)
+    normals = -keep_out.inward[own]
+    if isinstance(robot, RobotDescription):
+        q_above, q_beyond, reach_ok = description_approach_targets(robot, theta, normals, s)
+        frame = "base"
+    else:
+        q_above, q_beyond, reach_ok = approach_targets(robot, theta, normals, s)
+        frame = "plane"
+    arm_t, tips = _arm_and_tip(robot, theta)
+    arm_a, tip_a = _arm_and_tip(robot, q_above)
+    why = violations(keep_out, tips, None if touches.plane is None else touches.plane,
+                     arm=np.concatenate([arm_t, arm_a], axis=1), approach=tip_a)
+    reasons = tuple(
+        ("approach or guarded-move end out of reach or of the joint limits" if not r else w)
+        for r, w in zip(reach_ok, why, strict=True))
+    if touches.points is not None and frame == "plane":
+        tips = np.asarray(touches.points, dtype=float)
+    return ProgramTargets(theta, q_above, q_beyond, tips, normals, reasons, frame)
+
+
+def _plane_rows(k: KeepOut, touches: Touches) -> npt.NDArray[np.intp]:
+    if touches.plane is None:
+        return np.zeros(touches.count, dtype=np.intp)
+    where = {lab: i for i, lab in enumerate(k.labels)}
+    if any(lab not in where for lab in touches.plane):
+        raise InputError("the plan's plane labels are not among the planes given")
+    return np.array([where[lab] for lab in touches.plane], dtype=np.intp)
+
+
+FREE_MOVE_SAMPLES = 24
+"""Points along each joint move between approach targets checked against the planes."""
+VIA_HEIGHTS_MM = (100.0, 200.0, 350.0, 500.0)
+"""Heights above the approach points (along the normals) tried for a via pair, lowest
+first, where the direct joint move comes near a plane."""
+
+
+@dataclass(frozen=True)
+class FreeMoves:
+    """How the programme moves to each touch's approach target (``free_moves``).
+
+    Attributes
+    ----------
+    via : (m, 2, n) rad, NaN where none: for touch i, the via pair: up from the previous
+        approach target along its normal (a linear move), then a joint move to above touch
+        i, then down along its normal (linear) to its approach target
+    via_mm : (m,) the via height above the approach points, mm (0: a direct joint move)
+    warnings : (m,) '' or why no move found keeps clear (the direct joint move is written)
+    """
+
+    via: FloatArray
+    via_mm: FloatArray
+    warnings: tuple[str, ...]
+
+
+def _path_clearance(robot: Model | RobotDescription, keep_out: KeepOut, q: FloatArray
+                    ) -> FloatArray:
+    """(m, k) smallest clearance of the tip, joint origins and flange at (m, n) readings
+    before each plane (mm; negative: behind it)."""
+    arm, tip = _arm_and_tip(robot, q)
+    return plane_clearance(keep_out, np.concatenate([arm, tip[:, None, :]], axis=1)).min(axis=1)
+
+
+def _joint_move_clearance(robot: Model | RobotDescription, keep_out: KeepOut,
+                          q_from: FloatArray, q_to: FloatArray) -> FloatArray:
+    """(t, k) smallest clearance before each plane along joint moves (t, n) -> (t, n),
+    sampled at the ``FREE_MOVE_SAMPLES`` - 2 inner points."""
+    s = np.linspace(0.0, 1.0, FREE_MOVE_SAMPLES)[1:-1]
+    path = q_from[:, None, :] + s[None, :, None] * (q_to - q_from)[:, None, :]
+    c = _path_clearance(robot, keep_out, path.reshape(-1, q_from.shape[1]))
+    return c.reshape(q_from.shape[0], s.size, -1).min(axis=1)
+
+
+def touch_order(q_above: FloatArray, labels: tuple[str, ...] | None) -> npt.NDArray[np.intp]:
+    """(m,) an order of the touches with short joint moves: plane by plane (in the order
+    they first appear), and within a plane always the nearest next approach target (the
+    largest joint change, which sets a joint move's time), starting from the touch nearest
+    the previous plane's last."""
+    q = np.atleast_2d(np.asarray(q_above, dtype=float))
+    m = q.shape[0]
+    labs = labels if labels is not None else ("",) * m
+    order: list[int] = []
+    for lab in dict.fromkeys(labs):
+        left = [i for i in range(m) if labs[i] == lab]
+        while left:
+            if order:
+                d = np.abs(q[left] - q[order[-1]]).max(axis=1)
+                nxt = left[int(np.argmin(d))]
+            else:
+                nxt = left[0]
+            order.append(nxt)
+            left.remove(nxt)
+    return np.array(order, dtype=np.intp)
+
+
+def free_moves(robot: Model | RobotDescription, targets: ProgramTargets, keep_out: KeepOut
+               ) -> FreeMoves:
+    """The moves between touches, checked against the planes.
+
+    The move from the previous touch's approach target to the next is a joint move when
+    the tip, the joint origins and the flange keep ``keep_out.plane_mm`` before every plane
+    at ``FREE_MOVE_SAMPLES`` points of it (a joint move is a straight line in joint space:
+    the probe swings about the wrist and can dip below the approach height). Else it goes
+    through a via pair at the lowest of ``VIA_HEIGHTS_MM`` above both approach points that
+    keeps clear (the linear moves along the normals keep the tip on the robot's side of
+    every plane: that side is convex; the via targets themselves and the joint move between
+    them are checked). Else the direct joint move is kept with a warning naming the plane
+    and the smallest clearance. The move to the first target (from where the robot stands)
+    is not checked.
+    """
+    qa = targets.q_above
+    m, n = qa.shape
+    via = np.full((m, 2, n), np.nan)
+    via_mm = np.zeros(m)
+    warn = [""] * m
+    if m < 2:
+        return FreeMoves(via, via_mm, tuple(warn))
+    low = _joint_move_clearance(robot, keep_out, qa[:-1], qa[1:])  # (m - 1, k)
+    todo = np.flatnonzero(low.min(axis=1) < keep_out.plane_mm)
+    for h in VIA_HEIGHTS_MM:
+        if todo.size == 0:
+            break
+        up, ok_up = moved_targets(robot, qa[todo], targets.normals[todo], h)
+        down, ok_down = moved_targets(robot, qa[todo + 1], targets.normals[todo + 1], h)
+        ok = ok_up & ok_down
+        ok &= _path_clearance(robot, keep_out, up).min(axis=1) >= keep_out.plane_mm
+        ok &= _path_clearance(robot, keep_out, down).min(axis=1) >= keep_out.plane_mm
+        ok &= _joint_move_clearance(robot, keep_out, up, down).min(axis=1) >= keep_out.plane_mm
+        done = todo[ok]
+        via[done + 1, 0], via[done + 1, 1], via_mm[done + 1] = up[ok], down[ok], h
+        todo = todo[~ok]
+    for i in todo:
+        p = int(np.argmin(low[i]))
+        side = "behind" if low[i, p] < 0 else "within"
+        warn[i + 1] = (f"the joint move to this approach passes {side} plane "
+                       f"'{keep_out.labels[p] or 'the plane'}' ({low[i, p]:.0f} mm, keep "
+                       f"{keep_out.plane_mm:g}), and no via up to {VIA_HEIGHTS_MM[-1]:g} mm "
+                       "above the approach points keeps clear: check it, or teach a via point")
+    return FreeMoves(via, via_mm, tuple(warn))
 
 
 def _vec(v: FloatArray, fmt: str = ".6f") -> str:
@@ -175,16 +436,35 @@ def _label(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_.:" else "_" for c in str(text))[:40]
 
 
+def keep_out_lines(keep_out: KeepOut | None) -> list[str]:
+    """The header lines that say what the touches were checked against."""
+    if keep_out is None:
+        return []
+    return [f"Checked: {keep_out.describe()} (the approach segment and the arm at the touch "
+            "and at the approach target); every joint move between approach targets is "
+            f"sampled ({FREE_MOVE_SAMPLES} points) against the planes: where it comes nearer, "
+            "the programme goes up along the normal to a via pair (linear), across (joint) "
+            "and down (linear), and a touch that no via clears carries a WARNING. Not "
+            "checked: the move to the first approach (from where the robot stands), the "
+            "links between the joint origins, the probe shaft, fixtures and the edges of the "
+            "planes (taken as infinite)."]
+
+
 def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
              q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
              robot: str = "", settings: ProgramSettings | None = None,
-             frame: str = "plane") -> str:
+             frame: str = "plane", moves: FreeMoves | None = None,
+             keep_out: KeepOut | None = None) -> str:
     """A URScript programme touching each point: approach, guarded move, record, retract.
 
     ``q_*`` (m, 6) rad; ``tips_mm`` (m, 3) and ``normals`` (m, 3) in the plane frame -1
     (``frame='plane'``) or the robot base frame (``frame='base'``, a robot description), for
     the comments. The joint positions at each contact are written to the controller log
     as ``planecal,<name>,[q1, ..., q6]`` (rad); collect them into a touch CSV (degrees).
+    ``moves`` (``free_moves``): the via pairs (linear up, joint across, linear down) where a
+    direct joint move would come near a plane, and a warning comment where no move keeps
+    clear; ``keep_out``: what the touches were checked against (header).
+    Write it only for a Universal Robots arm (``check_program_format``).
     """
     s = settings or ProgramSettings()
     q_touch, q_above, q_beyond = (np.atleast_2d(np.asarray(a, float))
@@ -197,7 +477,7 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
         raise InputError("programme: names and joint targets have different counts")
     head = [f"# planecal touch programme (URScript) for robot {_label(robot) or '?'}: "
             f"{m} touches"]
-    head += ["# " + ln for ln in safety_lines(s)]
+    head += ["# " + ln for ln in safety_lines(s) + keep_out_lines(keep_out)]
     head += ["# Needs an e-Series controller (PolyScope >= 5.4: tool_contact, "
              "get_actual_joint_positions_history); the TCP must be the probe tip.",
              "# Each contact is logged as: planecal,<pose>,[q1, ..., q6] (rad). Lengths m, "
@@ -208,6 +488,7 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
         f"  JOINT_A = {np.radians(s.joint_accel_deg_s2):.4f}  # rad/s^2",
         f"  CONTACT_V = {s.contact_speed_mm_s / 1000:.4f}  # m/s, guarded move",
         f"  RETRACT_V = {s.retract_speed_mm_s / 1000:.4f}  # m/s, retract",
+        f"  MOVE_V = {s.move_speed_mm_s / 1000:.4f}  # m/s, linear moves to and from vias",
         f"  LINEAR_A = {s.linear_accel_mm_s2 / 1000:.4f}  # m/s^2",
         "  planecal_target = [0, 0, 0, 0, 0, 0]",
         "  planecal_arrived = False",
@@ -248,13 +529,22 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
     tips = np.asarray(tips_mm, float).reshape(-1, 3)
     nrm = np.asarray(normals, float).reshape(-1, 3)
     where = _frame_name(frame)
+    via, via_mm, notes = _moves(moves, m, q_touch.shape[1])
     for i in range(m):
         nm = _label(names[i])
         body += [
             f"  # --- touch {i + 1}/{m} {nm}: tip {_vec(tips[i], '.2f')} mm, plane normal "
             f"{_vec(nrm[i], '.4f')} ({where}) ---",
-            f"  movej({_vec(q_above[i])}, a=JOINT_A, v=JOINT_V)  # approach: "
-            f"{s.approach_mm:g} mm above the point",
+            *([f"  # WARNING: {one_line(notes[i])}"] if notes[i] else []),
+            *([f"  movel({_vec(via[i, 0])}, a=LINEAR_A, v=MOVE_V)  # via: up "
+               f"{via_mm[i]:g} mm from the last approach point (a direct joint move would "
+               "come near a plane)",
+               f"  movej({_vec(via[i, 1])}, a=JOINT_A, v=JOINT_V)  # via: {via_mm[i]:g} mm "
+               "above this approach point"] if via_mm[i] > 0 else []),
+            (f"  movej({_vec(q_above[i])}, a=JOINT_A, v=JOINT_V)  # approach: "
+             f"{s.approach_mm:g} mm above the point" if via_mm[i] == 0 else
+             f"  movel({_vec(q_above[i])}, a=LINEAR_A, v=MOVE_V)  # approach: "
+             f"{s.approach_mm:g} mm above the point, down from the via"),
             f"  step_back = planecal_guarded({_vec(q_beyond[i])})  # guarded move along the "
             "normal until contact",
             f"  planecal_record(\"{nm}\", step_back)  # record the joint positions",
@@ -269,15 +559,28 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
     return "\n".join(head + body) + "\n"
 
 
+def _moves(moves: FreeMoves | None, m: int, n: int
+           ) -> tuple[FloatArray, FloatArray, tuple[str, ...]]:
+    if moves is None:
+        return np.full((m, 2, n), np.nan), np.zeros(m), ("",) * m
+    if moves.via.shape != (m, 2, n) or moves.via_mm.shape != (m,) or len(moves.warnings) != m:
+        raise InputError("programme: the moves and the joint targets have different counts")
+    return moves.via, moves.via_mm, moves.warnings
+
+
 def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
                  q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
                  robot: str = "", planes: tuple[str, ...] | None = None,
-                 settings: ProgramSettings | None = None, frame: str = "plane") -> str:
+                 settings: ProgramSettings | None = None, frame: str = "plane",
+                 moves: FreeMoves | None = None, keep_out: KeepOut | None = None) -> str:
     """The touches as JSON for any controller or MoveIt: joint targets (rad and deg) of the
     approach, the planned touch and the end of the guarded move, the tip point (mm, plane
     frame -1 or, ``frame='base'``, the robot base frame), the plane normal and the approach
-    vector (the direction of the guarded move)."""
+    vector (the direction of the guarded move). With ``moves`` (``free_moves``) each touch
+    gets ``via_joints_rad`` (the via pair before its approach, or null), ``via_mm`` and a
+    ``warning`` ('' none); ``keep_out`` adds its check to the safety lines."""
     s = settings or ProgramSettings()
+
     where = _frame_name(frame)
     q_touch, q_above, q_beyond = (np.atleast_2d(np.asarray(a, float))
                                   for a in (q_touch, q_above, q_beyond))
@@ -298,11 +601,15 @@ def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArra
         }
         if planes is not None:
             t["plane"] = str(planes[i])
+        if moves is not None:
+            t["via_joints_rad"] = moves.via[i].tolist() if moves.via_mm[i] > 0 else None
+            t["via_mm"] = float(moves.via_mm[i])
+            t["warning"] = moves.warnings[i]
         touches.append(t)
     doc = {
         "format": JSON_FORMAT,
         "robot": str(robot),
-        "safety": safety_lines(s),
+        "safety": safety_lines(s) + keep_out_lines(keep_out),
         "frame": frame,
         "units": {"joints": "rad (joints_deg: deg)",
                   "tip_mm": ("mm, plane frame -1 of the model (the plane is z = 0)"
@@ -310,7 +617,9 @@ def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArra
                   "plane_normal": f"unit, {where}, towards the robot",
                   "approach_vector": f"unit, {where}: the direction of the guarded move "
                                      "(into the plane)"},
-        "sequence": ["move to approach_joints_rad (free joint move)",
+        "sequence": ["move to approach_joints_rad: a free joint move, or with "
+                     "via_joints_rad [up, across]: linear up to the first (via_mm above the "
+                     "last approach point), joint move to the second, linear down",
                      "guarded linear move towards guarded_end_joints_rad, stop on contact",
                      "record the joint positions at contact",
                      "retract linearly to approach_joints_rad"],

@@ -32,9 +32,9 @@ from planecal.core.model import Model
 from planecal.data.io import write_text
 from planecal.errors import InputError
 from planecal.robot.convert import Conversion
-from planecal.robot.describe import description_to_yaml
+from planecal.robot.describe import RobotDescription, description_to_yaml
 from planecal.robot.export import ExportError, to_description
-from planecal.robot.ur import ur_kinematics_yaml
+from planecal.robot.ur import check_ur_hash, description_not_ur, ur_kinematics_yaml
 from planecal.robot.urdf import description_to_urdf, patch_urdf, patched_tool
 
 EXPORT_FORMATS = ("dh", "standard_dh", "modified_dh", "dh_common_normal", "urdf",
@@ -59,6 +59,8 @@ def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None
                          "hash (see ur_calibration's output or the driver's log)")
     if ur_hash and fmt != "ur":
         raise InputError("--ur-hash is for --export-format ur")
+    if ur_hash:
+        check_ur_hash(ur_hash)  # before the fit: a bad hash costs nothing (issue 26)
     if fmt.startswith("urdf") and not path.endswith(".urdf"):
         raise InputError(f"--export {path}: a URDF export needs a .urdf file name")
     if not fmt.startswith("urdf") and path.endswith(".urdf"):
@@ -66,11 +68,20 @@ def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None
     return fmt
 
 
-def check_export(fmt: str, robot) -> None:
-    """Refuse, before any work, an export the robot cannot have (InputError)."""
-    if fmt == "ur" and robot.n_joints != 6:
+def check_export(fmt: str, robot: Model | RobotDescription) -> None:
+    """Refuse, before any work, an export the robot cannot have (InputError): the UR
+    kinematics file only for a Universal Robots arm (``robot.ur.description_not_ur``)."""
+    if fmt != "ur":
+        return
+    if robot.n_joints != 6:
         raise InputError(f"--export-format ur: the UR kinematics file has six joints; the "
                          f"robot has {robot.n_joints}")
+    why = description_not_ur(robot) if isinstance(robot, RobotDescription) else \
+        "it is an identification model, not a robot description"
+    if why is not None:
+        raise InputError(f"--export-format ur writes ur_description's kinematics file, for "
+                         f"Universal Robots arms only; '{robot.name}' is not one: {why}. Use "
+                         "--export-format dh (its DH table) or urdf")
 
 
 def _beta_rows(desc) -> list[int]:
@@ -84,6 +95,7 @@ def export_robot(path: str, conversion: Conversion, model: Model, *, fmt: str | 
     ``fmt``: one of ``EXPORT_FORMATS`` (default: from the file name). Returns the format.
     """
     fmt = resolve_export_format(path, fmt, ur_hash)
+    check_export(fmt, conversion.description)
     conv = conversion
     stamp = f"calibrated by planecal {__version__}"
     if fmt.startswith("urdf"):

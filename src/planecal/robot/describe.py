@@ -52,6 +52,7 @@ import numpy.typing as npt
 import yaml
 
 from planecal.core.limits import finite_number, read_input_text, short_repr
+from planecal.core.names import one_line, yaml_quoted
 from planecal.errors import InputError, PlanecalError
 
 FloatArray = npt.NDArray[np.float64]
@@ -418,8 +419,8 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
             f"'{desc.name}' has no DH table (convention {desc.convention}); export it with "
             "export.to_description(..., convention='standard_dh') first, or write a URDF"
         )
-    out = [f"# {h}" for h in header.splitlines()]
-    out += [f"name: {yaml.safe_dump(desc.name, default_style=None).splitlines()[0]}",
+    out = [f"# {one_line(h)}" for h in header.splitlines()]
+    out += [f"name: {yaml_quoted(desc.name)}",
             "frame: base", f"convention: {desc.convention}"]
     if not np.allclose(desc.base, np.eye(4), atol=1e-15, rtol=0):
         xyz, rpy = xyz_rpy_from_transform(desc.base)
@@ -433,7 +434,7 @@ def description_to_yaml(desc: RobotDescription, header: str = "") -> str:
         if row[4] != 0:  # only a row that needs Hayati's beta gets the key
             cells.append(f"beta: {_fmt(math.degrees(row[4]))}")
         if names and len(names) == desc.n_joints and desc.convention != "urdf":
-            cells.append(f"name: {yaml.safe_dump(str(names[j])).splitlines()[0]}")
+            cells.append(f"name: {yaml_quoted(names[j])}")
         out.append(f"  - {{{', '.join(cells)}}}")
     out.append(f"tool: [{', '.join(_fmt(v) for v in desc.tool)}]")
     if desc.ball_radius is not None:

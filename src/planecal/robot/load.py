@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from planecal.core.limits import MAX_JOINTS, check_limit, read_input_text, short_repr
+from planecal.core.names import JOINT_NAME_FORBIDDEN, check_name, one_line
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text
 from planecal.robot.describe import (
@@ -50,9 +51,12 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
     if doc.get("frame", "base") != "base":
         raise InputError(f"{source}: frame: {short_repr(doc['frame'])}; a description has "
                          "frame: base")
-    name = doc.get("name", Path(source).stem)
-    if not isinstance(name, str):
-        raise InputError(f"{source}: 'name' must be a string")
+    if "name" in doc:
+        if not isinstance(doc["name"], str):
+            raise InputError(f"{source}: 'name' must be a string")
+        name = check_name(doc["name"], "robot name", f"{source}: name")
+    else:
+        name = one_line(Path(source).stem)
     if "tool" not in doc:
         raise InputError(f"{source}: 'tool' is missing: the probe point [x, y, z] in mm "
                          "in the last link frame")
@@ -89,11 +93,8 @@ def description_from_dict(doc: object, source: str) -> RobotDescription:
             raise InputError(f"{where}: each row is a mapping such as {{d: 0, a: 431.8}}")
         bad = set(row) - allowed - {"name"}
         if "name" in row:
-            if not isinstance(row["name"], str | int) or isinstance(row["name"], bool) \
-                    or not str(row["name"]).strip() or "." in str(row["name"]):
-                raise InputError(f"{where}.name: a joint name is a non-empty string without "
-                                 f"'.', got {row['name']!r}")
-            names.append(str(row["name"]).strip())
+            names.append(check_name(row["name"], "joint name", f"{where}.name",
+                                    forbid=JOINT_NAME_FORBIDDEN))
         if bad:
             raise InputError(f"{where}: unknown key(s) {_keys(bad)} for {conv}; "
                              f"allowed: {sorted(allowed)}")

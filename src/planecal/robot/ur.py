@@ -37,6 +37,7 @@ from planecal.errors import InputError
 from planecal.robot.describe import (
     FloatArray,
     RobotDescription,
+    description_frames,
     rot_x,
     rot_y,
     rot_z,
@@ -45,7 +46,59 @@ from planecal.robot.describe import (
 )
 
 UR_SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
+UR_JOINT_NAMES = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+                  "wrist_2_joint", "wrist_3_joint")
+"""The joint names of ``ur_description`` (a URDF with these is a UR arm)."""
 _HASH = re.compile(r"^[A-Za-z0-9_\-]+$")
+_UR_NAME = re.compile(r"(?i)(?<![a-z0-9])(ur ?-?[0-9]{1,2}e?|universal[ _-]?robots?)(?![a-z0-9])")
+_AXIS_TOL = math.radians(1.0)
+"""Axes within this of parallel (or perpendicular) count as parallel (perpendicular)."""
+
+
+def check_ur_hash(ur_hash: object) -> str:
+    """The robot's own kinematics hash, checked (letters, digits, _ and -); InputError else."""
+    if not isinstance(ur_hash, str) or not _HASH.match(ur_hash):
+        raise InputError(f"option ur_hash={ur_hash!r}: give the robot's own kinematics hash, e.g. "
+                         "calib_12788084448423163542 (letters, digits, _ and - only)")
+    return ur_hash
+
+
+def not_universal_robot(name: str, axes: FloatArray,
+                        joint_names: tuple[str, ...] | None = None) -> str | None:
+    """Why a robot is not a Universal Robots arm, or None when it is one.
+
+    ``axes`` (n, 3): its joint axis directions at zero readings (any frame). A UR arm has
+    six joints with axis 1 perpendicular to 2, axes 2, 3 and 4 parallel, 4 perpendicular to
+    5 and 5 to 6 (within 1 deg), and says that it is one: its name holds a UR model (UR3,
+    UR5e, UR10, ... or 'Universal Robots') or its joints carry ``ur_description``'s names
+    (``UR_JOINT_NAMES``). Both are needed: other vendors build arms of the same structure
+    (their controllers do not run URScript), and a name alone is no structure.
+    """
+    a = np.asarray(axes, dtype=float)
+    if a.shape != (6, 3):
+        return f"it has {a.shape[0]} joints; every Universal Robots arm has six"
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    cos = np.abs(np.einsum("ij,ij->i", a[:-1], a[1:]))  # |cos| of neighbours 1-2 ... 5-6
+    parallel = cos > math.cos(_AXIS_TOL)
+    perpendicular = cos < math.sin(_AXIS_TOL)
+    if not (perpendicular[0] and parallel[1] and parallel[2] and perpendicular[3]
+            and perpendicular[4]):
+        return ("its joint axes are not laid out like a UR arm's (axis 1 perpendicular to 2, "
+                "axes 2, 3, 4 parallel, 4 perpendicular to 5, 5 to 6)")
+    named = bool(_UR_NAME.search(name)) or (
+        joint_names is not None and tuple(joint_names) == UR_JOINT_NAMES)
+    if not named:
+        return ("neither its name nor its joint names say that it is a Universal Robots arm "
+                "(name it e.g. 'UR5e ...', or use ur_description's joint names)")
+    return None
+
+
+def description_not_ur(desc: RobotDescription) -> str | None:
+    """``not_universal_robot`` of a description (its axes at zero readings)."""
+    frames = description_frames(desc, np.zeros((1, desc.n_joints)))
+    axes = frames[:-1, 0, :3, 2]
+    names = desc.meta.get("joint_names")
+    return not_universal_robot(desc.name, axes, None if names is None else tuple(names))
 
 
 def ur_segments(desc: RobotDescription) -> tuple[list[FloatArray], FloatArray]:
@@ -87,9 +140,7 @@ def _num(v: float) -> str:
 
 def ur_kinematics_yaml(desc: RobotDescription, ur_hash: str, header: str = "") -> str:
     """The kinematics YAML text (m, rad) with the robot's own ``ur_hash``."""
-    if not isinstance(ur_hash, str) or not _HASH.match(ur_hash):
-        raise InputError(f"option ur_hash={ur_hash!r}: give the robot's own kinematics hash, e.g. "
-                         "calib_12788084448423163542 (letters, digits, _ and - only)")
+    check_ur_hash(ur_hash)
     segs, tool = ur_segments(desc)
     out = [f"# {h}" for h in header.splitlines()]
     out.append("kinematics:")

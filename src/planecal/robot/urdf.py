@@ -24,7 +24,13 @@ from xml.parsers import expat
 
 import numpy as np
 
-from planecal.core.limits import MAX_JOINTS, MAX_URDF_ELEMENTS, check_limit, read_input_bytes
+from planecal.core.limits import (
+    MAX_JOINTS,
+    MAX_URDF_ELEMENTS,
+    check_limit,
+    read_input_bytes,
+)
+from planecal.core.names import check_name, one_line, xml_comment
 from planecal.errors import InputError
 from planecal.robot.describe import (
     FloatArray,
@@ -347,7 +353,7 @@ def description_from_urdf(
         r_axis = rotation_onto_z(axis)
         fixed.append(acc @ origin @ r_axis)
         acc = r_axis.T
-        names.append(j.name)
+        names.append(check_name(j.name, "joint name", src))
         axes.append(axis / np.linalg.norm(axis))
         lim = j.limit
         if j.type == "revolute" and lim is not None and lim.lower is not None \
@@ -362,7 +368,7 @@ def description_from_urdf(
     lim_arr = np.where(np.isinf(lim_arr), np.sign(lim_arr) * 2 * math.pi, lim_arr)
     n = len(names)
     return RobotDescription(
-        name=name or urdf.robot.name or Path(src).stem, fixed=np.array(fixed),
+        name=name or one_line(urdf.robot.name or Path(src).stem), fixed=np.array(fixed),
         signs=np.ones(n), offsets=np.zeros(n), tool=np.asarray(tool, dtype=float),
         joint_limits=lim_arr,
         ball_radius=ball_radius, convention="urdf", source=src,
@@ -432,7 +438,7 @@ def description_to_urdf(desc: RobotDescription, name: str | None = None, *,
                  "controller reading + rising")
     if comment:
         note += "; " + comment
-    out.append(f"  <!-- {note.replace('--', '- -')} -->")
+    out.append(f"  <!-- {xml_comment(note)} -->")
     out += [f'  <link name="{_xml(lk)}"/>' for lk in links] + ['  <link name="probe"/>']
 
     def origin(t: FloatArray) -> str:
@@ -742,7 +748,7 @@ def _rewrite(data: bytes, src: str, origins: dict[str, FloatArray],
             edits.append((at, at, f'\n    <calibration rising="{dc!r}"/>'.encode()))
     if comment and robot_tag:
         at = _tag_end(data, robot_tag[0])
-        text = comment.replace("--", "- -")
+        text = xml_comment(comment)
         edits.append((at, at, f"\n  <!-- {text} -->".encode()))
     for a, b, new in sorted(edits, reverse=True):
         data = data[:a] + new + data[b:]
