@@ -136,8 +136,9 @@ def test_plan_program_of_a_description(tmp_path: Path, capsys) -> None:
     vec = r"\[([^\]]+)\]"
     for block in blocks:
         name = re.match(r"\d+/\d+ (P\d+)", block).group(1)
-        lines = block.splitlines()
-        assert "movej(" in lines[1] and "planecal_guarded(" in lines[2]
+        lines = [ln for ln in block.splitlines()  # via and warning lines: test_program.py
+                 if "# via" not in ln and "# WARNING" not in ln]
+        assert "# approach" in lines[1] and "planecal_guarded(" in lines[2]
         assert f'planecal_record("{name}"' in lines[3] and "movel(" in lines[4]
         q_above = np.array([float(v) for v in re.search(vec, lines[1]).group(1).split(",")])
         q_beyond = np.array([float(v) for v in re.search(vec, lines[2]).group(1).split(",")])

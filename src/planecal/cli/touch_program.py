@@ -16,6 +16,7 @@ from planecal.output.program import (
     ProgramTargets,
     check_program_format,
     free_moves,
+    nearest_turns,
     program_json,
     urscript,
 )
@@ -48,6 +49,7 @@ def program_text(args: argparse.Namespace, robot: Model | RobotDescription, plan
     """The programme of ``plan`` (its ``targets``, all programmable) and one line to print."""
     s = ProgramSettings()
     names = plan.pose or tuple(f"P{i + 1:03d}" for i in range(plan.count))
+    targets = nearest_turns(robot, targets)
     moves = free_moves(robot, targets, keep_out)
     args_ = (names, targets.q_touch, targets.q_above, targets.q_beyond, targets.tips,
              targets.normals)

@@ -353,6 +353,30 @@ def _joint_move_clearance(robot: Model | RobotDescription, keep_out: KeepOut,
     return c.reshape(q_from.shape[0], s.size, -1).min(axis=1)
 
 
+def nearest_turns(robot: Model | RobotDescription, targets: ProgramTargets) -> ProgramTargets:
+    """The targets with each touch's readings moved by whole turns, joint by joint, to lie
+    nearest the previous touch's approach target within the joint limits (a multi-turn
+    joint, e.g. a UR's +-360 deg, would else unwind a full turn in a joint move and sweep
+    the arm through a plane). The same shift for the touch, approach and guarded-move end:
+    the same posture."""
+    if isinstance(robot, RobotDescription):
+        lo, hi = limits_of(robot)
+    elif robot.joint_limits is not None:
+        lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    else:
+        return targets
+    qt, qa, qb = targets.q_touch.copy(), targets.q_above.copy(), targets.q_beyond.copy()
+    for i in range(1, qa.shape[0]):
+        shift = 2 * np.pi * np.round((qa[i - 1] - qa[i]) / (2 * np.pi))
+        for k in np.flatnonzero(shift):
+            for sh in (shift[k], 0.0):  # the nearest turn if all three stay within limits
+                v = np.array([qt[i, k], qa[i, k], qb[i, k]]) + sh
+                if np.all((v >= lo[k] - 1e-9) & (v <= hi[k] + 1e-9)):
+                    qt[i, k], qa[i, k], qb[i, k] = v
+                    break
+    return replace(targets, q_touch=qt, q_above=qa, q_beyond=qb)
+
+
 def touch_order(q_above: FloatArray, labels: tuple[str, ...] | None) -> npt.NDArray[np.intp]:
     """(m,) an order of the touches with short joint moves: plane by plane (in the order
     they first appear), and within a plane always the nearest next approach target (the
