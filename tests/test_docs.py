@@ -213,3 +213,28 @@ def test_substitutions_all_apply() -> None:
     texts = [t for doc in ("README.md", "docs/tutorial.md") for _, t in blocks(doc)]
     for old, _, why in SUBSTITUTIONS:
         assert any(old in t for t in texts), (old, why)
+
+
+README_PYTHON = blocks("README.md", "python")
+
+
+@pytest.mark.parametrize(("line", "text"), README_PYTHON,
+                         ids=[f"README.md:{ln}" for ln, _ in README_PYTHON])
+def test_readme_python_block_runs(tmp_path: Path, line: int, text: str) -> None:
+    """The README's Python API block runs as written (``import planecal`` and its top-level
+    names, issue 22 item 6) in a README directory, and gives a RESULT.json document."""
+    if _needs_missing_data(text):
+        pytest.skip(f"README.md:{line} needs the real data {REAL_DATA}, which is not there")
+    check = ("\nimport json\nassert isinstance(planecal.calibrate, type(planecal.load_robot))"
+             "\nprint('RESULT keys', len(json.loads(json.dumps(record))))\n")
+    res = subprocess.run([sys.executable, "-c", text + check],
+                         cwd=_readme_dir(tmp_path / "py"), env=_env(), capture_output=True,
+                         text=True, timeout=TIMEOUT_S)
+    _check(res, f"README.md:{line} (python)")
+    assert "RESULT keys" in res.stdout
+
+
+def test_readme_python_api_needs_no_deep_import() -> None:
+    assert README_PYTHON, "README.md has no ```python block"
+    text = "\n".join(t for _, t in README_PYTHON)
+    assert "import planecal\n" in text and "from planecal." not in text

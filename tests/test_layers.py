@@ -26,8 +26,14 @@ TOP_LEVEL = {"planecal": "errors", "planecal.errors": "errors"}
 # CLI, stays numpy-free; the one import of a higher layer, inside a function, allowed.
 # The optional numba kernel: importing it imports numba (~0.4 s) and compiles or loads the
 # kernels, so kinematics imports it at its first call on that kernel.
+# The top-level API (``planecal.calibrate``, ``load_robot``, ...) is lazy the same way: its
+# imports are in ``if TYPE_CHECKING:`` (for type checkers) and importlib at first use.
 ALLOWED = {("planecal", "planecal.core.model"),
-           ("planecal.core.kinematics", "planecal.core._numba_kernel")}
+           ("planecal.core.kinematics", "planecal.core._numba_kernel"),
+           *(("planecal", m) for m in ("planecal.data.io", "planecal.identification.accuracy",
+                                       "planecal.identification.pipeline",
+                                       "planecal.identification.stages",
+                                       "planecal.output.report"))}
 
 
 @dataclass(frozen=True)
