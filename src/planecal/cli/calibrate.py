@@ -222,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--export writes the calibrated robot back in its description's "
                          "convention; --robot must be a robot description (DH/URDF YAML)")
     export_format = resolve_export_format(args.export, args.export_format, args.ur_hash) \
-        if args.export or args.export_format or args.ur_hash else None
+        if args.export or args.export_format or args.ur_hash is not None else None
     if export_format is not None:
         check_export(export_format, robot)
     touches, _ = read_touch_files(paths, robot.n_joints)

@@ -51,14 +51,15 @@ def program_text(args: argparse.Namespace, robot: Model | RobotDescription, plan
     names = plan.pose or tuple(f"P{i + 1:03d}" for i in range(plan.count))
     targets = nearest_turns(robot, targets)
     moves = free_moves(robot, targets, keep_out)
-    args_ = (names, targets.q_touch, targets.q_above, targets.q_beyond, targets.tips,
-             targets.normals)
-    kw = {"robot": robot.name, "settings": s, "frame": targets.frame, "moves": moves,
-          "keep_out": keep_out}
+    t = targets
     if args.program == "urscript":
-        text = urscript(*args_, **kw)
+        text = urscript(names, t.q_touch, t.q_above, t.q_beyond, t.tips, t.normals,
+                        robot=robot.name, settings=s, frame=t.frame, moves=moves,
+                        keep_out=keep_out)
     else:
-        text = program_json(*args_, planes=plan.plane, **kw)
+        text = program_json(names, t.q_touch, t.q_above, t.q_beyond, t.tips, t.normals,
+                            robot=robot.name, planes=plan.plane, settings=s, frame=t.frame,
+                            moves=moves, keep_out=keep_out)
     line = (f"wrote {args.program_out} ({args.program} programme, {plan.count} touches; "
             "read the safety notes in its header before running it)")
     vias = int(np.count_nonzero(moves.via_mm))

@@ -30,8 +30,8 @@ from planecal.core.limits import (
     read_input_text,
     short_repr,
 )
-from planecal.core.names import check_name, one_line, yaml_quoted
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
+from planecal.core.names import check_name, one_line, yaml_quoted
 from planecal.core.problem import Touches, to_display
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_names, builtin_text

@@ -37,7 +37,7 @@ from planecal.design.clearance import (
     violations,
 )
 from planecal.errors import InputError
-from planecal.robot.describe import RobotDescription, description_frames
+from planecal.robot.describe import RobotDescription
 from planecal.robot.ur import description_not_ur, not_universal_robot
 
 FloatArray = npt.NDArray[np.float64]

@@ -50,17 +50,17 @@ def resolve_export_format(path: str | None, fmt: str | None, ur_hash: str | None
     """The export format from ``--export-format`` or the file name (.urdf -> urdf, else dh)."""
     if path is None:
         raise InputError("--export-format and --ur-hash need --export FILE")
+    if ur_hash is not None:
+        check_ur_hash(ur_hash)  # before the fit: a bad hash costs nothing (issue 26)
     if fmt is None:
-        fmt = "ur" if ur_hash else ("urdf" if path.endswith(".urdf") else "dh")
+        fmt = "ur" if ur_hash is not None else ("urdf" if path.endswith(".urdf") else "dh")
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"--export-format {fmt}: use one of {', '.join(EXPORT_FORMATS)}")
-    if fmt == "ur" and not ur_hash:
+    if fmt == "ur" and ur_hash is None:
         raise InputError("--export-format ur needs --ur-hash HASH: the robot's own kinematics "
                          "hash (see ur_calibration's output or the driver's log)")
-    if ur_hash and fmt != "ur":
+    if ur_hash is not None and fmt != "ur":
         raise InputError("--ur-hash is for --export-format ur")
-    if ur_hash:
-        check_ur_hash(ur_hash)  # before the fit: a bad hash costs nothing (issue 26)
     if fmt.startswith("urdf") and not path.endswith(".urdf"):
         raise InputError(f"--export {path}: a URDF export needs a .urdf file name")
     if not fmt.startswith("urdf") and path.endswith(".urdf"):

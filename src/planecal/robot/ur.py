@@ -32,6 +32,7 @@ import math
 import re
 
 import numpy as np
+import yaml
 
 from planecal.errors import InputError
 from planecal.robot.describe import (
@@ -154,3 +155,45 @@ def ur_kinematics_yaml(desc: RobotDescription, ur_hash: str, header: str = "") -
     out.append(f"# probe point in the wrist_3_link (tool0) frame, mm: "
                f"[{', '.join(f'{v:.6f}' for v in tool)}]")
     return "\n".join(out) + "\n"
+
+
+_TOOL_COMMENT = re.compile(r"^# probe point in the wrist_3_link \(tool0\) frame, mm: \[([^\]]*)\]",
+                           re.M)
+
+
+def description_from_ur_kinematics(text: str, source: str = "<UR kinematics>", *,
+                                   tool: FloatArray | None = None,
+                                   name: str = "UR (kinematics file)") -> RobotDescription:
+    """Read a ``ur_description`` kinematics YAML (``ur_kinematics_yaml``, ``ur_calibration``)
+    back as a description: base -> ``S_1 Rz(q_1) ... S_6 Rz(q_6)`` -> wrist_3 (mm, rad).
+
+    ``tool`` (3,) mm: the probe point in the wrist_3 (tool0) frame; default the one in the
+    file's comment (as ``ur_kinematics_yaml`` writes it), else the flange. Every problem is
+    an ``InputError`` naming ``source``.
+    """
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise InputError(f"{source}: not valid YAML: {err}") from err
+    kin = doc.get("kinematics") if isinstance(doc, dict) else None
+    if not isinstance(kin, dict) or any(seg not in kin for seg in UR_SEGMENTS):
+        raise InputError(f"{source}: a UR kinematics file has kinematics: with "
+                         f"{', '.join(UR_SEGMENTS)}")
+    fixed = []
+    for seg in UR_SEGMENTS:
+        s = kin[seg]
+        if not isinstance(s, dict) or any(
+                isinstance(s.get(k), bool) or not isinstance(s.get(k), int | float)
+                or not math.isfinite(s[k]) for k in ("x", "y", "z", "roll", "pitch", "yaw")):
+            raise InputError(f"{source}: kinematics.{seg} needs finite x, y, z (m) and roll, "
+                             "pitch, yaw (rad)")
+        fixed.append(trans(1000.0 * s["x"], 1000.0 * s["y"], 1000.0 * s["z"])
+                     @ rot_z(s["yaw"]) @ rot_y(s["pitch"]) @ rot_x(s["roll"]))
+    fixed.append(np.eye(4))
+    if tool is None:
+        m = _TOOL_COMMENT.search(text)
+        tool = np.array([float(v) for v in m.group(1).split(",")]) if m else np.zeros(3)
+    return RobotDescription(name=name, fixed=np.array(fixed), signs=np.ones(6),
+                            offsets=np.zeros(6), tool=np.asarray(tool, dtype=float),
+                            convention="general", source=source,
+                            meta={"ur_hash": kin.get("hash")})
