@@ -51,7 +51,7 @@ def _cli(*args: str) -> None:
 @pytest.mark.parametrize("robot, planes", [
     ("ur5", ["wall: x = 450", "floor: z = -100", "side: y = 400"]),
     ("kuka_kr16", ["wall: x = 1200", "floor: z = 300"]),
-    ("motoman_right", ["wall: x = 900", "floor: z = 600"]),
+    ("motoman_right", ["wall: x = 900", "top: z = 1700"]),  # touched from below
     ("irb120.yaml", ["wall: x = 400", "table: z = 100"]),
 ])
 def test_plan_simulate_calibrate_export(tmp_path: Path, robot: str, planes: list[str]) -> None:

@@ -80,7 +80,8 @@ def keep_clear(draw: Draw, count: int, keep_out: KeepOut, what: str
             f"{what}: only {kept} of {drawn} random reachable touches keep clear of the "
             f"robot's base and of the planes (e.g. {example}); give the plane a center and "
             "region away from the robot, or change --clearance-mm / --plane-clearance-mm "
-            f"({keep_out.describe()})")
+            f"({keep_out.describe()}; the planes are taken as infinite: surfaces that do not "
+            "reach each other are planned in separate runs)")
     return np.vstack(keep_t)[:count], np.vstack(keep_p)[:count]
 
 
