@@ -15,6 +15,7 @@ import pytest
 import yaml
 from harness import run_cli, warm
 
+from planecal.cli import main
 from planecal.core.names import one_line, xml_comment, yaml_quoted
 from planecal.core.problem import Touches
 from planecal.data.io import dump_model, load_model, read_touches, touches_to_csv
@@ -41,9 +42,9 @@ PLANES = ["--plane", "table: z = 0", "--plane", "wall: x = 400"]
 def data(tmp_path_factory):
     warm()
     d = tmp_path_factory.mktemp("names")
-    o = run_cli(["simulate", "--robot", "ur5", "--plane", "wall: x = 450", "--plane",
-                 "floor: z = -100", "--random", "12", "--seed", "1", "--out", d / "ur5.csv"])
-    assert o.code == 0, o.err
+    assert main(["simulate", "--robot", "ur5", "--plane", "wall: x = 450", "--plane",
+                 "floor: z = -100", "--random", "12", "--seed", "1", "--quiet", "--out",
+                 str(d / "ur5.csv")]) == 0  # set-up, not a case: no time bound
     return d
 
 
@@ -179,8 +180,8 @@ def test_ur_export_only_for_a_ur_arm(data, tmp_path, monkeypatch):
     y = tmp_path / "irb.yaml"
     y.write_text(IRB.format(name="IRB 120", j1="J1"))
     csv = tmp_path / "t.csv"
-    o = run_cli(["simulate", "--robot", y, *PLANES, "--random", "12", "--out", csv], [y])
-    assert o.code == 0, o.err
+    assert main(["simulate", "--robot", str(y), *PLANES, "--random", "12", "--quiet",
+                 "--out", str(csv)]) == 0
     err = refused_writes_nothing(["calibrate", "--robot", y, "--data", csv, "--out",
                                   tmp_path / "R.json", "--export", tmp_path / "ur.yaml",
                                   "--ur-hash", "calib_1"], tmp_path, [y, csv],
