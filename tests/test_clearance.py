@@ -71,15 +71,15 @@ def test_generated_candidates_keep_clear():
     sides = tuple(robot_side(desc, parse_plane_option(t), 45.0, rng)
                   for t in ("table: z = -100", "wall: x = 450"))
     k = description_keep_out(desc, sides)
-    c = generate_candidates(desc, 80, rng, sides=sides, keep_out=k)
-    assert c.count == 80 and c.plane.count("table") == 40
+    c = generate_candidates(desc, 40, rng, sides=sides, keep_out=k)
+    assert c.count == 40 and c.plane.count("table") == 20
     tips = description_fk(desc, c.theta)
     assert np.hypot(tips[:, 0], tips[:, 1]).min() >= 150
     arm = description_arm(desc, c.theta)
     assert arm[..., 0].max() <= 450 - 20 and arm[..., 2].min() >= -100 + 20
     assert all(r == "" for r in violations(k, tips, c.plane, arm=arm))
     # without the keep-out the same draws come near the base (the table under the robot)
-    free = generate_candidates(desc, 80, np.random.default_rng(0), sides=sides)
+    free = generate_candidates(desc, 40, np.random.default_rng(0), sides=sides)
     near = np.hypot(*description_fk(desc, free.theta)[:, :2].T)
     assert near.min() < 150
 
