@@ -16,7 +16,9 @@ from planecal.cli.touch_program import (
 from planecal.core.limits import MAX_TOUCHES, int_option, seed_option
 from planecal.core.problem import Touches
 from planecal.data.io import check_outputs, load_robot, touches_to_csv, write_text
+from planecal.design.sequential import NextTouches, next_touches, posterior_from_record
 from planecal.errors import InputError
+from planecal.output.htmlreport import load_result
 from planecal.output.program import program_targets, touch_order
 from planecal.robot.describe import RobotDescription, description_fk
 
@@ -34,7 +36,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the plan: a touch CSV (pose, plane for a description, q1..qn in "
                         "degrees; identification model: x,y,z tip points in frame -1; "
                         "description: tip points in the base frame as '#' comment lines)")
+    p.add_argument("--after", metavar="RESULT.json",
+                   help="sequential design: choose the touches (on the planes given) that most "
+                        "reduce what that calibration could not determine (its predicted "
+                        "frame-free 3-D error), instead of an index on the nominal robot")
     add_program_arguments(p)  # --program, --program-out (issue 16.2)
+
+
+def sequential_lines(nxt: NextTouches, source: str) -> list[str]:
+    """What ``--after`` chose, and its predicted effect."""
+    lines = [f"sequential design on the posterior of {source}: predicted frame-free 3-D "
+             f"error (the calibration's part, without the unmodelled error) "
+             f"{nxt.frame_free_before:.3f} mm now, {nxt.frame_free_after:.3f} mm with these "
+             f"{nxt.indices.size} touches"]
+    if nxt.new_planes:
+        lines.append(f"new plane(s) {', '.join(nxt.new_planes)}: seeded with their widest-"
+                     "spread candidates (a plane's own 3 parameters must be learnt first)")
+    for nm, (a, b) in nxt.at_fault.items():
+        lines.append(f"  at fault {nm}: posterior/prior std {a:.2f} now, {b:.2f} after")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,9 +64,16 @@ def run(args: argparse.Namespace) -> int:
     check_clearance_options(args)
     check_program_args(args)  # --program (issue 16.2)
     check_outputs([("--out", args.out), ("--program-out", args.program_out)],
-                  [args.robot, args.planes])
+                  [args.robot, args.planes, args.after])
     if args.candidates < args.count:
         raise InputError(f"--candidates {args.candidates} must be >= --count {args.count}")
+    post = None
+    if args.after:
+        record = load_result(args.after)
+        post = posterior_from_record(record, args.after)
+        if args.fix:
+            raise InputError("--fix is for a plan on the nominal robot; --after uses the "
+                             "calibration's own free parameters")
     robot = load_robot(args.robot)
     check_program_robot(args, robot)  # URScript for a UR arm only, before any work
     rng = np.random.default_rng(args.seed)
@@ -62,8 +89,16 @@ def run(args: argparse.Namespace) -> int:
                              f"programmed (the others: e.g. {example}); give more "
                              "--candidates, planes the robot reaches better, or fewer --count")
         touches, targets = touches.subset(ok), targets.subset(ok)
-    sel, lines = choose(robot, args.fix, touches, args.count, args.index, rng,
-                        quiet=args.quiet)
+    if post is None:
+        sel, lines = choose(robot, args.fix, touches, args.count, args.index, rng,
+                            quiet=args.quiet)
+        how = f"by {args.index}"
+    else:
+        labels = touches.plane or (post.reference,) * touches.count
+        nxt = next_touches(post, touches.theta, tuple(labels), args.count,
+                           prior_std=record["posterior"].get("prior_std") or {})
+        sel, lines = nxt.indices, sequential_lines(nxt, args.after)
+        how = f"by sequential design on the posterior of {args.after}"
     if targets is not None:  # the programme's order: plane by plane, short joint moves
         chosen = touches.subset(sel)
         sel = np.asarray(sel)[touch_order(targets.subset(sel).q_above, chosen.plane)]
@@ -71,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     names = tuple(f"P{i + 1:03d}" for i in range(plan.count))
     plan = Touches(theta=plan.theta, pose=names, plane=plan.plane, points=plan.points)
     head = (f"planecal plan: {args.count} touch poses for robot {robot.name}, chosen from "
-            f"{touches.count} random reachable poses (seed {args.seed}) by {args.index}; "
+            f"{touches.count} random reachable poses (seed {args.seed}) {how}; "
             f"{where[1].describe()}")
     if isinstance(robot, RobotDescription):
         tips = description_fk(robot, plan.theta)

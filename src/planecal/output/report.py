@@ -15,7 +15,8 @@ import scipy
 
 from planecal.core.kinematics import tip_position
 from planecal.core.pointmodel import BASE_NAMES
-from planecal.core.problem import is_length, std_display, to_display
+from planecal.core.problem import PlaneProblem, is_length, std_display, to_display
+from planecal.data.io import model_to_dict
 from planecal.identification.identify import Calibration
 from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
@@ -209,7 +210,17 @@ def run_summary_text(run: CalibrationRun, internal: bool = False) -> str:
     cal = run.calibration
     terms = _terms(run)
     rows = description_table(run, terms)
-    L = [summary_text(cal, table=False)]
+    L = [f"decision: {DECISION_TEXT.get(run.decision, run.decision)}: {run.decision_reason}",
+         summary_text(cal, table=False)]
+    if run.verdict != "ok":
+        L += [f"  TRUST: {run.verdict}: {r}" for r in run.trust_reasons]
+    ff = (run.predicted_tip_std or {}).get("frame_free")
+    if ff:
+        parts: dict = (run.predicted_tip_std or {}).get("parts") or {}
+        L.append(f"  predicted 3-D error an external instrument sees (its frame and marker "
+                 f"fitted): {ff['mean']:.3f} mm RMS over {ff['configurations']} touch poses, "
+                 f"worst {ff['max']:.3f} mm (noise {parts.get('noise', 0):.3f}, unmodelled "
+                 f"{parts.get('unmodelled', 0):.3f}, prior {parts.get('prior', 0):.3f} mm)")
     if rows is not None:
         L.append(description_table_text(rows, tool=description_tool(run, terms)))
     if rows is None or internal:
@@ -343,6 +354,72 @@ def description_table_text(rows: list[dict], run: CalibrationRun | None = None,
     return "\n".join(L)
 
 
+DECISION_TEXT = {"calibrated": "use the calibrated model", "nominal": "keep the nominal model",
+                 "refused": "refused (nothing exported)", "did_not_fit": "did not fit"}
+"""How each ``CalibrationRun.decision`` reads."""
+
+
+def trust_dict(run: CalibrationRun) -> dict:
+    """RESULT.json ``trust``: the checks that need no ground truth (``identification.trust``,
+    ``identification.conflict``)."""
+    before = run.weighting.before if run.weighting is not None else run.conflict
+    fault = set(before.at_fault) if before is not None else set()
+    rows = []
+    if before is not None:
+        for pc in before.parameters:
+            rows.append({"name": pc.name, "entry": run.parameter_entries.get(pc.name, pc.name),
+                         "z": pc.z, "r": pc.r, "shift_z": pc.shift_z,
+                         "flagged": pc.name in fault})
+    return {
+        "verdict": run.verdict, "reasons": list(run.trust_reasons),
+        "noise": None if run.noise is None else run.noise.as_dict(),
+        "chi2_by_construction": run.chi2_note is not None, "chi2_note": run.chi2_note,
+        "prior_conflict": rows,
+        "conflict": None if run.conflict is None else run.conflict.as_dict(),
+        "weighting": None if run.weighting is None else run.weighting.as_dict(
+            int(run.kept.sum())),
+    }
+
+
+POSTERIOR_CONFIGURATIONS = 200
+"""Most touch configurations a RESULT.json posterior keeps (evenly spaced)."""
+
+
+def posterior_record(run: CalibrationRun) -> dict | None:
+    """RESULT.json ``posterior``: what sequential design needs (``design.sequential``): the
+    calibrated identification model, every parameter value (SI), the free parameters'
+    covariance (mm, rad), the planes' specs, the reference label, the description's
+    base-from-plane transform, the noise behind the touches' information, a sample of the
+    touch configurations (rad) and the parameters at fault."""
+    problem = run.problem
+    if not isinstance(problem, PlaneProblem) or run.assembled is None:
+        return None
+    cal = run.calibration
+    phi = problem.solution_phi(cal.values)
+    theta = problem.theta
+    if theta.shape[0] > POSTERIOR_CONFIGURATIONS:
+        theta = theta[np.linspace(0, theta.shape[0] - 1,
+                                  POSTERIOR_CONFIGURATIONS).round().astype(int)]
+    conv = run.assembled.conversion
+    conflict = run.weighting.before if run.weighting is not None else run.conflict
+    sigma = problem.plane_sigma or (run.noise.misfit_mm if run.noise is not None else None)
+    prior = (cal.settings or {}).get("prior_std") or {}
+    return {
+        "model": model_to_dict(cal.model), "names": list(problem.names),
+        "phi": [float(v) for v in phi], "free": list(cal.free),
+        "covariance": np.asarray(cal.covariance, dtype=float).tolist(),
+        "planes": [{"label": sp.label, "normal": [float(v) for v in sp.normal],
+                    "offset_mm": float(sp.offset), "parallel": bool(sp.parallel),
+                    "offset_known": sp.offset_known} for sp in problem.planes],
+        "reference": run.assembled.labels[0],
+        "base_from_plane": None if conv is None else np.asarray(
+            conv.base_from_plane, dtype=float).tolist(),
+        "plane_sigma_mm": sigma, "configurations_rad": theta.tolist(),
+        "at_fault": [] if conflict is None else list(conflict.at_fault),
+        "prior_std": {nm: float(v) for nm, v in prior.items() if np.isfinite(v)},
+    }
+
+
 def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict:
     """RESULT.json of a ``pipeline.calibrate`` run: ``result_dict`` plus how it was run.
 
@@ -369,6 +446,10 @@ def run_result_dict(run: CalibrationRun, provenance: dict | None = None) -> dict
             "note": run.guard.note},
     })
     extra["did_not_fit"] = run.did_not_fit
+    extra["decision"] = {"decision": run.decision, "reason": run.decision_reason}
+    extra["trust"] = trust_dict(run)
+    extra["touched_span"] = run.touched_span
+    extra["posterior"] = posterior_record(run)
     if run.held_sensitivity is not None:
         hs = run.held_sensitivity
         extra["std_conditional_on"] = list(hs["held"])
