@@ -100,3 +100,18 @@ def test_model_keep_out_is_in_frame_minus_one():
     assert abs(np.linalg.norm(k.axis_dir) - 1) < 1e-12
     c = generate_candidates(puma, 40, np.random.default_rng(2), keep_out=k)
     assert c.count == 40 and np.all(axis_distance(k, c.points) >= 150)
+
+
+def test_motoman_touches_its_table_from_above():
+    """The robot's side of a plane is the side of its shoulder (joint 2's axis where the
+    link to joint 3 leaves it, 1.1 m up on the Motoman), not of a DH origin 263 mm below its
+    base: a table at 595 mm is touched from above, as in the real data (ball centres about
+    58 mm above it), and its touches keep the arm above it."""
+    desc = load_robot("motoman_right")
+    rng = np.random.default_rng(3)
+    side = robot_side(desc, parse_plane_option("table_low: z = 595"), 45.0, rng)
+    np.testing.assert_allclose(side.inward, [0, 0, -1], atol=1e-12)
+    k = description_keep_out(desc, (side,))
+    c = generate_candidates(desc, 12, rng, sides=(side,), keep_out=k)
+    assert description_fk(desc, c.theta)[:, 2].min() > 595
+    assert description_arm(desc, c.theta)[..., 2].min() >= 595 + 20

@@ -112,10 +112,11 @@ def _blocks(script: str) -> list[dict]:
 
 
 def _clearance(desc, q: np.ndarray, tip: bool = True) -> float:
-    """Smallest clearance (mm) of the joint origins 2..n, the flange and (``tip``) the tip
-    before the UR5 planes (x <= 450 wall, z >= -100 floor), computed here from the frames."""
+    """Smallest clearance (mm) of the origins of frames 2..n (joints 3..n and the flange)
+    and (``tip``) the tip before the UR5 planes (x <= 450 wall, z >= -100 floor), computed
+    here from the frames."""
     fr = description_frames(desc, np.atleast_2d(q))
-    pts = fr[1:, :, :3, 3].reshape(-1, 3)
+    pts = fr[2:, :, :3, 3].reshape(-1, 3)
     if tip:
         pts = np.concatenate([pts, description_fk(desc, q)])
     return float(min((450 - pts[:, 0]).min(), (pts[:, 2] + 100).min()))
@@ -212,10 +213,10 @@ def test_json_round_trips(puma_json):
     np.testing.assert_allclose(np.radians(t0["joints_deg"]), t0["joints_rad"])
     assert t0["approach_vector"] == [-0.0, -0.0, -1.0] and t0["plane_normal"] == [0, 0, 1]
     assert all(set(t) >= {"via_mm", "via_joints_rad", "warning"} for t in doc["touches"])
-    # the arm's joint origins stay >= 20 mm above the PUMA's plane (frame -1, z = 0)
+    # the arm's joint origins (frames 2..5) stay >= 20 mm above the PUMA's plane (frame -1)
     puma = load_model("puma560")
     fk = chain(puma.params, theta)
-    assert fk.origins[2:-1, :, 2].min() >= 20 - 1e-6
+    assert fk.origins[3:-1, :, 2].min() >= 20 - 1e-6
     # regenerating from the parsed JSON gives the same text (without the moves)
     qa = np.array([t["approach_joints_rad"] for t in doc["touches"]])
     qb = np.array([t["guarded_end_joints_rad"] for t in doc["touches"]])

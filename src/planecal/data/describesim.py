@@ -140,8 +140,10 @@ def robot_side(desc: RobotDescription, plane: PlaneDef, tilt_max_deg: float,
                rng: np.random.Generator) -> TouchSide:
     """The side the robot touches ``plane`` from, and its region (given or reachable).
 
-    The robot's side is the side of its shoulder (the mean of the origins of the first two
-    joint frames at zero readings). Only when the shoulder lies on the plane, random
+    The robot's side is the side of its shoulder at zero readings: the point of joint 2's
+    axis nearest the origin of joint 3 (where the link to joint 3 leaves it; a DH origin of
+    joint 2 itself can lie far from the metal, e.g. 263 mm below the Motoman's base, whose
+    first two axes are 15 deg apart). Only when the shoulder lies on the plane, random
     postures within the joint limits whose tip is within SLAB_MM of the plane and whose
     probe axis points into it (within ``tilt_max_deg`` of the normal) are counted for
     either sign of the normal, and the side with more wins. Without a given ``center`` /
@@ -154,7 +156,7 @@ def robot_side(desc: RobotDescription, plane: PlaneDef, tilt_max_deg: float,
     dist = plane.distance(p.tip)
     near = np.abs(np.abs(dist) - (desc.ball_radius or 0.0)) < SLAB_MM
     cos_t = math.cos(math.radians(tilt_max_deg))
-    shoulder = description_frames(desc, np.zeros((1, desc.n_joints)))[:2, 0, :3, 3].mean(axis=0)
+    shoulder = _shoulder(desc)
     at = float(plane.distance(shoulder)[0])
     signs = (1.0, -1.0) if abs(at) < 1.0 else (math.copysign(1.0, at),)
     best: tuple[int, FloatArray, BoolArray] | None = None
@@ -184,6 +186,16 @@ def robot_side(desc: RobotDescription, plane: PlaneDef, tilt_max_deg: float,
         center, region = plane.center, plane.region
     return TouchSide(plane=plane, inward=inward, u=u, v=v, center=np.asarray(center, float),
                      region=np.asarray(region, float))
+
+
+def _shoulder(desc: RobotDescription) -> FloatArray:
+    """(3,) mm, base frame: the point of joint 2's axis nearest joint 3's origin at zero
+    readings (a one-joint chain: joint 1's origin)."""
+    fr = description_frames(desc, np.zeros((1, desc.n_joints)))[:, 0]
+    if desc.n_joints < 2:
+        return fr[0, :3, 3].copy()
+    o1, z1, o2 = fr[1, :3, 3], fr[1, :3, 2], fr[2, :3, 3]
+    return o1 + ((o2 - o1) @ z1) * z1
 
 
 def probe_axes(side: TouchSide, count: int, tilt_max_deg: float,

@@ -11,8 +11,9 @@ frame -1):
   column the first axis turns; the approach point above each touch keeps out of it too;
 - **the planes**: the probe tip, the approach point above it (``approach_mm`` along the
   plane normal, where the guarded move starts and the retract ends; the straight segment
-  between them is linear, so its ends decide), the arm's joint origins (frames 1..n, on
-  each axis) and the flange stay on the robot's side of every plane by at least
+  between them is linear, so its ends decide), the arm's joint origins (frames 2..n, on
+  the axes of joints 3..n: what the first joint alone moves is the robot's mounting) and
+  the flange stay on the robot's side of every plane by at least
   ``plane_mm`` (default ``PLANE_CLEARANCE_MM`` = 20 mm; for the tip: beyond the ball
   radius), except the tip and its guarded move on the touched plane itself.
 
@@ -199,13 +200,19 @@ def violations(k: KeepOut, tips: FloatArray, labels: tuple[str, ...] | None,
 
 
 def description_arm(desc: RobotDescription, readings: FloatArray) -> FloatArray:
-    """(m, n, 3) the joint origins of joints 2..n and the flange (last frame), base frame."""
+    """(m, n - 1, 3) the origins of frames 2..n (joints 3..n and the flange), base frame.
+
+    Frames 0 and 1 are left out: only the first joint moves them (they are the base and
+    the shoulder, placed by the robot's mounting, the same for every touch), and a DH
+    origin there can lie far from the metal (nearly parallel first axes put their common
+    normal far away: the Motoman's frame 1 is 263 mm below its base)."""
     fr = description_frames(desc, np.atleast_2d(readings))
-    return np.moveaxis(fr[1:, :, :3, 3], 0, 1)
+    return np.moveaxis(fr[2:, :, :3, 3], 0, 1)
 
 
 def model_arm(model: Model, theta: FloatArray) -> FloatArray:
-    """(m, n-1, 3) the origins of frames 1..n-1 of an identification model, frame -1: the
-    joint origins of joints 2..n (its last frame is the probe tip, checked as the tip)."""
+    """(m, n - 2, 3) the origins of frames 2..n-1 of an identification model, frame -1 (the
+    joint origins of joints 3..n; its last frame is the probe tip, checked as the tip; frames
+    0 and 1 as in ``description_arm``)."""
     fk = chain(model.params, np.atleast_2d(theta))
-    return np.moveaxis(fk.origins[2:-1], 0, 1)
+    return np.moveaxis(fk.origins[3:-1], 0, 1)
