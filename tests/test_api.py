@@ -8,7 +8,7 @@ import sys
 import planecal
 from planecal.data import io
 from planecal.identification import accuracy, pipeline, stages
-from planecal.output import report
+from planecal.output import htmlreport, report
 
 
 def test_top_level_names_are_the_library_functions():
@@ -19,6 +19,7 @@ def test_top_level_names_are_the_library_functions():
     assert planecal.read_touch_files is io.read_touch_files
     assert planecal.accuracy is accuracy.accuracy
     assert planecal.run_result_dict is report.run_result_dict
+    assert planecal.write_report is htmlreport.write_report
     for name in planecal.__all__:
         assert getattr(planecal, name) is not None
         assert name in dir(planecal)

@@ -33,6 +33,7 @@ ALLOWED = {("planecal", "planecal.core.model"),
            *(("planecal", m) for m in ("planecal.data.io", "planecal.identification.accuracy",
                                        "planecal.identification.pipeline",
                                        "planecal.identification.stages",
+                                       "planecal.output.htmlreport",
                                        "planecal.output.report"))}
 
 

@@ -34,9 +34,14 @@ line stay fast):
     parameter name: value} in mm and rad (``.covariance`` (N, N) in the order of
     ``.free``), ``run.model`` (the model to use), ``run.predicted_tip_std`` (mm),
     ``run.warnings``, ``run.notes``; ``test``: held-out touches, predicted only.
-``run_result_dict(run, provenance=None) -> dict``
+``run_result_dict(run, provenance=None, *, points=None) -> dict``
     The RESULT.json document of a run (mm and degrees at the boundary, as the command); a
-    description's calibrated table in its own DH terms is ``record["description_table"]``.
+    description's calibrated table in its own DH terms is ``record["description_table"]``;
+    ``points``: tracker touches (q1..qn and x, y, z mm) add the 3-D ``accuracy`` of the
+    nominal and the calibrated robot.
+``write_report(record, directory) -> Path``
+    The HTML report of a RESULT.json document (figures, tables, the 3-D view) into
+    ``directory``; returns the report's path.
 ``accuracy(robot, theta, points) -> AccuracyReport``
     3-D accuracy against external measurements (a laser tracker): ``theta`` (m, n) rad,
     ``points`` (m, 3) mm in the instrument's frame; the instrument frame and the marker are
@@ -59,6 +64,7 @@ if TYPE_CHECKING:  # the lazy names below, for type checkers and editors
     from planecal.identification.accuracy import accuracy
     from planecal.identification.pipeline import calibrate
     from planecal.identification.stages import CalibrationOptions
+    from planecal.output.htmlreport import write_report
     from planecal.output.report import run_result_dict
 
 __version__ = "0.1.0"
@@ -72,12 +78,13 @@ _LAZY = {
     "calibrate": "planecal.identification.pipeline",
     "accuracy": "planecal.identification.accuracy",
     "run_result_dict": "planecal.output.report",
+    "write_report": "planecal.output.htmlreport",
 }
 """name -> the module it is imported from on first use (``__getattr__``)."""
 
 __all__ = ["CalibrationOptions", "IdentifiabilityError", "InputError", "Model", "PlanecalError",
            "__version__", "accuracy", "calibrate", "load_robot", "read_touch_files",
-           "read_touches", "run_result_dict"]
+           "read_touches", "run_result_dict", "write_report"]
 
 
 def __getattr__(name: str):

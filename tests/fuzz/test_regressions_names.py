@@ -108,6 +108,10 @@ def test_comment_lines_cannot_inject_rows(tmp_path):
     assert one_line("a\nb\u2028c") == "a\\nb\\u2028c"
     assert "--" not in xml_comment("x -- y --- z-") and not xml_comment("z-").endswith("-")
     assert yaml.safe_load(f"k: {yaml_quoted('a, b: {c}')}") == {"k": "a, b: {c}"}
+    bad = tmp_path / "bad.csv"  # a control character in a label: refused with its line
+    bad.write_text("pose,plane,q1,q2\n1,a,0,0\n2,a\x0bb,0,0\n")
+    with pytest.raises(InputError, match=r"bad.csv:3: column 2 \(plane\)"):
+        read_touches(bad)
     with pytest.raises(InputError, match="cannot be written to a touch CSV"):
         touches_to_csv(Touches(theta=np.zeros((1, 6)), pose=("a,b",)))
     with pytest.raises(InputError, match="cannot be written to a touch CSV"):
