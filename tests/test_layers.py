@@ -28,9 +28,16 @@ TOP_LEVEL = {"planecal": "errors", "planecal.errors": "errors"}
 # kernels, so kinematics imports it at its first call on that kernel.
 # The CLI's main() runs every command in an output set (planecal.data.io, numpy): imported
 # when a command runs (its module has already loaded it), so 'planecal --help' stays light.
+# The top-level API (``planecal.calibrate``, ``load_robot``, ...) is lazy the same way: its
+# imports are in ``if TYPE_CHECKING:`` (for type checkers) and importlib at first use.
 ALLOWED = {("planecal", "planecal.core.model"),
            ("planecal.core.kinematics", "planecal.core._numba_kernel"),
-           ("planecal.cli", "planecal.data.io")}
+           ("planecal.cli", "planecal.data.io"),
+           *(("planecal", m) for m in ("planecal.data.io", "planecal.identification.accuracy",
+                                       "planecal.identification.pipeline",
+                                       "planecal.identification.stages",
+                                       "planecal.output.htmlreport",
+                                       "planecal.output.report"))}
 
 
 @dataclass(frozen=True)

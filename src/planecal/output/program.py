@@ -1,66 +1,60 @@
 """Touch programmes: the planned touches as a programme a robot can run.
 
-``approach_targets`` computes, on the nominal model, the joint targets above each touch
-point along the plane normal and just beyond it (the end of the guarded move), keeping
-the probe orientation of the planned touch. ``urscript`` and ``program_json`` are pure
-functions of joint targets (rad), tip points (mm) and plane normals -> text:
+The targets and the sequence are kinematics, in ``design.approach`` (re-exported here):
+``approach_targets`` and ``program_targets`` (approach and guarded-move targets, and why a
+touch cannot be run), ``touch_order``, ``nearest_turns`` and ``free_moves`` (the moves
+between touches checked against the planes, via pairs, warnings). ``urscript`` and
+``program_json`` are pure functions of joint targets (rad), tip points (mm) and plane
+normals -> text:
 
-* URScript for Universal Robots (e-Series, PolyScope >= 5.4: ``tool_contact`` and
-  ``get_actual_joint_positions_history``): per touch an approach (joint move above the
-  point), a slow guarded linear move along the normal that stops on contact, the joint
-  positions at contact written to the log, and a retract along the normal;
-* JSON: the same targets and approach vectors for any other controller or MoveIt.
+* URScript for Universal Robots only (``check_program_format``; e-Series, PolyScope >= 5.4:
+  ``tool_contact`` and ``get_actual_joint_positions_history``): per touch an approach
+  (joint move above the point, or through the via pair), a slow guarded linear move along
+  the normal that stops on contact, the joint positions at contact written to the log, and
+  a retract along the normal;
+* JSON: the same targets, vias and approach vectors for any other controller or MoveIt.
 
-Both carry the safety caveats in their header. Units: mm and rad in the arguments; the
-URScript uses the controller's SI units (m, m/s, rad, rad/s).
+Both carry the safety caveats and what was checked in their header. Units: mm and rad in
+the arguments; the URScript uses the controller's SI units (m, m/s, rad, rad/s).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import chain
 from planecal.core.model import Model
-from planecal.data.ik import numerical_ik
-from planecal.data.numik import limits_of, pose, solve
+from planecal.core.names import one_line
+from planecal.design.approach import (  # re-exported: the programme's public names
+    FREE_MOVE_SAMPLES,
+    FreeMoves,
+    ProgramSettings,
+    ProgramTargets,
+    approach_targets,
+    description_approach_targets,
+    free_moves,
+    nearest_turns,
+    program_targets,
+    touch_order,
+)
+from planecal.design.clearance import KeepOut
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription
+from planecal.robot.ur import description_not_ur, not_universal_robot
+
+__all__ = ["FORMATS", "JSON_FORMAT", "FreeMoves", "ProgramSettings", "ProgramTargets",
+           "approach_targets", "check_program_format", "description_approach_targets",
+           "free_moves", "keep_out_lines", "nearest_turns", "program_json", "program_targets",
+           "safety_lines", "touch_order", "urscript", "urscript_refusal"]
 
 FloatArray = npt.NDArray[np.float64]
 
 FORMATS = ("urscript", "json")
 JSON_FORMAT = "planecal touch programme 1"
-
-
-@dataclass(frozen=True)
-class ProgramSettings:
-    """Motion settings of a touch programme (mm, mm/s, deg/s).
-
-    approach_mm : start of the guarded move, above the point along the plane normal.
-    overshoot_mm : end of the guarded move, beyond the planned point (the real plane can be
-        off the nominal one by the calibration errors); the move stops at contact before.
-    contact_speed_mm_s : guarded-move speed (slow: the stopping distance grows with it).
-    retract_speed_mm_s : speed of the retract along the normal.
-    joint_speed_deg_s, joint_accel_deg_s2 : free joint moves between approach points.
-    linear_accel_mm_s2 : acceleration of the linear moves.
-    """
-
-    approach_mm: float = 50.0
-    overshoot_mm: float = 10.0
-    contact_speed_mm_s: float = 5.0
-    retract_speed_mm_s: float = 50.0
-    joint_speed_deg_s: float = 20.0
-    joint_accel_deg_s2: float = 40.0
-    linear_accel_mm_s2: float = 100.0
-
-    def __post_init__(self) -> None:
-        for k, v in asdict(self).items():
-            if not np.isfinite(v) or v <= 0:
-                raise InputError(f"programme setting {k} = {v}: must be a positive number")
 
 
 def safety_lines(s: ProgramSettings) -> list[str]:
@@ -86,78 +80,25 @@ def safety_lines(s: ProgramSettings) -> list[str]:
     ]
 
 
-def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
-                     settings: ProgramSettings
-                     ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
-    """Joint targets above each touch (approach) and beyond it (end of the guarded move).
-
-    Parameters
-    ----------
-    model : the model the touches were planned on
-    theta : (m, n) planned joint readings at the touches, rad
-    normals : (m, 3) unit plane normals in frame -1, pointing to the robot's side
-
-    Returns q_above, q_beyond (m, n) rad and ok (m,): both targets converged and lie in the
-    joint limits (a reading may move by whole turns to get there). The probe orientation of
-    each touch is kept; damped Newton from the touch pose.
-    """
-    theta = np.atleast_2d(np.asarray(theta, float))
-    n = np.asarray(normals, float).reshape(-1, 3)
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    fk = chain(model.params, theta)
-    tip, rot = fk.tip, fk.tip_rotation
-    ok = np.ones(theta.shape[0], bool)
-    out = []
-    for dist in (settings.approach_mm, -settings.overshoot_mm):
-        q, conv = numerical_ik(model, tip + dist * n, rot, theta, tol_mm=1e-8)
-        ok &= conv
-        if model.joint_limits is not None:
-            lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
-            # the reading nearest the planned one among its whole-turn equivalents
-            q = theta + (q - theta + np.pi) % (2 * np.pi) - np.pi
-            shifted = np.where(q < lo, q + 2 * np.pi, np.where(q > hi, q - 2 * np.pi, q))
-            q = np.where((q < lo) | (q > hi), shifted, q)
-            ok &= np.all((q >= lo - 1e-9) & (q <= hi + 1e-9), axis=1)
-        out.append(q)
-    return out[0], out[1], ok
+def urscript_refusal(robot: Model | RobotDescription) -> str | None:
+    """Why URScript cannot be written for ``robot`` (None: it is a Universal Robots arm,
+    ``robot.ur.not_universal_robot``)."""
+    if isinstance(robot, RobotDescription):
+        return description_not_ur(robot)
+    fk = chain(robot.params, np.zeros((1, robot.n_joints)))
+    return not_universal_robot(robot.name, fk.rotations[1:robot.n_joints + 1, 0, :, 2])
 
 
-def description_approach_targets(desc: RobotDescription, theta: FloatArray,
-                                 normals: FloatArray, settings: ProgramSettings
-                                 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
-    """``approach_targets`` for a robot description (base frame, numerical IK).
-
-    ``normals`` (m, 3) are unit plane normals in the base frame pointing to the robot's
-    side. The targets put the probe point ``settings.approach_mm`` above the planned tip
-    along the normal and ``settings.overshoot_mm`` beyond it, with the whole orientation of
-    the last link frame of the planned touch (probe axis and spin), by damped least squares
-    from the planned readings within the joint limits (``data.numik.solve``).
-    """
-    theta = np.atleast_2d(np.asarray(theta, float))
-    n = np.asarray(normals, float).reshape(-1, 3)
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    p = pose(desc, theta)
-    assert p.xaxis is not None
-    xaxis = p.xaxis
-    lo, hi = limits_of(desc)
-    # the whole-turn equivalent nearest the middle of the range, for a joint that the
-    # planned reading puts near a limit of a multi-turn range (UR: +-360 deg)
-    turned = theta - 2 * np.pi * np.round((theta - (lo + hi) / 2) / (2 * np.pi))
-    turned = np.where((turned >= lo) & (turned <= hi), turned, theta)
-    ok = np.ones(theta.shape[0], bool)
-    out = []
-    for dist in (settings.approach_mm, -settings.overshoot_mm):
-        target = p.tip + dist * n
-        q, conv = solve(desc, target, p.axis, theta, xaxis=xaxis, max_iter=200,
-                        tol_mm=1e-8)
-        bad = np.flatnonzero(~conv)
-        if bad.size:  # a limit in the way: from the turned reading
-            q2, c2 = solve(desc, target[bad], p.axis[bad], turned[bad], xaxis=xaxis[bad],
-                           max_iter=200, tol_mm=1e-8)
-            q[bad[c2]], conv[bad[c2]] = q2[c2], True
-        ok &= conv
-        out.append(q)
-    return out[0], out[1], ok
+def check_program_format(fmt: str, robot: Model | RobotDescription) -> None:
+    """Refuse a programme format the robot cannot run (InputError), before any work."""
+    if fmt not in FORMATS:
+        raise InputError(f"programme format {fmt!r}: choose from {', '.join(FORMATS)}")
+    why = urscript_refusal(robot) if fmt == "urscript" else None
+    if why is not None:
+        raise InputError(f"--program urscript: URScript runs only on Universal Robots "
+                         f"controllers, and '{robot.name}' is not a UR arm: {why}. Use "
+                         "--program json (joint targets and approach vectors for any "
+                         "controller or MoveIt)")
 
 
 def _vec(v: FloatArray, fmt: str = ".6f") -> str:
@@ -175,16 +116,35 @@ def _label(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_.:" else "_" for c in str(text))[:40]
 
 
+def keep_out_lines(keep_out: KeepOut | None) -> list[str]:
+    """The header lines that say what the touches were checked against."""
+    if keep_out is None:
+        return []
+    return [f"Checked: {keep_out.describe()} (the approach segment and the arm at the touch "
+            "and at the approach target); every joint move between approach targets is "
+            f"sampled ({FREE_MOVE_SAMPLES} points) against the planes: where it comes nearer, "
+            "the programme goes up along the normal to a via pair (linear), across (joint) "
+            "and down (linear), and a touch that no via clears carries a WARNING. Not "
+            "checked: the move to the first approach (from where the robot stands), the "
+            "links between the joint origins, the probe shaft, fixtures and the edges of the "
+            "planes (taken as infinite)."]
+
+
 def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
              q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
              robot: str = "", settings: ProgramSettings | None = None,
-             frame: str = "plane") -> str:
+             frame: str = "plane", moves: FreeMoves | None = None,
+             keep_out: KeepOut | None = None) -> str:
     """A URScript programme touching each point: approach, guarded move, record, retract.
 
     ``q_*`` (m, 6) rad; ``tips_mm`` (m, 3) and ``normals`` (m, 3) in the plane frame -1
     (``frame='plane'``) or the robot base frame (``frame='base'``, a robot description), for
     the comments. The joint positions at each contact are written to the controller log
     as ``planecal,<name>,[q1, ..., q6]`` (rad); collect them into a touch CSV (degrees).
+    ``moves`` (``free_moves``): the via pairs (linear up, joint across, linear down) where a
+    direct joint move would come near a plane, and a warning comment where no move keeps
+    clear; ``keep_out``: what the touches were checked against (header).
+    Write it only for a Universal Robots arm (``check_program_format``).
     """
     s = settings or ProgramSettings()
     q_touch, q_above, q_beyond = (np.atleast_2d(np.asarray(a, float))
@@ -197,7 +157,7 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
         raise InputError("programme: names and joint targets have different counts")
     head = [f"# planecal touch programme (URScript) for robot {_label(robot) or '?'}: "
             f"{m} touches"]
-    head += ["# " + ln for ln in safety_lines(s)]
+    head += ["# " + ln for ln in safety_lines(s) + keep_out_lines(keep_out)]
     head += ["# Needs an e-Series controller (PolyScope >= 5.4: tool_contact, "
              "get_actual_joint_positions_history); the TCP must be the probe tip.",
              "# Each contact is logged as: planecal,<pose>,[q1, ..., q6] (rad). Lengths m, "
@@ -208,6 +168,7 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
         f"  JOINT_A = {np.radians(s.joint_accel_deg_s2):.4f}  # rad/s^2",
         f"  CONTACT_V = {s.contact_speed_mm_s / 1000:.4f}  # m/s, guarded move",
         f"  RETRACT_V = {s.retract_speed_mm_s / 1000:.4f}  # m/s, retract",
+        f"  MOVE_V = {s.move_speed_mm_s / 1000:.4f}  # m/s, linear moves to and from vias",
         f"  LINEAR_A = {s.linear_accel_mm_s2 / 1000:.4f}  # m/s^2",
         "  planecal_target = [0, 0, 0, 0, 0, 0]",
         "  planecal_arrived = False",
@@ -248,13 +209,22 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
     tips = np.asarray(tips_mm, float).reshape(-1, 3)
     nrm = np.asarray(normals, float).reshape(-1, 3)
     where = _frame_name(frame)
+    via, via_mm, notes = _moves(moves, m, q_touch.shape[1])
     for i in range(m):
         nm = _label(names[i])
         body += [
             f"  # --- touch {i + 1}/{m} {nm}: tip {_vec(tips[i], '.2f')} mm, plane normal "
             f"{_vec(nrm[i], '.4f')} ({where}) ---",
-            f"  movej({_vec(q_above[i])}, a=JOINT_A, v=JOINT_V)  # approach: "
-            f"{s.approach_mm:g} mm above the point",
+            *([f"  # WARNING: {one_line(notes[i])}"] if notes[i] else []),
+            *([f"  movel({_vec(via[i, 0])}, a=LINEAR_A, v=MOVE_V)  # via: up "
+               f"{via_mm[i]:g} mm from the last approach point (a direct joint move would "
+               "come near a plane)",
+               f"  movej({_vec(via[i, 1])}, a=JOINT_A, v=JOINT_V)  # via: {via_mm[i]:g} mm "
+               "above this approach point"] if via_mm[i] > 0 else []),
+            (f"  movej({_vec(q_above[i])}, a=JOINT_A, v=JOINT_V)  # approach: "
+             f"{s.approach_mm:g} mm above the point" if via_mm[i] == 0 else
+             f"  movel({_vec(q_above[i])}, a=LINEAR_A, v=MOVE_V)  # approach: "
+             f"{s.approach_mm:g} mm above the point, down from the via"),
             f"  step_back = planecal_guarded({_vec(q_beyond[i])})  # guarded move along the "
             "normal until contact",
             f"  planecal_record(\"{nm}\", step_back)  # record the joint positions",
@@ -269,15 +239,28 @@ def urscript(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
     return "\n".join(head + body) + "\n"
 
 
+def _moves(moves: FreeMoves | None, m: int, n: int
+           ) -> tuple[FloatArray, FloatArray, tuple[str, ...]]:
+    if moves is None:
+        return np.full((m, 2, n), np.nan), np.zeros(m), ("",) * m
+    if moves.via.shape != (m, 2, n) or moves.via_mm.shape != (m,) or len(moves.warnings) != m:
+        raise InputError("programme: the moves and the joint targets have different counts")
+    return moves.via, moves.via_mm, moves.warnings
+
+
 def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArray,
                  q_beyond: FloatArray, tips_mm: FloatArray, normals: FloatArray, *,
                  robot: str = "", planes: tuple[str, ...] | None = None,
-                 settings: ProgramSettings | None = None, frame: str = "plane") -> str:
+                 settings: ProgramSettings | None = None, frame: str = "plane",
+                 moves: FreeMoves | None = None, keep_out: KeepOut | None = None) -> str:
     """The touches as JSON for any controller or MoveIt: joint targets (rad and deg) of the
     approach, the planned touch and the end of the guarded move, the tip point (mm, plane
     frame -1 or, ``frame='base'``, the robot base frame), the plane normal and the approach
-    vector (the direction of the guarded move)."""
+    vector (the direction of the guarded move). With ``moves`` (``free_moves``) each touch
+    gets ``via_joints_rad`` (the via pair before its approach, or null), ``via_mm`` and a
+    ``warning`` ('' none); ``keep_out`` adds its check to the safety lines."""
     s = settings or ProgramSettings()
+
     where = _frame_name(frame)
     q_touch, q_above, q_beyond = (np.atleast_2d(np.asarray(a, float))
                                   for a in (q_touch, q_above, q_beyond))
@@ -298,11 +281,15 @@ def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArra
         }
         if planes is not None:
             t["plane"] = str(planes[i])
+        if moves is not None:
+            t["via_joints_rad"] = moves.via[i].tolist() if moves.via_mm[i] > 0 else None
+            t["via_mm"] = float(moves.via_mm[i])
+            t["warning"] = moves.warnings[i]
         touches.append(t)
     doc = {
         "format": JSON_FORMAT,
         "robot": str(robot),
-        "safety": safety_lines(s),
+        "safety": safety_lines(s) + keep_out_lines(keep_out),
         "frame": frame,
         "units": {"joints": "rad (joints_deg: deg)",
                   "tip_mm": ("mm, plane frame -1 of the model (the plane is z = 0)"
@@ -310,7 +297,9 @@ def program_json(names: tuple[str, ...], q_touch: FloatArray, q_above: FloatArra
                   "plane_normal": f"unit, {where}, towards the robot",
                   "approach_vector": f"unit, {where}: the direction of the guarded move "
                                      "(into the plane)"},
-        "sequence": ["move to approach_joints_rad (free joint move)",
+        "sequence": ["move to approach_joints_rad: a free joint move, or with "
+                     "via_joints_rad [up, across]: linear up to the first (via_mm above the "
+                     "last approach point), joint move to the second, linear down",
                      "guarded linear move towards guarded_end_joints_rad, stop on contact",
                      "record the joint positions at contact",
                      "retract linearly to approach_joints_rad"],
