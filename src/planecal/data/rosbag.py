@@ -1,24 +1,44 @@
 """Touches from a ROS 1 or ROS 2 bag: touch events, joint positions at the events.
 
 Pure functions over arrays find the touch instants and interpolate the joint stream to
-them; ``read_bag`` reads the topics with the pure-Python ``rosbags`` package (no ROS
-installation; ``pip install 'planecal[ros]'``), and ``touches_from_bag`` puts the two
-together.
+them; the bag is read with the pure-Python ``rosbags`` package (no ROS installation;
+``pip install 'planecal[ros]'``). ``touches_from_bag`` streams a bag in receive order with
+bounded memory; ``read_bag`` + ``touch_events`` do the same on arrays held in memory (for
+small bags and the Python API). Both run one event finder (``EventRules``).
 
 A touch is one of
 
-* a message on a trigger topic (any type): its ``header.stamp`` when it has one, else the
-  bag time (``trigger_times``);
+* a message on a trigger topic (any type): its stamp when it has one (a ``std_msgs/Header``
+  itself, any message with a ``header``, a ``builtin_interfaces/Time`` or ``std_msgs/Time``),
+  else its bag (receive) time;
 * a rising edge of the contact force along the probe axis of a ``geometry_msgs/
-  WrenchStamped`` topic above a threshold, with hysteresis (``rising_edges``);
+  WrenchStamped`` (or ``Wrench``) topic above a threshold, with hysteresis
+  (``rising_edges``), that stays above the release level for a minimum contact duration;
 * the onset of the robot standing still: every joint within a tolerance for a set time
-  after having moved (``still_onsets``).
+  after having moved (``still_onsets``), in a rest that lasts a minimum dwell.
 
 At each event the joint positions are interpolated linearly (``interpolate_joints``). An
-event is rejected, with the reason as text, when it lies outside the joint stream or in a
-gap of it, when the robot moves at the event faster than a limit, when it comes too soon
-after the previous kept touch, or when a plane topic is used and no plane label came before
-it (``reject``).
+event is rejected, with the reason as text (``reject``), when it lies outside the joint
+stream or in a gap of it, when the robot moves faster than a limit at the event or just
+before it (the approach: a guarded move ends in a stop, so the speed over a short window
+before the event is the one that tells a touch from a pass-by), when a contact or a rest
+is too short, when it comes too soon after the previous kept touch, or when a plane topic
+is used and no plane label came before it. With a robot, each kept touch is also scored by
+its distance to its plane under the nominal model (``validate.far_from_planes``): far
+outliers are dropped and listed.
+
+Times: a message's time is its header stamp (``time='header'``) unless it has none or it is
+zero, then its bag time; ``time='bag'`` uses the bag time of every message. Stamps that go
+backwards in receive order on the joint or wrench topic are refused (a clock jump or mixed
+publishers: use the bag time). Joint messages are matched by name: the names come from
+``names``, else from the robot description (URDF joints, DH ``name:`` keys), else from the
+one joint set that the topic carries (refused when it carries several).
+
+Bounded memory: messages are read in receive order, decoded in batches (numpy reads at the
+byte offsets of a message layout found with rosbags' own serializer, checked byte by byte
+on every message; rosbags' deserializer for anything else), and only a window of joint
+samples (``EventRules.window``) is kept. A bag with more than ``MAX_BAG_MESSAGES`` messages
+on the topics read is refused before reading.
 
 Units: times in seconds from the bag start, joint positions rad (as ``sensor_msgs/
 JointState`` has them), forces N. The touch CSV written from the result is in degrees.
@@ -26,24 +46,58 @@ JointState`` has them), forces N. The touch CSV written from the result is in de
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from dataclasses import dataclass, field, replace
+import stat
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
+from planecal.core.limits import MAX_INPUT_MB, MAX_TOUCHES, Limit, check_limit
+from planecal.core.model import Model
 from planecal.core.problem import Touches
+from planecal.data.validate import (
+    FAR_PLANE_MAX_FRACTION,
+    FAR_PLANE_MIN_MM,
+    FAR_PLANE_Z,
+    far_from_planes,
+    nominal_tips,
+)
 from planecal.errors import InputError
+from planecal.robot.describe import RobotDescription
+from planecal.robot.terms import joint_names
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+WRENCH = "geometry_msgs/msg/Wrench"
 STRING = "std_msgs/msg/String"
 AXES = ("x", "y", "z", "+x", "+y", "+z", "-x", "-y", "-z")
+MODES = ("trigger", "wrench", "still")
+
+MAX_BAG_MESSAGES = Limit("bag messages", 20_000_000, "PLANECAL_MAX_BAG_MESSAGES", "messages",
+                         "the messages read from one bag (on the topics used)")
+"""About 2 hours of 500 Hz joints and 1 kHz forces; a 30-minute session is 2.7 million.
+Reading takes about 3 to 8 us per message (benchmarks/bag_stream.py)."""
+MAX_MESSAGE_BYTES = 1 << 20
+"""The largest message read on a topic used (a JointState of 64 joints is under 5 KB)."""
+MAX_ABS_POSITION = 1000.0
+"""A joint position beyond +-1000 (rad, or m for a prismatic joint: 159 turns) is no
+reading; such a message is left out, like a non-finite one."""
+BATCH = 8192
+"""Messages decoded together (all topics); the joint window holds at least one batch."""
+_PEEK = 500
+"""Joint messages looked at first to learn the joint sets the topic carries."""
+_MAX_LAYOUTS = 16
 
 
 # ---------------------------------------------------------------------------------------
@@ -96,6 +150,23 @@ def interpolate_joints(t: FloatArray, q: FloatArray, te: FloatArray
     return q_e, dt, speed
 
 
+def speed_before(t: FloatArray, q: FloatArray, te: FloatArray, window: float) -> FloatArray:
+    """(m,) rad/s: the largest joint speed between consecutive samples over the interval
+    from ``window`` s before each event to the sample after it (the approach speed)."""
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    te = np.asarray(te, float)
+    out = np.zeros(te.size)
+    if t.size < 2:
+        return out
+    rate = np.max(np.abs(_wrap(np.diff(q, axis=0))), axis=1) / np.maximum(np.diff(t), 1e-12)
+    lo = np.clip(np.searchsorted(t, te - window, side="right") - 1, 0, t.size - 2)
+    hi = np.clip(np.searchsorted(t, te, side="left"), 1, t.size - 1)  # sample after te
+    for j in range(te.size):  # a few events per call
+        out[j] = float(np.max(rate[lo[j]:max(hi[j], lo[j] + 1)]))
+    return out
+
+
 def rising_edges(t: FloatArray, x: FloatArray, threshold: float,
                  release: float | None = None) -> FloatArray:
     """Times at which ``x`` rises above ``threshold``, interpolated between samples.
@@ -104,23 +175,64 @@ def rising_edges(t: FloatArray, x: FloatArray, threshold: float,
     the next edge counts (hysteresis against noise around the threshold). A signal that
     starts above the threshold gives no edge at its start.
     """
-    t = np.asarray(t, float)
-    x = np.asarray(x, float)
-    release = 0.5 * threshold if release is None else release
-    up = np.flatnonzero((x[:-1] <= threshold) & (x[1:] > threshold)) + 1
-    down = np.flatnonzero(x < release)
-    keep: list[int] = []
-    armed_from = 0  # an edge at sample >= armed_from counts
-    for i in up:  # loop over edges only (few)
-        if i < armed_from:
-            continue
-        keep.append(int(i))
-        later = down[np.searchsorted(down, i):]
-        armed_from = int(later[0]) if later.size else len(x)
-    k = np.asarray(keep, dtype=np.intp)
-    x0, x1 = x[k - 1], x[k]
-    frac = (threshold - x0) / (x1 - x0)
-    return t[k - 1] + frac * (t[k] - t[k - 1])
+    edges = _Edges(threshold, release)
+    found = edges.feed(np.asarray(t, float), np.asarray(x, float))
+    return np.array([te for te, _ in found], dtype=float)
+
+
+class _Edges:
+    """``rising_edges`` over a signal that arrives in pieces; also the contact durations
+    (edge to the first sample below the release level; None while still in contact)."""
+
+    def __init__(self, threshold: float, release: float | None = None) -> None:
+        self.threshold = threshold
+        self.release = 0.5 * threshold if release is None else release
+        self.armed = True
+        self.prev: tuple[float, float] | None = None
+        self.open_te: float | None = None  # the edge of the contact in progress
+
+    def feed(self, t: FloatArray, x: FloatArray) -> list[tuple[float, float | None]]:
+        """(edge time, contact duration or None) of the edges in this piece; a contact
+        that was open and ends here is reported again with its duration."""
+        out: list[tuple[float, float | None]] = []
+        if t.size == 0:
+            return out
+        had_prev = self.prev is not None
+        if self.prev is not None:
+            tt, xx = np.r_[self.prev[0], t], np.r_[self.prev[1], x]
+        else:
+            tt, xx = t, x
+        self.prev = (float(tt[-1]), float(xx[-1]))
+        thr = self.threshold
+        up = np.flatnonzero((xx[:-1] <= thr) & (xx[1:] > thr)) + 1
+        down = np.flatnonzero(xx < self.release)
+        if had_prev:  # the previous piece's last sample was looked at then
+            down = down[down >= 1]
+        armed_from = 0
+        if not self.armed:
+            if not down.size:
+                return out
+            d = int(down[0])
+            if self.open_te is not None:
+                out.append((self.open_te, float(tt[d]) - self.open_te))
+            self.open_te = None
+            self.armed = True
+            armed_from = d
+        for i in up:  # loop over edges only (few)
+            if i < armed_from:
+                continue
+            x0, x1 = xx[i - 1], xx[i]
+            te = float(tt[i - 1] + (thr - x0) / (x1 - x0) * (tt[i] - tt[i - 1]))
+            later = down[np.searchsorted(down, i):]
+            if later.size:
+                out.append((te, float(tt[later[0]]) - te))
+                armed_from = int(later[0])
+            else:
+                out.append((te, None))
+                self.open_te = te
+                self.armed = False
+                break
+        return out
 
 
 def axis_component(force: FloatArray, axis: str) -> FloatArray:
@@ -145,26 +257,91 @@ def still_onsets(t: FloatArray, q: FloatArray, tol: float, duration: float) -> F
     of a rest: the most settled instant that is known then), so a bag that starts at rest
     gives no event at its start.
     """
-    t = np.asarray(t, float)
-    q = np.asarray(q, float)
-    if t.size < 3:
-        return np.zeros(0)
-    step = float(np.median(np.diff(t)))
-    w = max(2, int(np.ceil(duration / step)) + 1)  # samples per window
-    if w > t.size:
-        return np.zeros(0)
-    # trailing window [i - w + 1, i]: a centred filter of size w shifted by origin
-    origin = (w - 1) // 2 if w % 2 else w // 2 - 1
-    hi = maximum_filter1d(q, size=w, axis=0, origin=origin, mode="nearest")
-    lo = minimum_filter1d(q, size=w, axis=0, origin=origin, mode="nearest")
-    rest = np.all(hi - lo <= tol, axis=1)
-    start = np.arange(t.size) - (w - 1)
-    valid = start >= 0
-    span = np.where(valid, t - t[np.maximum(start, 0)], np.inf)
-    rest &= valid & (span <= duration + 1.5 * step)  # no gap inside the window
-    onset = np.flatnonzero(rest[1:] & ~rest[:-1]) + 1
-    onset = onset[valid[onset - 1]]  # the sample before had a full window that moved
-    return t[onset]
+    rests = _Rests(tol, duration)
+    found = rests.feed(np.asarray(t, float), np.asarray(q, float), final=True)
+    return np.array([te for te, _, _ in found if te is not None], dtype=float)
+
+
+class _Rests:
+    """``still_onsets`` over a joint stream that arrives in pieces, with each rest's dwell.
+
+    The sample spacing is the median of the first piece (``BATCH`` samples when streaming).
+    A rest's dwell runs from the first sample of its onset's window to its last resting
+    sample."""
+
+    FIRST = 64
+    """Samples gathered before the spacing is estimated (all of them in a shorter stream)."""
+
+    def __init__(self, tol: float, duration: float) -> None:
+        self.tol, self.duration = tol, duration
+        self.step: float | None = None
+        self.w = 0
+        self.tail_t = np.zeros(0)
+        self.tail_q: FloatArray | None = None
+        self.seen = 0
+        self.prev_rest = False
+        self.open: tuple[float, float] | None = None  # (onset time, rest start) in progress
+        self.last_rest_t = 0.0
+
+    def feed(self, t: FloatArray, q: FloatArray, final: bool = False
+             ) -> list[tuple[float | None, float | None, float | None]]:
+        """(onset time or None, dwell or None, onset time of a dwell that ended) items:
+        new onsets (dwell None while the rest lasts) and ended rests."""
+        out: list[tuple[float | None, float | None, float | None]] = []
+        if self.step is None:  # gather the first samples in the tail
+            tail_q = self.tail_q if self.tail_q is not None else np.zeros((0, q.shape[1]))
+            T, Q = np.r_[self.tail_t, t], np.vstack([tail_q, q])
+            if T.size < self.FIRST and not final or T.size < 3:
+                self.tail_t, self.tail_q = T, Q
+                return out
+            self.tail_t, self.tail_q = np.zeros(0), None
+            self.step = float(np.median(np.diff(T)))
+            self.w = max(2, int(np.ceil(self.duration / max(self.step, 1e-12))) + 1)
+            t, q = T, Q
+        if t.size == 0:
+            return out
+        w, step = self.w, self.step
+        tail_q = self.tail_q if self.tail_q is not None else np.zeros((0, q.shape[1]))
+        T = np.r_[self.tail_t, t]
+        Q = np.vstack([tail_q, q])
+        k0 = self.tail_t.size  # index of the first new sample in T
+        base = self.seen - k0  # global index of T[0]
+        origin = (w - 1) // 2 if w % 2 else w // 2 - 1
+        hi = maximum_filter1d(Q, size=w, axis=0, origin=origin, mode="nearest")
+        lo = minimum_filter1d(Q, size=w, axis=0, origin=origin, mode="nearest")
+        rest = np.all(hi - lo <= self.tol, axis=1)
+        g = base + np.arange(T.size)  # global sample index
+        valid = g - (w - 1) >= 0
+        start = np.maximum(np.arange(T.size) - (w - 1), 0)
+        span = np.where(valid, T - T[start], np.inf)
+        rest &= valid & (span <= self.duration + 1.5 * step)
+        r = rest[k0:]
+        before = np.r_[self.prev_rest, r[:-1]]
+        starts = np.flatnonzero(r & ~before) + k0
+        ends = np.flatnonzero(~r & before) + k0
+        for j, is_start in sorted([(int(j), True) for j in starts]
+                                  + [(int(j), False) for j in ends]):  # transitions only
+            if is_start and g[j] - 1 - (w - 1) >= 0:
+                self.open = (float(T[j]), float(T[j - (w - 1)]))
+                out.append((float(T[j]), None, None))
+            elif not is_start and self.open is not None:
+                out.append((None, float(T[j - 1]) - self.open[1], self.open[0]))
+                self.open = None
+        if r.any():
+            self.last_rest_t = float(T[k0 + np.flatnonzero(r)[-1]])
+        self.prev_rest = bool(r[-1])
+        keep = min(w, T.size)
+        self.tail_t, self.tail_q = T[T.size - keep:], Q[T.size - keep:]
+        self.seen += T.size - k0
+        return out
+
+    def finish(self) -> tuple[float, float] | None:
+        """(onset, dwell) of a rest still open at the end of the stream."""
+        if self.open is None:
+            return None
+        onset, begin = self.open
+        self.open = None
+        return onset, self.last_rest_t - begin
 
 
 def latest_labels(t_label: FloatArray, labels: tuple[str, ...], te: FloatArray
@@ -177,25 +354,39 @@ def latest_labels(t_label: FloatArray, labels: tuple[str, ...], te: FloatArray
 
 def reject(te: FloatArray, t: FloatArray, gap: FloatArray, speed: FloatArray, *,
            max_gap: float, max_speed: float, min_gap: float,
-           plane: list[str | None] | None = None) -> list[str]:
+           plane: list[str | None] | None = None, pre: list[str] | None = None,
+           contact: list[float | None] | None = None, min_contact: float = 0.0,
+           dwell: list[float | None] | None = None, min_dwell: float = 0.0) -> list[str]:
     """One reason per event ('' = kept), in time order of the events.
 
-    ``te`` sorted; ``t`` the joint sample times; ``gap`` and ``speed`` from
-    ``interpolate_joints``; ``max_speed`` rad/s; times s. The spacing rule compares an event
-    with the previous *kept* one.
+    ``te`` sorted; ``t`` the joint sample times (only its first and last are used); ``gap``
+    and ``speed`` from ``interpolate_joints`` (``speed``: the larger of that and
+    ``speed_before``); ``max_speed`` rad/s; times s. ``pre``: a reason found earlier (''
+    for none); ``contact`` / ``dwell``: each force edge's contact duration and each rest's
+    dwell (None: unknown, not checked). The spacing rule compares an event with the
+    previous *kept* one.
     """
     reasons: list[str] = []
     last_kept = -np.inf
     for j, tj in enumerate(np.asarray(te, float)):
-        if tj < t[0]:
+        c = contact[j] if contact is not None else None
+        dw = dwell[j] if dwell is not None else None
+        if pre is not None and pre[j]:
+            r = pre[j]
+        elif tj < t[0]:
             r = f"before the first joint message ({t[0] - tj:.3f} s)"
         elif tj > t[-1]:
             r = f"after the last joint message ({tj - t[-1]:.3f} s)"
         elif gap[j] > max_gap:
             r = f"in a gap of {gap[j]:.3f} s of the joint stream (limit {max_gap:g} s)"
         elif speed[j] > max_speed:
-            r = (f"moving {np.degrees(speed[j]):.3g} deg/s at the event "
+            r = (f"moving {np.degrees(speed[j]):.3g} deg/s at or just before the event "
                  f"(limit {np.degrees(max_speed):g} deg/s)")
+        elif c is not None and c < min_contact:
+            r = (f"a contact of only {c:.3f} s: the force fell below the release level "
+                 f"(minimum contact {min_contact:g} s)")
+        elif dw is not None and dw < min_dwell:
+            r = f"a rest of only {dw:.3f} s (minimum dwell {min_dwell:g} s)"
         elif tj - last_kept < min_gap:
             r = f"{tj - last_kept:.3f} s after the previous touch (minimum {min_gap:g} s)"
         elif plane is not None and plane[j] is None:
@@ -208,7 +399,1085 @@ def reject(te: FloatArray, t: FloatArray, gap: FloatArray, speed: FloatArray, *,
 
 
 # ---------------------------------------------------------------------------------------
-# the bag
+# the event finder (one for arrays and for a streamed bag)
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EventRules:
+    """How touch events are found and which are kept (times s, angles rad, forces N).
+
+    mode : 'trigger' (messages of a trigger topic), 'wrench' (force edges) or 'still'
+        (the robot coming to rest)
+    axis, threshold, release : force axis ('z', '-z', ...), the edge threshold and the
+        level it must fall below to re-arm (default half the threshold)
+    min_contact : a force edge counts when the force stays above ``release`` this long
+    still_tol, still_s : a rest: every joint within ``still_tol`` for ``still_s``
+    min_dwell : a rest counts when it lasts this long in all (default ``still_s``)
+    max_gap : no touch between joint samples further apart
+    max_speed, speed_window : no touch while a joint moves faster than ``max_speed`` at
+        the event or in the ``speed_window`` s before it
+    min_gap : no touch sooner than this after the previous kept one
+    window : joint samples kept behind the newest one, for events stamped before they
+        were received (trigger and wrench latency); older events are rejected
+    plane : a fixed plane label for every touch (else the plane topic's, else none)
+    """
+
+    mode: str
+    axis: str = "z"
+    threshold: float = 5.0
+    release: float | None = None
+    min_contact: float = 0.05
+    still_tol: float = float(np.radians(0.01))
+    still_s: float = 0.5
+    min_dwell: float | None = None
+    max_gap: float = 0.1
+    max_speed: float = float(np.radians(10.0))
+    speed_window: float = 0.1
+    min_gap: float = 0.5
+    window: float = 10.0
+    plane: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise InputError(f"touch mode {self.mode!r}: use one of {', '.join(MODES)}")
+        if self.axis not in AXES:
+            raise InputError(f"force axis {self.axis!r}: use one of {', '.join(AXES)}")
+        for name in ("threshold", "still_tol", "still_s", "max_gap", "max_speed", "window"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) or name == "window") or not v > 0:
+                raise InputError(f"{name} {v!r}: must be a positive number")
+        for name in ("min_contact", "speed_window", "min_gap", "min_dwell", "release"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v >= 0):
+                raise InputError(f"{name} {v!r}: must be a non-negative number")
+        if self.release is not None and self.release > self.threshold:
+            raise InputError(f"release {self.release:g} N is above the threshold "
+                             f"{self.threshold:g} N")
+
+    @property
+    def dwell(self) -> float:
+        return self.still_s if self.min_dwell is None else self.min_dwell
+
+    def kind(self) -> str:
+        if self.mode == "trigger":
+            return "trigger messages"
+        if self.mode == "wrench":
+            return (f"force rising above {self.threshold:g} N along {self.axis} for at least "
+                    f"{self.min_contact:g} s")
+        return (f"rests within {np.degrees(self.still_tol):g} deg for {self.still_s:g} s, "
+                f"dwell at least {self.dwell:g} s")
+
+
+@dataclass(frozen=True)
+class TouchEvents:
+    """Every touch event found, kept or rejected (times s from the bag start).
+
+    Attributes
+    ----------
+    t : (m,) event times
+    theta : (m, n) joint positions at the events, rad (NaN where unknown)
+    reasons : (m,) '' for a kept touch, else why it was rejected
+    plane : (m,) plane labels (None where unknown), or None without plane labels
+    names : the joint names, in the column order of ``theta``
+    kind : how the events were found ('trigger messages', ...)
+    notes : what else the reader saw (skipped messages, the force range, ...)
+    times : one line per topic: which time was used for its messages
+    """
+
+    t: FloatArray
+    theta: FloatArray
+    reasons: tuple[str, ...]
+    plane: tuple[str | None, ...] | None
+    names: tuple[str, ...]
+    kind: str
+    notes: tuple[str, ...] = field(default=())
+    times: tuple[str, ...] = field(default=())
+
+    @property
+    def kept(self) -> BoolArray:
+        return np.array([r == "" for r in self.reasons], dtype=bool)
+
+    def touches(self, source: str = "") -> Touches:
+        """The kept touches; pose labels 't<seconds from the bag start>'."""
+        k = np.flatnonzero(self.kept)
+        plane = None if self.plane is None else tuple(str(self.plane[i]) for i in k)
+        return Touches(theta=self.theta[k], plane=plane,
+                       pose=tuple(f"t{self.t[i]:.3f}" for i in k), source=source)
+
+
+class _Finder:
+    """Touch events from joint, wrench, trigger and label pieces fed in receive order."""
+
+    def __init__(self, rules: EventRules, n: int, plane_topic: bool = False) -> None:
+        self.rules = rules
+        self.n = n
+        self.plane_topic = plane_topic
+        self.t = np.zeros(0)
+        self.q = np.zeros((0, n))
+        self.first_t: float | None = None
+        self.ev_t: list[float] = []
+        self.ev_q: list[FloatArray | None] = []
+        self.ev_gap: list[float] = []
+        self.ev_speed: list[float] = []
+        self.ev_pre: list[str] = []
+        self.ev_contact: list[float | None] = []
+        self.ev_dwell: list[float | None] = []
+        self.pending: list[int] = []
+        self.edges = _Edges(rules.threshold, rules.release)
+        self.rests = _Rests(rules.still_tol, rules.still_s)
+        self.open_edge: int | None = None
+        self.open_rest: dict[float, int] = {}
+        self.label_t: list[float] = []
+        self.labels: list[str] = []
+        self.force_range = [np.inf, -np.inf]
+
+    def _event(self, te: float) -> int:
+        check_limit(MAX_TOUCHES, len(self.ev_t) + 1, "touch events in the bag")
+        self.ev_t.append(te)
+        self.ev_q.append(None)
+        self.ev_gap.append(np.inf)
+        self.ev_speed.append(0.0)
+        self.ev_pre.append("")
+        self.ev_contact.append(None)
+        self.ev_dwell.append(None)
+        self.pending.append(len(self.ev_t) - 1)
+        return len(self.ev_t) - 1
+
+    def joints(self, t: FloatArray, q: FloatArray) -> None:
+        if t.size == 0:
+            return
+        if self.first_t is None:
+            self.first_t = float(t[0])
+        self.t = np.r_[self.t, t]
+        self.q = np.vstack([self.q, q])
+        if self.rules.mode == "still":
+            for onset, dwell, ended in self.rests.feed(t, q):
+                if onset is not None:
+                    self.open_rest[onset] = self._event(onset)
+                elif ended is not None and ended in self.open_rest:
+                    self.ev_dwell[self.open_rest.pop(ended)] = dwell
+
+    def wrench(self, t: FloatArray, x: FloatArray, component: FloatArray) -> None:
+        if component.size:
+            self.force_range = [min(self.force_range[0], float(component.min())),
+                                max(self.force_range[1], float(component.max()))]
+        for te, dur in self.edges.feed(t, x):
+            if self.open_edge is not None and dur is not None and \
+                    self.ev_t[self.open_edge] == te:
+                self.ev_contact[self.open_edge] = dur
+                self.open_edge = None
+                continue
+            k = self._event(te)
+            self.ev_contact[k] = dur
+            if dur is None:
+                self.open_edge = k
+
+    def triggers(self, t: FloatArray) -> None:
+        for te in np.asarray(t, float):
+            self._event(float(te))
+
+    def plane_labels(self, t: FloatArray, labels: list[str]) -> None:
+        for tt, lab in zip(np.asarray(t, float), labels, strict=True):
+            if not self.labels or lab != self.labels[-1]:
+                self.label_t.append(float(tt))
+                self.labels.append(lab)
+
+    def resolve(self, final: bool = False) -> None:
+        """Interpolate the pending events that the joint samples now cover; keep only the
+        window of joint samples behind the newest one."""
+        if self.t.size:
+            t_new = float(self.t[-1])
+            ready = [k for k in self.pending if self.ev_t[k] <= t_new or final]
+            done = set(ready)
+            self.pending = [k for k in self.pending if k not in done]
+            self._interpolate(ready)
+            keep = self.t >= t_new - self.rules.window
+            keep[-2:] = True
+            self.t, self.q = self.t[keep], self.q[keep]
+        elif final:
+            self.pending = []
+
+    def _interpolate(self, ready: list[int]) -> None:
+        if not ready:
+            return
+        assert self.first_t is not None
+        te = np.array([self.ev_t[k] for k in ready])
+        if self.t.size < 2:
+            for k in ready:
+                self.ev_pre[k] = "the joint topic has fewer than 2 usable messages"
+            return
+        old = (te >= self.first_t) & (te < self.t[0])
+        q_e, gap, speed = interpolate_joints(self.t, self.q, te)
+        before = speed_before(self.t, self.q, te, self.rules.speed_window)
+        for j, k in enumerate(ready):
+            if old[j]:
+                self.ev_pre[k] = (f"stamped {self.t[0] - te[j]:.3f} s before the oldest joint "
+                                  f"sample kept (window {self.rules.window:g} s); the message "
+                                  "came late: raise the window")
+            elif te[j] < self.first_t:
+                self.ev_pre[k] = f"before the first joint message ({self.first_t - te[j]:.3f} s)"
+            elif te[j] > self.t[-1]:
+                self.ev_pre[k] = f"after the last joint message ({te[j] - self.t[-1]:.3f} s)"
+            else:
+                self.ev_q[k] = q_e[j]
+                self.ev_gap[k] = float(gap[j])
+                self.ev_speed[k] = max(float(speed[j]), float(before[j]))
+
+    def finish(self, names: tuple[str, ...], notes: list[str], times: list[str]
+               ) -> TouchEvents:
+        rules = self.rules
+        if rules.mode == "still":
+            for onset, dwell, ended in self.rests.feed(np.zeros(0), np.zeros((0, self.n)),
+                                                       final=True):
+                if onset is not None:
+                    self.open_rest[onset] = self._event(onset)
+                elif ended is not None and ended in self.open_rest:
+                    self.ev_dwell[self.open_rest.pop(ended)] = dwell
+        self.resolve(final=True)
+        if self.open_edge is not None and self.edges.prev is not None:  # in contact at the end
+            self.ev_contact[self.open_edge] = self.edges.prev[0] - self.ev_t[self.open_edge]
+        end = self.rests.finish()
+        if end is not None and end[0] in self.open_rest:
+            self.ev_dwell[self.open_rest.pop(end[0])] = end[1]
+        if rules.mode == "wrench" and not self.ev_t and np.isfinite(self.force_range[0]):
+            notes.append(f"the force along {rules.axis[-1]} ranges from "
+                         f"{self.force_range[0]:.3g} to {self.force_range[1]:.3g} N")
+        order = np.argsort(np.asarray(self.ev_t, float), kind="stable")
+        te = np.asarray(self.ev_t, float)[order]
+        theta = np.full((te.size, self.n), np.nan)
+        for j, k in enumerate(order):
+            qk = self.ev_q[k]
+            if qk is not None:
+                theta[j] = qk
+        labels: list[str | None] | None = None
+        if rules.plane is not None:
+            labels = [rules.plane] * te.size
+        elif self.label_t or self.plane_topic:
+            labels = latest_labels(np.asarray(self.label_t), tuple(self.labels), te)
+        first = self.first_t if self.first_t is not None else np.inf
+        last = float(self.t[-1]) if self.t.size else -np.inf
+        reasons = reject(
+            te, np.array([first, last]), np.asarray(self.ev_gap)[order],
+            np.asarray(self.ev_speed)[order], max_gap=rules.max_gap,
+            max_speed=rules.max_speed, min_gap=rules.min_gap, plane=labels,
+            pre=[self.ev_pre[k] for k in order],
+            contact=[self.ev_contact[k] for k in order], min_contact=rules.min_contact,
+            dwell=[self.ev_dwell[k] for k in order], min_dwell=rules.dwell)
+        return TouchEvents(t=te, theta=theta, reasons=tuple(reasons),
+                           plane=None if labels is None else tuple(labels), names=names,
+                           kind=rules.kind(), notes=tuple(notes), times=tuple(times))
+
+
+def drop_far(ev: TouchEvents, robot: Model | RobotDescription, robot_name: str = "",
+             remove: bool = True) -> TouchEvents:
+    """The events with each kept touch scored by its distance to its plane under the
+    nominal model of ``robot`` (``validate.far_from_planes``, per plane label): far
+    outliers become rejected events, with the distance as the reason (``remove``), or
+    stay kept and are listed in the notes."""
+    kept = np.flatnonzero(ev.kept)
+    if kept.size < 5:
+        return ev
+    labels = None if ev.plane is None else [str(ev.plane[i]) for i in kept]
+    far = far_from_planes(nominal_tips(robot, ev.theta[kept]), labels)
+    reasons = list(ev.reasons)
+    notes = list(ev.notes)
+    who = f" of {robot_name}" if robot_name else ""
+    for j in far.index:
+        why = (f"{far.distance[j]:+.1f} mm from its plane under the nominal model{who}: a far "
+               f"outlier (beyond {far.bound[j]:.1f} mm: {FAR_PLANE_Z:g} robust std of the "
+               f"plane's touches and at least {FAR_PLANE_MIN_MM:g} mm)")
+        if remove:
+            reasons[kept[j]] = why
+        else:
+            notes.append(f"kept, far from its plane: the touch at t = {ev.t[kept[j]]:.3f} s: "
+                         f"{why}")
+    for lab in far.not_outliers:
+        plane = f"plane '{lab}'" if lab else "the plane"
+        notes.append(f"warning: more than {FAR_PLANE_MAX_FRACTION:.0%} of the touches of "
+                     f"{plane} lie far from it under the nominal model: not outliers; check "
+                     "the plane labels, the joint order and the robot (they are kept)")
+    groups = labels or [""] * kept.size
+    spread = []
+    for lab in dict.fromkeys(groups):
+        s = far.scale[groups.index(lab)]
+        if np.isfinite(s):
+            spread.append(f"{lab or 'the plane'} {s:.2f} mm")
+    if spread:
+        notes.append("plane check under the nominal model: robust spread of the touches "
+                     + ", ".join(spread))
+    return dataclasses.replace(ev, reasons=tuple(reasons), notes=tuple(notes))
+
+
+# ---------------------------------------------------------------------------------------
+# decoding messages: numpy reads at a layout's byte offsets, rosbags for the rest
+# ---------------------------------------------------------------------------------------
+Path_ = tuple[str | int, ...]
+
+
+def _get(msg: object, path: Path_) -> Any:
+    for p in path:
+        msg = msg[p] if isinstance(p, int) else getattr(msg, p)  # type: ignore[index]
+    return msg
+
+
+def _set(msg: Any, path: Path_, value: object) -> Any:
+    head, rest = path[0], path[1:]
+    if isinstance(head, int):
+        arr = np.array(msg, copy=True)
+        arr[head] = value
+        return arr
+    child = getattr(msg, head)
+    return dataclasses.replace(msg, **{head: _set(child, rest, value) if rest else value})
+
+
+def _stamp_path(msg: object) -> Path_ | None:
+    """Where a message keeps its time: a Time itself, a Header (``stamp``), a message with
+    a ``header``, or ``std_msgs/Time`` (``data``); None when it has none."""
+    def is_time(v: object) -> bool:
+        return hasattr(v, "sec") and hasattr(v, "nanosec")
+
+    if is_time(msg):
+        return ()
+    for head in (("stamp",), ("header", "stamp"), ("data",)):
+        try:
+            v = _get(msg, head)
+        except (AttributeError, TypeError, IndexError):
+            continue
+        if is_time(v):
+            return head
+    return None
+
+
+def _stamp_ns(msg: object, path: Path_ | None) -> int:
+    """The stamp (ns) at ``path``, 0 when there is none or it is not set."""
+    if path is None:
+        return 0
+    s = _get(msg, path)
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Messages whose first ``len(prefix)`` bytes equal ``prefix`` at ``check``: their
+    stamp and values sit at the same byte offsets (found with rosbags' serializer)."""
+
+    prefix: npt.NDArray[np.uint8]
+    check: npt.NDArray[np.intp]
+    sec: tuple[int, str] | None
+    nanosec: tuple[int, str] | None
+    values: tuple[tuple[int, str], ...]
+    names: tuple[str, ...] = ()
+    usable: bool = True  # JointState: all the wanted joints are there
+
+
+def _probe(serialize: Callable[[object], bytes], msg: object, raw: bytes, path: Path_,
+           width: int) -> int | None:
+    """Byte offset of the leaf at ``path`` in the serialized message, or None."""
+    pats = [bytes([b]) * width for b in (0x11, 0x22)]
+    vals = [struct.unpack("<d", p)[0] if width == 8 else int.from_bytes(p, "little")
+            for p in pats]
+    try:
+        a, b = (np.frombuffer(serialize(_set(msg, path, v)), np.uint8) for v in vals)
+    except Exception:  # noqa: BLE001 - a type the probe cannot set: no fast path
+        return None
+    if a.size != len(raw) or b.size != len(raw):
+        return None
+    diff = np.flatnonzero(a != b)
+    if diff.size != width or diff[-1] - diff[0] != width - 1:
+        return None
+    return int(diff[0])
+
+
+class _Decoder:
+    """Decode one role's raw messages in batches (see the module docstring).
+
+    ``kind``: 'joints' (stamp, the wanted positions), 'wrench' (stamp, force x y z),
+    'stamp' (a trigger: the stamp only) or 'label' (a std_msgs/String's data)."""
+
+    def __init__(self, reader: Any, kind: str, wanted: tuple[str, ...] = (),
+                 where: str = "") -> None:
+        self.reader = reader
+        self.kind = kind
+        self.wanted = wanted
+        self.where = where
+        self.layouts: dict[int, list[_Layout]] = {}
+        self.full: set[int] = set()  # connections with _MAX_LAYOUTS layouts
+        self.other_sets: dict[tuple[str, ...], int] = {}
+        self.stampless: set[int] = set()  # connections whose type has no stamp
+        ser = reader.typestore.serialize_cdr if reader.is2 else reader.typestore.serialize_ros1
+        self.serialize = ser
+
+    # -- one message, the rosbags way -----------------------------------------------------
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        try:
+            return self.reader.deserialize(raw, msgtype)
+        except Exception as err:  # noqa: BLE001 - anything rosbags raises on corrupt data
+            raise InputError(f"{self.where}: a message that {_lib()} cannot decode as "
+                             f"{msgtype} ({_short(err)}); the bag is corrupt") from err
+
+    def _paths(self, msg: Any) -> tuple[list[Path_], tuple[str, ...], bool]:
+        """The value paths of this message, its joint names, usable."""
+        if self.kind == "joints":
+            names = tuple(str(s) for s in msg.name)
+            pos = np.asarray(msg.position)
+            have = {nm: i for i, nm in enumerate(names)}
+            dup = sorted({nm for nm in self.wanted if names.count(nm) > 1})
+            if dup:
+                raise InputError(f"{self.where}: a JointState names the joint "
+                                 f"{_printable(dup[0])} more than once "
+                                 f"({', '.join(map(_printable, names))}); its value is "
+                                 "ambiguous: fix the publisher")
+            usable = all(nm in have and have[nm] < pos.size for nm in self.wanted)
+            paths: list[Path_] = ([("position", have[nm]) for nm in self.wanted]
+                                  if usable else [])
+            return paths, names, usable
+        if self.kind == "wrench":
+            base: Path_ = ("wrench",) if hasattr(msg, "wrench") else ()
+            return [(*base, "force", c) for c in "xyz"], (), True
+        return [], (), True
+
+    def _values(self, msg: Any, paths: list[Path_]) -> list[float]:
+        return [float(_get(msg, p)) for p in paths]
+
+    def _layout(self, conn: Any, raw: bytes, msg: Any) -> _Layout | None:
+        """The layout of ``raw`` (deserialized as ``msg``), or None (no fast path)."""
+        ser = self.serialize
+        try:
+            if bytes(ser(msg, msg.__msgtype__)) != bytes(raw):
+                return None
+        except Exception:  # noqa: BLE001 - rosbags cannot re-serialize it: no fast path
+            return None
+
+        def serialize(m: object) -> bytes:
+            return bytes(ser(m, msg.__msgtype__))
+
+        paths, names, usable = self._paths(msg)
+        sp = _stamp_path(msg)
+        fields: list[tuple[int, int]] = []
+        sec = nsec = None
+        if sp is not None:
+            o1 = _probe(serialize, msg, raw, (*sp, "sec"), 4)
+            o2 = _probe(serialize, msg, raw, (*sp, "nanosec"), 4)
+            if o1 is None or o2 is None:
+                return None
+            sec, nsec = (o1, "<u4" if not self.reader.is2 else "<i4"), (o2, "<u4")
+            fields += [(o1, 4), (o2, 4)]
+        values = []
+        for p in paths:
+            o = _probe(serialize, msg, raw, p, 8)
+            if o is None:
+                return None
+            values.append((o, "<f8"))
+            fields.append((o, 8))
+        free: list[tuple[int, int]] = []
+        if sp is not None and len(sp) >= 1:  # a ROS 1 header's seq varies too
+            seq = (*sp[:-1], "seq")
+            try:
+                _get(msg, seq)
+                o = _probe(serialize, msg, raw, seq, 4)
+            except AttributeError:
+                o = None
+            if o is not None:
+                free.append((o, 4))
+        size = max((o + w for o, w in fields), default=0)
+        if self.kind == "joints":  # the names decide the layout too: up to the positions
+            if np.asarray(msg.position).size:
+                o = _probe(serialize, msg, raw, ("position", 0), 8)
+                if o is None:
+                    return None
+                size = max(size, o)
+            else:
+                size = len(raw)
+        if sp is None:
+            self.stampless.add(conn.id)
+            if self.kind == "stamp":
+                return None
+        mask = np.ones(size, dtype=bool)
+        for o, w in fields + free:
+            mask[o:o + w] = False
+        prefix = np.frombuffer(raw[:size], np.uint8).copy()
+        return _Layout(prefix=prefix, check=np.flatnonzero(mask), sec=sec, nanosec=nsec,
+                       values=tuple(values), names=names, usable=usable)
+
+    # -- a batch ----------------------------------------------------------------------------
+    def decode(self, conn: Any, raws: list[bytes]) -> tuple[IntArray, FloatArray, BoolArray]:
+        """(stamps ns (0 = none), values (k, v), used (k,) bool) of a batch of one
+        connection's messages (values of unused rows are NaN)."""
+        k = len(raws)
+        nv = {"joints": len(self.wanted), "wrench": 3}.get(self.kind, 0)
+        stamps = np.zeros(k, dtype=np.int64)
+        values = np.full((k, nv), np.nan)
+        used = np.zeros(k, dtype=bool)
+        if conn.id in self.stampless and self.kind == "stamp":
+            used[:] = True
+            return stamps, values, used
+        todo = np.arange(k)
+        layouts = self.layouts.setdefault(conn.id, [])
+        for lay in list(layouts):
+            if not todo.size:
+                break
+            todo = self._fast(lay, raws, todo, stamps, values, used)
+        while todo.size:
+            r = int(todo[0])
+            msg = self.deserialize(raws[r], conn.msgtype)
+            new = None if conn.id in self.full else self._layout(conn, raws[r], msg)
+            if new is not None:
+                layouts.append(new)
+                if len(layouts) >= _MAX_LAYOUTS:
+                    self.full.add(conn.id)
+                rest = self._fast(new, raws, todo, stamps, values, used)
+                if rest.size < todo.size:
+                    todo = rest
+                    continue
+            self._slow(conn, msg, r, stamps, values, used)
+            todo = todo[1:]
+        return stamps, values, used
+
+    def _fast(self, lay: _Layout, raws: list[bytes], rows: npt.NDArray[np.intp],
+              stamps: IntArray, values: FloatArray, used: BoolArray) -> npt.NDArray[np.intp]:
+        """Decode the rows that match ``lay``; return the others."""
+        size = lay.prefix.size
+        ok_len = np.array([len(raws[r]) >= size for r in rows], dtype=bool)
+        cand = rows[ok_len]
+        if not cand.size:
+            return rows
+        block = np.frombuffer(b"".join(raws[r][:size] for r in cand), np.uint8)
+        block = block.reshape(cand.size, size)
+        match = np.all(block[:, lay.check] == lay.prefix[lay.check], axis=1)
+        hit = cand[match]
+        if hit.size:
+            b = block[match]
+            if lay.sec is not None and lay.nanosec is not None:
+                sec = _column(b, *lay.sec).astype(np.int64)
+                nsec = _column(b, *lay.nanosec).astype(np.int64)
+                stamps[hit] = sec * 1_000_000_000 + nsec
+            if lay.usable:
+                for j, (o, dt) in enumerate(lay.values):
+                    values[hit, j] = _column(b, o, dt)
+                used[hit] = True
+            else:
+                self.other_sets[lay.names] = self.other_sets.get(lay.names, 0) + hit.size
+        done = np.zeros(len(raws), dtype=bool)
+        done[hit] = True
+        return rows[~done[rows]]
+
+    def _slow(self, conn: Any, msg: Any, r: int, stamps: IntArray, values: FloatArray,
+              used: BoolArray) -> None:
+        paths, names, usable = self._paths(msg)
+        sp = _stamp_path(msg)
+        if sp is None:
+            self.stampless.add(conn.id)
+        try:
+            stamps[r] = _stamp_ns(msg, sp)
+        except (TypeError, ValueError, OverflowError):
+            stamps[r] = 0
+        if not usable:
+            self.other_sets[names] = self.other_sets.get(names, 0) + 1
+            return
+        try:
+            values[r] = self._values(msg, paths)
+        except (TypeError, ValueError, OverflowError, IndexError):
+            return
+        used[r] = True
+
+
+def _column(block: npt.NDArray[np.uint8], offset: int, dtype: str) -> npt.NDArray[Any]:
+    width = np.dtype(dtype).itemsize
+    return np.ascontiguousarray(block[:, offset:offset + width]).view(dtype).ravel()
+
+
+def _lib() -> str:
+    return "rosbags"
+
+
+def _short(err: BaseException) -> str:
+    return " ".join(f"{type(err).__name__}: {err}".split())[:160]
+
+
+def _printable(s: str) -> str:
+    """A name as it can travel into a file or a message: itself when it is plain, else
+    quoted with its control characters escaped."""
+    s = str(s)
+    if s and s.isprintable() and "," not in s and s.strip() == s and '"' not in s:
+        return s
+    return '"' + s.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
+
+
+# ---------------------------------------------------------------------------------------
+# the bag: files, reader, topics
+# ---------------------------------------------------------------------------------------
+def bag_files(path: str | os.PathLike) -> tuple[Path, list[Path]]:
+    """The bag to open (a ROS 1 file or a ROS 2 directory) and every file it consists of.
+
+    A ``.db3``, ``.mcap`` or ``metadata.yaml`` path names its ROS 2 directory. Refused in
+    one line: a missing path, and a FIFO, device or socket as the bag or as a file of the
+    directory (opening one would block or read forever)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as err:
+        raise InputError(f"{p}: no such bag ({err.strerror}); give a ROS 1 .bag file or a "
+                         "ROS 2 bag directory") from None
+    if stat.S_ISREG(st.st_mode) and (p.suffix in (".db3", ".mcap") or p.name == "metadata.yaml"):
+        p = p.parent
+        st = p.stat()
+    if stat.S_ISDIR(st.st_mode):
+        files = []
+        try:
+            entries = sorted(p.iterdir())
+        except OSError as err:
+            raise InputError(f"{p}: cannot list the bag directory ({err.strerror})") from None
+        for f in entries:
+            try:
+                fs = f.stat()
+            except OSError:
+                continue
+            if stat.S_ISDIR(fs.st_mode):
+                continue
+            if not stat.S_ISREG(fs.st_mode):
+                raise InputError(f"{f}: not a regular file (a pipe, device or socket) in the "
+                                 "bag directory; a ROS 2 bag holds regular files only")
+            files.append(f)
+        meta = p / "metadata.yaml"
+        if meta.is_file() and meta.stat().st_size > MAX_INPUT_MB.value * 2**20:
+            raise InputError(f"{meta}: {meta.stat().st_size / 2**20:.0f} MB is no bag metadata "
+                             f"(limit {MAX_INPUT_MB.value:g} MB, {MAX_INPUT_MB.env})")
+        return p, files
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{p}: not a regular file (a pipe, device or socket); give a ROS 1 "
+                         ".bag file or a ROS 2 bag directory on disk")
+    if p.suffix != ".bag":
+        raise InputError(f"{p}: a ROS 1 bag is a .bag file and a ROS 2 bag a directory (with "
+                         "metadata.yaml); rename the file or give the directory")
+    return p, [p]
+
+
+def _open(path: Path) -> Any:
+    try:
+        from rosbags.highlevel import AnyReader  # optional dependency
+        from rosbags.typesys import Stores, get_typestore  # optional dependency
+    except ImportError:
+        raise InputError("reading bags needs the rosbags package: pip install "
+                         "'planecal[ros]' (or pip install rosbags)") from None
+    try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
+        reader.open()
+    except Exception as err:  # noqa: BLE001 - anything rosbags raises on a corrupt bag
+        raise InputError(f"{path}: not a readable ROS 1 bag or ROS 2 bag directory "
+                         f"({_short(err)})") from err
+    return reader
+
+
+def _guarded(it: Iterator[Any], where: str) -> Iterator[Any]:
+    """The items of a rosbags iterator; whatever it raises on a corrupt bag as one line."""
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except Exception as err:  # noqa: BLE001 - only rosbags' code runs in next()
+            raise InputError(f"{where}: cannot read the bag: it is truncated or corrupt "
+                             f"({_short(err)})") from err
+        yield item
+
+
+@dataclass(frozen=True)
+class _Topics:
+    joints: list[Any]
+    trigger: list[Any]
+    wrench: list[Any]
+    plane: list[Any]
+
+    def all(self) -> list[Any]:
+        return self.joints + self.trigger + self.wrench + self.plane
+
+
+def _topics(reader: Any, where: str, joints: str, trigger: str | None, wrench: str | None,
+            plane: str | None) -> _Topics:
+    topics: dict[str, set[str]] = {}
+    for c in reader.connections:
+        topics.setdefault(c.topic, set()).add(c.msgtype)
+    wanted = {"joints": (joints, (JOINT_STATE,)), "trigger": (trigger, None),
+              "wrench": (wrench, (WRENCH_STAMPED, WRENCH)), "plane": (plane, (STRING,))}
+    out: dict[str, list[Any]] = {}
+    for what, (topic, types) in wanted.items():
+        out[what] = []
+        if topic is None:
+            continue
+        if topic not in topics:
+            have = ", ".join(f"{k} ({', '.join(sorted(v))})"
+                             for k, v in sorted(topics.items())) or "none"
+            raise InputError(f"{where}: no topic {topic} (the {what} topic); the bag has "
+                             f"{have[:400]}")
+        if types is not None and not topics[topic] <= set(types):
+            raise InputError(f"{where}: topic {topic} has type "
+                             f"{', '.join(sorted(topics[topic]))}; the {what} topic must be "
+                             f"{' or '.join(types)}")
+        out[what] = [c for c in reader.connections if c.topic == topic]
+    return _Topics(**out)
+
+
+def chain_names(robot: Model | RobotDescription | None) -> tuple[str, ...] | None:
+    """The joint names a robot description gives (URDF joints, DH ``name:`` keys)."""
+    if isinstance(robot, RobotDescription):
+        return joint_names(robot)
+    return None
+
+
+def _joint_sets(reader: Any, conns: list[Any], where: str) -> dict[tuple[str, ...], int]:
+    """The joint name sets of the first ``_PEEK`` joint messages, with their counts."""
+    sets: dict[tuple[str, ...], int] = {}
+    dec = _Decoder(reader, "joints", where=where)
+    it = _guarded(iter(reader.messages(connections=conns)), where)
+    for k, (conn, _, raw) in enumerate(it):
+        if k >= _PEEK:
+            break
+        names = tuple(str(s) for s in dec.deserialize(raw, conn.msgtype).name)
+        sets[names] = sets.get(names, 0) + 1
+    return sets
+
+
+def _choose_names(sets: dict[tuple[str, ...], int], names: tuple[str, ...] | None,
+                  robot: Model | RobotDescription | None, where: str
+                  ) -> tuple[tuple[str, ...], str]:
+    """The joints to read, in chain order, and how they were chosen."""
+    n = robot.n_joints if robot is not None else None
+    if names:
+        if len(set(names)) != len(names):
+            raise InputError(f"--names {','.join(names)}: a joint is named twice")
+        if n is not None and len(names) != n:
+            raise InputError(f"--names gives {len(names)} joints, the robot has {n}")
+        return tuple(names), "joints matched by name (--names)"
+    from_robot = chain_names(robot)
+    if from_robot:
+        return from_robot, "joints matched by name (the robot's joint names)"
+
+    def show(s: tuple[str, ...]) -> str:
+        return "[" + ", ".join(_printable(x) for x in s) + f"] ({sets[s]} messages)"
+
+    cands = [s for s in sets if s and (n is None or len(s) == n)]
+    if len(cands) == 1 and (len(sets) == 1 or n is not None):
+        why = ("the robot names no joints" if robot is not None else "no --names or --robot")
+        return cands[0], (f"joint order as published ({why}: check it, or give --names in "
+                          "chain order)")
+    seen = "; ".join(show(s) for s in sets) or "no joint names"
+    if n is not None and not cands:
+        raise InputError(f"{where}: no joint message has the robot's {n} joints; the "
+                         f"messages name {seen[:400]}; give --names J1,...,J{n}")
+    raise InputError(f"{where}: the joint topic carries several joint sets: {seen[:400]}; "
+                     "give --names J1,...,Jn (in chain order) or a --robot that names its "
+                     "joints")
+
+
+@dataclass
+class _Stream:
+    """The time source of one topic, and what was seen on it."""
+
+    topic: str
+    mode: str  # 'header' or 'bag'
+    monotone: bool
+    count: int = 0
+    unstamped: int = 0
+    stamped: int = 0
+    nonfinite: int = 0
+    duplicates: int = 0
+    last_ns: int | None = None
+    last_kept: int | None = None
+    latency: list[float] = field(default_factory=list)
+
+    def times(self, stamps: IntArray, bag_ns: IntArray, where: str) -> IntArray:
+        """The time (ns) of each used message; refuses stamps going backwards."""
+        self.count += stamps.size
+        if self.mode == "bag":
+            t = bag_ns
+        else:
+            set_ = stamps != 0
+            self.stamped += int(set_.sum())
+            self.unstamped += int((~set_).sum())
+            t = np.where(set_, stamps, bag_ns)
+            if len(self.latency) < 4096 and set_.any():
+                self.latency += ((bag_ns[set_] - stamps[set_]) * 1e-9).tolist()[:4096]
+        if self.monotone and t.size:
+            prev = np.r_[self.last_ns if self.last_ns is not None else t[0], t[:-1]]
+            back = np.flatnonzero(t < prev)
+            if back.size:
+                i = int(back[0])
+                raise InputError(
+                    f"{where}: topic {self.topic}: the message times go back "
+                    f"{(prev[i] - t[i]) * 1e-9:.6g} s in receive order ({back.size} time(s) "
+                    "in this part of the bag): the stamps are not in time order (a clock jump "
+                    "or several publishers); use --time bag for the receive times")
+            self.last_ns = int(t[-1])
+        return t
+
+    def statement(self, msgtype: str, has_stamp: bool) -> str:
+        if self.mode == "bag":
+            return f"{self.topic}: bag (receive) times (--time bag)"
+        if not has_stamp:
+            return f"{self.topic}: bag (receive) times ({msgtype} has no stamp)"
+        lat = (f", received {np.median(self.latency) * 1e3:.3g} ms after them (median)"
+               if self.latency else "")
+        line = f"{self.topic}: header stamps{lat}"
+        if self.unstamped:
+            line += (f"; {self.unstamped} of {self.count} messages had no stamp (zero): "
+                     "their bag times were used")
+        return line
+
+
+# ---------------------------------------------------------------------------------------
+# bag -> touches (streaming), bag -> arrays
+# ---------------------------------------------------------------------------------------
+def _count(topics: _Topics, where: str) -> int:
+    total = int(sum(int(getattr(c, "msgcount", 0) or 0) for c in topics.all()))
+    check_limit(MAX_BAG_MESSAGES, total, f"{where}: the topics read hold {total} messages")
+    return total
+
+
+def _batches(reader: Any, topics: _Topics, where: str, total: int,
+             progress: Callable[[int], object] | None
+             ) -> Iterator[dict[int, tuple[list[bytes], list[int]]]]:
+    """Batches of raw messages per connection id, in receive order."""
+    bufs: dict[int, tuple[list[bytes], list[int]]] = {}
+    n = 0
+    flushed = 0
+    cap = MAX_BAG_MESSAGES.value
+    it = _guarded(iter(reader.messages(connections=topics.all())), where)
+    for conn, bag_ns, raw in it:
+        if len(raw) > MAX_MESSAGE_BYTES:
+            raise InputError(f"{where}: a {len(raw)}-byte message on {conn.topic} (limit "
+                             f"{MAX_MESSAGE_BYTES} bytes): not a joint, force or trigger "
+                             "message")
+        buf = bufs.get(conn.id)
+        if buf is None:
+            buf = bufs[conn.id] = ([], [])
+        buf[0].append(raw)
+        buf[1].append(bag_ns)
+        n += 1
+        if n - flushed >= BATCH:
+            if n > cap:
+                check_limit(MAX_BAG_MESSAGES, n, f"{where}: the topics read hold more than "
+                            f"{total} messages")
+            if progress is not None:
+                progress(n - flushed)
+            flushed = n
+            yield bufs
+            bufs = {}
+    if progress is not None and n > flushed:
+        progress(n - flushed)
+    yield bufs
+
+
+@dataclass
+class _Roles:
+    """The decoders and time sources of the topics read, and the joint bookkeeping."""
+
+    reader: Any
+    topics: _Topics
+    names: tuple[str, ...]
+    time: str
+    where: str
+    joints: _Decoder = field(init=False)
+    others: dict[str, _Decoder] = field(init=False)
+    streams: dict[str, _Stream] = field(init=False)
+    bad_joints: int = 0
+    start: int = 0
+
+    def __post_init__(self) -> None:
+        self.joints = _Decoder(self.reader, "joints", self.names, self.where)
+        self.others = {"trigger": _Decoder(self.reader, "stamp", where=self.where),
+                       "wrench": _Decoder(self.reader, "wrench", where=self.where),
+                       "plane": _Decoder(self.reader, "label", where=self.where)}
+        self.streams = {}
+        for role in ("joints", "trigger", "wrench", "plane"):
+            conns = getattr(self.topics, role)
+            if conns:
+                self.streams[role] = _Stream(conns[0].topic, self.time,
+                                             monotone=role in ("joints", "wrench"))
+        self.start = int(self.reader.start_time)
+
+    def secs(self, ns: IntArray) -> FloatArray:
+        return (ns - self.start).astype(np.float64) * 1e-9
+
+    def batch(self, bufs: dict[int, tuple[list[bytes], list[int]]]
+              ) -> dict[str, tuple[FloatArray, Any]]:
+        """The decoded batch: role -> (times s, values), in receive order per role."""
+        out: dict[str, tuple[FloatArray, Any]] = {}
+        for role in ("joints", "wrench", "trigger", "plane"):
+            conns = [c for c in getattr(self.topics, role) if c.id in bufs]
+            if not conns:
+                continue
+            stream = self.streams[role]
+            parts = []
+            for c in conns:
+                raws, bag = bufs[c.id]
+                parts.append(self._decode(role, c, raws, np.asarray(bag, dtype=np.int64)))
+            vals: Any
+            if len(parts) > 1:  # several connections (ROS 1 publishers): receive order
+                bag_all = np.concatenate([p[0] for p in parts])
+                order = np.argsort(bag_all, kind="stable")
+                bag_ns = bag_all[order]
+                stamps = np.concatenate([p[1] for p in parts])[order]
+                if role == "plane":
+                    flat = [v for p in parts for v in p[2]]
+                    vals = [flat[i] for i in order]
+                else:
+                    vals = np.vstack([p[2] for p in parts])[order]
+            else:
+                bag_ns, stamps, vals = parts[0]
+            t = stream.times(stamps, bag_ns, f"{self.where}")
+            if role in ("joints", "wrench"):
+                t, vals = self._clean(role, t, vals)
+            out[role] = (self.secs(t), vals)
+        return out
+
+    def _decode(self, role: str, conn: Any, raws: list[bytes], bag_ns: IntArray
+                ) -> tuple[IntArray, IntArray, Any]:
+        stream = self.streams[role]
+        if role == "plane":
+            dec = self.others["plane"]
+            labels = [str(dec.deserialize(r, conn.msgtype).data) for r in raws]
+            return bag_ns, np.zeros(bag_ns.size, dtype=np.int64), labels
+        if role == "trigger" and stream.mode == "bag":  # no need to decode a trigger
+            return bag_ns, np.zeros(bag_ns.size, dtype=np.int64), np.zeros((bag_ns.size, 0))
+        dec = self.joints if role == "joints" else self.others[role]
+        stamps, values, used = dec.decode(conn, raws)
+        return bag_ns[used], stamps[used], values[used]
+
+    def _clean(self, role: str, t: IntArray, vals: FloatArray) -> tuple[IntArray, FloatArray]:
+        """Leave out non-finite (and, for joints, absurd) values and repeated times."""
+        stream = self.streams[role]
+        ok = np.all(np.isfinite(vals), axis=1)
+        if role == "joints":
+            ok &= np.all(np.abs(np.where(np.isfinite(vals), vals, 0.0)) <= MAX_ABS_POSITION,
+                         axis=1)
+        stream.nonfinite += int((~ok).sum())
+        t, vals = t[ok], vals[ok]
+        last = -(2**62) if stream.last_kept is None else stream.last_kept
+        fresh = t != np.r_[last, t[:-1]]
+        stream.duplicates += int((~fresh).sum())
+        if t.size:
+            stream.last_kept = int(t[-1])
+        return t[fresh], vals[fresh]
+
+    def notes(self) -> list[str]:
+        out = []
+        j = self.streams["joints"]
+        if self.joints.other_sets:
+            sets = "; ".join("[" + ", ".join(_printable(x) for x in s) + f"] ({k})"
+                             for s, k in list(self.joints.other_sets.items())[:4])
+            out.append(f"{sum(self.joints.other_sets.values())} joint messages without the "
+                       f"chain's joints skipped (they name {sets})")
+        if j.nonfinite:
+            out.append(f"{j.nonfinite} joint messages with a non-finite position or one beyond "
+                       f"+-{MAX_ABS_POSITION:g} left out")
+        if j.duplicates:
+            out.append(f"{j.duplicates} joint messages repeating the time of the previous one "
+                       "left out")
+        w = self.streams.get("wrench")
+        if w is not None and w.nonfinite:
+            out.append(f"{w.nonfinite} wrench messages with a non-finite force left out")
+        if w is not None and w.duplicates:
+            out.append(f"{w.duplicates} wrench messages repeating the time of the previous "
+                       "one left out")
+        return out
+
+    def times(self) -> list[str]:
+        out = []
+        for role, s in self.streams.items():
+            conns = getattr(self.topics, role)
+            dec = self.joints if role == "joints" else self.others[role]
+            stampless = role == "plane" or all(c.id in dec.stampless for c in conns)
+            out.append(s.statement(conns[0].msgtype, not stampless))
+        return out
+
+
+def touches_from_bag(path: str | os.PathLike, joints: str, rules: EventRules, *,
+                     names: tuple[str, ...] | None = None,
+                     robot: Model | RobotDescription | None = None,
+                     trigger: str | None = None, wrench: str | None = None,
+                     plane: str | None = None, time: str = "header",
+                     progress: Callable[[int], object] | None = None,
+                     total: Callable[[int], object] | None = None,
+                     outliers: str = "remove") -> TouchEvents:
+    """Stream a ROS 1 or ROS 2 bag and find its touch events (module docstring).
+
+    Parameters
+    ----------
+    path : a ROS 1 .bag file, a ROS 2 bag directory (or a file of it)
+    joints : the sensor_msgs/JointState topic
+    rules : EventRules (mode and limits)
+    names : the joints to read, in chain order (default: the robot's joint names, else the
+        one joint set on the topic)
+    robot : Model or RobotDescription: names its joints (a description) and, with 5 or more
+        touches per plane, drops far outliers under its nominal model (``drop_far``;
+        ``outliers='report'`` keeps them and lists them in the notes)
+    trigger, wrench, plane : the trigger, wrench and plane-label topics
+    time : 'header' (stamps where set) or 'bag' (receive times)
+    progress : called with the number of messages read since the last call
+    total : called once with the number of messages to read (before reading)
+    """
+    if time not in ("header", "bag"):
+        raise InputError(f"time source {time!r}: use 'header' or 'bag'")
+    if outliers not in ("remove", "report"):
+        raise InputError(f"outliers {outliers!r}: use 'remove' or 'report'")
+    if rules.mode == "trigger" and trigger is None:
+        raise InputError("mode 'trigger' needs a trigger topic")
+    if rules.mode == "wrench" and wrench is None:
+        raise InputError("mode 'wrench' needs a wrench topic")
+    src, _ = bag_files(path)
+    where = str(path)
+    reader = _open(src)
+    try:
+        topics = _topics(reader, where, joints, trigger, wrench, plane)
+        if rules.mode != "trigger":
+            topics = dataclasses.replace(topics, trigger=[])
+        if rules.mode != "wrench":
+            topics = dataclasses.replace(topics, wrench=[])
+        count = _count(topics, where)
+        if total is not None:
+            total(count)
+        sets = _joint_sets(reader, topics.joints, f"{where}: {joints}")
+        if not sets:
+            raise InputError(f"{where}: {joints}: the joint topic has no messages")
+        chosen, how = _choose_names(sets, names, robot, f"{where}: {joints}")
+        roles = _Roles(reader, topics, chosen, time, where)
+        finder = _Finder(rules, len(chosen), plane_topic=plane is not None)
+        got = 0
+        for bufs in _batches(reader, topics, where, count, progress):
+            batch = roles.batch(bufs)
+            if "joints" in batch:
+                t, q = batch["joints"]
+                got += t.size
+                finder.joints(t, q)
+            if "wrench" in batch:
+                t, f = batch["wrench"]
+                finder.wrench(t, axis_component(f, rules.axis),
+                              f[:, "xyz".index(rules.axis[-1])])
+            if "trigger" in batch:
+                finder.triggers(batch["trigger"][0])
+            if "plane" in batch:
+                t, labels = batch["plane"]
+                finder.plane_labels(t, [str(s).strip() for s in labels])
+            finder.resolve()
+    finally:
+        reader.close()
+    if got == 0:
+        seen = ", ".join(sorted({_printable(nm) for s in [*sets, *roles.joints.other_sets]
+                                 for nm in s})) or "none"
+        raise InputError(f"{where}: {joints}: no joint message has all of the joints "
+                         f"{', '.join(map(_printable, chosen))}; the messages name "
+                         f"{seen[:400]}")
+    notes = [how + ": " + ", ".join(map(_printable, chosen))] + roles.notes()
+    if rules.mode == "still" and robot is None:
+        notes.append("rests are not checked against a plane without --robot: a pause that "
+                     "is not a touch is kept (give --robot)")
+    ev = finder.finish(chosen, notes, roles.times())
+    if robot is not None:
+        ev = drop_far(ev, robot, getattr(robot, "name", ""), remove=outliers == "remove")
+    return ev
+
+
+# ---------------------------------------------------------------------------------------
+# arrays in memory (small bags, the Python API)
 # ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class BagStreams:
@@ -223,6 +1492,7 @@ class BagStreams:
     wrench_t, force : (k2,) times and (k2, 3) forces (N) of the wrench topic, or None.
     plane_t, plane_labels : the plane topic's times and strings, or None.
     start_ns : the bag's start time (ns since the epoch).
+    notes, times : what the reader saw, and which time each topic's messages have.
     """
 
     t: FloatArray
@@ -235,215 +1505,103 @@ class BagStreams:
     plane_t: FloatArray | None = None
     plane_labels: tuple[str, ...] | None = None
     start_ns: int = 0
-
-
-def _stamp_ns(msg: object) -> int | None:
-    header = getattr(msg, "header", None)
-    stamp = getattr(header, "stamp", None)
-    if stamp is None:
-        return None
-    ns = int(getattr(stamp, "sec", 0)) * 1_000_000_000 + int(getattr(stamp, "nanosec", 0))
-    return ns or None  # a zero stamp means 'not set'
-
-
-def _bag_path(path: str | os.PathLike) -> Path:
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such bag; give a ROS 1 .bag file or a ROS 2 bag directory")
-    if p.is_file() and p.suffix in (".db3", ".mcap", ".yaml"):
-        return p.parent  # a file inside a ROS 2 bag directory
-    return p
+    notes: tuple[str, ...] = ()
+    times: tuple[str, ...] = ()
 
 
 def read_bag(path: str | os.PathLike, joints: str, *, names: tuple[str, ...] | None = None,
              trigger: str | None = None, wrench: str | None = None, plane: str | None = None,
-             time: str = "header") -> BagStreams:
-    """Read the joint, trigger, wrench and plane topics of a ROS 1 or ROS 2 bag.
+             time: str = "header", robot: Model | RobotDescription | None = None
+             ) -> BagStreams:
+    """Read the joint, trigger, wrench and plane topics of a ROS 1 or ROS 2 bag into
+    arrays (the whole bag in memory: for long sessions use ``touches_from_bag``).
 
-    ``names``: the joints wanted, in this order (default: the order of the first joint
-    message); messages name their joints and are matched by name. ``time``: 'header' (a
-    message's ``header.stamp`` when set, else its bag time) or 'bag' (always the bag time).
+    ``names``: the joints wanted, in this order (default: the robot's joint names, else
+    the one joint set on the topic); messages name their joints and are matched by name.
+    ``time``: 'header' (a message's stamp when set, else its bag time) or 'bag'.
     """
-    try:
-        from rosbags.highlevel import AnyReader, AnyReaderError  # optional dependency
-        from rosbags.typesys import Stores, get_typestore  # optional dependency
-    except ImportError:
-        raise InputError("reading bags needs the rosbags package: pip install "
-                         "'planecal[ros]' (or pip install rosbags)") from None
     if time not in ("header", "bag"):
         raise InputError(f"time source {time!r}: use 'header' or 'bag'")
-    src = _bag_path(path)
+    src, _ = bag_files(path)
+    where = str(path)
+    reader = _open(src)
+    parts: dict[str, list[tuple[FloatArray, Any]]] = {}
     try:
-        reader = AnyReader([src], default_typestore=get_typestore(Stores.LATEST))
-        reader.open()
-    except (AnyReaderError, OSError, ValueError) as err:
-        raise InputError(f"{path}: not a readable ROS 1 bag or ROS 2 bag directory "
-                         f"({' '.join(str(err).split())[:120]})") from None
-    try:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        wanted = {"joints": (joints, JOINT_STATE), "trigger": (trigger, None),
-                  "wrench": (wrench, WRENCH_STAMPED), "plane": (plane, STRING)}
-        for what, (topic, msgtype) in wanted.items():
-            if topic is None:
-                continue
-            if topic not in topics:
-                have = ", ".join(f"{k} ({v})" for k, v in sorted(topics.items())) or "none"
-                raise InputError(f"{path}: no topic {topic} (the {what} topic); the bag has "
-                                 f"{have}")
-            if msgtype is not None and topics[topic] != msgtype:
-                raise InputError(f"{path}: topic {topic} has type {topics[topic]}; the {what} "
-                                 f"topic must be {msgtype}")
-        start = int(reader.start_time)
-        by_topic: dict[str, list[tuple[int, object]]] = {
-            tp: [] for tp, _ in wanted.values() if tp is not None}
-        conns = [c for c in reader.connections if c.topic in by_topic]
-        for conn, bag_ns, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            ns = _stamp_ns(msg) if time == "header" else None
-            by_topic[conn.topic].append((bag_ns if ns is None else ns, msg))
-    except (AnyReaderError, ValueError, KeyError) as err:
-        raise InputError(f"{path}: cannot read the bag ({' '.join(str(err).split())[:120]})"
-                         ) from None
+        topics = _topics(reader, where, joints, trigger, wrench, plane)
+        count = _count(topics, where)
+        sets = _joint_sets(reader, topics.joints, f"{where}: {joints}")
+        if not sets:
+            raise InputError(f"{where}: {joints}: the joint topic has no messages")
+        chosen, how = _choose_names(sets, names, robot, f"{where}: {joints}")
+        roles = _Roles(reader, topics, chosen, time, where)
+        for bufs in _batches(reader, topics, where, count, None):
+            for role, item in roles.batch(bufs).items():
+                parts.setdefault(role, []).append(item)
     finally:
         reader.close()
 
-    def secs(ns: list[int]) -> FloatArray:
-        return (np.asarray(ns, dtype=np.int64) - start).astype(float) * 1e-9
+    def cat(role: str) -> tuple[FloatArray, Any] | None:
+        if role not in parts:
+            return None
+        t = np.concatenate([p[0] for p in parts[role]])
+        if role == "plane":
+            return t, [s for p in parts[role] for s in p[1]]
+        return t, np.vstack([p[1] for p in parts[role]])
 
-    t, q, used, skipped = _joint_arrays(by_topic[joints], names, f"{path}: {joints}")
-    out = BagStreams(t=secs(t), q=q, names=used, skipped=skipped, start_ns=start)
+    jt = cat("joints")
+    if jt is None or jt[0].size == 0:
+        raise InputError(f"{where}: {joints}: no joint message has all of the joints "
+                         f"{', '.join(map(_printable, chosen))}")
+    out = BagStreams(t=jt[0], q=jt[1], names=chosen,
+                     skipped=sum(roles.joints.other_sets.values()), start_ns=roles.start,
+                     notes=tuple([how] + roles.notes()), times=tuple(roles.times()))
     if trigger is not None:
-        ts = sorted(ns for ns, _ in by_topic[trigger])
-        out = replace(out, trigger_t=secs(ts))
+        tr = cat("trigger")
+        out = dataclasses.replace(out, trigger_t=np.sort(tr[0]) if tr else np.zeros(0))
     if wrench is not None:
-        rows = sorted(by_topic[wrench], key=lambda r: r[0])
-        f = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]  # type: ignore[attr-defined]
-                      for _, m in rows], dtype=np.float64).reshape(-1, 3)
-        out = replace(out, wrench_t=secs([ns for ns, _ in rows]), force=f)
+        wr = cat("wrench")
+        out = dataclasses.replace(out, wrench_t=wr[0] if wr else np.zeros(0),
+                                  force=wr[1] if wr else np.zeros((0, 3)))
     if plane is not None:
-        rows = sorted(by_topic[plane], key=lambda r: r[0])
-        out = replace(out, plane_t=secs([ns for ns, _ in rows]),
-                       plane_labels=tuple(str(m.data).strip() for _, m in rows))  # type: ignore[attr-defined]
+        pl = cat("plane")
+        out = dataclasses.replace(
+            out, plane_t=pl[0] if pl else np.zeros(0),
+            plane_labels=tuple(str(s).strip() for s in pl[1]) if pl else ())
     return out
-
-
-def _joint_arrays(rows: list[tuple[int, object]], names: tuple[str, ...] | None, where: str
-                  ) -> tuple[list[int], FloatArray, tuple[str, ...], int]:
-    """Times (ns), positions (k, n) and joint names of JointState messages, sorted by time,
-    matched by name; messages lacking a wanted joint are skipped (counted)."""
-    if not rows:
-        raise InputError(f"{where}: the joint topic has no messages")
-    rows = sorted(rows, key=lambda r: r[0])
-    first = tuple(str(s) for s in rows[0][1].name)  # type: ignore[attr-defined]
-    used = tuple(names) if names else first
-    if not used:
-        raise InputError(f"{where}: the first joint message names no joints; give --names")
-    index: dict[tuple[str, ...], npt.NDArray[np.intp] | None] = {}
-    ts: list[int] = []
-    qs: list[FloatArray] = []
-    skipped = 0
-    for ns, msg in rows:
-        key = tuple(str(s) for s in msg.name)  # type: ignore[attr-defined]
-        if key not in index:
-            pos = {nm: i for i, nm in enumerate(key)}
-            index[key] = (np.array([pos[nm] for nm in used], dtype=np.intp)
-                          if all(nm in pos for nm in used) else None)
-        idx = index[key]
-        p = np.asarray(msg.position, dtype=np.float64)  # type: ignore[attr-defined]
-        if idx is None or p.size < len(key):
-            skipped += 1
-            continue
-        ts.append(ns)
-        qs.append(p[idx])
-    if not ts:
-        seen = ", ".join(sorted({nm for k in index for nm in k})) or "none"
-        raise InputError(f"{where}: no joint message has all of the joints "
-                         f"{', '.join(used)}; the messages name {seen}")
-    t = np.asarray(ts, dtype=np.int64)
-    q = np.vstack(qs)
-    keep = np.r_[True, np.diff(t) > 0]  # one sample per time stamp (the first)
-    return [int(v) for v in t[keep]], q[keep], used, skipped
-
-
-# ---------------------------------------------------------------------------------------
-# bag -> touches
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class TouchEvents:
-    """Every touch event found, kept or rejected (times s from the bag start).
-
-    Attributes
-    ----------
-    t : (m,) event times
-    theta : (m, n) joint positions at the events, rad (NaN outside the joint stream)
-    reasons : (m,) '' for a kept touch, else why it was rejected
-    plane : (m,) plane labels (None where unknown), or None without plane labels
-    names : the joint names, in the column order of ``theta``
-    kind : how the events were found ('trigger /topic', ...)
-    """
-
-    t: FloatArray
-    theta: FloatArray
-    reasons: tuple[str, ...]
-    plane: tuple[str | None, ...] | None
-    names: tuple[str, ...]
-    kind: str
-    notes: tuple[str, ...] = field(default=())
-
-    @property
-    def kept(self) -> BoolArray:
-        return np.array([r == "" for r in self.reasons], dtype=bool)
-
-    def touches(self, source: str = "") -> Touches:
-        """The kept touches; pose labels 't<seconds from the bag start>'."""
-        k = np.flatnonzero(self.kept)
-        plane = None if self.plane is None else tuple(str(self.plane[i]) for i in k)
-        return Touches(theta=self.theta[k], plane=plane,
-                       pose=tuple(f"t{self.t[i]:.3f}" for i in k), source=source)
 
 
 def touch_events(s: BagStreams, *, mode: str, axis: str = "z", threshold: float = 5.0,
                  still_tol: float = np.radians(0.01), still_s: float = 0.5,
                  plane: str | None = None, max_gap: float = 0.1,
-                 max_speed: float = np.radians(0.5), min_gap: float = 0.5) -> TouchEvents:
+                 max_speed: float = np.radians(10.0), min_gap: float = 0.5,
+                 rules: EventRules | None = None) -> TouchEvents:
     """Find the touch events of ``mode`` ('trigger', 'wrench', 'still') in the streams.
 
     ``still_tol`` and ``max_speed`` in rad and rad/s; ``plane`` a fixed label, else the
-    plane topic's latest label (when read), else none.
+    plane topic's latest label (when read), else none. ``rules`` (EventRules) replaces the
+    keyword options with every rule (minimum contact and dwell, the speed window, ...).
     """
-    notes: list[str] = []
+    if rules is None:
+        rules = EventRules(mode=mode, axis=axis, threshold=threshold, still_tol=still_tol,
+                           still_s=still_s, plane=plane, max_gap=max_gap,
+                           max_speed=max_speed, min_gap=min_gap)
     if s.t.size < 2:
         raise InputError("the joint topic has fewer than 2 usable messages")
-    if mode == "trigger":
-        if s.trigger_t is None:
-            raise InputError("mode 'trigger' needs the trigger topic read")
-        te = np.sort(s.trigger_t)
-        kind = "trigger messages"
-    elif mode == "wrench":
+    if rules.mode == "trigger" and s.trigger_t is None:
+        raise InputError("mode 'trigger' needs the trigger topic read")
+    if rules.mode == "wrench":
         if s.wrench_t is None or s.force is None:
             raise InputError("mode 'wrench' needs the wrench topic read")
         if s.wrench_t.size < 2:
             raise InputError("the wrench topic has fewer than 2 messages")
-        f = axis_component(s.force, axis)
-        te = rising_edges(s.wrench_t, f, threshold)
-        kind = f"force rising above {threshold:g} N along {axis}"
-        if te.size == 0:
-            comp = s.force[:, "xyz".index(axis[-1])]
-            notes.append(f"the force along {axis[-1]} ranges from {comp.min():.3g} to "
-                         f"{comp.max():.3g} N")
-    elif mode == "still":
-        te = still_onsets(s.t, s.q, still_tol, still_s)
-        kind = f"rests within {np.degrees(still_tol):g} deg for {still_s:g} s"
-    else:
-        raise InputError(f"touch mode {mode!r}: use 'trigger', 'wrench' or 'still'")
-    q_e, gap, speed = interpolate_joints(s.t, s.q, te)
-    labels: list[str | None] | None = None
-    if plane is not None:
-        labels = [plane] * te.size
-    elif s.plane_t is not None and s.plane_labels is not None:
-        labels = latest_labels(s.plane_t, s.plane_labels, te)
-    reasons = reject(te, s.t, gap, speed, max_gap=max_gap, max_speed=max_speed,
-                     min_gap=min_gap, plane=labels)
-    return TouchEvents(t=te, theta=q_e, reasons=tuple(reasons),
-                       plane=None if labels is None else tuple(labels), names=s.names,
-                       kind=kind, notes=tuple(notes))
+    finder = _Finder(dataclasses.replace(rules, window=np.inf), s.q.shape[1],
+                     plane_topic=s.plane_t is not None)
+    finder.joints(s.t, s.q)
+    if rules.mode == "wrench" and s.wrench_t is not None and s.force is not None:
+        finder.wrench(s.wrench_t, axis_component(s.force, rules.axis),
+                      s.force[:, "xyz".index(rules.axis[-1])])
+    if rules.mode == "trigger" and s.trigger_t is not None:
+        finder.triggers(s.trigger_t)
+    if s.plane_t is not None and s.plane_labels is not None:
+        finder.plane_labels(s.plane_t, list(s.plane_labels))
+    return finder.finish(s.names, list(s.notes), list(s.times))

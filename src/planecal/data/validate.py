@@ -9,14 +9,17 @@ and column; warnings are returned, never printed (the CLI prints them).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
+from planecal.core.planes import fit_plane_points
 from planecal.core.problem import Touches
 from planecal.errors import InputError
-from planecal.robot.describe import RobotDescription
+from planecal.robot.describe import RobotDescription, description_fk
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,6 +35,15 @@ FAR_OFF_Z = 6.0
 """A touch is far off the nominal plane beyond this many robust stds of its group ..."""
 FAR_OFF_MIN_MM = 20.0
 """... and this many mm from the group median."""
+FAR_PLANE_Z = 6.0
+"""A touch lies far from its plane (``far_from_planes``) beyond this many robust stds ..."""
+FAR_PLANE_MIN_MM = 10.0
+"""... and this many mm. The nominal tips of a real arm scatter about 1 mm around their
+best-fit plane (the Motoman data: 0.1 to 1.1 mm RMS per file), a PUMA with the seed paper's
+Table 3 errors 6 to 8 mm; the approach point of ``plan --program`` is 50 mm above the plane."""
+FAR_PLANE_MAX_FRACTION = 0.1
+"""More far touches than this fraction of a plane's touches (and more than one) are not
+outliers but a wrong plane label, joint order or robot: they are reported, not dropped."""
 NAI_WARN = 1e-5
 """Noise amplification index (O4) below which the pose set counts as badly conditioned.
 The paper's pose set has 7.06e-4 (4.24e-4 with a2 fixed)."""
@@ -169,3 +181,121 @@ def conditioning(jacobian: FloatArray, names: tuple[str, ...], nai: float,
         f"tilts (planecal's observability indices O1-O5 compare pose sets), or fix "
         f"it (option fixed={weak[0]})"
     ]
+
+
+@dataclass(frozen=True)
+class FarTouches:
+    """Touches far from their plane under the nominal model (``far_from_planes``).
+
+    Attributes
+    ----------
+    index : (k,) int, the far touches (0-based, in input order), largest distance first
+    distance : (m,) mm, each touch's signed distance from the robust best-fit plane of its
+        group's nominal tips (NaN in a group of fewer than 5 touches)
+    bound : (m,) mm, the far bound of each touch's group: max(FAR_PLANE_Z robust std,
+        FAR_PLANE_MIN_MM)
+    scale : (m,) mm, the robust std (1.4826 MAD) of each touch's group
+    not_outliers : the groups (plane labels, '' without labels) with more far touches than
+        ``FAR_PLANE_MAX_FRACTION`` of them: none of these is in ``index``
+    """
+
+    index: npt.NDArray[np.intp]
+    distance: FloatArray
+    bound: FloatArray
+    scale: FloatArray
+    not_outliers: tuple[str, ...] = ()
+
+    @property
+    def count(self) -> int:
+        return int(self.index.size)
+
+    def farthest(self) -> int | None:
+        """The touch farthest from its plane (relative to its bound), or None."""
+        ok = np.isfinite(self.distance) & (self.bound > 0)
+        if not ok.any():
+            return None
+        rel = np.where(ok, np.abs(self.distance) / np.where(ok, self.bound, 1.0), -1.0)
+        return int(np.argmax(rel))
+
+
+def nominal_tips(robot: Model | RobotDescription, theta: FloatArray) -> FloatArray:
+    """(m, 3) nominal tip points, mm, of (m, n) joint readings (rad): frame -1 of an
+    identification model, the base frame of a robot description."""
+    if isinstance(robot, RobotDescription):
+        return description_fk(robot, theta)
+    return tip_position(robot.params, np.atleast_2d(np.asarray(theta, float)))
+
+
+def _robust_plane(pts: FloatArray, rounds: int = 30) -> FloatArray:
+    """Signed distances (mm) of (m, 3) points from a least-trimmed-squares plane: starting
+    from the least-squares plane, refit on the half (plus one) nearest points until that
+    half stops changing, then once on the points within FAR_PLANE_Z robust stds."""
+    normal, e, _ = fit_plane_points(pts)
+    d = pts @ normal - e
+    h = pts.shape[0] // 2 + 1
+    chosen: npt.NDArray[np.intp] | None = None
+    for _ in range(rounds):
+        near = np.sort(np.argsort(np.abs(d), kind="stable")[:h])
+        if chosen is not None and np.array_equal(near, chosen):
+            break
+        chosen = near
+        normal, e, _ = fit_plane_points(pts[near])
+        d = pts @ normal - e
+    s = 1.4826 * float(np.median(np.abs(d)))
+    inside = np.abs(d) <= max(FAR_PLANE_Z * s, 1e-9)
+    if inside.sum() >= 3:
+        normal, e, _ = fit_plane_points(pts[inside])
+        d = pts @ normal - e
+    return d
+
+
+def far_from_planes(tips: FloatArray, plane: tuple[str, ...] | list[str] | None = None
+                    ) -> FarTouches:
+    """Score each touch by its distance to its plane under the nominal model.
+
+    Parameters
+    ----------
+    tips : (m, 3) nominal tip points, mm (``nominal_tips``)
+    plane : the plane label of each touch (None: one plane)
+
+    Per label with at least 5 touches, the plane is a robust (least-trimmed-squares) fit of
+    the nominal tips, so a touch far off does not pull it; its scale s is 1.4826 median
+    |distance|. A touch is far when ``|distance| > max(FAR_PLANE_Z s, FAR_PLANE_MIN_MM)``.
+    The nominal model's own errors spread the touches smoothly over a few mm; a spurious
+    event (a pause in the air, a trigger on another surface) lies tens of mm or more off.
+    When more than ``FAR_PLANE_MAX_FRACTION`` of a group (and more than one touch) is far,
+    the group is listed in ``not_outliers`` instead.
+    """
+    tips = np.asarray(tips, dtype=float).reshape(-1, 3)
+    m = tips.shape[0]
+    labels = np.asarray(list(plane) if plane is not None else [""] * m, dtype=object)
+    dist = np.full(m, np.nan)
+    bound = np.full(m, np.nan)
+    scale = np.full(m, np.nan)
+    far: list[int] = []
+    not_outliers: list[str] = []
+    for lab in dict.fromkeys(labels.tolist()):
+        idx = np.flatnonzero(labels == lab)
+        if idx.size < 5 or not np.all(np.isfinite(tips[idx])):
+            continue
+        d = _robust_plane(tips[idx])
+        s = 1.4826 * float(np.median(np.abs(d)))
+        b = max(FAR_PLANE_Z * s, FAR_PLANE_MIN_MM)
+        dist[idx], bound[idx], scale[idx] = d, b, s
+        hit = idx[np.abs(d) > b]
+        if hit.size > max(1, FAR_PLANE_MAX_FRACTION * idx.size):
+            not_outliers.append(str(lab))
+        else:
+            far += hit.tolist()
+    order = np.array(sorted(far, key=lambda i: -abs(dist[i]) / bound[i]), dtype=np.intp)
+    return FarTouches(index=order, distance=dist, bound=bound, scale=scale,
+                      not_outliers=tuple(not_outliers))
+
+
+def far_text(far: FarTouches, where: list[str] | tuple[str, ...], limit: int = 5) -> str:
+    """'line 17 (206.3 mm), line 40 (-88.0 mm)': the far touches named by ``where`` (one
+    label per touch), largest first, at most ``limit`` of them."""
+    parts = [f"{where[i]} ({far.distance[i]:+.1f} mm, bound {far.bound[i]:.1f} mm)"
+             for i in far.index[:limit]]
+    more = f" and {far.count - limit} more" if far.count > limit else ""
+    return ", ".join(parts) + more
