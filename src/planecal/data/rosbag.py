@@ -296,7 +296,9 @@ class _Rests:
                 return out
             self.tail_t, self.tail_q = np.zeros(0), None
             self.step = float(np.median(np.diff(T)))
-            self.w = max(2, int(np.ceil(self.duration / max(self.step, 1e-12))) + 1)
+            # samples per window (1e-6 of a sample of slack: the spacing's rounding must
+            # not add one)
+            self.w = max(2, int(np.ceil(self.duration / max(self.step, 1e-12) - 1e-6)) + 1)
             t, q = T, Q
         if t.size == 0:
             return out

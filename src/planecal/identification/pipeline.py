@@ -21,19 +21,33 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
-from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
+from planecal.data.validate import (
+    check_pose_count,
+    check_touches,
+    conditioning,
+    far_from_planes,
+    far_off_plane,
+    far_text,
+)
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled
 from planecal.identification.crossval import Guard, guard
 from planecal.identification.identify import Calibration, did_not_fit, identify
-from planecal.identification.plausibility import check_calibrated, check_fit, check_nominal
+from planecal.identification.plausibility import (
+    ImplausibleError,
+    check_calibrated,
+    check_fit,
+    check_nominal,
+)
 from planecal.identification.points import identify_points
 from planecal.identification.robust import Outliers, detect_outliers
 from planecal.identification.stages import (
     CalibrationOptions,
+    Prepared,
     fit,
     prepare,
     resolve_method,
@@ -140,6 +154,41 @@ def _with_outlier_hint(err: IdentifiabilityError, problem: PlaneProblem,
         "comes from them, try removing outliers (option outliers=remove)", err.directions)
 
 
+def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepared,
+              options: CalibrationOptions, test: Touches | None
+              ) -> tuple[Touches, Prepared, list[str]]:
+    """``check_nominal``, after dropping (option outliers=remove) the touches far from their
+    plane under the nominal model (``validate.far_from_planes``); a refusal names the
+    touch farthest from its plane. Returns the touches, the prepared problem and a warning
+    per drop."""
+    problem = prepared.problem
+    far = far_from_planes(tip_position(problem.model.params, problem.theta), touches.plane)
+    where = [f"line {ln}" for ln in touches.lines] if touches.lines else \
+        [f"touch {i + 1}" + (f" ({touches.pose[i]})" if touches.pose else "")
+         for i in range(touches.count)]
+    dropped: list[str] = []
+    if options.outliers == "remove" and far.count:
+        dropped.append(f"{touches.source or 'the touches'}: {far.count} touch(es) far from "
+                       f"their plane under the nominal model removed before the fit: "
+                       f"{far_text(far, where)}")
+        touches = touches.subset(np.setdiff1d(np.arange(touches.count), far.index))
+        prepared = prepare(robot, touches, options, test)
+        problem = prepared.problem
+    try:
+        check_nominal(problem, touches)
+    except ImplausibleError as err:
+        worst = far.farthest()
+        if worst is None or options.outliers == "remove":
+            raise
+        hint = ("; option outliers=remove drops the touches this far from their plane "
+                "first" if far.count else "")
+        raise ImplausibleError(
+            f"{err}; the touch farthest from its plane is {where[worst]} "
+            f"({far.distance[worst]:+.1f} mm, the plane's robust spread "
+            f"{far.scale[worst]:.1f} mm){hint}") from err
+    return touches, prepared, dropped
+
+
 def _check_plane_options(options: CalibrationOptions) -> None:
     if options.point_sigma is not None:
         raise InputError("a point noise sigma is for point data (x, y, z columns); these "
@@ -190,10 +239,11 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     check_touches(touches, problem.model)  # units, joint limits, duplicated poses
     if test is not None:
         check_touches(test, problem.model)
-    check_nominal(problem, touches)
+    touches, prepared, dropped = _drop_far(robot, touches, prepared, options, test)
+    problem = prepared.problem
     check_pose_count(touches, len(problem.free), options.method)
     loop = problem.loop()
-    warnings = far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
+    warnings = dropped + far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
     try:
         fitted = fit(prepared, options)
     except IdentifiabilityError as err:
