@@ -7,15 +7,10 @@ import argparse
 import numpy as np
 
 from planecal.cli.progress import progress
+from planecal.core.limits import MAX_BAG_MESSAGES
+from planecal.data.bagdecode import printable
 from planecal.data.io import check_not_input, load_robot, split_list, write_touches
-from planecal.data.rosbag import (
-    AXES,
-    MAX_BAG_MESSAGES,
-    EventRules,
-    bag_files,
-    touches_from_bag,
-)
-from planecal.data.rosbag import _printable as printable
+from planecal.data.rosbag import AXES, EventRules, bag_files, touches_from_bag
 from planecal.errors import InputError
 
 HELP = ("read a ROS 1 or ROS 2 bag (rosbags package, no ROS installation) and write the "

@@ -55,9 +55,11 @@ MAX_URDF_ELEMENTS = Limit("URDF elements", 100_000, "PLANECAL_MAX_URDF_ELEMENTS"
                           "the XML elements of one URDF")
 MAX_SECONDS = Limit("estimated time", 300, "PLANECAL_MAX_SECONDS", "s",
                     "the estimated wall time of one step (simulations, studies)")
+MAX_BAG_MESSAGES = Limit("bag messages", 20_000_000, "PLANECAL_MAX_BAG_MESSAGES", "messages",
+                         "the messages read from one bag (on the topics used)")
 
 LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS,
-          MAX_SECONDS)
+          MAX_SECONDS, MAX_BAG_MESSAGES)
 
 BYTES_PER_TOUCH = 8192
 """Working memory of one touch in calibration (Jacobians, residuals, copies): measured

@@ -34,11 +34,12 @@ publishers: use the bag time). Joint messages are matched by name: the names com
 ``names``, else from the robot description (URDF joints, DH ``name:`` keys), else from the
 one joint set that the topic carries (refused when it carries several).
 
-Bounded memory: messages are read in receive order, decoded in batches (numpy reads at the
-byte offsets of a message layout found with rosbags' own serializer, checked byte by byte
-on every message; rosbags' deserializer for anything else), and only a window of joint
-samples (``EventRules.window``) is kept. A bag with more than ``MAX_BAG_MESSAGES`` messages
-on the topics read is refused before reading.
+Bounded memory: messages are read in receive order, decoded in batches
+(``planecal.data.bagdecode``: numpy reads at the byte offsets of a message layout found with
+rosbags' own serializer, checked byte by byte on every message; rosbags' deserializer for
+anything else), and only a window of joint samples (``EventRules.window``) is kept. A bag
+with more than ``limits.MAX_BAG_MESSAGES`` messages on the topics read is refused before
+reading.
 
 Units: times in seconds from the bag start, joint positions rad (as ``sensor_msgs/
 JointState`` has them), forces N. The touch CSV written from the result is in degrees.
@@ -49,7 +50,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import stat
-import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,9 +59,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
-from planecal.core.limits import MAX_INPUT_MB, MAX_TOUCHES, Limit, check_limit
+from planecal.core.limits import MAX_BAG_MESSAGES, MAX_INPUT_MB, MAX_TOUCHES, check_limit
 from planecal.core.model import Model
 from planecal.core.problem import Touches
+from planecal.data.bagdecode import Decoder, printable, short_error
 from planecal.data.validate import (
     FAR_PLANE_MAX_FRACTION,
     FAR_PLANE_MIN_MM,
@@ -84,10 +85,6 @@ STRING = "std_msgs/msg/String"
 AXES = ("x", "y", "z", "+x", "+y", "+z", "-x", "-y", "-z")
 MODES = ("trigger", "wrench", "still")
 
-MAX_BAG_MESSAGES = Limit("bag messages", 20_000_000, "PLANECAL_MAX_BAG_MESSAGES", "messages",
-                         "the messages read from one bag (on the topics used)")
-"""About 2 hours of 500 Hz joints and 1 kHz forces; a 30-minute session is 2.7 million.
-Reading takes about 3 to 8 us per message (benchmarks/bag_stream.py)."""
 MAX_MESSAGE_BYTES = 1 << 20
 """The largest message read on a topic used (a JointState of 64 joints is under 5 KB)."""
 MAX_ABS_POSITION = 1000.0
@@ -710,301 +707,6 @@ def drop_far(ev: TouchEvents, robot: Model | RobotDescription, robot_name: str =
 
 
 # ---------------------------------------------------------------------------------------
-# decoding messages: numpy reads at a layout's byte offsets, rosbags for the rest
-# ---------------------------------------------------------------------------------------
-Path_ = tuple[str | int, ...]
-
-
-def _get(msg: object, path: Path_) -> Any:
-    for p in path:
-        msg = msg[p] if isinstance(p, int) else getattr(msg, p)  # type: ignore[index]
-    return msg
-
-
-def _set(msg: Any, path: Path_, value: object) -> Any:
-    head, rest = path[0], path[1:]
-    if isinstance(head, int):
-        arr = np.array(msg, copy=True)
-        arr[head] = value
-        return arr
-    child = getattr(msg, head)
-    return dataclasses.replace(msg, **{head: _set(child, rest, value) if rest else value})
-
-
-def _stamp_path(msg: object) -> Path_ | None:
-    """Where a message keeps its time: a Time itself, a Header (``stamp``), a message with
-    a ``header``, or ``std_msgs/Time`` (``data``); None when it has none."""
-    def is_time(v: object) -> bool:
-        return hasattr(v, "sec") and hasattr(v, "nanosec")
-
-    if is_time(msg):
-        return ()
-    for head in (("stamp",), ("header", "stamp"), ("data",)):
-        try:
-            v = _get(msg, head)
-        except (AttributeError, TypeError, IndexError):
-            continue
-        if is_time(v):
-            return head
-    return None
-
-
-def _stamp_ns(msg: object, path: Path_ | None) -> int:
-    """The stamp (ns) at ``path``, 0 when there is none or it is not set."""
-    if path is None:
-        return 0
-    s = _get(msg, path)
-    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Messages whose first ``len(prefix)`` bytes equal ``prefix`` at ``check``: their
-    stamp and values sit at the same byte offsets (found with rosbags' serializer)."""
-
-    prefix: npt.NDArray[np.uint8]
-    check: npt.NDArray[np.intp]
-    sec: tuple[int, str] | None
-    nanosec: tuple[int, str] | None
-    values: tuple[tuple[int, str], ...]
-    names: tuple[str, ...] = ()
-    usable: bool = True  # JointState: all the wanted joints are there
-
-
-def _probe(serialize: Callable[[object], bytes], msg: object, raw: bytes, path: Path_,
-           width: int) -> int | None:
-    """Byte offset of the leaf at ``path`` in the serialized message, or None."""
-    pats = [bytes([b]) * width for b in (0x11, 0x22)]
-    vals = [struct.unpack("<d", p)[0] if width == 8 else int.from_bytes(p, "little")
-            for p in pats]
-    try:
-        a, b = (np.frombuffer(serialize(_set(msg, path, v)), np.uint8) for v in vals)
-    except Exception:  # noqa: BLE001 - a type the probe cannot set: no fast path
-        return None
-    if a.size != len(raw) or b.size != len(raw):
-        return None
-    diff = np.flatnonzero(a != b)
-    if diff.size != width or diff[-1] - diff[0] != width - 1:
-        return None
-    return int(diff[0])
-
-
-class _Decoder:
-    """Decode one role's raw messages in batches (see the module docstring).
-
-    ``kind``: 'joints' (stamp, the wanted positions), 'wrench' (stamp, force x y z),
-    'stamp' (a trigger: the stamp only) or 'label' (a std_msgs/String's data)."""
-
-    def __init__(self, reader: Any, kind: str, wanted: tuple[str, ...] = (),
-                 where: str = "") -> None:
-        self.reader = reader
-        self.kind = kind
-        self.wanted = wanted
-        self.where = where
-        self.layouts: dict[int, list[_Layout]] = {}
-        self.full: set[int] = set()  # connections with _MAX_LAYOUTS layouts
-        self.other_sets: dict[tuple[str, ...], int] = {}
-        self.stampless: set[int] = set()  # connections whose type has no stamp
-        ser = reader.typestore.serialize_cdr if reader.is2 else reader.typestore.serialize_ros1
-        self.serialize = ser
-
-    # -- one message, the rosbags way -----------------------------------------------------
-    def deserialize(self, raw: bytes, msgtype: str) -> Any:
-        try:
-            return self.reader.deserialize(raw, msgtype)
-        except Exception as err:  # noqa: BLE001 - anything rosbags raises on corrupt data
-            raise InputError(f"{self.where}: a message that {_lib()} cannot decode as "
-                             f"{msgtype} ({_short(err)}); the bag is corrupt") from err
-
-    def _paths(self, msg: Any) -> tuple[list[Path_], tuple[str, ...], bool]:
-        """The value paths of this message, its joint names, usable."""
-        if self.kind == "joints":
-            names = tuple(str(s) for s in msg.name)
-            pos = np.asarray(msg.position)
-            have = {nm: i for i, nm in enumerate(names)}
-            dup = sorted({nm for nm in self.wanted if names.count(nm) > 1})
-            if dup:
-                raise InputError(f"{self.where}: a JointState names the joint "
-                                 f"{_printable(dup[0])} more than once "
-                                 f"({', '.join(map(_printable, names))}); its value is "
-                                 "ambiguous: fix the publisher")
-            usable = all(nm in have and have[nm] < pos.size for nm in self.wanted)
-            paths: list[Path_] = ([("position", have[nm]) for nm in self.wanted]
-                                  if usable else [])
-            return paths, names, usable
-        if self.kind == "wrench":
-            base: Path_ = ("wrench",) if hasattr(msg, "wrench") else ()
-            return [(*base, "force", c) for c in "xyz"], (), True
-        return [], (), True
-
-    def _values(self, msg: Any, paths: list[Path_]) -> list[float]:
-        return [float(_get(msg, p)) for p in paths]
-
-    def _layout(self, conn: Any, raw: bytes, msg: Any) -> _Layout | None:
-        """The layout of ``raw`` (deserialized as ``msg``), or None (no fast path)."""
-        ser = self.serialize
-        try:
-            if bytes(ser(msg, msg.__msgtype__)) != bytes(raw):
-                return None
-        except Exception:  # noqa: BLE001 - rosbags cannot re-serialize it: no fast path
-            return None
-
-        def serialize(m: object) -> bytes:
-            return bytes(ser(m, msg.__msgtype__))
-
-        paths, names, usable = self._paths(msg)
-        sp = _stamp_path(msg)
-        fields: list[tuple[int, int]] = []
-        sec = nsec = None
-        if sp is not None:
-            o1 = _probe(serialize, msg, raw, (*sp, "sec"), 4)
-            o2 = _probe(serialize, msg, raw, (*sp, "nanosec"), 4)
-            if o1 is None or o2 is None:
-                return None
-            sec, nsec = (o1, "<u4" if not self.reader.is2 else "<i4"), (o2, "<u4")
-            fields += [(o1, 4), (o2, 4)]
-        values = []
-        for p in paths:
-            o = _probe(serialize, msg, raw, p, 8)
-            if o is None:
-                return None
-            values.append((o, "<f8"))
-            fields.append((o, 8))
-        free: list[tuple[int, int]] = []
-        if sp is not None and len(sp) >= 1:  # a ROS 1 header's seq varies too
-            seq = (*sp[:-1], "seq")
-            try:
-                _get(msg, seq)
-                o = _probe(serialize, msg, raw, seq, 4)
-            except AttributeError:
-                o = None
-            if o is not None:
-                free.append((o, 4))
-        size = max((o + w for o, w in fields), default=0)
-        if self.kind == "joints":  # the names decide the layout too: up to the positions
-            if np.asarray(msg.position).size:
-                o = _probe(serialize, msg, raw, ("position", 0), 8)
-                if o is None:
-                    return None
-                size = max(size, o)
-            else:
-                size = len(raw)
-        if sp is None:
-            self.stampless.add(conn.id)
-            if self.kind == "stamp":
-                return None
-        mask = np.ones(size, dtype=bool)
-        for o, w in fields + free:
-            mask[o:o + w] = False
-        prefix = np.frombuffer(raw[:size], np.uint8).copy()
-        return _Layout(prefix=prefix, check=np.flatnonzero(mask), sec=sec, nanosec=nsec,
-                       values=tuple(values), names=names, usable=usable)
-
-    # -- a batch ----------------------------------------------------------------------------
-    def decode(self, conn: Any, raws: list[bytes]) -> tuple[IntArray, FloatArray, BoolArray]:
-        """(stamps ns (0 = none), values (k, v), used (k,) bool) of a batch of one
-        connection's messages (values of unused rows are NaN)."""
-        k = len(raws)
-        nv = {"joints": len(self.wanted), "wrench": 3}.get(self.kind, 0)
-        stamps = np.zeros(k, dtype=np.int64)
-        values = np.full((k, nv), np.nan)
-        used = np.zeros(k, dtype=bool)
-        if conn.id in self.stampless and self.kind == "stamp":
-            used[:] = True
-            return stamps, values, used
-        todo = np.arange(k)
-        layouts = self.layouts.setdefault(conn.id, [])
-        for lay in list(layouts):
-            if not todo.size:
-                break
-            todo = self._fast(lay, raws, todo, stamps, values, used)
-        while todo.size:
-            r = int(todo[0])
-            msg = self.deserialize(raws[r], conn.msgtype)
-            new = None if conn.id in self.full else self._layout(conn, raws[r], msg)
-            if new is not None:
-                layouts.append(new)
-                if len(layouts) >= _MAX_LAYOUTS:
-                    self.full.add(conn.id)
-                rest = self._fast(new, raws, todo, stamps, values, used)
-                if rest.size < todo.size:
-                    todo = rest
-                    continue
-            self._slow(conn, msg, r, stamps, values, used)
-            todo = todo[1:]
-        return stamps, values, used
-
-    def _fast(self, lay: _Layout, raws: list[bytes], rows: npt.NDArray[np.intp],
-              stamps: IntArray, values: FloatArray, used: BoolArray) -> npt.NDArray[np.intp]:
-        """Decode the rows that match ``lay``; return the others."""
-        size = lay.prefix.size
-        ok_len = np.array([len(raws[r]) >= size for r in rows], dtype=bool)
-        cand = rows[ok_len]
-        if not cand.size:
-            return rows
-        block = np.frombuffer(b"".join(raws[r][:size] for r in cand), np.uint8)
-        block = block.reshape(cand.size, size)
-        match = np.all(block[:, lay.check] == lay.prefix[lay.check], axis=1)
-        hit = cand[match]
-        if hit.size:
-            b = block[match]
-            if lay.sec is not None and lay.nanosec is not None:
-                sec = _column(b, *lay.sec).astype(np.int64)
-                nsec = _column(b, *lay.nanosec).astype(np.int64)
-                stamps[hit] = sec * 1_000_000_000 + nsec
-            if lay.usable:
-                for j, (o, dt) in enumerate(lay.values):
-                    values[hit, j] = _column(b, o, dt)
-                used[hit] = True
-            else:
-                self.other_sets[lay.names] = self.other_sets.get(lay.names, 0) + hit.size
-        done = np.zeros(len(raws), dtype=bool)
-        done[hit] = True
-        return rows[~done[rows]]
-
-    def _slow(self, conn: Any, msg: Any, r: int, stamps: IntArray, values: FloatArray,
-              used: BoolArray) -> None:
-        paths, names, usable = self._paths(msg)
-        sp = _stamp_path(msg)
-        if sp is None:
-            self.stampless.add(conn.id)
-        try:
-            stamps[r] = _stamp_ns(msg, sp)
-        except (TypeError, ValueError, OverflowError):
-            stamps[r] = 0
-        if not usable:
-            self.other_sets[names] = self.other_sets.get(names, 0) + 1
-            return
-        try:
-            values[r] = self._values(msg, paths)
-        except (TypeError, ValueError, OverflowError, IndexError):
-            return
-        used[r] = True
-
-
-def _column(block: npt.NDArray[np.uint8], offset: int, dtype: str) -> npt.NDArray[Any]:
-    width = np.dtype(dtype).itemsize
-    return np.ascontiguousarray(block[:, offset:offset + width]).view(dtype).ravel()
-
-
-def _lib() -> str:
-    return "rosbags"
-
-
-def _short(err: BaseException) -> str:
-    return " ".join(f"{type(err).__name__}: {err}".split())[:160]
-
-
-def _printable(s: str) -> str:
-    """A name as it can travel into a file or a message: itself when it is plain, else
-    quoted with its control characters escaped."""
-    s = str(s)
-    if s and s.isprintable() and "," not in s and s.strip() == s and '"' not in s:
-        return s
-    return '"' + s.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
-
-
-# ---------------------------------------------------------------------------------------
 # the bag: files, reader, topics
 # ---------------------------------------------------------------------------------------
 def bag_files(path: str | os.PathLike) -> tuple[Path, list[Path]]:
@@ -1065,7 +767,7 @@ def _open(path: Path) -> Any:
         reader.open()
     except Exception as err:  # noqa: BLE001 - anything rosbags raises on a corrupt bag
         raise InputError(f"{path}: not a readable ROS 1 bag or ROS 2 bag directory "
-                         f"({_short(err)})") from err
+                         f"({short_error(err)})") from err
     return reader
 
 
@@ -1078,7 +780,7 @@ def _guarded(it: Iterator[Any], where: str) -> Iterator[Any]:
             return
         except Exception as err:  # noqa: BLE001 - only rosbags' code runs in next()
             raise InputError(f"{where}: cannot read the bag: it is truncated or corrupt "
-                             f"({_short(err)})") from err
+                             f"({short_error(err)})") from err
         yield item
 
 
@@ -1128,7 +830,7 @@ def chain_names(robot: Model | RobotDescription | None) -> tuple[str, ...] | Non
 def _joint_sets(reader: Any, conns: list[Any], where: str) -> dict[tuple[str, ...], int]:
     """The joint name sets of the first ``_PEEK`` joint messages, with their counts."""
     sets: dict[tuple[str, ...], int] = {}
-    dec = _Decoder(reader, "joints", where=where)
+    dec = Decoder(reader, "joints", where=where)
     it = _guarded(iter(reader.messages(connections=conns)), where)
     for k, (conn, _, raw) in enumerate(it):
         if k >= _PEEK:
@@ -1154,7 +856,7 @@ def _choose_names(sets: dict[tuple[str, ...], int], names: tuple[str, ...] | Non
         return from_robot, "joints matched by name (the robot's joint names)"
 
     def show(s: tuple[str, ...]) -> str:
-        return "[" + ", ".join(_printable(x) for x in s) + f"] ({sets[s]} messages)"
+        return "[" + ", ".join(printable(x) for x in s) + f"] ({sets[s]} messages)"
 
     cands = [s for s in sets if s and (n is None or len(s) == n)]
     if len(cands) == 1 and (len(sets) == 1 or n is not None):
@@ -1277,17 +979,17 @@ class _Roles:
     names: tuple[str, ...]
     time: str
     where: str
-    joints: _Decoder = field(init=False)
-    others: dict[str, _Decoder] = field(init=False)
+    joints: Decoder = field(init=False)
+    others: dict[str, Decoder] = field(init=False)
     streams: dict[str, _Stream] = field(init=False)
     bad_joints: int = 0
     start: int = 0
 
     def __post_init__(self) -> None:
-        self.joints = _Decoder(self.reader, "joints", self.names, self.where)
-        self.others = {"trigger": _Decoder(self.reader, "stamp", where=self.where),
-                       "wrench": _Decoder(self.reader, "wrench", where=self.where),
-                       "plane": _Decoder(self.reader, "label", where=self.where)}
+        self.joints = Decoder(self.reader, "joints", self.names, self.where)
+        self.others = {"trigger": Decoder(self.reader, "stamp", where=self.where),
+                       "wrench": Decoder(self.reader, "wrench", where=self.where),
+                       "plane": Decoder(self.reader, "label", where=self.where)}
         self.streams = {}
         for role in ("joints", "trigger", "wrench", "plane"):
             conns = getattr(self.topics, role)
@@ -1364,7 +1066,7 @@ class _Roles:
         out = []
         j = self.streams["joints"]
         if self.joints.other_sets:
-            sets = "; ".join("[" + ", ".join(_printable(x) for x in s) + f"] ({k})"
+            sets = "; ".join("[" + ", ".join(printable(x) for x in s) + f"] ({k})"
                              for s, k in list(self.joints.other_sets.items())[:4])
             out.append(f"{sum(self.joints.other_sets.values())} joint messages without the "
                        f"chain's joints skipped (they name {sets})")
@@ -1463,12 +1165,12 @@ def touches_from_bag(path: str | os.PathLike, joints: str, rules: EventRules, *,
     finally:
         reader.close()
     if got == 0:
-        seen = ", ".join(sorted({_printable(nm) for s in [*sets, *roles.joints.other_sets]
+        seen = ", ".join(sorted({printable(nm) for s in [*sets, *roles.joints.other_sets]
                                  for nm in s})) or "none"
         raise InputError(f"{where}: {joints}: no joint message has all of the joints "
-                         f"{', '.join(map(_printable, chosen))}; the messages name "
+                         f"{', '.join(map(printable, chosen))}; the messages name "
                          f"{seen[:400]}")
-    notes = [how + ": " + ", ".join(map(_printable, chosen))] + roles.notes()
+    notes = [how + ": " + ", ".join(map(printable, chosen))] + roles.notes()
     if rules.mode == "still" and robot is None:
         notes.append("rests are not checked against a plane without --robot: a pause that "
                      "is not a touch is kept (give --robot)")
@@ -1553,7 +1255,7 @@ def read_bag(path: str | os.PathLike, joints: str, *, names: tuple[str, ...] | N
     jt = cat("joints")
     if jt is None or jt[0].size == 0:
         raise InputError(f"{where}: {joints}: no joint message has all of the joints "
-                         f"{', '.join(map(_printable, chosen))}")
+                         f"{', '.join(map(printable, chosen))}")
     out = BagStreams(t=jt[0], q=jt[1], names=chosen,
                      skipped=sum(roles.joints.other_sets.values()), start_ns=roles.start,
                      notes=tuple([how] + roles.notes()), times=tuple(roles.times()))
