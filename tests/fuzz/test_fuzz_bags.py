@@ -13,12 +13,18 @@ unchanged):
   hostile option values.
 
 A run that exits 0 must have written a touch CSV that planecal reads back, with finite
-joints and pose labels that are times. ``make test`` runs a fixed small budget
+joints and pose labels that are times. The byte mutations bound the resident memory (the
+process's peak RSS may not grow by more than ``MAX_MB``), not the traced one: a corrupt
+length field makes rosbags call ``file.read(n)`` with n in gigabytes, which CPython
+allocates up front and shrinks to the bytes that are there (7 GB traced, 10 MB resident
+for ``read(7e9)`` of a 3 KB file), and which fails with a ``MemoryError`` (one line) where
+the system refuses the allocation. ``make test`` runs a fixed small budget
 (derandomized); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
 """
 
 from __future__ import annotations
 
+import resource
 import shutil
 import tempfile
 from pathlib import Path
@@ -152,8 +158,11 @@ def test_fuzz_bag_bytes(base):
                 f = next(p for p in bag.iterdir() if p.suffix in (".db3", ".mcap"))
                 f.write_bytes(data.draw(mutated_bytes(raws[which])))
         out = d / "t.csv"
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         o = run_cli(["touches-from-bag", bag, "--joints", "/joint_states", *MODES[mode],
-                     "--out", out], [bag], max_seconds=MAX_SECONDS, max_mb=MAX_MB)
+                     "--out", out], [bag], max_seconds=MAX_SECONDS, trace=False)
+        grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+        assert grown <= MAX_MB, f"{o.argv}: the peak RSS grew by {grown:.0f} MB"
         _check_output(o, out)
         shutil.rmtree(d, ignore_errors=True)
 
