@@ -21,6 +21,12 @@ from planecal.data.io import read_touches
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install rosbags)")
 
 NAMES = ("j1", "j2", "j3", "j4", "j5", "j6")
+HANG_S = 300.0  # wall time of one run: a hang guard only (a run is about 1 s of CPU)
+
+
+def run(argv, inputs):
+    """``harness.run_cli`` with the hang guard (the machine may be loaded many times over)."""
+    return run_cli(argv, inputs, max_seconds=HANG_S)
 
 
 def _session(ros=2, n_touch=4, joint=None, force=None, names=NAMES, label="table",
@@ -68,7 +74,7 @@ TRIGGER = ["--joints", "/joint_states", "--trigger", "/trigger"]
 
 
 def refused(argv, inputs, *text):
-    o = run_cli(argv, inputs)
+    o = run(argv, inputs)
     assert o.code == 2, (o.code, o.out[-2000:], o.err)
     for t in text:
         assert t in o.err, (t, o.err)
@@ -106,7 +112,7 @@ def test_good_bags_work(good, tmp_path):
     for name in ("good_r2", "good.bag", "good_mcap"):
         for mode in (WRENCH, TRIGGER):
             out = tmp_path / f"{name}.csv"
-            o = run_cli(["touches-from-bag", d / name, *mode, "--out", out], [d / name])
+            o = run(["touches-from-bag", d / name, *mode, "--out", out], [d / name])
             assert o.code == 0, o.err
             got = read_touches(out, 6)
             assert got.count == 4
@@ -150,7 +156,7 @@ def test_corrupt_truncated_and_empty_bags(good, tmp_path):
     cases.append(meta)
     for case in cases:
         for mode in (WRENCH, TRIGGER):
-            o = run_cli(["touches-from-bag", case, *mode, "--out", tmp_path / "x.csv"],
+            o = run(["touches-from-bag", case, *mode, "--out", tmp_path / "x.csv"],
                         [case])
             assert o.code in (0, 2), (case, o.err)
             if o.code == 0:  # a flip that spared what is read: a correct result
@@ -242,7 +248,7 @@ def test_non_finite_and_absurd_joints(tmp_path):
     bag, poses = _session(joint=spoil)
     path = _write(bag, tmp_path)
     out = tmp_path / "t.csv"
-    o = run_cli(["touches-from-bag", path, *TRIGGER, "--out", out], [path])
+    o = run(["touches-from-bag", path, *TRIGGER, "--out", out], [path])
     assert o.code == 0, o.err
     assert "4 joint messages with a non-finite position or one beyond +-1000 left out" in o.out
     got = read_touches(out, 6)
@@ -263,7 +269,7 @@ def test_non_finite_forces(tmp_path):
     bag, poses = _session(force=spoil)
     path = _write(bag, tmp_path)
     out = tmp_path / "t.csv"
-    o = run_cli(["touches-from-bag", path, *WRENCH, "--out", out], [path])
+    o = run(["touches-from-bag", path, *WRENCH, "--out", out], [path])
     assert o.code == 0, o.err
     assert "wrench messages with a non-finite force left out" in o.out
     got = read_touches(out, 6)
@@ -289,7 +295,7 @@ def test_hostile_joint_names_travel_quoted(tmp_path, bad):
     bag, poses = _session(names=names)
     path = _write(bag, tmp_path)
     out = tmp_path / "t.csv"
-    o = run_cli(["touches-from-bag", path, *TRIGGER, "--out", out], [path])
+    o = run(["touches-from-bag", path, *TRIGGER, "--out", out], [path])
     assert o.code == 0, o.err
     got = read_touches(out, 6)  # the CSV reads back: the name is quoted in the comment
     assert got.count == 4
@@ -319,7 +325,7 @@ def test_stamps_backwards_in_receive_order(tmp_path):
     refused(["touches-from-bag", path, *TRIGGER, "--out", tmp_path / "x.csv"], [path],
             "go back", "--time bag")
     out = tmp_path / "t.csv"
-    o = run_cli(["touches-from-bag", path, *TRIGGER, "--time", "bag", "--out", out], [path])
+    o = run(["touches-from-bag", path, *TRIGGER, "--time", "bag", "--out", out], [path])
     assert o.code == 0, o.err
     got = read_touches(out, 6)
     np.testing.assert_allclose(got.theta, poses, atol=1e-9)

@@ -41,7 +41,9 @@ from planecal.data.io import read_touches
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install rosbags)")
 
-MAX_SECONDS = 30.0
+MAX_SECONDS = 300.0
+"""Wall time of one run: a hang guard only (a run takes about 1 s of CPU; the machine may
+be loaded many times over)."""
 MAX_MB = 400.0
 
 

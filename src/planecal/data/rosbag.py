@@ -982,7 +982,6 @@ class _Roles:
     joints: Decoder = field(init=False)
     others: dict[str, Decoder] = field(init=False)
     streams: dict[str, _Stream] = field(init=False)
-    bad_joints: int = 0
     start: int = 0
 
     def __post_init__(self) -> None:
