@@ -19,6 +19,7 @@ trigger: its stamp only) and 'label' (a std_msgs/String).
 from __future__ import annotations
 
 import dataclasses
+import operator
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -262,12 +263,17 @@ class Decoder:
               stamps: IntArray, values: FloatArray, used: BoolArray) -> npt.NDArray[np.intp]:
         """Decode the rows that match ``lay``; return the others."""
         size = lay.prefix.size
-        ok_len = np.array([len(raws[r]) >= size for r in rows], dtype=bool)
+        every = rows.size == len(raws)  # the common case: a whole batch (no Python loop)
+        sub = raws if every else [raws[r] for r in rows]
+        lengths = np.fromiter(map(len, sub), dtype=np.intp, count=len(sub))
+        ok_len = lengths >= size
         cand = rows[ok_len]
         if not cand.size:
             return rows
-        block = np.frombuffer(b"".join(raws[r][:size] for r in cand), np.uint8)
-        block = block.reshape(cand.size, size)
+        if not ok_len.all():
+            sub = [raws[r] for r in cand]
+        cut = operator.itemgetter(slice(None, size))
+        block = np.frombuffer(b"".join(map(cut, sub)), np.uint8).reshape(cand.size, size)
         match = np.all(block[:, lay.check] == lay.prefix[lay.check], axis=1)
         hit = cand[match]
         if hit.size:

@@ -70,7 +70,7 @@ from planecal.data.validate import (
     far_from_planes,
     nominal_tips,
 )
-from planecal.errors import InputError
+from planecal.errors import InputError, PlanecalError
 from planecal.robot.describe import RobotDescription
 from planecal.robot.terms import joint_names
 
@@ -944,27 +944,32 @@ def _batches(reader: Any, topics: _Topics, where: str, total: int,
     n = 0
     flushed = 0
     cap = MAX_BAG_MESSAGES.value
-    it = _guarded(iter(reader.messages(connections=topics.all())), where)
-    for conn, bag_ns, raw in it:
-        if len(raw) > MAX_MESSAGE_BYTES:
-            raise InputError(f"{where}: a {len(raw)}-byte message on {conn.topic} (limit "
-                             f"{MAX_MESSAGE_BYTES} bytes): not a joint, force or trigger "
-                             "message")
-        buf = bufs.get(conn.id)
-        if buf is None:
-            buf = bufs[conn.id] = ([], [])
-        buf[0].append(raw)
-        buf[1].append(bag_ns)
-        n += 1
-        if n - flushed >= BATCH:
-            if n > cap:
-                check_limit(MAX_BAG_MESSAGES, n, f"{where}: the topics read hold more than "
-                            f"{total} messages")
-            if progress is not None:
-                progress(n - flushed)
-            flushed = n
-            yield bufs
-            bufs = {}
+    try:  # (not _guarded: a generator per message costs 0.3 us; the loop body is plain)
+        for conn, bag_ns, raw in reader.messages(connections=topics.all()):
+            if len(raw) > MAX_MESSAGE_BYTES:
+                raise InputError(f"{where}: a {len(raw)}-byte message on {conn.topic} (limit "
+                                 f"{MAX_MESSAGE_BYTES} bytes): not a joint, force or trigger "
+                                 "message")
+            buf = bufs.get(conn.id)
+            if buf is None:
+                buf = bufs[conn.id] = ([], [])
+            buf[0].append(raw)
+            buf[1].append(bag_ns)
+            n += 1
+            if n - flushed >= BATCH:
+                if n > cap:
+                    check_limit(MAX_BAG_MESSAGES, n, f"{where}: the topics read hold more "
+                                f"than {total} messages")
+                if progress is not None:
+                    progress(n - flushed)
+                flushed = n
+                yield bufs
+                bufs = {}
+    except PlanecalError:
+        raise
+    except Exception as err:  # noqa: BLE001 - what rosbags raises on a corrupt bag
+        raise InputError(f"{where}: cannot read the bag: it is truncated or corrupt "
+                         f"({short_error(err)})") from err
     if progress is not None and n > flushed:
         progress(n - flushed)
     yield bufs
