@@ -57,7 +57,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from planecal.core.limits import MAX_BAG_MESSAGES, MAX_INPUT_MB, MAX_TOUCHES, check_limit
 from planecal.core.model import Model
@@ -306,6 +305,9 @@ class _Rests:
         k0 = self.tail_t.size  # index of the first new sample in T
         base = self.seen - k0  # global index of T[0]
         origin = (w - 1) // 2 if w % 2 else w // 2 - 1
+        # deferred: scipy.ndimage takes ~0.2 s to import, and only rest detection needs it
+        from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
         hi = maximum_filter1d(Q, size=w, axis=0, origin=origin, mode="nearest")
         lo = minimum_filter1d(Q, size=w, axis=0, origin=origin, mode="nearest")
         rest = np.all(hi - lo <= self.tol, axis=1)

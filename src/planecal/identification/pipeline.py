@@ -316,7 +316,8 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
         guard_robot = robot
         if isinstance(robot, Model) and options.fixed_values:
             guard_robot = robot.with_values(options.fixed_values)
-        guard_result, use = guard(guard_robot, touches, guard_opts, baseline=baseline)
+        guard_result, use = guard(guard_robot, touches, guard_opts, baseline=baseline, warm=(
+            fitted.problem.names, fitted.problem.solution_phi(cal.values)))
         notes.append("guard: " + guard_result.note)
         if guard_result.action == "ilm-prior" and use is not None:
             problem = replace(problem, plane_sigma=use.plane_sigma, prior_std=None)
@@ -393,9 +394,12 @@ def calibrate(robot: Model | RobotDescription, touches: Touches,
     if line:
         notes.append(line)
     phi = problem.solution_phi(cal.values)
-    after_all = loop(phi, touches.theta)[0][:, 0]
+    g_after, K_after, _ = loop(phi, touches.theta)
+    after_all = g_after[:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
-    K = problem.subset(kept).loop()(phi, touches.theta[kept])[1][:, 0, problem.free_index()]
+    K = (K_after if kept.all() else  # all kept: the same evaluation
+         problem.subset(kept).loop()(phi, touches.theta[kept])[1])[:, 0, problem.free_index()]
+    del K_after
     if cal.method not in ("map",) and not prepared.tolerance_prior:
         # with the tolerance prior the prior determines weak directions
         warnings += conditioning(K, cal.free, cal.noise_amplification_index)
