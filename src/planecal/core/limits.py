@@ -58,12 +58,14 @@ MAX_URDF_ELEMENTS = Limit("URDF elements", 100_000, "PLANECAL_MAX_URDF_ELEMENTS"
                           "the XML elements of one URDF")
 MAX_SECONDS = Limit("estimated time", 300, "PLANECAL_MAX_SECONDS", "s",
                     "the estimated wall time of one step (simulations, studies)")
+MAX_BAG_MESSAGES = Limit("bag messages", 20_000_000, "PLANECAL_MAX_BAG_MESSAGES", "messages",
+                         "the messages read from one bag (on the topics used)")
 
 MAX_YAML_VALUES = Limit("YAML values", 1_000_000, "PLANECAL_MAX_YAML_VALUES", "values",
                         "the values of one YAML file with its aliases expanded")
 
 LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENTS,
-          MAX_SECONDS, MAX_YAML_VALUES)
+          MAX_SECONDS, MAX_YAML_VALUES, MAX_BAG_MESSAGES)
 
 BYTES_PER_TOUCH = 6144
 """Working memory of one touch in calibration (Jacobians, residuals, copies): the peak RSS

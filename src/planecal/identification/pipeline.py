@@ -21,10 +21,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
-from planecal.data.validate import check_pose_count, check_touches, conditioning, far_off_plane
+from planecal.data.validate import (
+    FarTouches,
+    check_pose_count,
+    check_touches,
+    conditioning,
+    far_from_planes,
+    far_off_plane,
+    far_text,
+)
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled
 from planecal.identification.conflict import PriorConflict, Weighting, prior_conflict
@@ -41,6 +50,7 @@ from planecal.identification.points import identify_points
 from planecal.identification.robust import Outliers, detect_outliers
 from planecal.identification.stages import (
     CalibrationOptions,
+    Prepared,
     fit,
     fit_touches,
     message_in_terms,
@@ -197,6 +207,40 @@ def _with_outlier_hint(err: IdentifiabilityError, problem: PlaneProblem,
         "comes from them, try removing outliers (option outliers=remove)", err.directions)
 
 
+def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepared,
+              options: CalibrationOptions, test: Touches | None
+              ) -> tuple[Touches, Prepared, list[str], str]:
+    """Each touch scored by its distance to its plane under the nominal model
+    (``validate.far_from_planes``); with option outliers=remove the far ones are dropped
+    before the fit. Returns the touches, the prepared problem, a warning per drop, and the
+    sentence that names the touch farthest from its plane (for a refusal's hint)."""
+    def score(touches: Touches, problem: PlaneProblem) -> tuple[FarTouches, list[str]]:
+        far = far_from_planes(tip_position(problem.model.params, problem.theta),
+                              touches.plane)
+        where = [f"line {ln}" for ln in touches.lines] if touches.lines else \
+            [f"touch {i + 1}" + (f" ({touches.pose[i]})" if touches.pose else "")
+             for i in range(touches.count)]
+        return far, where
+
+    far, where = score(touches, prepared.problem)
+    dropped: list[str] = []
+    if options.outliers == "remove" and far.count:
+        dropped.append(f"{touches.source or 'the touches'}: {far.count} touch(es) far from "
+                       f"their plane under the nominal model removed before the fit: "
+                       f"{far_text(far, where)}")
+        touches = touches.subset(np.setdiff1d(np.arange(touches.count), far.index))
+        prepared = prepare(robot, touches, options, test)
+        far, where = score(touches, prepared.problem)
+    worst = far.farthest()
+    if worst is None:
+        return touches, prepared, dropped, ""
+    hint = ("; option outliers=remove drops the touches this far from their plane first"
+            if far.count and options.outliers != "remove" else "")
+    return touches, prepared, dropped, (
+        f"the touch farthest from its plane is {where[worst]} ({far.distance[worst]:+.1f} mm, "
+        f"the plane's robust spread {far.scale[worst]:.1f} mm){hint}")
+
+
 def _check_plane_options(options: CalibrationOptions) -> None:
     if options.point_sigma is not None:
         raise InputError("a point noise sigma is for point data (x, y, z columns); these "
@@ -287,10 +331,14 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
     check_touches(touches, problem.model)  # units, joint limits, duplicated poses
     if test is not None:
         check_touches(test, problem.model)
+    touches, prepared, dropped, blame = _drop_far(robot, touches, prepared, options, test)
+    problem = prepared.problem
     hint = nominal_misfit_hint(problem, touches)  # the likely cause, if the fit fails
+    if hint and blame:
+        hint = f"{hint}; {blame}"
     check_pose_count(touches, len(problem.free), options.method)
     loop = problem.loop()
-    warnings = far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
+    warnings = dropped + far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
     try:
         fitted = fit(prepared, options)
     except IdentifiabilityError as err:
