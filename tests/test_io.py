@@ -273,3 +273,20 @@ def test_check_writable_refuses_before_work(tmp_path):
     with pytest.raises(InputError, match="is a file, not a folder"):
         check_writable(f / "sub" / "o.csv")
     check_writable(tmp_path / "not" / "yet" / "o.csv")  # folders below are made later
+
+
+def test_an_output_of_the_run_reads_back_before_the_set_ends(tmp_path):
+    """The paper's page embeds the figures it wrote in the same set (was: 'not available',
+    the figures not yet at their targets)."""
+    from planecal.data.io import output_set, read_output, remove_output, write_bytes
+
+    (tmp_path / "old.png").write_bytes(b"old")
+    assert read_output(tmp_path / "missing.png") is None
+    with output_set():
+        write_bytes(tmp_path / "f.png", b"first")
+        write_bytes(tmp_path / "f.png", b"second")
+        remove_output(tmp_path / "old.png")
+        assert not (tmp_path / "f.png").exists()
+        assert read_output(tmp_path / "f.png") == b"second"
+        assert read_output(tmp_path / "old.png") is None
+    assert read_output(tmp_path / "f.png") == b"second"

@@ -552,13 +552,17 @@ def test_force_spike_during_a_dwell(tmp_path, ur, ros, capsys):
 
 
 def test_non_touch_pause(tmp_path, ur, capsys):
-    """Done-when: a 1.2 s pause that is not a touch (167 mm off the floor) is dropped with
+    """Done-when: a 1.2 s pause that is not a touch (over 100 mm off the floor) is dropped with
     its bag time when the robot is given; without it the pause is kept, with a note, and
     calibrate names it in its refusal; calibrate --outliers remove drops it first."""
     robot, theta = ur
-    pause = theta[5] + np.radians([0, 0, 25, 0, 0, 0])
     desc = load_robot(robot)
-    off = nominal_tips(desc, pause[None])[0, 2] + 100.0  # the floor is z = -100
+    # the elbow moved from touch 5 until the tip is over 100 mm off the floor (z = -100)
+    for step in (25, -25, 40, -40):
+        pause = theta[5] + np.radians([0, 0, step, 0, 0, 0])
+        off = nominal_tips(desc, pause[None])[0, 2] + 100.0
+        if abs(off) > 100.0:
+            break
     assert abs(off) > 100.0
     poses = np.vstack([theta[:6], pause, theta[6:]])
     t, q, starts = _rests(poses, dwell_of={6: 1.2})
@@ -588,7 +592,7 @@ def test_non_touch_pause(tmp_path, ur, capsys):
     assert _cli("calibrate", "--robot", robot, "--data", raw, "--out",
                 tmp_path / "r.json") == 2
     err = capsys.readouterr().err
-    assert "the nominal model does not describe these touches" in err
+    assert "no plausible robot made these touches" in err
     assert f"the touch farthest from its plane is line {line_no} (" in err
     assert f"{abs(off):.1f} mm, the plane's robust spread" in err
     assert "--outliers remove drops the touches this far" in err

@@ -26,6 +26,7 @@ from planecal.errors import InputError
 from planecal.output.robotfile import EXPORT_FORMATS, export_robot
 from planecal.robot.convert import to_identification
 from planecal.robot.describe import description_fk
+from planecal.robot.export import placed_base_from_plane
 from planecal.robot.load import description_from_dict, load_description
 from planecal.robot.ur import description_from_ur_kinematics
 from planecal.robot.urdf import description_from_urdf, description_to_urdf
@@ -93,8 +94,9 @@ def _perturbed(conv, seed: int):
 
 
 def _want(conv, model, readings):
-    """(m, 3) tips of the identification model ``model`` in the robot's base frame, mm."""
-    bfp = conv.base_from_plane
+    """(m, 3) tips of the identification model ``model`` in the robot's base frame, mm: the
+    export places the calibrated shoulder where the nominal one is (``placement='robot'``)."""
+    bfp = placed_base_from_plane(conv, model)
     return tip_position(model.params, readings) @ bfp[:3, :3].T + bfp[:3, 3]
 
 

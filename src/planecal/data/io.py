@@ -232,6 +232,19 @@ def output_set() -> Iterator[OutputSet]:
     outputs.commit()
 
 
+def read_output(path: str | os.PathLike) -> bytes | None:
+    """The bytes of an output of this run: inside an ``output_set`` the staged file written
+    last for ``path`` (its target is not written until the set ends), else the file at
+    ``path``; None when neither exists (or the output was removed in this set)."""
+    target = Path(path)
+    outputs = _OUTPUT_SET.get()
+    if outputs is not None:
+        for tmp, staged in reversed(outputs.staged):
+            if staged.absolute() == target.absolute():
+                return None if tmp is None else tmp.read_bytes()
+    return target.read_bytes() if target.is_file() else None
+
+
 def remove_output(path: str | os.PathLike) -> None:
     """Remove an earlier output file (e.g. an old report.html that new figures would
     contradict); inside ``output_set()`` at its end, in order with the writes."""

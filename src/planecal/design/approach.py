@@ -107,13 +107,25 @@ def _model_moved(model: Model, theta: FloatArray, normals: FloatArray,
         ok &= conv
         if model.joint_limits is not None:
             lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
-            # the reading nearest the planned one among its whole-turn equivalents
+            # the reading nearest the planned one among its whole-turn equivalents: the
+            # guarded move is a short linear move, so no joint may go a turn away from the
+            # touch to stay in its limits (that target is not reachable from the touch)
             q = theta + (q - theta + np.pi) % (2 * np.pi) - np.pi
-            shifted = np.where(q < lo, q + 2 * np.pi, np.where(q > hi, q - 2 * np.pi, q))
-            q = np.where((q < lo) | (q > hi), shifted, q)
             ok &= np.all((q >= lo - 1e-9) & (q <= hi + 1e-9), axis=1)
+        ok &= _same_turn(q, theta)
         out.append(q)
     return out, ok
+
+
+MAX_TARGET_MOVE_RAD = np.pi / 2
+"""The most a joint may move between a touch and its approach or guarded-move end (rad):
+those are a few cm from the touch, so a larger move is another posture or another turn of
+the joint, which a linear move from the approach cannot reach."""
+
+
+def _same_turn(q: FloatArray, theta: FloatArray) -> npt.NDArray[np.bool_]:
+    """(m,) every joint of ``q`` (m, n) within ``MAX_TARGET_MOVE_RAD`` of ``theta``."""
+    return np.all(np.abs(q - theta) <= MAX_TARGET_MOVE_RAD, axis=1)
 
 
 def description_approach_targets(desc: RobotDescription, theta: FloatArray,
@@ -158,7 +170,7 @@ def _description_moved(desc: RobotDescription, theta: FloatArray, normals: Float
             q2, c2 = solve(desc, target[bad], p.axis[bad], turned[bad], xaxis=xaxis[bad],
                            max_iter=200, tol_mm=1e-8)
             q[bad[c2]], conv[bad[c2]] = q2[c2], True
-        ok &= conv
+        ok &= conv & _same_turn(q, theta)
         out.append(q)
     return out, ok
 

@@ -395,7 +395,7 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
             warnings.append(guard_result.note)
     unfit = did_not_fit(cal)
     if unfit is None:  # a fit that is no fit is reported as such, not judged as a robot
-        check_fit(cal.rms_after, touches, hint)
+        check_fit(cal.rms_after, touches, hint, blame)
         check_calibrated(problem.model, cal.model, touches.theta, real_robot=real_robot,
                          hint=hint)
     if fitted.problem.count == problem.count:

@@ -123,9 +123,11 @@ def check_nominal(problem: PlaneProblem, touches: Touches) -> None:
         raise ImplausibleError(hint)
 
 
-def check_fit(rms_after: float, touches: Touches, hint: str | None = None) -> None:
+def check_fit(rms_after: float, touches: Touches, hint: str | None = None,
+              blame: str = "") -> None:
     """Refuse a fit that still misses the planes by more than ``RESIDUAL_LIMIT_MM`` RMS
-    (``hint``: ``nominal_misfit_hint``, said first when there is one)."""
+    (``hint``: ``nominal_misfit_hint``, said first when there is one; ``blame``: the
+    sentence naming the touch farthest from its plane, said last without a hint)."""
     if rms_after <= RESIDUAL_LIMIT_MM:
         return
     if hint:
@@ -139,7 +141,7 @@ def check_fit(rms_after: float, touches: Touches, hint: str | None = None) -> No
         "these touches; likely causes: a wrong joint offset or sign in the robot description "
         "(e.g. a theta_offset off by 90 deg), readings in other units or another joint order"
         + (", or touches of several planes in one file without a 'plane' column"
-           if single else ""))
+           if single else "") + (f"; {blame}" if blame else ""))
 
 
 def check_calibrated(nominal: Model, calibrated: Model, theta: FloatArray, *,

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal import __version__
-from planecal.data.io import write_json, write_text
+from planecal.data.io import read_output, write_json, write_text
 from planecal.output.figures import accuracy as accuracy_figure
 from planecal.output.html import esc, page
 from planecal.output.mdhtml import markdown_html
@@ -374,8 +374,8 @@ def write_report(repro: Reproduction, out_dir: str | os.PathLike) -> Path:
         plot_study(repro.poses, out / "figure3.png")
     write_json(out / "reproduction.json", summary(repro))
     write_text(out / "index.md", render(repro))
-    images = {name: (out / f"{name}.png").read_bytes() for name in ("figure1", "figure3")
-              if (out / f"{name}.png").exists()}
+    images = {name: data for name in ("figure1", "figure3")
+              if (data := read_output(out / f"{name}.png")) is not None}
     example = example_result(repro, created_now())
     if example is not None:
         acc = accuracy_figure(example)
