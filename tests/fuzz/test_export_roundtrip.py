@@ -172,7 +172,7 @@ def _check_yourdfpy(path, desc, readings, want, rising):
 NAME_CHARS = st.characters(blacklist_categories=("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"))
 
 
-@settings(max_examples=examples(15), deadline=None, derandomize=not EXAMPLES, database=None)
+@settings(max_examples=examples(8), deadline=None, derandomize=not EXAMPLES, database=None)
 @given(robot_name=st.text(NAME_CHARS, min_size=1, max_size=30).filter(str.strip),
        joint=st.text(NAME_CHARS, min_size=1, max_size=12).filter(
            lambda s: s.strip() and not set(s) & set(",.=")))

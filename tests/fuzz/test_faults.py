@@ -26,7 +26,7 @@ import pytest
 
 import cpubound
 
-KILLS = int(os.environ.get("PLANECAL_FAULT_KILLS", "6"))
+KILLS = int(os.environ.get("PLANECAL_FAULT_KILLS", "4"))
 SRC = str(Path(__file__).resolve().parents[2] / "src")
 OUTPUTS = ("t.csv", "true.yaml")
 

@@ -88,6 +88,13 @@ def _jacobian(p: Pose, with_axis: bool, with_x: bool = False) -> FloatArray:
     return np.swapaxes(jp, 1, 2)
 
 
+STALL_ITERS = 12
+"""A target whose error has not fallen by ``STALL_DECREASE`` for this many iterations in a row
+is given up (a target out of reach or at a limit ends at a local minimum, where further
+iterations only cost time): unreachable targets no longer run all ``max_iter`` steps."""
+STALL_DECREASE = 1e-2
+
+
 def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: FloatArray,
           *, max_iter: int = 100, tol_mm: float = TOL_MM, xaxis: FloatArray | None = None
           ) -> tuple[FloatArray, BoolArray]:
@@ -95,7 +102,8 @@ def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: 
 
     Step dq = J^T (J J^T + mu s I)^-1 e (minimum-norm for a redundant target), clipped to
     the joint limits, accepted when it lowers the error (mu shrinks) and rejected otherwise
-    (mu grows). At most ``max_iter`` iterations. With ``xaxis`` (m, 3) (and ``axis``) the
+    (mu grows). At most ``max_iter`` iterations; a target that makes no progress for
+    ``STALL_ITERS`` iterations is given up. With ``xaxis`` (m, 3) (and ``axis``) the
     whole orientation of the last link frame is a target (its x and z axes), so the spin
     about the probe axis is held too.
 
@@ -111,8 +119,9 @@ def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: 
     err = _error(pose(desc, q), tip, axis, xaxis)
     norm = np.linalg.norm(err, axis=1)
     mu = np.full(tip.shape[0], 1e-4)
+    stall = np.zeros(tip.shape[0], dtype=np.intp)
     for _ in range(max_iter):
-        act = np.flatnonzero(norm >= tol_mm)
+        act = np.flatnonzero((norm >= tol_mm) & (stall < STALL_ITERS))
         if act.size == 0:
             break
         p = pose(desc, q[act])
@@ -128,6 +137,8 @@ def solve(desc: RobotDescription, tip: FloatArray, axis: FloatArray | None, q0: 
                      None if xaxis is None else xaxis[act])
         n_t = np.linalg.norm(e_t, axis=1)
         better = n_t < norm[act]
+        progress = n_t < (1.0 - STALL_DECREASE) * norm[act]
+        stall[act] = np.where(progress, 0, stall[act] + 1)
         acc = act[better]
         q[acc], err[acc], norm[acc] = trial[better], e_t[better], n_t[better]
         mu[acc] = np.maximum(mu[acc] * 0.2, 1e-12)
