@@ -4,6 +4,12 @@ import os
 # fallback; it also spares every CLI subprocess numba's ~0.4 s import). tests/test_kernel.py
 # compares the numba kernel with it under use_kernel("numba").
 os.environ.setdefault("PLANECAL_KERNEL", "numpy")
+# One BLAS thread in every test process and CLI child: the suite runs on as many processes
+# as there are cores (make test: 2), and a threaded BLAS in each of them only spins and
+# steals CPU from the other.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import sys
 from pathlib import Path

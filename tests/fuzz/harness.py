@@ -50,6 +50,9 @@ from planecal.data.io import TMP_MARK
 EXAMPLES = int(os.environ.get("PLANECAL_FUZZ_EXAMPLES", "0") or 0)
 """Examples per fuzz test (``make fuzz`` sets it); 0 = the fixed small budget of make test."""
 
+TRACE = os.environ.get("PLANECAL_FUZZ_TRACEMALLOC", "") == "1"
+"""Measure every run's memory with tracemalloc instead of its resident set (slower)."""
+
 EXIT_1_ALLOWED = {"calibrate", "validate"}
 _WARNING_TEXT = re.compile(r"\b[A-Z]\w*Warning\b|warnings\.warn|^\s*warn\(|Using different "
                            r"parsing approach|lxml|encountered in", re.M)
@@ -152,7 +155,7 @@ def _listing(dirs: list[Path], recurse: set[Path]) -> dict[str, tuple]:
     return out
 
 
-def _child(argv: list[str], trace: bool, result: str, out: str, err: str,
+def _child(argv: list[str], trace: bool | None, result: str, out: str, err: str,
            cpu_limit: float) -> None:
     """The forked child: run main(argv) with stdout/stderr in files; never returns."""
     try:
@@ -185,6 +188,7 @@ def _child(argv: list[str], trace: bool, result: str, out: str, err: str,
             return own(caught)
 
         cli.user_warnings = recording
+        rss0 = _rss_start() if trace is None else 0.0
         if trace:
             tracemalloc.start()
         try:
@@ -197,7 +201,8 @@ def _child(argv: list[str], trace: bool, result: str, out: str, err: str,
             sys.stderr.write("Traceback (escaped main):\n" + "".join(
                 traceback.format_exception(e)))
             code = -1
-        peak = tracemalloc.get_traced_memory()[1] if trace else 0
+        peak = tracemalloc.get_traced_memory()[1] if trace else \
+            (max(_status_kb("VmHWM") * 1024 - rss0, 0.0) if trace is None else 0)
         for s in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
                 s.flush()
@@ -208,6 +213,23 @@ def _child(argv: list[str], trace: bool, result: str, out: str, err: str,
         pass
     finally:
         os._exit(0)
+
+
+def _status_kb(key: str) -> float:
+    """A field of /proc/self/status in kB (0 where there is none)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return float(line.split()[1])
+    return 0.0
+
+
+def _rss_start() -> float:
+    """Reset the child's peak RSS to its current RSS (``clear_refs`` 5) and return that
+    RSS in bytes: the peak at the end minus it is what the run added."""
+    with contextlib.suppress(OSError):
+        Path("/proc/self/clear_refs").write_text("5")
+    return _status_kb("VmRSS") * 1024
 
 
 def _vm_size_mb() -> float | None:
@@ -221,16 +243,20 @@ def _vm_size_mb() -> float | None:
 
 
 def run_cli(argv: list[str], inputs=(), *, max_seconds: float = 30.0,
-            max_mb: float = 500.0, trace: bool = True, extra_codes=(), watch_dirs=(),
+            max_mb: float = 500.0, trace: bool | None = None, extra_codes=(), watch_dirs=(),
             parse_outputs: bool = True, idle_seconds: float = IDLE_SECONDS) -> Outcome:
     """Run ``planecal ARGV`` in a forked child; check it (``check``) and return what it did.
 
     ``max_seconds`` bounds the run's CPU time (the child is killed past it, and the run
-    fails); ``max_mb`` its peak traced memory. ``trace``: measure the memory with
-    tracemalloc (numpy arrays included); off for matplotlib-heavy runs, where tracing
-    triples the time. ``watch_dirs``: more folders a refusal must leave unchanged.
+    fails); ``max_mb`` the memory the run added. ``trace``: None (default) measures it as
+    the growth of the child's peak resident set over its RSS at the fork (cheap; the
+    ``TRACE`` environment setting turns it into tracemalloc); True traces it with
+    tracemalloc (Python objects and numpy arrays, about three times the run's CPU time);
+    False does not measure it. ``watch_dirs``: more folders a refusal must leave unchanged.
     ``idle_seconds``: a child that uses no CPU this long is blocked (killed, failed)."""
     argv = [str(a) for a in argv]
+    if trace is None and TRACE:
+        trace = True
     before = _digest(inputs)
     dirs = _watched(argv, watch_dirs)
     recurse = {p for p in _path_args(argv) if p.is_dir()}

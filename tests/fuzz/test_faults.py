@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from harness import EXAMPLES
 
 import cpubound
 
@@ -169,8 +170,11 @@ def test_every_result_field_is_escaped_in_the_report(tmp_path):
     paths = list(_walk_replace(doc))[1:]
     assert len(paths) > 100
     rendered = 0
-    for path in paths:
-        for value in (HOSTILE, {HOSTILE: HOSTILE}, [HOSTILE]):
+    values = (HOSTILE, {HOSTILE: HOSTILE}, [HOSTILE])
+    for k, path in enumerate(paths):
+        # make test: every path with one of the three hostile values in turn; make fuzz
+        # (PLANECAL_FUZZ_EXAMPLES set): every path with each of them
+        for value in (values if EXAMPLES else values[k % 3:k % 3 + 1]):
             bad = _set(doc, path, value)
             try:
                 html = render(bad, {})
@@ -182,7 +186,7 @@ def test_every_result_field_is_escaped_in_the_report(tmp_path):
             assert html.count("<script") == html.count('<script type="application/json" '
                                                        'id="view3d-data">') * 2, path
             assert HOSTILE not in html, f"unescaped at {path}"
-    assert rendered > len(paths)  # most fields render with a hostile value
+    assert rendered > len(paths) * (2 if EXAMPLES else 0.6)  # most fields render
     # the outlier count and a touch line in particular
     html = render(_set(_set(doc, ("outliers", "count"), HOSTILE),
                        ("outliers", "touches", 0, "line"), HOSTILE), {})

@@ -142,7 +142,7 @@ def test_fuzz_bag_bytes(base):
         raws[name] = f.read_bytes()
     meta = (base / "good_r2" / "metadata.yaml").read_text()
 
-    @fuzz(15)
+    @fuzz(10)
     @given(st.sampled_from(["good.bag", "good_r2", "good_mcap", "metadata"]), st.data(),
            st.sampled_from(sorted(MODES)))
     def check(which, data, mode):
@@ -237,7 +237,7 @@ OPTION_VALUES = [("--threshold-n", FLOAT_VALUES), ("--max-gap-s", FLOAT_VALUES),
 
 
 def test_fuzz_bag_contents(base):
-    @fuzz(15)
+    @fuzz(10)
     @given(bag_contents(), st.sampled_from(sorted(MODES)),
            st.lists(st.sampled_from(OPTION_VALUES), max_size=3, unique_by=lambda x: x[0]),
            st.data())

@@ -4,7 +4,7 @@ Each example runs ``planecal`` in a forked child (``harness.run_cli``) and check
 2 (1 only where documented), no traceback, one line on exit 2, no Python warning reaching
 main(), bounded CPU time (the child is killed past it) and traced memory, inputs unchanged,
 nothing written on exit 2, the outputs read back. ``make test`` runs a fixed budget
-(derandomized, about 130 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
+(derandomized, about 80 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def _case(base_dir: Path, name: str, text: str) -> Path:
 def test_fuzz_touch_csv(base):
     text = (base / "touches.csv").read_text()
 
-    @fuzz(20)
+    @fuzz(12)
     @given(mutated_lines(text), st.sampled_from(["calibrate", "calibrate --auto-fix",
                                                  "observability"]))
     def check(csv, command):
@@ -114,7 +114,7 @@ def test_fuzz_touch_csv(base):
 def test_fuzz_model_yaml(base):
     text = (base / "model.yaml").read_text()
 
-    @fuzz(16)
+    @fuzz(10)
     @given(yaml_texts(text), st.sampled_from(["observability", "simulate"]))
     def check(yml, command):
         p = _case(base, "m.yaml", yml)
@@ -132,7 +132,7 @@ def test_fuzz_model_yaml(base):
 def test_fuzz_description_yaml(base):
     text = (base / "ur5.yaml").read_text()
 
-    @fuzz(12)
+    @fuzz(8)
     @given(yaml_texts(text), st.sampled_from(["observability", "observability", "calibrate"]),
            st.sampled_from(EXPORT_FORMATS))
     def check(yml, command, fmt):
@@ -151,7 +151,7 @@ def test_fuzz_urdf(base):
     text = (base / "robot.urdf").read_text()
     desc = (base / "urdf.yaml").read_text()
 
-    @fuzz(16)
+    @fuzz(10)
     @given(urdf_texts(text), st.sampled_from(["observability", "calibrate"]))
     def check(xml, command):
         u = _case(base, "robot.urdf", xml)
@@ -219,7 +219,7 @@ def option_runs(draw):
 
 
 def test_fuzz_option_values(base):
-    @fuzz(24)
+    @fuzz(16)
     @given(option_runs())
     def check(argv):
         d = Path(tempfile.mkdtemp(prefix="opt_", dir=base))
@@ -240,7 +240,7 @@ def test_fuzz_planes_yaml(base):
     """planes.yaml (issue 26): mutated lines and YAML aliases, through simulate and plan."""
     text = (base / "planes.yaml").read_text()
 
-    @fuzz(8)  # plan costs about 2 s of CPU, simulate 0.5 s
+    @fuzz(6)  # plan costs about 2 s of CPU, simulate 0.5 s
     @given(st.one_of(yaml_texts(text), aliased_yaml(text)),
            st.sampled_from(["simulate", "simulate", "simulate", "plan"]))
     def check(yml, command):
@@ -262,7 +262,7 @@ def test_fuzz_yaml_aliases(base):
     texts = {name: (base / name).read_text() for name in ("model.yaml", "ur5.yaml",
                                                           "urdf.yaml", "planes.yaml")}
 
-    @fuzz(12)
+    @fuzz(8)
     @given(st.sampled_from(sorted(texts)).flatmap(
         lambda name: st.tuples(st.just(name), aliased_yaml(texts[name]))))
     def check(case):
@@ -287,7 +287,7 @@ def test_fuzz_accuracy_points(base):
     or collinear points) are one line or a score; RESULT read back."""
     text = (base / "points.csv").read_text()
 
-    @fuzz(12)
+    @fuzz(8)
     @given(point_csvs(text))
     def check(csv):
         p = _case(base, "points.csv", csv)
