@@ -43,7 +43,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import chdtrc
 
 from planecal.identification.identify import DEFAULT_PRIOR_STD, NO_PRIOR_FACTOR, Calibration
 from planecal.identification.priors import parameter_group
@@ -148,6 +147,8 @@ def prior_conflict(cal: Calibration) -> PriorConflict | None:
     terms = c**2 / a[weak]
     M = float(np.sum(terms))
     dof = int(weak.sum())
+    from scipy.special import chdtrc  # here, not at the top: --help stays light
+
     pval = float(chdtrc(dof, M)) if dof else 1.0
     r = np.sqrt(np.clip(np.diag(post), 0.0, None))
     var_shift = np.clip(np.diag(A), 1e-12, None)
