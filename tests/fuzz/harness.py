@@ -83,6 +83,19 @@ def examples(default: int) -> int:
     return EXAMPLES or default
 
 
+def fuzz(n: int):
+    """Hypothesis settings of a fuzz test: ``n`` examples in make test (derandomized, no
+    database), ``PLANECAL_FUZZ_EXAMPLES`` under make fuzz; no deadline (the CPU bound of
+    each run is the hang guard)."""
+    from hypothesis import HealthCheck, settings
+
+    return settings(max_examples=examples(n), deadline=None, derandomize=not EXAMPLES,
+                    database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                           HealthCheck.filter_too_much,
+                                           HealthCheck.function_scoped_fixture])
+
+
 @dataclass
 class Outcome:
     argv: list[str]

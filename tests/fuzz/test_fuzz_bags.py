@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import EXAMPLES, examples, run_cli, warm
-from hypothesis import HealthCheck, given, settings
+from harness import fuzz, run_cli, warm
+from hypothesis import given
 from hypothesis import strategies as st
 from strategies import FLOAT_VALUES, mutated_lines
 
@@ -45,14 +45,6 @@ MAX_SECONDS = 300.0
 """Wall time of one run: a hang guard only (a run takes about 1 s of CPU; the machine may
 be loaded many times over)."""
 MAX_MB = 400.0
-
-
-def fuzz(n: int):
-    return settings(max_examples=examples(n), deadline=None, derandomize=not EXAMPLES,
-                    database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                           HealthCheck.filter_too_much,
-                                           HealthCheck.function_scoped_fixture])
 
 
 NAMES = ("j1", "j2", "j3", "j4", "j5", "j6")

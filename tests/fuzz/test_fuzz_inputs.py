@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import EXAMPLES, examples, run_cli, warm
-from hypothesis import HealthCheck, given, settings
+from harness import fuzz, run_cli, warm
+from hypothesis import given
 from hypothesis import strategies as st
 from strategies import (
     FLOAT_VALUES,
@@ -41,15 +41,7 @@ MONTECARLO_SECONDS = 90.0
 """montecarlo --plane-noise-mm 100 refuses (grid targets pushed out of reach by the 100 mm
 endpoint noise) only after 200 IK tilts per target: 28.7 s of CPU measured (load 18), above
 the 30 s of the other runs; its time estimate (PLANECAL_MAX_SECONDS) does not count these."""
-MAX_MB = 600.0  # traced Python + numpy memory of one run
-
-
-def fuzz(n: int):
-    return settings(max_examples=examples(n), deadline=None, derandomize=not EXAMPLES,
-                    database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                           HealthCheck.filter_too_much,
-                                           HealthCheck.function_scoped_fixture])
+MAX_MB = 600.0  # memory one run adds (harness.run_cli: peak RSS over the RSS at the fork)
 
 
 @pytest.fixture(scope="module")
