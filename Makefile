@@ -30,7 +30,8 @@ FUZZ_EXAMPLES ?= 2000
 FAULT_KILLS ?= 40
 fuzz: $(STAMP)
 	PLANECAL_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) PLANECAL_FAULT_KILLS=$(FAULT_KILLS) \
-		$(BIN)/python -m pytest -q tests/fuzz -p no:cacheprovider -m "slow or not slow"
+		$(BIN)/python -m pytest -q tests/fuzz -p no:cacheprovider -m "slow or not slow" \
+		-n $(TEST_JOBS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
