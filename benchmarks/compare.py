@@ -42,6 +42,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import shared_case as sc  # noqa: E402
+from scale import user_env  # noqa: E402  (benchmarks/scale.py: timed children run as a user's shell)
 
 from planecal.core.model import Model  # noqa: E402
 from planecal.core.problem import PointProblem  # noqa: E402
@@ -230,7 +231,7 @@ def whole_process(case: dict, peers_python: str, rounds: int, peers: bool) -> li
             t = time.perf_counter()
             try:
                 proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.DEVNULL)
+                                        stderr=subprocess.DEVNULL, env=user_env())
             except OSError as err:
                 fails[k] = str(err)
                 continue

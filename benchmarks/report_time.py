@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from scale import user_env  # benchmarks/scale.py: the timed child runs as a user's shell
+
 from planecal.cli import main as planecal
 from planecal.output.htmlreport import write_report
 
@@ -54,7 +56,7 @@ def cold(result: Path, out: Path) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([str(Path(sys.executable).with_name("planecal")), "report", str(result),
-                    "--out", str(out), "--quiet"], check=True)
+                    "--out", str(out), "--quiet"], check=True, env=user_env())
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)

@@ -60,12 +60,23 @@ def loadavg() -> str:
         return "n/a"
 
 
+def user_env(extra: dict | None = None) -> dict[str, str]:
+    """The environment of a user's shell for a timed child: this one, with
+    ``PYTHONDONTWRITEBYTECODE`` removed (this machine sets it for every process; a user's
+    Python writes its bytecode caches at the first run and reads them after, and without
+    them every run of the editable install recompiles planecal's sources, 0.2-0.4 s)."""
+    env = {**os.environ, **(extra or {})}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
 def run_process(argv: list[str], env: dict | None = None) -> dict:
-    """Run ``argv``; wall (perf_counter), CPU and peak RSS of the child (``wait4`` rusage)."""
+    """Run ``argv`` as a user's shell would (``user_env``); wall (perf_counter), CPU and
+    peak RSS of the child (``wait4`` rusage)."""
     with tempfile.TemporaryFile() as err:
         t = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err,
-                                env={**os.environ, **(env or {})})
+                                env=user_env(env))
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t
         proc.returncode = os.waitstatus_to_exitcode(status)
