@@ -10,6 +10,10 @@ os.environ.setdefault("PLANECAL_KERNEL", "numpy")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
+# The CLI children (docs scripts, subprocess tests) may write and reuse bytecode caches, as
+# a user's Python does: with PYTHONDONTWRITEBYTECODE (set on some CI machines) each of them
+# recompiled planecal's sources, 0.2-0.4 s of CPU a process.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 import sys
 from pathlib import Path
