@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from helpers import touches_by_newton
+from helpers import motoman_three_planes, touches_by_newton
 from planecal.cli import main
 from planecal.core.kinematics import chain, tip_position
 from planecal.core.problem import Touches
@@ -156,22 +156,7 @@ def test_frozen_torso_offset_is_not_calibrated():
     torso joint never moves: its row is not determined (no std), and no parameter is
     reported as known to 1e-7."""
     desc = load_description("motoman_right")
-    rng = np.random.default_rng(0)
-    th0 = np.deg2rad(np.column_stack([
-        np.zeros(3000), rng.uniform(-40, 40, 3000), rng.uniform(-10, 50, 3000),
-        rng.uniform(-60, 0, 3000), rng.uniform(-90, 90, 3000), rng.uniform(-100, 100, 3000),
-        rng.uniform(-180, 180, 3000)]))
-    tips = description_fk(desc, th0)
-    theta, labels = [], []
-    for label, normal, q in (("wall", [1, 0, 0], 50), ("high", [0, 0, 1], 65),
-                             ("low", [0, 0, 1], 35)):
-        normal = np.array(normal, float)
-        conv = to_identification(desc, normal, normal * np.percentile(tips @ normal, q),
-                                 towards=np.zeros(3))
-        th = touches_by_newton(conv.model.params, th0, joints=(2, 3))[:40]
-        theta.append(th + rng.normal(0, 1e-4, th.shape) * np.r_[0, np.ones(6)])
-        labels += [label] * len(th)
-    touches = Touches(theta=np.vstack(theta), plane=tuple(labels))
+    touches = motoman_three_planes(desc, np.random.default_rng(0), np.r_[0, np.ones(6)])
     run = calibrate(desc, touches, CalibrationOptions(reference="wall", guard=False))
     assert run.assembled.frozen_joints == (1,)
     row = description_table(run)[0]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import touches_by_newton
+from helpers import motoman_three_planes, touches_by_newton
 from planecal.cli import main
 from planecal.core.kinematics import tip_position
 from planecal.core.problem import Touches
@@ -219,22 +219,7 @@ def _calibrated_run(name, planes, seed=4, count=50):
 @pytest.fixture(scope="module")
 def motoman_run():
     desc = load_description("motoman_right")
-    rng = np.random.default_rng(0)
-    th0 = np.deg2rad(np.column_stack([
-        np.zeros(3000), rng.uniform(-40, 40, 3000), rng.uniform(-10, 50, 3000),
-        rng.uniform(-60, 0, 3000), rng.uniform(-90, 90, 3000), rng.uniform(-100, 100, 3000),
-        rng.uniform(-180, 180, 3000)]))
-    tips = description_fk(desc, th0)
-    theta, labels = [], []
-    for label, normal, q in (("wall", [1, 0, 0], 50), ("high", [0, 0, 1], 65),
-                             ("low", [0, 0, 1], 35)):
-        normal = np.array(normal, float)
-        conv = to_identification(desc, normal, normal * np.percentile(tips @ normal, q),
-                                 towards=np.zeros(3))
-        th = touches_by_newton(conv.model.params, th0, joints=(2, 3))[:40]
-        theta.append(th + rng.normal(0, 1e-4, th.shape))
-        labels += [label] * len(th)
-    touches = Touches(theta=np.vstack(theta), plane=tuple(labels))
+    touches = motoman_three_planes(desc, np.random.default_rng(0))
     run = calibrate(desc, touches, CalibrationOptions(reference="wall", guard=False))
     return desc, run
 
