@@ -83,7 +83,8 @@ def approach_targets(model: Model, theta: FloatArray, normals: FloatArray,
     normals : (m, 3) unit plane normals in frame -1, pointing to the robot's side
 
     Returns q_above, q_beyond (m, n) rad and ok (m,): both targets converged and lie in the
-    joint limits (a reading may move by whole turns to get there). The probe orientation of
+    joint limits in the touch's own turn of every joint (the guarded move starts at the
+    touch's posture, so no joint may reach a limit by a whole turn). The probe orientation of
     each touch is kept; damped Newton from the touch pose.
     """
     (q_above, q_beyond), ok = _model_moved(model, theta, normals,
@@ -112,20 +113,8 @@ def _model_moved(model: Model, theta: FloatArray, normals: FloatArray,
             # touch to stay in its limits (that target is not reachable from the touch)
             q = theta + (q - theta + np.pi) % (2 * np.pi) - np.pi
             ok &= np.all((q >= lo - 1e-9) & (q <= hi + 1e-9), axis=1)
-        ok &= _same_turn(q, theta)
         out.append(q)
     return out, ok
-
-
-MAX_TARGET_MOVE_RAD = np.pi / 2
-"""The most a joint may move between a touch and its approach or guarded-move end (rad):
-those are a few cm from the touch, so a larger move is another posture or another turn of
-the joint, which a linear move from the approach cannot reach."""
-
-
-def _same_turn(q: FloatArray, theta: FloatArray) -> npt.NDArray[np.bool_]:
-    """(m,) every joint of ``q`` (m, n) within ``MAX_TARGET_MOVE_RAD`` of ``theta``."""
-    return np.all(np.abs(q - theta) <= MAX_TARGET_MOVE_RAD, axis=1)
 
 
 def description_approach_targets(desc: RobotDescription, theta: FloatArray,
@@ -154,23 +143,15 @@ def _description_moved(desc: RobotDescription, theta: FloatArray, normals: Float
     p = pose(desc, theta)
     assert p.xaxis is not None
     xaxis = p.xaxis
-    lo, hi = limits_of(desc)
-    # the whole-turn equivalent nearest the middle of the range, for a joint that the
-    # planned reading puts near a limit of a multi-turn range (UR: +-360 deg)
-    turned = theta - 2 * np.pi * np.round((theta - (lo + hi) / 2) / (2 * np.pi))
-    turned = np.where((turned >= lo) & (turned <= hi), turned, theta)
     ok = np.ones(theta.shape[0], bool)
     out = []
     for dist in dists:
-        target = p.tip + dist * n
-        q, conv = solve(desc, target, p.axis, theta, xaxis=xaxis, max_iter=200,
+        # from the planned reading, within the limits: a target that a limit keeps out of
+        # reach is not retried a whole turn away (the move from the touch could not reach
+        # it without unwinding that joint a turn)
+        q, conv = solve(desc, p.tip + dist * n, p.axis, theta, xaxis=xaxis, max_iter=200,
                         tol_mm=1e-8)
-        bad = np.flatnonzero(~conv)
-        if bad.size:  # a limit in the way: from the turned reading
-            q2, c2 = solve(desc, target[bad], p.axis[bad], turned[bad], xaxis=xaxis[bad],
-                           max_iter=200, tol_mm=1e-8)
-            q[bad[c2]], conv[bad[c2]] = q2[c2], True
-        ok &= conv & _same_turn(q, theta)
+        ok &= conv
         out.append(q)
     return out, ok
 
