@@ -10,7 +10,7 @@ passes when:
 - no traceback is printed; every stderr line is one of planecal's own (``planecal: ...``);
   a refusal (exit 2) prints exactly one line ``planecal: error: ...``;
 - no Python warning reached the user (the warning rule below);
-- the CPU time and the traced memory stay within the stated bounds;
+- the CPU time and the memory the run adds (``run_cli``) stay within the stated bounds;
 - every input file is byte for byte unchanged;
 - a refusal (exit 2, or an interruption, 130) wrote nothing: the folders of every path on
   the command line list the same files before and after (all outputs or none); no run
@@ -81,6 +81,21 @@ def warm() -> None:
 
 def examples(default: int) -> int:
     return EXAMPLES or default
+
+
+def puma_touch_csv(seed: int) -> str:
+    """The touch CSV the fuzz and regression tests start from: 30 touches (a 4 x 5 grid and
+    10 random poses) of the seed's PUMA 560 with Table 3's errors, seeded."""
+    import numpy as np
+
+    from planecal.core.problem import Touches
+    from planecal.data.io import load_model, touches_to_csv
+    from planecal.data.simulate import TouchPlan, simulate, true_robot
+
+    nom = load_model("puma560")
+    sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
+                   np.random.default_rng(seed), nominal=nom)
+    return touches_to_csv(Touches(theta=sim.theta_read))
 
 
 def fuzz(n: int):

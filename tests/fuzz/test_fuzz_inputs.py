@@ -2,7 +2,7 @@
 
 Each example runs ``planecal`` in a forked child (``harness.run_cli``) and checks: exit 0 or
 2 (1 only where documented), no traceback, one line on exit 2, no Python warning reaching
-main(), bounded CPU time (the child is killed past it) and traced memory, inputs unchanged,
+main(), bounded CPU time (the child is killed past it) and added memory, inputs unchanged,
 nothing written on exit 2, the outputs read back. ``make test`` runs a fixed budget
 (derandomized, about 80 examples); ``make fuzz`` sets ``PLANECAL_FUZZ_EXAMPLES``.
 """
@@ -13,9 +13,8 @@ import json
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pytest
-from harness import fuzz, run_cli, warm
+from harness import fuzz, puma_touch_csv, run_cli, warm
 from hypothesis import given
 from hypothesis import strategies as st
 from strategies import (
@@ -30,8 +29,6 @@ from strategies import (
     yaml_texts,
 )
 
-from planecal.core.problem import Touches
-from planecal.data.io import load_model, touches_to_csv
 from planecal.output.robotfile import EXPORT_FORMATS
 from planecal.robot.builtin import builtin_text
 
@@ -46,16 +43,12 @@ MAX_MB = 600.0  # memory one run adds (harness.run_cli: peak RSS over the RSS at
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
-    from planecal.data.simulate import TouchPlan, simulate, true_robot
     from planecal.robot.load import load_description
     from planecal.robot.urdf import description_to_urdf
 
     warm()
     d = tmp_path_factory.mktemp("fuzzbase")
-    nom = load_model("puma560")
-    sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
-                   np.random.default_rng(7), nominal=nom)
-    (d / "touches.csv").write_text(touches_to_csv(Touches(theta=sim.theta_read)))
+    (d / "touches.csv").write_text(puma_touch_csv(7))
     (d / "model.yaml").write_text(builtin_text("puma560"))
     (d / "ur5.yaml").write_text(builtin_text("ur5"))
     (d / "robot.urdf").write_text(description_to_urdf(load_description("ur5")))

@@ -1,6 +1,6 @@
 """Every failure of issue 17 as a regression example.
 
-Each case states the CPU time and the traced memory it may use (``run_cli`` fails the
+Each case states the CPU time and the memory it may add (``run_cli`` fails the
 test beyond them) and the message it must give. Before the fixes these were tracebacks,
 hangs (> 30 s) or runs of 1-5 GB.
 """
@@ -13,28 +13,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import run_cli, warm
+from harness import puma_touch_csv, run_cli, warm
 
-from planecal.core.problem import Touches
-from planecal.data.io import load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
 
 QUICK = {"max_seconds": 5.0, "max_mb": 50.0}
-"""A refusal: under 5 s of CPU time and 50 MB of traced memory."""
+"""A refusal: under 5 s of CPU time and 50 MB of added memory."""
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    from planecal.data.simulate import TouchPlan, simulate, true_robot
     from planecal.robot.load import load_description
     from planecal.robot.urdf import description_to_urdf
 
     warm()
     d = tmp_path_factory.mktemp("regress")
-    nom = load_model("puma560")
-    sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
-                   np.random.default_rng(3), nominal=nom)
-    (d / "t.csv").write_text(touches_to_csv(Touches(theta=sim.theta_read)))
+    (d / "t.csv").write_text(puma_touch_csv(3))
     (d / "robot.urdf").write_text(description_to_urdf(load_description("ur5")))
     (d / "urdf.yaml").write_text("name: u\nframe: base\nurdf: robot.urdf\nbase_link: "
                                  "base_link\ntip_link: link_6\ntool: [15, 0, 100]\n")

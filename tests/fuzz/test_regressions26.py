@@ -17,27 +17,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import run_cli, warm
+from harness import puma_touch_csv, run_cli, warm
 from strategies import laughs
 
-from planecal.core.problem import Touches
-from planecal.data.io import load_model, touches_to_csv
 from planecal.robot.builtin import builtin_text
 
 QUICK = {"max_seconds": 5.0, "max_mb": 50.0}
-"""A refusal: under 5 s of CPU time and 50 MB of traced memory."""
+"""A refusal: under 5 s of CPU time and 50 MB of added memory."""
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    from planecal.data.simulate import TouchPlan, simulate, true_robot
 
     warm()
     d = tmp_path_factory.mktemp("r26")
-    nom = load_model("puma560")
-    sim = simulate(true_robot(nom, "table3"), TouchPlan(grid=(4, 5), random=10),
-                   np.random.default_rng(26), nominal=nom)
-    (d / "t.csv").write_text(touches_to_csv(Touches(theta=sim.theta_read)))
+    (d / "t.csv").write_text(puma_touch_csv(26))
     assert run_cli(["simulate", "--robot", "puma560", "--measure", "points", "--points", "30",
                     "--seed", "26", "--out", d / "points.csv"]).code == 0
     return d
