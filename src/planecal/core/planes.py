@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planecal.core.kinematics import tip_jacobian
+from planecal.core.solver import RowLoop
 
 FloatArray = npt.NDArray[np.float64]
 PLANE_KINDS = ("u", "v", "e")
@@ -129,7 +130,7 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         Jq = np.einsum("mc,mcn->mn", nk, tj.d_theta)[:, None, :]
         return out[:, None], K, Jq
 
-    return g
+    return RowLoop(g, lambda a, b: multi_plane_loop(params_shape, plane_of[a:b], specs))
 
 
 def fit_plane_points(points: FloatArray) -> tuple[FloatArray, float, float]:

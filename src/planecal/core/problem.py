@@ -30,6 +30,7 @@ from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
 from planecal.core.planes import PLANE_KINDS, PlaneSpec, is_plane_param, multi_plane_loop
 from planecal.core.pointmodel import BASE_NAMES, point_defined_names, point_free_names
+from planecal.core.solver import RowLoop
 from planecal.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
@@ -164,7 +165,7 @@ def plane_loop(model: Model) -> LoopFunction:
         tj = tip_jacobian_z(phi.reshape(shape), theta)  # the z row only (same numbers)
         return tj.tip[:, 2:3], tj.d_params, tj.d_theta
 
-    return g
+    return RowLoop(g, lambda a, b: g)
 
 
 def _check_sigma(value: float | None, what: str) -> None:

@@ -79,6 +79,28 @@ class MemoLoop:
 
 
 @dataclass(frozen=True)
+class RowLoop:
+    """A loop function that can also be evaluated on a range of its rows: ``rows(a, b)`` is
+    the loop function of rows a..b-1 (theta (b - a, n)), which a blocked fit (``solve``
+    above ``BLOCKED_ROWS`` equations) calls block by block. Loop functions whose rows carry
+    data of their own (the plane label of each touch) need it; without it a fit is never
+    blocked."""
+
+    g: LoopFunction
+    rows: Callable[[int, int], LoopFunction]
+
+    def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
+        return self.g(phi, theta)
+
+
+def row_loop(g: LoopFunction, a: int, b: int) -> LoopFunction | None:
+    """The loop function of rows a..b-1 of ``g`` (a ``RowLoop``, or a ``MemoLoop`` of one;
+    never memoised), or None when ``g`` cannot be evaluated by rows."""
+    inner = g.g if isinstance(g, MemoLoop) else g
+    return inner.rows(a, b) if isinstance(inner, RowLoop) else None
+
+
+@dataclass(frozen=True)
 class LoopProblem:
     """A set of loop equations with its measurements and noise model.
 
@@ -137,6 +159,9 @@ class LoopSolution:
     misclosure : (m, C) f_i(x_bar_i, phi) at the measured values.
     normalised : (m, C) misclosure whitened by W_i (unit variance if the model is right).
     iterations : int; converged : bool; message : str
+    blocked : the fit was blocked (``BLOCKED_ROWS``): ``D`` is then empty, (0, N), never
+        held; ``r_factor`` (N, N) is its triangular factor (D^T D = R^T R, by CholeskyQR2
+        over the blocks) and ``normal`` the whitened normal equations at the solution.
     """
 
     phi: FloatArray
@@ -154,6 +179,123 @@ class LoopSolution:
     iterations: int
     converged: bool
     message: str
+    blocked: bool = False
+    r_factor: FloatArray | None = None
+    normal: Normal | None = None
+
+
+@dataclass(frozen=True)
+class Normal:
+    """The whitened normal equations of an evaluation at phi (W = L^-1, K of the free
+    parameters): G = sum (W K)^T W K (N, N), t = sum (W K)^T W e (N,), ee = sum (W e)^2,
+    with e = g - y_bar (m, C), mm, kept whole (m C floats, not m C N)."""
+
+    G: FloatArray
+    t: FloatArray
+    ee: float
+    e: FloatArray
+
+
+BLOCKED_ROWS = 200_000
+"""Above this many equations a fit with exact joints (NLS, MAP) is blocked: each
+evaluation runs over ``BLOCK_ROWS`` rows at a time and keeps only its normal equations
+(``Normal``) and residuals, never the (m, N) Jacobian (216 MB at 1e6 touches and 27
+columns, of which the full path holds several). The steps are the same normal equations;
+the statistics come from the (N, N) triangular factor of CholeskyQR2 over the blocks, as
+``svd_values_vectors`` computes them above ``TALL_ROWS``. Where a step or the covariance
+needs the stacked system itself (a Cholesky factor refused), the fit is redone whole."""
+BLOCK_ROWS = 32_768
+"""Rows per block of a blocked evaluation: 7 MB of Jacobian at 27 columns, within the
+cache-friendly range of BLAS products (16k-128k rows took the same time per row)."""
+
+
+def is_blocked(equations: int) -> bool:
+    """A fit of this many equations (with exact joints) is blocked: ``BLOCKED_ROWS``."""
+    return equations > BLOCKED_ROWS
+
+
+class Unblocked(Exception):
+    """A blocked fit met a step or covariance that needs the stacked system: redo it whole."""
+
+
+def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+                     free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, *,
+                     k_free_only: bool = False, block: int | None = None) -> Normal:
+    """``Normal`` of the loop function ``g`` (a ``RowLoop``) at ``phi`` over the rows of
+    ``theta`` (m, n), block by block; ``L`` (C,) the output noise std (W = diag(1 / L)).
+    Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    block = BLOCK_ROWS if block is None else block
+    m = theta.shape[0]
+    N = free.size
+    G = np.zeros((N, N))
+    t = np.zeros(N)
+    ee = 0.0
+    e = np.empty_like(y_bar, dtype=float)
+    for a in range(0, m, block):
+        b = min(a + block, m)
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        out, K_all, _ = gb(phi, theta[a:b])
+        K = K_all if k_free_only else K_all[:, :, free]
+        e[a:b] = out - y_bar[a:b]
+        WK = _apply_winv(L, K).reshape(-1, N)
+        We = _apply_winv(L, e[a:b, :, None]).reshape(-1)
+        G += WK.T @ WK
+        t += WK.T @ We
+        ee += float(We @ We)
+    return Normal(G=G, t=t, ee=ee, e=e)
+
+
+def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
+                      block: int | None = None) -> FloatArray:
+    """(m, C) outputs g(theta; phi) of a ``RowLoop``, block by block (no (m, N) Jacobian
+    held). Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    block = BLOCK_ROWS if block is None else block
+    parts = []
+    for a in range(0, theta.shape[0], block):
+        b = min(a + block, theta.shape[0])
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        parts.append(gb(phi, theta[a:b])[0])
+    return np.concatenate(parts) if parts else np.zeros((0, 1))
+
+
+def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+              free: npt.NDArray[np.intp], L: FloatArray, G: FloatArray, *,
+              k_free_only: bool = False, block: int | None = None) -> FloatArray:
+    """(N, N) upper-triangular R with R^T R = D^T D, D = stack of the whitened Jacobian
+    blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
+    ``phi``): ``tall_r``'s CholeskyQR2 over the blocks (R1 from G with unit columns, then
+    the Gram matrix of the blocks of D R1^-1, one more pass). Raises ``Unblocked`` when a
+    Cholesky factor is refused (``STEP_PIVOT_RATIO``)."""
+    block = BLOCK_ROWS if block is None else block
+    N = free.size
+    nr = np.sqrt(np.diag(G))
+    if not np.all(nr > 0):
+        raise Unblocked("a zero column")
+    c, info = _potrf(G / np.outer(nr, nr), lower=False)
+    piv = np.abs(np.diag(c)) if info == 0 else np.zeros(1)
+    if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
+        raise Unblocked("the Gram matrix is too ill-conditioned for CholeskyQR")
+    R1 = np.triu(c)
+    G2 = np.zeros((N, N))
+    m = theta.shape[0]
+    for a in range(0, m, block):
+        b = min(a + block, m)
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        K_all = gb(phi, theta[a:b])[1]
+        K = K_all if k_free_only else K_all[:, :, free]
+        A = _apply_winv(L, K).reshape(-1, N) / nr
+        Q1t = _lapack().dtrtrs(R1, A.T, lower=0, trans=1)[0]
+        G2 += Q1t @ Q1t.T
+    c2, info2 = _potrf(G2, lower=False)
+    if info2 != 0:
+        raise Unblocked("the second CholeskyQR pass failed")
+    return cast(FloatArray, (np.triu(c2) @ R1) * nr)
 
 
 def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
@@ -268,7 +410,7 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
-          q_k: FloatArray, WK: FloatArray, We: FloatArray, d: FloatArray,
+          q_k: FloatArray, WK: FloatArray | None, We: FloatArray | None, d: FloatArray,
           S: FloatArray, cache: dict | None = None) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
     b = -(We + WK d) (M,), P = diag(prior_mask).
@@ -298,8 +440,8 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
         if info == 0:
             return cast(FloatArray, x)
     N = DtD.shape[0]
-    M = WK.shape[0]
-    if M > TALL_ROWS and M > N:
+    M = WK.shape[0] if WK is not None else 0  # a blocked fit: the stacked system not held
+    if WK is None or (M > TALL_ROWS and M > N):
         g = np.sqrt(np.diag(H))
         if np.all(g > 0):
             cs = _safe_cholesky(H / np.outer(g, g))
@@ -307,6 +449,8 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
                 y, info = _potrs(cs, rhs / g, lower=True)
                 if info == 0:
                     return cast(FloatArray, y / g)
+        if WK is None or We is None:  # a blocked fit: the stacked system is not held
+            raise Unblocked("the normal equations of a step are too ill-conditioned")
         if cache is None or "R" not in cache:
             Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
                                                mode="r"))
@@ -414,6 +558,12 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     (a (0,) and a (N, 0) array) and the SVD is skipped.
     """
     pb = problem
+    if (is_blocked(pb.y_bar.size) and not np.asarray(pb.sigma_theta).any()
+            and row_loop(pb.g, 0, 1) is not None):
+        try:
+            return _solve_blocked(pb, max_iter=max_iter, xtol=xtol, directions=directions)
+        except Unblocked:
+            pass  # the stacked system is needed: the whole fit as below
     free = np.asarray(pb.free)
     m, n = pb.theta_bar.shape
     M = pb.y_bar.size  # m C equations
@@ -547,4 +697,103 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         covariance=covariance, misclosure=misclosure, normalised=normalised,
         singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
         message=message,
+    )
+
+
+def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float,
+                   directions: bool) -> LoopSolution:
+    """``solve`` with exact joints over ``BLOCK_ROWS`` rows at a time (``BLOCKED_ROWS``).
+
+    The same iteration as ``solve`` in the exact-joint case: the same steps (``_step`` on
+    the same normal equations, summed over blocks instead of formed from the stacked
+    system), the same step control and stopping rule, so the same solution to rounding.
+    The measurement corrections are the residuals at the solution (``solve`` takes them
+    from the linearisation of the last step, which differs by the square of a step below
+    ``xtol``). Raises ``Unblocked`` where the stacked system is needed."""
+    free = np.asarray(pb.free)
+    M = pb.y_bar.size
+    sig_y = np.asarray(pb.sigma_y, dtype=float)
+    prior = np.asarray(pb.prior_std, dtype=float)
+    prior_mask = np.isfinite(prior)
+    phi_bar_f = pb.phi_bar[free]
+    _, L = _diagonal_q(sig_y)
+
+    def at(phi: FloatArray) -> Normal:
+        return normal_equations(pb.g, phi, pb.theta_bar, free, pb.y_bar, L,
+                                k_free_only=pb.k_free_only)
+
+    def merit_of(nq: Normal, phi: FloatArray, S: FloatArray) -> float:
+        q = (phi[free] - phi_bar_f) / S
+        val = float(nq.ee + np.sum((q * prior_mask) ** 2))
+        return val if np.isfinite(val) else np.inf
+
+    phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
+    converged = False
+    message = f"no convergence in {max_iter} iterations"
+    S: FloatArray | None = None
+    mu = 0.0
+    merit = np.inf
+    iterations = 0
+    nq = at(phi)
+    for it in range(1, max_iter + 1):
+        iterations = it
+        d = phi_bar_f - phi[free]
+        G = nq.G
+        h = nq.t + G @ d
+        if S is None:
+            norms = np.sqrt(np.diag(G))
+            norms = np.where(norms == 0, 1.0, norms)
+            S = np.where(prior_mask, prior, 1.0 / norms)
+            merit = merit_of(nq, phi, S)
+        q_k = (phi[free] - phi_bar_f) / S
+        DtD, Dtb = G * np.outer(S, S), -S * h
+        scale = float(np.trace(DtD)) / free.size or 1.0
+        accepted = False
+        for _ in range(30):
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S)
+            phi_c = pb.phi_bar.copy()
+            phi_c[free] = phi_bar_f + S * q
+            nq_c = at(phi_c)
+            merit_c = merit_of(nq_c, phi_c, S)
+            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
+                accepted = True
+                break
+            mu = max(10 * mu, 1e-4 * scale)
+        if not accepted:
+            message = "step control failed: no step reduces the chi-square"
+            break
+        damped = mu > 0
+        phi, nq, merit = phi_c, nq_c, merit_c
+        dq = q - q_k
+        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+            converged = True
+            message = f"converged: step change below xtol={xtol:g}"
+            break
+        mu = mu / 10 if mu > 1e-9 * scale else 0.0
+    assert S is not None
+    # statistics at the solution, from its normal equations and triangular factor
+    v_y = nq.e  # lambda_i = Q^-1 r_i, v_y = Sigma_y lambda_i = r_i with exact joints
+    q_final = (phi[free] - phi_bar_f) / S
+    chi2 = nq.ee + float(np.sum((q_final * prior_mask) ** 2))
+    info = nq.G * np.outer(S, S)
+    info[np.diag_indices_from(info)] += prior_mask
+    c = _safe_cholesky(info)
+    if c is None:
+        raise Unblocked("the posterior information is too ill-conditioned")
+    inv, err = _potri(c, lower=True)
+    if err != 0:
+        raise Unblocked("the posterior information could not be inverted")
+    cov_q = np.tril(inv) + np.tril(inv, -1).T
+    covariance = (S[:, None] * cov_q) * S[None, :]
+    R = blocked_r(pb.g, phi, pb.theta_bar, free, L, nq.G, k_free_only=pb.k_free_only) * S
+    if directions:
+        _, s, vt = np.linalg.svd(R)
+    else:
+        s, vt = np.zeros(0), np.zeros((0, free.size))
+    return LoopSolution(
+        phi=phi, theta=pb.theta_bar.copy(), y=pb.y_bar + v_y, chi2=chi2,
+        D=np.zeros((0, free.size)), S=S, prior_mask=prior_mask, covariance=covariance,
+        misclosure=nq.e, normalised=_apply_winv(L, nq.e[:, :, None])[:, :, 0],
+        singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
+        message=message, blocked=True, r_factor=R, normal=nq,
     )

@@ -256,21 +256,45 @@ def nominal_tips(robot: Model | RobotDescription, theta: FloatArray) -> FloatArr
     return tip_position(robot.params, np.atleast_2d(np.asarray(theta, float)))
 
 
+def _nearest(dist: FloatArray, h: int) -> npt.NDArray[np.intp]:
+    """The indices (ascending) of the ``h`` smallest of ``dist`` (m,), ties taken in index
+    order: the set ``np.argsort(dist, kind="stable")[:h]``, in O(m) by one partition (a full
+    sort of 1e6 distances per round cost 0.16 s)."""
+    if h >= dist.size:
+        return np.arange(dist.size)
+    t = np.partition(dist, h - 1)[h - 1]  # the h-th smallest
+    take = dist < t
+    take[np.flatnonzero(dist == t)[:h - int(np.count_nonzero(take))]] = True
+    return np.flatnonzero(take)
+
+
+LTS_ROWS = 20_000
+"""Above this many touches of one plane, the least-trimmed-squares rounds of
+``_robust_plane`` run on every k-th touch (k = ceil(m / LTS_ROWS), so at most LTS_ROWS of
+them, spread over the file); the scale and the final fit use every touch. The trimmed plane
+of 20,000 touches is within ~1% of its spread of the plane of all of them, far below the
+``FAR_PLANE_MIN_MM`` bound it scores against, and each round costs O(m) (0.17 s at 1e6
+touches, 25 rounds before the half stopped changing)."""
+
+
 def _robust_plane(pts: FloatArray, rounds: int = 30) -> FloatArray:
     """Signed distances (mm) of (m, 3) points from a least-trimmed-squares plane: starting
     from the least-squares plane, refit on the half (plus one) nearest points until that
-    half stops changing, then once on the points within FAR_PLANE_Z robust stds."""
+    half stops changing (on every k-th point above ``LTS_ROWS``), then once on the points
+    within FAR_PLANE_Z robust stds."""
     normal, e, _ = fit_plane_points(pts)
-    d = pts @ normal - e
-    h = pts.shape[0] // 2 + 1
+    lts = pts[::-(-pts.shape[0] // LTS_ROWS)] if pts.shape[0] > LTS_ROWS else pts
+    d = lts @ normal - e
+    h = lts.shape[0] // 2 + 1
     chosen: npt.NDArray[np.intp] | None = None
     for _ in range(rounds):
-        near = np.sort(np.argsort(np.abs(d), kind="stable")[:h])
+        near = _nearest(np.abs(d), h)
         if chosen is not None and np.array_equal(near, chosen):
             break
         chosen = near
-        normal, e, _ = fit_plane_points(pts[near])
-        d = pts @ normal - e
+        normal, e, _ = fit_plane_points(lts[near])
+        d = lts @ normal - e
+    d = pts @ normal - e
     s = 1.4826 * float(np.median(np.abs(d)))
     inside = np.abs(d) <= max(FAR_PLANE_Z * s, 1e-9)
     if inside.sum() >= 3:

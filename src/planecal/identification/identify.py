@@ -20,12 +20,25 @@ from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model, canonical_vector
 from planecal.core.planes import multi_plane_loop, normal_of
 from planecal.core.problem import PlaneProblem, is_length
-from planecal.core.solver import LoopFunction, LoopProblem, LoopSolution, MemoLoop, solve
+from planecal.core.solver import (
+    LoopFunction,
+    LoopProblem,
+    LoopSolution,
+    MemoLoop,
+    Normal,
+    blocked_residuals,
+    is_blocked,
+    normal_equations,
+    row_loop,
+    solve,
+)
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.observability import (
     clearly_identifiable,
+    gram_clearly_identifiable,
     identifiability,
     indices,
+    indices_from_r,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -234,6 +247,38 @@ def _check_identifiable(problem: PlaneProblem, phi: FloatArray | None, sigma: fl
                    length_mask=problem.length_mask())
 
 
+def _check_identifiable_blocked(problem: PlaneProblem, phi: FloatArray, sigma: float | None,
+                                loop: LoopFunction,
+                                gram: tuple[FloatArray, FloatArray, float] | None = None
+                                ) -> FloatArray | None:
+    """``_check_identifiable`` of a blocked fit (``solver.BLOCKED_ROWS``): the screen on the
+    Gram matrix of the projected Jacobian, J_p^T J_p = J^T J - (J^T r)(r^T J) / r^T r, from
+    the blocks (or ``gram`` = (J^T J, J^T r, r^T r) at ``phi``, from the fit's own normal
+    equations). Where the screen cannot vouch, the full analysis runs on the whole Jacobian
+    (and names the directions). Returns the (m,) distances at ``phi`` when it evaluated
+    them, else None."""
+    sigma = problem.plane_sigma if sigma is None else sigma
+    r = None
+    if gram is None:
+        nq = normal_equations(loop, phi, problem.theta, problem.free_index(),
+                              np.zeros((problem.count, 1)), np.ones(1))
+        G, t, ee, r = nq.G, nq.t, nq.ee, nq.e[:, 0]
+    else:
+        G, t, ee = gram
+    Gp = G - np.outer(t, t) / ee if ee > 0 else G
+    if not gram_clearly_identifiable(Gp, problem.count, sigma=sigma,
+                                     length_mask=problem.length_mask()):
+        _check_identifiable(problem, phi, sigma, loop)
+    return r
+
+
+def _raw_gram(normal: Normal, sigma_y: float) -> tuple[FloatArray, FloatArray, float]:
+    """(J^T J, J^T r, r^T r) of the unwhitened distances from a plane fit's whitened normal
+    equations (W = 1 / sigma_y)."""
+    w2 = sigma_y**2
+    return normal.G * w2, normal.t * w2, normal.ee * w2
+
+
 def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
                        sigma: float | None = None):
     """``observability.Identifiability`` of the problem's free parameters at ``phi``.
@@ -294,7 +339,15 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
             f"free parameters (at least {N + 1}; the paper uses 100)"
         )
     g_loop = MemoLoop(problem.loop())  # each (phi, theta) evaluated once per call
-    if check_rank:
+    js = problem.joint_sigma
+    exact = method == "nls" or js is None or not np.any(js)
+    # a fit the solver blocks (solver.BLOCKED_ROWS): the checks run on Gram matrices too
+    blocked = exact and is_blocked(m) and row_loop(g_loop, 0, 1) is not None
+    phi0 = problem.phi_bar if start is None else np.asarray(start, dtype=float)
+    before = None
+    if check_rank and blocked:
+        before = _check_identifiable_blocked(problem, phi0, None, g_loop)
+    elif check_rank:
         _check_identifiable(problem, None if start is None else np.asarray(start), None, g_loop)
     idx = problem.free_index()
 
@@ -303,7 +356,6 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         sigma_y = np.array([problem.plane_sigma or 1.0])
         prior = np.full(N, np.inf)
     else:
-        js = problem.joint_sigma
         sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
             np.asarray(js, dtype=float), (n,)).copy()
         assert problem.plane_sigma is not None  # checked above for 'ilm'
@@ -323,8 +375,14 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
                                           directions=method == "ilm"), idx)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
-        _check_identifiable(problem, sol.phi, problem.plane_sigma or max(rms, 1e-12), g_loop)
-    return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop)
+        sig = problem.plane_sigma or max(rms, 1e-12)
+        if sol.blocked and sol.normal is not None:
+            _check_identifiable_blocked(problem, sol.phi, sig, g_loop,
+                                        _raw_gram(sol.normal, float(sigma_y[0])))
+        else:
+            _check_identifiable(problem, sol.phi, sig, g_loop)
+    return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop,
+                   None if before is None or start is not None else before)
 
 
 def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.intp],
@@ -351,8 +409,12 @@ def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.in
     full = np.ones(sol.phi.size)
     full[:n_robot] = sign
     s = full[idx]
+    nq = sol.normal
     return replace(sol, phi=phi, covariance=sol.covariance * np.outer(s, s),
-                   D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None])
+                   D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None],
+                   r_factor=None if sol.r_factor is None else sol.r_factor * s[None, :],
+                   normal=None if nq is None else replace(nq, G=nq.G * np.outer(s, s),
+                                                          t=nq.t * s))
 
 
 def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
@@ -402,7 +464,8 @@ def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
 
 def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[str, ...],
             idx: npt.NDArray[np.intp], prior: FloatArray, flag: float,
-            loop: LoopFunction | None = None) -> Calibration:
+            loop: LoopFunction | None = None,
+            before: FloatArray | None = None) -> Calibration:
     nominal = problem.model
     n_robot = nominal.vector.size
     phi_bar = problem.phi_bar
@@ -410,7 +473,9 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
     theta = problem.theta
     m, N = theta.shape[0], len(free)
     loop = problem.loop() if loop is None else loop
-    before = loop(phi_bar, theta)[0][:, 0]
+    if before is None:  # the distances at the start (given when the rank check had them)
+        before = (blocked_residuals(loop, phi_bar, theta) if sol.blocked
+                  else loop(phi_bar, theta)[0])[:, 0]
     after = sol.misclosure[:, 0]
     rss = float(after @ after)
     # A prior 1e4 times wider than the default counts as "no prior" for the degrees of
@@ -430,8 +495,10 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         chi2 = sol.chi2
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
-    J = loop(sol.phi, theta)[1][:, 0, idx]
-    ind = indices(J)
+    if sol.blocked and sol.r_factor is not None:  # the fit never held the Jacobian
+        ind = indices_from_r(sol.r_factor, m)
+    else:
+        ind = indices(loop(sol.phi, theta)[1][:, 0, idx])
     rms_test = rms_test_before = None
     res_test = None
     if problem.test_theta is not None and len(problem.test_theta):

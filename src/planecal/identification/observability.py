@@ -162,6 +162,13 @@ def indices(jacobian: FloatArray, *, scaled: bool = False) -> Indices:
     return indices_from_singular_values(_svd(J)[0], J.shape[0])
 
 
+def indices_from_r(R: FloatArray, m: int) -> Indices:
+    """``indices`` of a Jacobian J of ``m`` rows given by an (N, N) triangular factor ``R``
+    (J^T J = R^T R: the same singular values and column norms; a blocked fit's
+    ``solver.LoopSolution.r_factor``)."""
+    return indices_from_singular_values(_svd(column_scaled(R)[0])[0], m)
+
+
 SCREEN_RTOL = 1e-6
 """``clearly_identifiable`` vouches only for s_N / s_1 above this (100 x the exact test's
 1e-8): the Gram-matrix singular values it uses are accurate to ~1e-9 s_1 there."""
@@ -183,14 +190,24 @@ def clearly_identifiable(jacobian: FloatArray, *, sigma: float | None = None,
     also names the directions; the verdict is the same either way.
     """
     J = np.asarray(jacobian, dtype=float)
-    m, N = J.shape
+    return gram_clearly_identifiable(J.T @ J, J.shape[0], sigma=sigma, length_mask=length_mask,
+                                     rtol=rtol, length_bound=length_bound,
+                                     angle_bound=angle_bound, names=names)
+
+
+def gram_clearly_identifiable(G: FloatArray, m: int, *, sigma: float | None = None,
+                              length_mask: BoolArray | None = None, rtol: float = 1e-8,
+                              length_bound: float = 1000.0, angle_bound: float = 1.0,
+                              names: tuple[str, ...] | None = None) -> bool:
+    """``clearly_identifiable`` of a Jacobian of ``m`` rows given by its (N, N) Gram matrix
+    ``G`` = J^T J alone (a blocked fit never holds J)."""
+    N = G.shape[0]
     if m < N or N == 0 or not rtol <= SCREEN_RTOL:
         return False
     if length_mask is None:
         if names is None:
             return False
         length_mask = np.array([is_length(nm) for nm in names])
-    G = J.T @ J
     norms = np.sqrt(np.diag(G))
     if not (np.all(np.isfinite(norms)) and np.all(norms > SCREEN_RTOL * norms.max())):
         return False

@@ -1,0 +1,133 @@
+"""Blocked fits (core.solver.BLOCKED_ROWS): above that many equations a fit with exact joints
+keeps only the normal equations of each block of touches, never the (m, N) Jacobian.
+
+The blocked path must give the whole path's answer (estimates, std, chi-square, residuals,
+observability indices) to rounding, refuse the same rank-deficient problems with the same
+message, and hold less than one Jacobian of memory. The threshold and the block size are
+lowered here so that small problems take the blocked path.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import planecal.core.solver as solver
+from planecal.core.problem import PlaneProblem, Touches
+from planecal.data.describesim import ErrorStd, perturb, robot_side, simulate_description
+from planecal.data.io import load_model, load_robot
+from planecal.data.planespec import parse_plane_option
+from planecal.data.simulate import TouchPlan, simulate, true_robot
+from planecal.errors import IdentifiabilityError
+from planecal.identification.identify import identify
+from planecal.identification.pipeline import calibrate
+from planecal.identification.stages import CalibrationOptions
+
+
+def _puma(count: int, seed: int = 3) -> np.ndarray:
+    true = true_robot(load_model("puma560"), "table3")
+    sim = simulate(true, TouchPlan(grid=(0, 0), random=count), np.random.default_rng(seed))
+    return sim.theta_read
+
+
+@pytest.fixture
+def blocked_small(monkeypatch):
+    """Fits above 1000 equations are blocked, in blocks of 777 rows (the last one short);
+    returns the list of blocked solves taken."""
+    taken: list[int] = []
+    inner = solver._solve_blocked
+
+    def counting(pb, **kw):
+        sol = inner(pb, **kw)
+        taken.append(pb.y_bar.size)
+        return sol
+
+    monkeypatch.setattr(solver, "BLOCKED_ROWS", 1000)
+    monkeypatch.setattr(solver, "BLOCK_ROWS", 777)
+    monkeypatch.setattr(solver, "_solve_blocked", counting)
+    return taken
+
+
+def _same_calibration(a, b, rtol=1e-8):
+    assert a.free == b.free
+    va, vb = np.array(list(a.values.values())), np.array(list(b.values.values()))
+    sa, sb = np.array(list(a.std.values())), np.array(list(b.std.values()))
+    scale = np.maximum(np.abs(va), 1.0)
+    assert np.all(np.abs(va - vb) <= 1e-9 * scale), np.max(np.abs(va - vb) / scale)
+    np.testing.assert_allclose(sb, sa, rtol=rtol)
+    np.testing.assert_allclose(b.residuals_before, a.residuals_before, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.residuals_after, a.residuals_after, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.singular_values, a.singular_values, rtol=1e-10)
+    assert b.noise_amplification_index == pytest.approx(a.noise_amplification_index, rel=1e-10)
+    if a.chi2 is not None:
+        assert b.chi2 == pytest.approx(a.chi2, rel=1e-9)
+    assert b.iterations == a.iterations and b.converged and a.converged
+
+
+def test_blocked_nls_is_the_whole_fit(blocked_small):
+    theta = _puma(3000)
+    pb = PlaneProblem(model=load_model("puma560"), theta=theta, fixed=("a2",), plane_sigma=0.25)
+    blocked = identify(pb, method="nls")
+    assert blocked_small == [3000]
+    solver.BLOCKED_ROWS = 10**9  # the whole path (monkeypatch restores the value)
+    whole = identify(pb, method="nls")
+    assert blocked_small == [3000]
+    _same_calibration(whole, blocked)
+
+
+def test_blocked_default_calibration_of_a_description(blocked_small):
+    """The default (MAP with the tolerance prior) on a two-plane UR5 description: the plane
+    label of each touch travels with its block."""
+    nominal = load_robot("ur5")
+    rng = np.random.default_rng(12)
+    true = perturb(nominal, ErrorStd(), rng)
+    planes = [parse_plane_option("table: z = 100"),
+              parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
+    sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
+    sim = simulate_description(true, sides, rng, random=1500, plane_noise_mm=(0.25,) * 3,
+                               joint_noise_rad=1e-4)
+    touches = Touches(theta=sim.theta_read, plane=sim.plane)
+    opts = CalibrationOptions(guard=False)
+    blocked = calibrate(nominal, touches, opts)
+    assert blocked_small and max(blocked_small) == touches.count
+    solver.BLOCKED_ROWS = 10**9
+    whole = calibrate(nominal, touches, opts)
+    _same_calibration(whole.calibration, blocked.calibration, rtol=1e-7)
+    assert blocked.decision == whole.decision
+
+
+def test_blocked_refuses_what_the_whole_fit_refuses(blocked_small):
+    """A single plane cannot determine the length scale: with nothing fixed the blocked
+    check refuses it, naming the same directions as the whole fit."""
+    pb = PlaneProblem(model=load_model("puma560"), theta=_puma(2000), plane_sigma=0.25)
+    with pytest.raises(IdentifiabilityError) as blocked:
+        identify(pb, method="nls")
+    solver.BLOCKED_ROWS = 10**9
+    with pytest.raises(IdentifiabilityError) as whole:
+        identify(pb, method="nls")
+    assert str(blocked.value) == str(whole.value)
+
+
+def test_blocked_fit_holds_less_than_one_jacobian(blocked_small):
+    """Traced memory of a blocked NLS fit of 20,000 touches stays below one (m, N) Jacobian;
+    the whole fit holds several."""
+    m = 20_000
+    pb = PlaneProblem(model=load_model("puma560"), theta=_puma(m, seed=5), fixed=("a2",),
+                      plane_sigma=0.25)
+    jacobian_bytes = m * len(pb.free) * 8
+
+    def peak() -> int:
+        tracemalloc.start()
+        try:
+            identify(pb, method="nls")
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    blocked = peak()
+    assert blocked_small == [m]
+    solver.BLOCKED_ROWS = 10**9
+    whole = peak()
+    assert blocked < jacobian_bytes < whole / 2, (blocked, jacobian_bytes, whole)
