@@ -460,6 +460,7 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
         rhs = np.concatenate([cache["Qtb"], np.zeros(N), np.sqrt(mu) * q_k])
         cut = np.finfo(float).eps * (M + 2 * N)  # lstsq's default for the full system
         return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=cut)[0])
+    assert We is not None  # with WK (only a blocked fit passes neither)
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
     rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
