@@ -23,7 +23,9 @@ from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import IdentifiabilityError
 from planecal.identification.identify import identify
 from planecal.identification.pipeline import calibrate
+from planecal.identification.priors import Tolerances
 from planecal.identification.stages import CalibrationOptions
+from planecal.identification.uncertainty import held_sensitivity
 
 
 def _puma(count: int, seed: int = 3) -> np.ndarray:
@@ -131,3 +133,21 @@ def test_blocked_fit_holds_less_than_one_jacobian(blocked_small):
     solver.BLOCKED_ROWS = 10**9
     whole = peak()
     assert blocked < jacobian_bytes < whole / 2, (blocked, jacobian_bytes, whole)
+
+
+def test_blocked_held_sensitivity_is_the_whole_fits(blocked_small):
+    """The std with the held parameters' tolerances (``uncertainty.held_sensitivity``) from
+    a blocked fit's own Gram matrix equal those from the Jacobian of the whole fit."""
+    pb = PlaneProblem(model=load_model("puma560"), theta=_puma(3000), fixed=("a2",),
+                      plane_sigma=0.25)
+    kept = np.ones(pb.count, dtype=bool)
+    blocked = identify(pb, method="nls")
+    assert blocked.gram_all is not None
+    solver.BLOCKED_ROWS = 10**9
+    whole = identify(pb, method="nls")
+    assert whole.gram_all is None
+    a = held_sensitivity(pb, whole, kept, Tolerances())
+    b = held_sensitivity(pb, blocked, kept, Tolerances())
+    assert a["held"] == b["held"] == ["a2"]
+    for nm, v in a["std"].items():
+        assert b["std"][nm] == pytest.approx(v, rel=1e-8)

@@ -194,6 +194,9 @@ class Normal:
     t: FloatArray
     ee: float
     e: FloatArray
+    G_all: FloatArray | None = None
+    """(N_all, N_all) the same sum over every parameter's column (free or not; None when
+    the loop function returns the free columns only)."""
 
 
 BLOCKED_ROWS = 200_000
@@ -226,25 +229,30 @@ def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
     block = BLOCK_ROWS if block is None else block
     m = theta.shape[0]
-    N = free.size
-    G = np.zeros((N, N))
-    t = np.zeros(N)
+    GA: FloatArray | None = None
+    tA: FloatArray | None = None
     ee = 0.0
     e = np.empty_like(y_bar, dtype=float)
+    w = 1.0 / np.asarray(L, dtype=float)  # W = diag(w), (C,)
     for a in range(0, m, block):
         b = min(a + block, m)
         gb = row_loop(g, a, b)
         if gb is None:
             raise Unblocked("the loop function cannot be evaluated by rows")
         out, K_all, _ = gb(phi, theta[a:b])
-        K = K_all if k_free_only else K_all[:, :, free]
-        e[a:b] = out - y_bar[a:b]
-        WK = _apply_winv(L, K).reshape(-1, N)
-        We = _apply_winv(L, e[a:b, :, None]).reshape(-1)
-        G += WK.T @ WK
-        t += WK.T @ We
-        ee += float(We @ We)
-    return Normal(G=G, t=t, ee=ee, e=e)
+        eb = out - y_bar[a:b]
+        e[a:b] = eb
+        for c in range(K_all.shape[1]):  # every column: no copy of the free ones
+            Kc = K_all[:, c, :]
+            wc2 = float(w[c] if w.size > 1 else w[0]) ** 2
+            GAc, tAc = (Kc.T @ Kc) * wc2, (Kc.T @ eb[:, c]) * wc2
+            GA = GAc if GA is None else GA + GAc
+            tA = tAc if tA is None else tA + tAc
+            ee += float(eb[:, c] @ eb[:, c]) * wc2
+    assert GA is not None and tA is not None
+    if k_free_only:
+        return Normal(G=GA, t=tA, ee=ee, e=e)
+    return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e, G_all=GA)
 
 
 def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
@@ -262,14 +270,28 @@ def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
     return np.concatenate(parts) if parts else np.zeros((0, 1))
 
 
+def outputs(g: LoopFunction, phi: FloatArray, theta: FloatArray) -> FloatArray:
+    """(m, C) outputs g(theta; phi): block by block for a ``RowLoop`` (no (m, N) Jacobian
+    held at once), else in one evaluation."""
+    return (blocked_residuals(g, phi, theta) if row_loop(g, 0, 1) is not None
+            else g(phi, theta)[0])
+
+
+GRAM_COND_LIMIT = 1e3
+"""Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
+Gram matrix stands for the matrix's own triangular factor: the singular values then carry
+a relative error of ~eps cond^2 (2e-10 here)."""
+
+
 def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
               free: npt.NDArray[np.intp], L: FloatArray, G: FloatArray, *,
               k_free_only: bool = False, block: int | None = None) -> FloatArray:
     """(N, N) upper-triangular R with R^T R = D^T D, D = stack of the whitened Jacobian
     blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
-    ``phi``): ``tall_r``'s CholeskyQR2 over the blocks (R1 from G with unit columns, then
-    the Gram matrix of the blocks of D R1^-1, one more pass). Raises ``Unblocked`` when a
-    Cholesky factor is refused (``STEP_PIVOT_RATIO``)."""
+    ``phi``): the Cholesky factor of G where D's unit-column condition number is below
+    ``GRAM_COND_LIMIT``, else ``tall_r``'s CholeskyQR2 over the blocks (R1 from G with unit
+    columns, then the Gram matrix of the blocks of D R1^-1, one more pass). Raises
+    ``Unblocked`` when a Cholesky factor is refused (``STEP_PIVOT_RATIO``)."""
     block = BLOCK_ROWS if block is None else block
     N = free.size
     nr = np.sqrt(np.diag(G))
@@ -280,6 +302,9 @@ def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
         raise Unblocked("the Gram matrix is too ill-conditioned for CholeskyQR")
     R1 = np.triu(c)
+    lam = np.linalg.eigvalsh(G / np.outer(nr, nr))
+    if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:  # the Gram's own factor is exact enough
+        return cast(FloatArray, R1 * nr)
     G2 = np.zeros((N, N))
     m = theta.shape[0]
     for a in range(0, m, block):
@@ -541,7 +566,7 @@ def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray
 
 
 def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
-          directions: bool = True) -> LoopSolution:
+          directions: bool = True, start_normal: Normal | None = None) -> LoopSolution:
     """Run the Gauss-Helmert iteration to convergence.
 
     Each step is the Gauss-Helmert step of the method note. It is accepted when it does not
@@ -557,12 +582,17 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     ``directions``: compute the SVD of the final scaled Jacobian (``singular_values``,
     ``right_vectors``, the error directions of paper section 5.3); when False both are empty
     (a (0,) and a (N, 0) array) and the SVD is skipped.
+
+    ``start_normal``: a blocked fit's ``Normal`` at the start (``normal_equations`` with
+    this problem's sigma_y at phi_start, or phi_bar without one), when the caller has it
+    (``identify``'s rank check): one evaluation less.
     """
     pb = problem
     if (is_blocked(pb.y_bar.size) and not np.asarray(pb.sigma_theta).any()
             and row_loop(pb.g, 0, 1) is not None):
         try:
-            return _solve_blocked(pb, max_iter=max_iter, xtol=xtol, directions=directions)
+            return _solve_blocked(pb, max_iter=max_iter, xtol=xtol, directions=directions,
+                                  start_normal=start_normal)
         except Unblocked:
             pass  # the stacked system is needed: the whole fit as below
     free = np.asarray(pb.free)
@@ -701,8 +731,8 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     )
 
 
-def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float,
-                   directions: bool) -> LoopSolution:
+def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: bool,
+                   start_normal: Normal | None = None) -> LoopSolution:
     """``solve`` with exact joints over ``BLOCK_ROWS`` rows at a time (``BLOCKED_ROWS``).
 
     The same iteration as ``solve`` in the exact-joint case: the same steps (``_step`` on
@@ -735,7 +765,7 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float,
     mu = 0.0
     merit = np.inf
     iterations = 0
-    nq = at(phi)
+    nq = at(phi) if start_normal is None else start_normal
     for it in range(1, max_iter + 1):
         iterations = it
         d = phi_bar_f - phi[free]

@@ -105,6 +105,9 @@ class Calibration:
     planes: dict = field(default_factory=dict)  # label -> normal, offset_mm and their std
     rms_per_plane: dict = field(default_factory=dict)  # label -> RMS distance after, mm
     fixed_values: dict = field(default_factory=dict)  # held parameter -> value (mm, rad)
+    # a blocked fit (core.solver.BLOCKED_ROWS): (N_all, N_all) K^T K of every parameter at
+    # the solution over the fitted touches (mm^2/unit^2; the Jacobian itself is never held)
+    gram_all: FloatArray | None = field(default=None, repr=False, compare=False)
 
 
 def solution_phi(problem: PlaneProblem, cal: Calibration) -> FloatArray:
@@ -344,22 +347,22 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
     # a fit the solver blocks (solver.BLOCKED_ROWS): the checks run on Gram matrices too
     blocked = exact and is_blocked(m) and row_loop(g_loop, 0, 1) is not None
     phi0 = problem.phi_bar if start is None else np.asarray(start, dtype=float)
-    before = None
+    idx = problem.free_index()
+    sigma_y = np.array([float(problem.plane_sigma or 1.0)])  # ILM: given (checked above)
+    start_nq = None  # a blocked fit's normal equations at the start: the check's and the fit's
     if check_rank and blocked:
-        before = _check_identifiable_blocked(problem, phi0, None, g_loop)
+        start_nq = normal_equations(g_loop, phi0, theta, idx, np.zeros((m, 1)), sigma_y)
+        _check_identifiable_blocked(problem, phi0, None, g_loop,
+                                    _raw_gram(start_nq, float(sigma_y[0])))
     elif check_rank:
         _check_identifiable(problem, None if start is None else np.asarray(start), None, g_loop)
-    idx = problem.free_index()
 
     if method == "nls":
         sigma_theta = np.zeros(n)
-        sigma_y = np.array([problem.plane_sigma or 1.0])
         prior = np.full(N, np.inf)
     else:
         sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
             np.asarray(js, dtype=float), (n,)).copy()
-        assert problem.plane_sigma is not None  # checked above for 'ilm'
-        sigma_y = np.array([float(problem.plane_sigma)])
         prior = prior_vector(free, problem.prior_std)
         if start is not None and np.any(np.isfinite(prior)):
             raise InputError("a separate start is for a fit without a prior; with a prior, "
@@ -371,8 +374,9 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
         phi_start=None if warm is None or start is not None else np.asarray(warm, dtype=float),
     )
-    sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol,
-                                          directions=method == "ilm"), idx)
+    sol = canonical_solution(model, solve(
+        loop, max_iter=max_iter, xtol=xtol, directions=method == "ilm",
+        start_normal=start_nq if warm is None or start is not None else None), idx)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
         sig = problem.plane_sigma or max(rms, 1e-12)
@@ -382,7 +386,7 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         else:
             _check_identifiable(problem, sol.phi, sig, g_loop)
     return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop,
-                   None if before is None or start is not None else before)
+                   None if start_nq is None or start is not None else start_nq.e[:, 0])
 
 
 def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.intp],
@@ -413,8 +417,9 @@ def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.in
     return replace(sol, phi=phi, covariance=sol.covariance * np.outer(s, s),
                    D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None],
                    r_factor=None if sol.r_factor is None else sol.r_factor * s[None, :],
-                   normal=None if nq is None else replace(nq, G=nq.G * np.outer(s, s),
-                                                          t=nq.t * s))
+                   normal=None if nq is None else replace(
+                       nq, G=nq.G * np.outer(s, s), t=nq.t * s,
+                       G_all=None if nq.G_all is None else nq.G_all * np.outer(full, full)))
 
 
 def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
@@ -543,4 +548,6 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
                   if method == "ilm" else None},
         planes=planes_out, rms_per_plane=rms_per_plane,
         fixed_values={nm: float(phi_bar[problem.index(nm)]) for nm in problem.fixed},
+        gram_all=None if sol.normal is None or sol.normal.G_all is None
+        else sol.normal.G_all * float(sigma or 1.0) ** 2,
     )

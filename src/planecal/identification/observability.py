@@ -32,7 +32,7 @@ import numpy.typing as npt
 from planecal.core.model import parse_name
 from planecal.core.planes import is_plane_param
 from planecal.core.problem import PlaneProblem, is_length, std_display
-from planecal.core.solver import svd_values_vectors
+from planecal.core.solver import GRAM_COND_LIMIT, svd_values_vectors
 from planecal.errors import IdentifiabilityError
 
 FloatArray = npt.NDArray[np.float64]
@@ -125,10 +125,6 @@ def indices_from_singular_values(s: FloatArray, m: int) -> Indices:
                    O5=o5, A_optimality=a_opt, condition_number=cond, singular_values=s)
 
 
-GRAM_COND_LIMIT = 1e3
-"""Largest condition number for which ``unit_column_singular_values`` trusts the Gram matrix:
-its eigenvalues carry a relative error of ~eps cond^2 (2e-10 here), the singular values
-half of it."""
 
 
 def unit_column_singular_values(D: FloatArray) -> FloatArray:

@@ -25,7 +25,9 @@ from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
+from planecal.core.solver import outputs
 from planecal.data.validate import (
+    NAI_WARN,
     FarTouches,
     check_pose_count,
     check_touches,
@@ -338,7 +340,7 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
         hint = f"{hint}; {blame}"
     check_pose_count(touches, len(problem.free), options.method)
     loop = problem.loop()
-    warnings = dropped + far_off_plane(touches, loop(problem.phi_bar, touches.theta)[0][:, 0])
+    warnings = list(dropped)
     try:
         fitted = fit(prepared, options)
     except IdentifiabilityError as err:
@@ -349,6 +351,11 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
             raise
         raise _with_outlier_hint(err, problem, touches) from err
     cal = fitted.calibration
+    # the nominal distances: the fit's own when it fitted these very touches
+    same = (fitted.problem.count == problem.count and cal.residuals_before.size == problem.count
+            and (fitted.outliers is None or not fitted.outliers.removed))
+    warnings += far_off_plane(touches, cal.residuals_before if same
+                              else outputs(loop, problem.phi_bar, touches.theta)[:, 0])
     notes = list(prepared.assembled.notes)
     guard_result = None
     kept_nominal = False
@@ -462,14 +469,15 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
     if line:
         notes.append(line)
     phi = problem.solution_phi(cal.values)
-    g_after, K_after, _ = loop(phi, touches.theta)
-    after_all = g_after[:, 0]
+    if kept.all() and cal.residuals_after.size == touches.count:  # the fit's own distances
+        after_all = cal.residuals_after
+    else:
+        after_all = outputs(loop, phi, touches.theta)[:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
-    K = (K_after if kept.all() else  # all kept: the same evaluation
-         problem.subset(kept).loop()(phi, touches.theta[kept])[1])[:, 0, problem.free_index()]
-    del K_after
-    if cal.method not in ("map",) and not prepared.tolerance_prior:
+    if (cal.method not in ("map",) and not prepared.tolerance_prior
+            and cal.noise_amplification_index < NAI_WARN):
         # with the tolerance prior the prior determines weak directions
+        K = problem.subset(kept).jacobian(phi)[0]
         warnings += conditioning(K, cal.free, cal.noise_amplification_index)
     if outliers is not None and outliers.count:
         lines = ", ".join(str(touches.lines[i]) if touches.lines else f"#{i}"

@@ -316,17 +316,20 @@ def held_sensitivity(problem: PlaneProblem, cal: Calibration, kept: npt.NDArray[
         return out
     tol = {nm: tolerances.std_of(parameter_group(nm, model)) for nm in held}
     out["tolerance"] = tol
-    phi = problem.solution_phi(cal.values)
-    sub = problem.subset(kept)
-    K = sub.loop()(phi, sub.theta)[1][:, 0, :]
-    J = K[:, sub.free_index()]
-    Jh = K[:, [sub.index(nm) for nm in held]]
+    hidx = np.array([problem.index(nm) for nm in held], dtype=np.intp)
+    if cal.gram_all is not None and kept.all() and cal.poses == problem.count:
+        JtJh = cal.gram_all[np.ix_(problem.free_index(), hidx)]  # a blocked fit's own
+    else:
+        phi = problem.solution_phi(cal.values)
+        sub = problem.subset(kept)
+        K = sub.loop()(phi, sub.theta)[1][:, 0, :]
+        JtJh = K[:, sub.free_index()].T @ K[:, hidx]
     if cal.method == "nls":
         s2 = float(np.sum(cal.residuals_after**2)) / max(cal.dof, 1)
     else:
         sigma = (cal.settings or {}).get("plane_sigma_mm") or 1.0
         s2 = float(sigma) ** 2
-    G = -cal.covariance @ (J.T @ Jh) / s2
+    G = -cal.covariance @ JtJh / s2
     T = np.diag([tol[nm] ** 2 for nm in held])
     total = cal.covariance + G @ T @ G.T
     std = np.sqrt(np.clip(np.diag(total), 0.0, None))
