@@ -151,3 +151,46 @@ def test_blocked_held_sensitivity_is_the_whole_fits(blocked_small):
     assert a["held"] == b["held"] == ["a2"]
     for nm, v in a["std"].items():
         assert b["std"][nm] == pytest.approx(v, rel=1e-8)
+
+
+def _linear_rows(A: np.ndarray):
+    """g(phi, theta) = A phi over the rows given: a linear loop function by rows."""
+    def rows(a: int, b: int):
+        def g(phi, theta):
+            Ab = A[a:b]
+            return (Ab @ phi)[:, None], Ab[:, None, :], np.zeros((b - a, 1, 1))
+        return g
+    return solver.RowLoop(rows(0, A.shape[0]), rows)
+
+
+@pytest.mark.parametrize("case", ["wide prior", "collinear"])
+def test_blocked_solver_where_cholesky_is_refused(monkeypatch, case):
+    """Where the normal equations are refused (a prior far wider than the data's reach: the
+    posterior by the SVD of [D; P]; nearly collinear columns: the step by the stacked
+    system's QR), the blocked solver uses the triangular factor over its blocks and agrees
+    with the whole solver."""
+    rng = np.random.default_rng(7)
+    m, N = 3000, 5
+    A = rng.normal(size=(m, N))
+    prior = np.full(N, np.inf)
+    if case == "wide prior":
+        prior = np.ones(N)
+        prior[2] = 1e7  # its data column has norm ~55: D's column 5e8, the others ~1
+    else:
+        A[:, 4] = A[:, 3] + 1e-7 * rng.normal(size=m)
+    y = A @ rng.normal(size=N) + 0.1 * rng.normal(size=m)
+    pb = solver.LoopProblem(g=_linear_rows(A), phi_bar=np.zeros(N), free=np.arange(N),
+                            theta_bar=np.zeros((m, 1)), y_bar=y[:, None],
+                            sigma_theta=np.zeros(1), sigma_y=np.array([0.1]), prior_std=prior)
+    monkeypatch.setattr(solver, "BLOCK_ROWS", 777)
+    monkeypatch.setattr(solver, "BLOCKED_ROWS", 10**9)
+    whole = solver.solve(pb)
+    monkeypatch.setattr(solver, "BLOCKED_ROWS", 1000)
+    blocked = solver.solve(pb)
+    assert blocked.blocked and not whole.blocked
+    tol = 1e-6 if case == "collinear" else 1e-9
+    np.testing.assert_allclose(blocked.phi, whole.phi, rtol=tol, atol=tol)
+    np.testing.assert_allclose(blocked.covariance, whole.covariance, rtol=tol,
+                               atol=tol * np.max(np.abs(whole.covariance)))
+    assert blocked.chi2 == pytest.approx(whole.chi2, rel=1e-9)
+    np.testing.assert_allclose(blocked.singular_values, whole.singular_values, rtol=1e-8)

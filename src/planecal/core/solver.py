@@ -160,8 +160,8 @@ class LoopSolution:
     normalised : (m, C) misclosure whitened by W_i (unit variance if the model is right).
     iterations : int; converged : bool; message : str
     blocked : the fit was blocked (``BLOCKED_ROWS``): ``D`` is then empty, (0, N), never
-        held; ``r_factor`` (N, N) is its triangular factor (D^T D = R^T R, by CholeskyQR2
-        over the blocks) and ``normal`` the whitened normal equations at the solution.
+        held; ``r_factor`` (N, N) is its triangular factor (D^T D = R^T R: ``blocked_r``)
+        and ``normal`` the whitened normal equations at the solution.
     """
 
     phi: FloatArray
@@ -204,9 +204,11 @@ BLOCKED_ROWS = 200_000
 evaluation runs over ``BLOCK_ROWS`` rows at a time and keeps only its normal equations
 (``Normal``) and residuals, never the (m, N) Jacobian (216 MB at 1e6 touches and 27
 columns, of which the full path holds several). The steps are the same normal equations;
-the statistics come from the (N, N) triangular factor of CholeskyQR2 over the blocks, as
-``svd_values_vectors`` computes them above ``TALL_ROWS``. Where a step or the covariance
-needs the stacked system itself (a Cholesky factor refused), the fit is redone whole."""
+the statistics come from the (N, N) triangular factor of the stacked system, by Householder
+QR over the blocks (``blocked_qr``) or, where that is as exact, the Gram matrix's Cholesky
+factor. Where a step or the covariance needs the stacked system itself (a Cholesky factor
+refused), its triangular factor stands for it: the same minimisers, singular values and
+right vectors."""
 BLOCK_ROWS = 32_768
 """Rows per block of a blocked evaluation: 7 MB of Jacobian at 27 columns, within the
 cache-friendly range of BLAS products (16k-128k rows took the same time per row)."""
@@ -283,44 +285,58 @@ Gram matrix stands for the matrix's own triangular factor: the singular values t
 a relative error of ~eps cond^2 (2e-10 here)."""
 
 
-def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
-              free: npt.NDArray[np.intp], L: FloatArray, G: FloatArray, *,
-              k_free_only: bool = False, block: int | None = None) -> FloatArray:
-    """(N, N) upper-triangular R with R^T R = D^T D, D = stack of the whitened Jacobian
-    blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
-    ``phi``): the Cholesky factor of G where D's unit-column condition number is below
-    ``GRAM_COND_LIMIT``, else ``tall_r``'s CholeskyQR2 over the blocks (R1 from G with unit
-    columns, then the Gram matrix of the blocks of D R1^-1, one more pass). Raises
-    ``Unblocked`` when a Cholesky factor is refused (``STEP_PIVOT_RATIO``)."""
+def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+               free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, *,
+               S: FloatArray | None = None, d: FloatArray | None = None,
+               k_free_only: bool = False, block: int | None = None) -> FloatArray:
+    """Upper-triangular R of the stacked whitened blocks A_b = W K_b (N columns), or, with
+    the column scale ``S`` and ``d`` = phi_bar - phi (free) given, of the augmented
+    [W K_b S | -(W e_b + W K_b d)] (N + 1 columns: R[:N, N] is Q^T b), at ``phi``.
+
+    Householder QR block by block: R of [R; A_b] after each block (the sequential TSQR),
+    as stable as one QR of the whole stacked matrix and with its R up to the signs of the
+    rows. One evaluation pass. Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
     block = BLOCK_ROWS if block is None else block
     N = free.size
-    nr = np.sqrt(np.diag(G))
-    if not np.all(nr > 0):
-        raise Unblocked("a zero column")
-    c, info = _potrf(G / np.outer(nr, nr), lower=False)
-    piv = np.abs(np.diag(c)) if info == 0 else np.zeros(1)
-    if info != 0 or not piv.min() > STEP_PIVOT_RATIO * piv.max():
-        raise Unblocked("the Gram matrix is too ill-conditioned for CholeskyQR")
-    R1 = np.triu(c)
-    lam = np.linalg.eigvalsh(G / np.outer(nr, nr))
-    if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:  # the Gram's own factor is exact enough
-        return cast(FloatArray, R1 * nr)
-    G2 = np.zeros((N, N))
-    m = theta.shape[0]
-    for a in range(0, m, block):
-        b = min(a + block, m)
+    R: FloatArray | None = None
+    for a in range(0, theta.shape[0], block):
+        b = min(a + block, theta.shape[0])
         gb = row_loop(g, a, b)
         if gb is None:
             raise Unblocked("the loop function cannot be evaluated by rows")
-        K_all = gb(phi, theta[a:b])[1]
+        out, K_all, _ = gb(phi, theta[a:b])
         K = K_all if k_free_only else K_all[:, :, free]
-        A = _apply_winv(L, K).reshape(-1, N) / nr
-        Q1t = _lapack().dtrtrs(R1, A.T, lower=0, trans=1)[0]
-        G2 += Q1t @ Q1t.T
-    c2, info2 = _potrf(G2, lower=False)
-    if info2 != 0:
-        raise Unblocked("the second CholeskyQR pass failed")
-    return cast(FloatArray, (np.triu(c2) @ R1) * nr)
+        A = _apply_winv(L, K).reshape(-1, N)
+        if S is not None and d is not None:
+            We = _apply_winv(L, (out - y_bar[a:b])[:, :, None]).reshape(-1)
+            A = np.column_stack([A * S, -(We + A @ d)])
+        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
+    assert R is not None
+    return R
+
+
+GRAM_COND_LIMIT = 1e3
+"""Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
+Gram matrix stands for the matrix's own triangular factor: the singular values then carry
+a relative error of ~eps cond^2 (2e-10 here)."""
+
+
+def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+              free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, G: FloatArray, *,
+              k_free_only: bool = False, block: int | None = None) -> FloatArray:
+    """(N, N) upper-triangular R with R^T R = D^T D, D = the stacked whitened Jacobian
+    blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
+    ``phi``): the Cholesky factor of G where D's unit-column condition number is below
+    ``GRAM_COND_LIMIT`` (no evaluation), else ``blocked_qr`` (one pass)."""
+    nr = np.sqrt(np.diag(G))
+    if np.all(nr > 0):
+        Gu = G / np.outer(nr, nr)
+        c, info = _potrf(Gu, lower=False)
+        if info == 0:
+            lam = np.linalg.eigvalsh(Gu)
+            if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:  # the Gram's own factor is exact enough
+                return cast(FloatArray, np.triu(c) * nr)
+    return blocked_qr(g, phi, theta, free, y_bar, L, k_free_only=k_free_only, block=block)
 
 
 def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
@@ -436,7 +452,8 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
           q_k: FloatArray, WK: FloatArray | None, We: FloatArray | None, d: FloatArray,
-          S: FloatArray, cache: dict | None = None) -> FloatArray:
+          S: FloatArray, cache: dict | None = None,
+          stacked: Callable[[], FloatArray] | None = None, rows: int = 0) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
     b = -(We + WK d) (M,), P = diag(prior_mask).
 
@@ -455,6 +472,9 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     for the damped retries of the same step): the same minimisers and null space, so the
     same minimum-norm step (with ``lstsq``'s cut-off of the full system). Either gives the
     step to rounding; below ``TALL_ROWS`` rows nothing changes (bit-stable small fits).
+
+    A blocked fit passes no ``WK`` and ``We`` but ``stacked``, which returns the triangular
+    factor of [D | b] over the blocks (``blocked_qr``), and its ``rows``.
     """
     H = DtD.copy()
     H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
@@ -465,7 +485,7 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
         if info == 0:
             return cast(FloatArray, x)
     N = DtD.shape[0]
-    M = WK.shape[0] if WK is not None else 0  # a blocked fit: the stacked system not held
+    M = WK.shape[0] if WK is not None else rows  # a blocked fit: the stacked system not held
     if WK is None or (M > TALL_ROWS and M > N):
         g = np.sqrt(np.diag(H))
         if np.all(g > 0):
@@ -474,11 +494,14 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
                 y, info = _potrs(cs, rhs / g, lower=True)
                 if info == 0:
                     return cast(FloatArray, y / g)
-        if WK is None or We is None:  # a blocked fit: the stacked system is not held
-            raise Unblocked("the normal equations of a step are too ill-conditioned")
         if cache is None or "R" not in cache:
-            Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
-                                               mode="r"))
+            if WK is None or We is None:  # a blocked fit: the factor over its blocks
+                if stacked is None:
+                    raise Unblocked("a step needs the stacked system")
+                Rb = stacked()
+            else:
+                Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
+                                                   mode="r"))
             cache = {} if cache is None else cache
             cache["R"], cache["Qtb"] = Rb[:N, :N], Rb[:N, N]
         A = np.vstack([cache["R"], np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
@@ -502,8 +525,8 @@ def _safe_cholesky(H: FloatArray) -> FloatArray | None:
     return cast(FloatArray, c) if piv.min() > STEP_PIVOT_RATIO * piv.max() else None
 
 
-def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_]
-                   ) -> FloatArray:
+def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_],
+                   rows: int | None = None) -> FloatArray:
     """(N, N) posterior covariance of q, (D^T D + P^T P)^-1 (``info``), P = diag(prior_mask).
 
     By Cholesky when ``info`` is safely positive definite (``_safe_cholesky``). Otherwise
@@ -520,7 +543,9 @@ def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.b
             return cast(FloatArray, np.tril(inv) + np.tril(inv, -1).T)
     A = np.vstack([D, np.diag(prior_mask.astype(float))])
     _, s, vt = np.linalg.svd(A, full_matrices=False)
-    keep = s > s[0] * max(A.shape) * np.finfo(float).eps if s.size else s > 0
+    # ``rows``: D is the triangular factor of a stacked D of that many rows (a blocked fit)
+    size = max(A.shape) if rows is None else max(rows + D.shape[1], D.shape[1])
+    keep = s > s[0] * size * np.finfo(float).eps if s.size else s > 0
     return cast(FloatArray, (vt[keep].T / s[keep] ** 2) @ vt[keep])
 
 
@@ -780,8 +805,15 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
         accepted = False
+        step_cache: dict = {}
+
+        def stacked(phi: FloatArray = phi, d: FloatArray = d, S: FloatArray = S) -> FloatArray:
+            return blocked_qr(pb.g, phi, pb.theta_bar, free, pb.y_bar, L, S=S, d=d,
+                              k_free_only=pb.k_free_only)
+
         for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S)
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S, step_cache,
+                      stacked=stacked, rows=M)
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             nq_c = at(phi_c)
@@ -808,15 +840,10 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
     chi2 = nq.ee + float(np.sum((q_final * prior_mask) ** 2))
     info = nq.G * np.outer(S, S)
     info[np.diag_indices_from(info)] += prior_mask
-    c = _safe_cholesky(info)
-    if c is None:
-        raise Unblocked("the posterior information is too ill-conditioned")
-    inv, err = _potri(c, lower=True)
-    if err != 0:
-        raise Unblocked("the posterior information could not be inverted")
-    cov_q = np.tril(inv) + np.tril(inv, -1).T
+    R = blocked_r(pb.g, phi, pb.theta_bar, free, pb.y_bar, L, nq.G,
+                  k_free_only=pb.k_free_only) * S  # of D = W K S: D^T D = R^T R
+    cov_q = _posterior_cov(info, R, prior_mask, rows=M)  # [R; P] has [D; P]'s SVD
     covariance = (S[:, None] * cov_q) * S[None, :]
-    R = blocked_r(pb.g, phi, pb.theta_bar, free, L, nq.G, k_free_only=pb.k_free_only) * S
     if directions:
         _, s, vt = np.linalg.svd(R)
     else:

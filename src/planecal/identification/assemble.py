@@ -17,7 +17,7 @@ robot description in its own base frame (standard/modified DH or URDF,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -62,6 +62,8 @@ class Assembled:
     notes : tuple of str
         One line per decision, for the summary.
     plane_fits : dict label -> (normal (3,), offset mm, rms mm) of the nominal tip points
+    tips : (m, 3) the nominal tip points of ``problem.model`` (frame -1), mm, which the plane
+        fits were made of (the pipeline's nominal checks use them too)
     """
 
     problem: PlaneProblem
@@ -71,6 +73,7 @@ class Assembled:
     held: tuple[str, ...]
     notes: tuple[str, ...]
     plane_fits: dict
+    tips: FloatArray | None = field(default=None, repr=False, compare=False)
 
     @property
     def held_reasons(self) -> dict[str, str]:
@@ -265,4 +268,4 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
                            planes=tuple(specs))
     return Assembled(problem=problem, labels=labels, conversion=conversion,
                      frozen_joints=frozen, held=tuple(held), notes=tuple(notes),
-                     plane_fits=fits)
+                     plane_fits=fits, tips=tips)

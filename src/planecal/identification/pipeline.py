@@ -209,6 +209,16 @@ def _with_outlier_hint(err: IdentifiabilityError, problem: PlaneProblem,
         "comes from them, try removing outliers (option outliers=remove)", err.directions)
 
 
+def _assembled_tips(prepared: Prepared) -> FloatArray | None:
+    """The nominal tips (m, 3) the assembly fitted its planes to, when the prepared
+    problem's model is still the assembled one (not given values or a start), else None."""
+    asm = prepared.assembled
+    if asm.tips is None or not np.array_equal(prepared.problem.model.params,
+                                              asm.problem.model.params):
+        return None
+    return asm.tips
+
+
 def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepared,
               options: CalibrationOptions, test: Touches | None
               ) -> tuple[Touches, Prepared, list[str], str]:
@@ -216,15 +226,16 @@ def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepa
     (``validate.far_from_planes``); with option outliers=remove the far ones are dropped
     before the fit. Returns the touches, the prepared problem, a warning per drop, and the
     sentence that names the touch farthest from its plane (for a refusal's hint)."""
-    def score(touches: Touches, problem: PlaneProblem) -> tuple[FarTouches, list[str]]:
-        far = far_from_planes(tip_position(problem.model.params, problem.theta),
-                              touches.plane)
+    def score(touches: Touches, prepared: Prepared) -> tuple[FarTouches, list[str]]:
+        problem, tips = prepared.problem, _assembled_tips(prepared)
+        far = far_from_planes(tip_position(problem.model.params, problem.theta)
+                              if tips is None else tips, touches.plane)
         where = [f"line {ln}" for ln in touches.lines] if touches.lines else \
             [f"touch {i + 1}" + (f" ({touches.pose[i]})" if touches.pose else "")
              for i in range(touches.count)]
         return far, where
 
-    far, where = score(touches, prepared.problem)
+    far, where = score(touches, prepared)
     dropped: list[str] = []
     if options.outliers == "remove" and far.count:
         dropped.append(f"{touches.source or 'the touches'}: {far.count} touch(es) far from "
@@ -232,7 +243,7 @@ def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepa
                        f"{far_text(far, where)}")
         touches = touches.subset(np.setdiff1d(np.arange(touches.count), far.index))
         prepared = prepare(robot, touches, options, test)
-        far, where = score(touches, prepared.problem)
+        far, where = score(touches, prepared)
     worst = far.farthest()
     if worst is None:
         return touches, prepared, dropped, ""
@@ -335,7 +346,10 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
         check_touches(test, problem.model)
     touches, prepared, dropped, blame = _drop_far(robot, touches, prepared, options, test)
     problem = prepared.problem
-    hint = nominal_misfit_hint(problem, touches)  # the likely cause, if the fit fails
+    fits = prepared.assembled.plane_fits  # the nominal tips' own planes: label -> (n, e, rms)
+    hint = nominal_misfit_hint(problem, touches, {  # the likely cause, if the fit fails
+        k: float(fits[lab][2]) for k, lab in enumerate(prepared.assembled.labels)
+        if lab in fits} if _assembled_tips(prepared) is not None else None)
     if hint and blame:
         hint = f"{hint}; {blame}"
     check_pose_count(touches, len(problem.free), options.method)

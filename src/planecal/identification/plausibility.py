@@ -83,7 +83,8 @@ def plane_scatter(model: Model, theta: FloatArray, plane_index: npt.NDArray[np.i
     return out
 
 
-def nominal_misfit_hint(problem: PlaneProblem, touches: Touches) -> str | None:
+def nominal_misfit_hint(problem: PlaneProblem, touches: Touches,
+                        scatter: dict[int, float] | None = None) -> str | None:
     """The sentence that explains a refusal when the nominal model does not describe the
     touches (its tips on some plane lie more than ``NOMINAL_MISFIT_FRACTION`` of the robot's
     size from their own best-fit plane), or None when it does.
@@ -94,7 +95,8 @@ def nominal_misfit_hint(problem: PlaneProblem, touches: Touches) -> str | None:
     """
     size = robot_size(problem.model)
     bound = max(NOMINAL_MISFIT_MIN_MM, NOMINAL_MISFIT_FRACTION * size)
-    scatter = plane_scatter(problem.model, problem.theta, problem.plane_index())
+    if scatter is None:  # ``plane_scatter``, unless the caller has it (``Assembled.plane_fits``)
+        scatter = plane_scatter(problem.model, problem.theta, problem.plane_index())
     labels = problem.labels
     worst = max(scatter, key=lambda k: scatter[k]) if scatter else None
     if worst is None or scatter[worst] <= bound:
