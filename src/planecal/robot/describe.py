@@ -250,8 +250,18 @@ def description_fk(desc: RobotDescription, readings: FloatArray) -> FloatArray:
         raise DescriptionError(
             f"readings have {readings.shape[1]} joints, the description {desc.n_joints}"
         )
-    last = description_frames(desc, readings)[-1]
-    return last[:, :3, :3] @ desc.tool + last[:, :3, 3]
+    # the tool point carried from the last frame to the base, right to left:
+    # p = F_0 Rz(q_1) F_1 ... Rz(q_n) F_n [tool; 1], one (m, 4) point instead of (m, 4, 4)
+    # frames (the same products in another order: equal to rounding, ~1e-13 mm)
+    q = desc.joint_angles(readings)
+    v = np.broadcast_to(desc.fixed[-1] @ np.append(desc.tool, 1.0), (q.shape[0], 4)).copy()
+    for j in range(desc.n_joints - 1, -1, -1):
+        c, s = np.cos(q[:, j]), np.sin(q[:, j])
+        x, y = v[:, 0].copy(), v[:, 1]
+        v[:, 0] = c * x - s * y
+        v[:, 1] = s * x + c * y
+        v = v @ desc.fixed[j].T
+    return np.ascontiguousarray(v[:, :3])
 
 
 def axis_lines(desc: RobotDescription) -> tuple[FloatArray, FloatArray]:
