@@ -9,18 +9,21 @@ lowered here so that small problems take the blocked path.
 
 from __future__ import annotations
 
+import importlib.util
 import tracemalloc
 
 import numpy as np
 import pytest
 
 import planecal.core.solver as solver
+from planecal.core import kinematics
 from planecal.core.problem import PlaneProblem, Touches
 from planecal.data.describesim import ErrorStd, perturb, robot_side, simulate_description
 from planecal.data.io import load_model, load_robot
 from planecal.data.planespec import parse_plane_option
 from planecal.data.simulate import TouchPlan, simulate, true_robot
 from planecal.errors import IdentifiabilityError
+from planecal.identification.assemble import assemble
 from planecal.identification.identify import identify
 from planecal.identification.pipeline import calibrate
 from planecal.identification.priors import Tolerances
@@ -194,3 +197,35 @@ def test_blocked_solver_where_cholesky_is_refused(monkeypatch, case):
                                atol=tol * np.max(np.abs(whole.covariance)))
     assert blocked.chi2 == pytest.approx(whole.chi2, rel=1e-9)
     np.testing.assert_allclose(blocked.singular_values, whole.singular_values, rtol=1e-8)
+
+
+def test_fused_plane_rows_are_the_blocks_of_the_loop(monkeypatch):
+    """On the numba kernel, a plane loop's normal equations come from one fused kernel
+    (``kinematics.plane_normal_equations``: the distance rows directly); they equal the
+    sums over blocks of the loop function itself."""
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("numba is not installed (the fused kernel is numba's)")
+    nominal = load_robot("ur5")
+    rng = np.random.default_rng(4)
+    planes = [parse_plane_option("table: z = 100"),
+              parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
+    sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
+    sim = simulate_description(perturb(nominal, ErrorStd(), rng), sides, rng, random=700,
+                               plane_noise_mm=(0.25,) * 3)
+    pb = assemble(nominal, Touches(theta=sim.theta_read, plane=sim.plane)).problem
+    phi = pb.phi_bar + 1e-3 * rng.normal(size=pb.phi_bar.size)
+    free, y, L = pb.free_index(), np.zeros((pb.count, 1)), np.array([0.25])
+    loop = pb.loop()
+    with kinematics.use_kernel("numba"):
+        fused = solver.normal_equations(loop, phi, pb.theta, free, y, L)
+        assert loop.normal(phi, pb.theta, y[:, 0]) is not None
+        blocks = solver.normal_equations(solver.RowLoop(loop.g, loop.rows), phi, pb.theta,
+                                         free, y, L, block=333)
+    assert fused.G_all is not None and blocks.G_all is not None
+    np.testing.assert_allclose(fused.G_all, blocks.G_all, rtol=1e-12,
+                               atol=1e-13 * np.abs(blocks.G_all).max())
+    np.testing.assert_allclose(fused.t, blocks.t, rtol=1e-11, atol=1e-12 * np.abs(blocks.t).max())
+    np.testing.assert_allclose(fused.e, blocks.e, rtol=0, atol=1e-10)
+    assert fused.ee == pytest.approx(blocks.ee, rel=1e-12)
+    with kinematics.use_kernel("numpy"):  # the numpy kernel has no fused path
+        assert loop.normal(phi, pb.theta, y[:, 0]) is None

@@ -13,6 +13,12 @@ allowed; outputs preallocated C-contiguous and overwritten):
 - ``tip_jacobian(params, theta, base, comps (nc,) int64, out_tip (m, 3),
   out_jac (m, nc, 5(n+1)))``: ``out_jac[i, k]`` the Jacobian row of tip component
   ``comps[k]``, columns in the order of ``Model.names``
+- ``plane_rows(params, theta, base, normals (P, 3), offsets (P,), dnormals (P, 6),
+  plane_of (m,) int64, y (m,), out_k (m, N_all), out_e (m,))``: per plane touch the
+  distance r = n . p - e of its plane (out_e = r - y) and its row k = n . dp/dphi over
+  every parameter (5(n+1) robot columns, then u, v, e of each non-reference plane:
+  p . dn/du, p . dn/dv, -1): the Jacobian of the distances directly, a third of the
+  writes of ``tip_jacobian``'s three rows
 - ``tip_jacobian_columns(params, theta, cos_theta, sin_theta (m, n), base, comps, cols (ncol,)
   int64, out_tip, out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
   ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart; the
@@ -34,6 +40,8 @@ from numba import types
 
 _IN1I = types.Array(types.int64, 1, "C", readonly=True)
 _IN2 = types.Array(types.float64, 2, "C", readonly=True)
+_IN1 = types.Array(types.float64, 1, "C", readonly=True)
+_OUT1 = types.Array(types.float64, 1, "C")
 _OUT2 = types.Array(types.float64, 2, "C")
 _OUT3 = types.Array(types.float64, 3, "C")
 
@@ -219,6 +227,47 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, b * POSE_BLOCK,
                             min(m, (b + 1) * POSE_BLOCK))
+
+
+@numba.njit(nogil=True)
+def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k,
+                      out_e, lo, hi):
+    """``plane_rows`` of poses lo..hi-1 (one task of the parallel loop)."""
+    n1 = params.shape[0]
+    nr = 5 * n1
+    N = out_k.shape[1]
+    rots, c0, s0, start = _chain_constants(params, base)
+    zax, xax, yax, org, rel = _pose_scratch(n1)
+    comps = np.arange(3)
+    tip_row = np.empty(3)
+    jac = np.empty((3, nr))
+    for i in range(lo, hi):
+        _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
+                       tip_row, jac, None)
+        pl = plane_of[i]
+        w0, w1, w2 = normals[pl, 0], normals[pl, 1], normals[pl, 2]
+        k = out_k[i]
+        for c in range(nr):
+            k[c] = w0 * jac[0, c] + w1 * jac[1, c] + w2 * jac[2, c]
+        for c in range(nr, N):
+            k[c] = 0.0
+        if pl > 0:
+            b = nr + 3 * (pl - 1)
+            k[b] = (tip_row[0] * dnormals[pl, 0] + tip_row[1] * dnormals[pl, 1]
+                    + tip_row[2] * dnormals[pl, 2])
+            k[b + 1] = (tip_row[0] * dnormals[pl, 3] + tip_row[1] * dnormals[pl, 4]
+                        + tip_row[2] * dnormals[pl, 5])
+            k[b + 2] = -1.0
+        out_e[i] = w0 * tip_row[0] + w1 * tip_row[1] + w2 * tip_row[2] - offsets[pl] - y[i]
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN1, _IN2, _IN1I, _IN1, _OUT2, _OUT1),
+           parallel=True)
+def plane_rows(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k, out_e):
+    m = theta.shape[0]
+    for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
+        _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
+                          out_k, out_e, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
 
 
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))

@@ -617,6 +617,60 @@ def tip_jacobian_z(params: FloatArray, theta: FloatArray,
     return TipJacobian(tip=tip.T, d_params=d_params, d_theta=d_params[:, :, 5 : 5 * n1 : 5])
 
 
+def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: FloatArray,
+                           offsets: FloatArray, dnormals: FloatArray,
+                           plane_of: npt.NDArray[np.intp], y: FloatArray
+                           ) -> tuple[FloatArray, FloatArray, float, FloatArray] | None:
+    """The normal equations of plane touches on the numba kernel, ``PLANE_BLOCK`` touches
+    at a time (``_numba_kernel.plane_rows``: no (m, N) Jacobian in memory); None when the
+    kernel in use is numpy (the caller then sums ``tip_jacobian`` blocks itself).
+
+    Parameters
+    ----------
+    params : (n+1, 5) rows [gamma, d, a, alpha, beta], mm and rad
+    theta : (m, n) joint readings, rad
+    normals : (P, 3) unit normal of each plane in frame -1 (plane 0: the reference)
+    offsets : (P,) mm, n_k . p = e_k on plane k
+    dnormals : (P, 2, 3) d n_k / d u_k and d n_k / d v_k (row 0 unused)
+    plane_of : (m,) the plane of each touch
+    y : (m,) the measured distance of each touch (0), mm
+
+    Returns (G (N_all, N_all), t (N_all,), ee, e (m,)): G = sum k k^T, t = sum k e,
+    ee = sum e^2, e = n . p - e_k - y, with k the row of d e / d phi over every parameter
+    (5(n+1) robot columns in ``Model.names`` order, then u, v, e of planes 1..P-1).
+    """
+    params, theta = _check_inputs(params, theta)
+    kernel = _kernel(theta.shape[0])
+    if kernel is None:
+        return None
+    m = theta.shape[0]
+    P = normals.shape[0]
+    N = params.size + 3 * (P - 1)
+    theta = np.ascontiguousarray(theta)
+    normals = np.ascontiguousarray(normals, dtype=float)
+    offsets = np.ascontiguousarray(offsets, dtype=float)
+    dn = np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6)
+    plane_of = np.ascontiguousarray(plane_of, dtype=np.int64)
+    y = np.ascontiguousarray(y, dtype=float)
+    G = np.zeros((N, N))
+    t = np.zeros(N)
+    e = np.empty(m)
+    k = np.empty((min(m, PLANE_BLOCK), N))
+    for a in range(0, m, PLANE_BLOCK):
+        b = min(a + PLANE_BLOCK, m)
+        kb = k[:b - a]
+        kernel.plane_rows(params, theta[a:b], _IDENTITY_COLUMNS, normals, offsets, dn,
+                          plane_of[a:b], y[a:b], kb, e[a:b])
+        G += kb.T @ kb
+        t += kb.T @ e[a:b]
+    return G, t, float(e @ e), e
+
+
+PLANE_BLOCK = 32_768
+"""Touches per call of ``_numba_kernel.plane_rows`` in ``plane_normal_equations``: 8 MB of
+rows at 33 columns, reused from block to block."""
+
+
 def rotation_error(r_target: FloatArray, r: FloatArray) -> FloatArray:
     """(m, 3) small-angle rotation vector taking ``r`` to ``r_target`` (both (m, 3, 3)).
 

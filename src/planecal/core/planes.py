@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian
+from planecal.core.kinematics import plane_normal_equations, tip_jacobian
 from planecal.core.solver import RowLoop
 
 FloatArray = npt.NDArray[np.float64]
@@ -106,9 +106,8 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
     n_robot = params_shape[0] * params_shape[1]
     K_planes = len(specs)
 
-    def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi[:n_robot].reshape(params_shape), theta)
-        m = theta.shape[0]
+    def geometry(phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(normals (P, 3), offsets (P,), d normal / d (u, v) (P, 2, 3)) at phi."""
         normals = np.zeros((K_planes + 1, 3))
         normals[0] = (0.0, 0.0, 1.0)
         offsets = np.zeros(K_planes + 1)
@@ -117,6 +116,12 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
             u, v, e = phi[n_robot + 3 * (k - 1): n_robot + 3 * k]
             normals[k], dn[k, 0], dn[k, 1] = normal_of(spec, u, v)
             offsets[k] = e
+        return normals, offsets, dn
+
+    def g(phi: FloatArray, theta: FloatArray):
+        tj = tip_jacobian(phi[:n_robot].reshape(params_shape), theta)
+        m = theta.shape[0]
+        normals, offsets, dn = geometry(phi)
         nk = normals[plane_of]  # (m, 3)
         out = np.einsum("mc,mc->m", nk, tj.tip) - offsets[plane_of]
         K = np.zeros((m, 1, n_robot + 3 * K_planes))
@@ -130,7 +135,12 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         Jq = np.einsum("mc,mcn->mn", nk, tj.d_theta)[:, None, :]
         return out[:, None], K, Jq
 
-    return RowLoop(g, lambda a, b: multi_plane_loop(params_shape, plane_of[a:b], specs))
+    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray):
+        return plane_normal_equations(phi[:n_robot].reshape(params_shape), theta,
+                                      *geometry(phi), plane_of, y)
+
+    return RowLoop(g, lambda a, b: multi_plane_loop(params_shape, plane_of[a:b], specs),
+                   normal)
 
 
 def fit_plane_points(points: FloatArray) -> tuple[FloatArray, float, float]:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import tip_jacobian_z
+from planecal.core.kinematics import plane_normal_equations, tip_jacobian_z
 from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
 from planecal.core.planes import PLANE_KINDS, PlaneSpec, is_plane_param, multi_plane_loop
@@ -165,7 +165,16 @@ def plane_loop(model: Model) -> LoopFunction:
         tj = tip_jacobian_z(phi.reshape(shape), theta)  # the z row only (same numbers)
         return tj.tip[:, 2:3], tj.d_params, tj.d_theta
 
-    return RowLoop(g, lambda a, b: g)
+    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray):
+        return plane_normal_equations(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,
+                                      _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y)
+
+    return RowLoop(g, lambda a, b: g, normal)
+
+
+_Z_NORMAL = np.array([[0.0, 0.0, 1.0]])  # the reference plane of frame -1: p_z = 0
+_Z_OFFSET = np.zeros(1)
+_Z_DNORMAL = np.zeros((1, 2, 3))
 
 
 def _check_sigma(value: float | None, what: str) -> None:

@@ -88,6 +88,12 @@ class RowLoop:
 
     g: LoopFunction
     rows: Callable[[int, int], LoopFunction]
+    normal: Callable[[FloatArray, FloatArray, FloatArray],
+                     tuple[FloatArray, FloatArray, float, FloatArray] | None] | None = None
+    """``normal(phi, theta (m, n), y (m,))``: (G (N_all, N_all), t (N_all,), ee, e (m,)),
+    the unwhitened normal equations of a one-output loop over every parameter in one pass
+    with no Jacobian in memory (a fused kernel), or None where there is none (then
+    ``normal_equations`` sums blocks of the loop function)."""
 
     def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
         return self.g(phi, theta)
@@ -234,8 +240,18 @@ def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     GA: FloatArray | None = None
     tA: FloatArray | None = None
     ee = 0.0
-    e = np.empty_like(y_bar, dtype=float)
     w = 1.0 / np.asarray(L, dtype=float)  # W = diag(w), (C,)
+    inner = g.g if isinstance(g, MemoLoop) else g
+    if isinstance(inner, RowLoop) and inner.normal is not None and y_bar.shape[1] == 1:
+        fused = inner.normal(phi, theta, y_bar[:, 0])
+        if fused is not None:  # one pass of a fused kernel
+            w2 = float(w[0]) ** 2
+            GA, tA, ee, e1 = fused[0] * w2, fused[1] * w2, fused[2] * w2, fused[3]
+            if k_free_only:
+                return Normal(G=GA, t=tA, ee=ee, e=e1[:, None])
+            return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e1[:, None],
+                          G_all=GA)
+    e = np.empty_like(y_bar, dtype=float)
     for a in range(0, m, block):
         b = min(a + block, m)
         gb = row_loop(g, a, b)

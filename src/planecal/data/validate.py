@@ -186,6 +186,12 @@ def far_off_plane(touches: Touches, distances: FloatArray, against: str = "nomin
     return out
 
 
+def badly_conditioned(nai: float, threshold: float | None = None) -> bool:
+    """True when ``conditioning`` warns for this noise amplification index (below
+    ``threshold``, default ``NAI_WARN``): its caller need not compute the Jacobian else."""
+    return bool(nai < (NAI_WARN if threshold is None else threshold))
+
+
 def conditioning(jacobian: FloatArray, names: tuple[str, ...], nai: float,
                  threshold: float | None = None) -> list[str]:
     """A warning when the noise amplification index ``nai`` is below ``threshold``
@@ -195,7 +201,7 @@ def conditioning(jacobian: FloatArray, names: tuple[str, ...], nai: float,
     the weakest direction (smallest singular value of the unit-column Jacobian).
     """
     threshold = NAI_WARN if threshold is None else threshold
-    if not nai < threshold:
+    if not badly_conditioned(nai, threshold):
         return []
     J = np.asarray(jacobian, dtype=float)
     norms = np.linalg.norm(J, axis=0)

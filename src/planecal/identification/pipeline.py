@@ -27,8 +27,8 @@ from planecal.core.pointmodel import BASE_NAMES, point_free_names
 from planecal.core.problem import PlaneProblem, PointProblem, Touches
 from planecal.core.solver import outputs
 from planecal.data.validate import (
-    NAI_WARN,
     FarTouches,
+    badly_conditioned,
     check_pose_count,
     check_touches,
     conditioning,
@@ -489,7 +489,7 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
         after_all = outputs(loop, phi, touches.theta)[:, 0]
     warnings += far_off_plane(touches, after_all, "calibrated")
     if (cal.method not in ("map",) and not prepared.tolerance_prior
-            and cal.noise_amplification_index < NAI_WARN):
+            and badly_conditioned(cal.noise_amplification_index)):
         # with the tolerance prior the prior determines weak directions
         K = problem.subset(kept).jacobian(phi)[0]
         warnings += conditioning(K, cal.free, cal.noise_amplification_index)
