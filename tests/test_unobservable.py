@@ -70,9 +70,10 @@ def frozen_five():
     lim = nominal.joint_limits
     for _ in range(400):
         sol = least_squares(residual, rng.uniform(0.8 * lim[:5, 0], 0.8 * lim[:5, 1]))
-        if np.abs(sol.fun).max() < 1e-10:
-            break
-    theta = np.column_stack([np.tile(sol.x, (40, 1)), np.linspace(-2.5, 2.5, 40)])
+        x = (sol.x + np.pi) % (2 * np.pi) - np.pi  # the same posture, angles in one turn
+        if np.abs(sol.fun).max() < 1e-10 and np.all((x >= lim[:5, 0]) & (x <= lim[:5, 1])):
+            break  # a posture the robot can take (its readings pass the joint limits)
+    theta = np.column_stack([np.tile(x, (40, 1)), np.linspace(-2.5, 2.5, 40)])
     assert np.abs(tip_position(m.params, theta)[:, 2]).max() < 1e-6
     return nominal, Touches(theta=theta + rng.normal(0, 1e-6, theta.shape))
 
