@@ -199,20 +199,24 @@ def test_blocked_solver_where_cholesky_is_refused(monkeypatch, case):
     np.testing.assert_allclose(blocked.singular_values, whole.singular_values, rtol=1e-8)
 
 
-def test_fused_plane_rows_are_the_blocks_of_the_loop(monkeypatch):
+@pytest.mark.parametrize("robot", ["ur5 on two planes", "puma560 on one"])
+def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
     """On the numba kernel, a plane loop's normal equations come from one fused kernel
-    (``kinematics.plane_normal_equations``: the distance rows directly); they equal the
-    sums over blocks of the loop function itself."""
+    (``kinematics.plane_normal_equations``: the distance rows directly, the z row alone for
+    frame -1's plane); they equal the sums over blocks of the loop function itself."""
     if importlib.util.find_spec("numba") is None:
         pytest.skip("numba is not installed (the fused kernel is numba's)")
-    nominal = load_robot("ur5")
     rng = np.random.default_rng(4)
-    planes = [parse_plane_option("table: z = 100"),
-              parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
-    sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
-    sim = simulate_description(perturb(nominal, ErrorStd(), rng), sides, rng, random=700,
-                               plane_noise_mm=(0.25,) * 3)
-    pb = assemble(nominal, Touches(theta=sim.theta_read, plane=sim.plane)).problem
+    if robot.startswith("ur5"):
+        nominal = load_robot("ur5")
+        planes = [parse_plane_option("table: z = 100"),
+                  parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
+        sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
+        sim = simulate_description(perturb(nominal, ErrorStd(), rng), sides, rng, random=700,
+                                   plane_noise_mm=(0.25,) * 3)
+        pb = assemble(nominal, Touches(theta=sim.theta_read, plane=sim.plane)).problem
+    else:
+        pb = PlaneProblem(model=load_model("puma560"), theta=_puma(700), fixed=("a2",))
     phi = pb.phi_bar + 1e-3 * rng.normal(size=pb.phi_bar.size)
     free, y, L = pb.free_index(), np.zeros((pb.count, 1)), np.array([0.25])
     loop = pb.loop()

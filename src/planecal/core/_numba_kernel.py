@@ -18,7 +18,7 @@ allowed; outputs preallocated C-contiguous and overwritten):
   distance r = n . p - e of its plane (out_e = r - y) and its row k = n . dp/dphi over
   every parameter (5(n+1) robot columns, then u, v, e of each non-reference plane:
   p . dn/du, p . dn/dv, -1): the Jacobian of the distances directly, a third of the
-  writes of ``tip_jacobian``'s three rows
+  writes of ``tip_jacobian``'s three rows; ``zonly`` (every normal is z): the z row alone
 - ``tip_jacobian_columns(params, theta, cos_theta, sin_theta (m, n), base, comps, cols (ncol,)
   int64, out_tip, out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
   ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart; the
@@ -231,24 +231,28 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
 
 @numba.njit(nogil=True)
 def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k,
-                      out_e, lo, hi):
+                      out_e, zonly, lo, hi):
     """``plane_rows`` of poses lo..hi-1 (one task of the parallel loop)."""
     n1 = params.shape[0]
     nr = 5 * n1
     N = out_k.shape[1]
     rots, c0, s0, start = _chain_constants(params, base)
     zax, xax, yax, org, rel = _pose_scratch(n1)
-    comps = np.arange(3)
+    comps = np.array([2]) if zonly else np.arange(3)
     tip_row = np.empty(3)
-    jac = np.empty((3, nr))
+    jac = np.empty((comps.shape[0], nr))
     for i in range(lo, hi):
         _pose_jacobian(params, theta, i, c0, s0, rots, start, comps, zax, xax, yax, org, rel,
                        tip_row, jac, None)
         pl = plane_of[i]
         w0, w1, w2 = normals[pl, 0], normals[pl, 1], normals[pl, 2]
         k = out_k[i]
-        for c in range(nr):
-            k[c] = w0 * jac[0, c] + w1 * jac[1, c] + w2 * jac[2, c]
+        if zonly:  # the normal is z: the z row alone (0 x + 0 y + 1 z, bit for bit)
+            for c in range(nr):
+                k[c] = jac[0, c]
+        else:
+            for c in range(nr):
+                k[c] = w0 * jac[0, c] + w1 * jac[1, c] + w2 * jac[2, c]
         for c in range(nr, N):
             k[c] = 0.0
         if pl > 0:
@@ -261,13 +265,14 @@ def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of,
         out_e[i] = w0 * tip_row[0] + w1 * tip_row[1] + w2 * tip_row[2] - offsets[pl] - y[i]
 
 
-@_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN1, _IN2, _IN1I, _IN1, _OUT2, _OUT1),
-           parallel=True)
-def plane_rows(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k, out_e):
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN1, _IN2, _IN1I, _IN1, _OUT2, _OUT1,
+                      types.boolean), parallel=True)
+def plane_rows(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k, out_e,
+               zonly):
     m = theta.shape[0]
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
-                          out_k, out_e, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
+                          out_k, out_e, zonly, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
 
 
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))

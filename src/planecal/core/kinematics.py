@@ -652,6 +652,7 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     dn = np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6)
     plane_of = np.ascontiguousarray(plane_of, dtype=np.int64)
     y = np.ascontiguousarray(y, dtype=float)
+    zonly = bool(np.all(normals == (0.0, 0.0, 1.0)))
     G = np.zeros((N, N))
     t = np.zeros(N)
     e = np.empty(m)
@@ -660,7 +661,7 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
         b = min(a + PLANE_BLOCK, m)
         kb = k[:b - a]
         kernel.plane_rows(params, theta[a:b], _IDENTITY_COLUMNS, normals, offsets, dn,
-                          plane_of[a:b], y[a:b], kb, e[a:b])
+                          plane_of[a:b], y[a:b], kb, e[a:b], zonly)
         G += kb.T @ kb
         t += kb.T @ e[a:b]
     return G, t, float(e @ e), e
