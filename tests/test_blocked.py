@@ -233,3 +233,38 @@ def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
     assert fused.ee == pytest.approx(blocks.ee, rel=1e-12)
     with kinematics.use_kernel("numpy"):  # the numpy kernel has no fused path
         assert loop.normal(phi, pb.theta, y[:, 0]) is None
+
+
+@pytest.mark.parametrize("prior", ["default prior", "no prior"])
+def test_blocked_ilm_with_joint_noise_is_the_whole_fit(blocked_small, prior, monkeypatch):
+    """The Gauss-Helmert iteration with joint noise (ILM), blocked: per-touch whitening and
+    measurement corrections as the whole fit, the same estimates, std, chi-square,
+    corrected readings, observability indices and error directions."""
+    taken: list[int] = []
+    inner = solver._solve_blocked_joints
+
+    def counting(pb, **kw):
+        taken.append(pb.y_bar.size)
+        return inner(pb, **kw)
+
+    monkeypatch.setattr(solver, "_solve_blocked_joints", counting)
+    theta = _puma(3000)
+    pb = PlaneProblem(model=load_model("puma560"), theta=theta, fixed=("a2",),
+                      plane_sigma=0.25, joint_sigma=np.full(6, 1e-4),
+                      prior_std=None if prior == "default prior" else
+                      {nm: np.inf for nm in load_model("puma560").free_names()
+                       if nm != "a2"})
+    blocked = identify(pb, method="ilm")
+    assert blocked_small == [] and taken == [3000]  # the joint-noise path
+    solver.BLOCKED_ROWS = 10**9
+    whole = identify(pb, method="ilm")
+    _same_calibration(whole, blocked, rtol=1e-7)
+    assert blocked.theta_corrected is not None and whole.theta_corrected is not None
+    np.testing.assert_allclose(blocked.theta_corrected, whole.theta_corrected, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(blocked.normalised_residuals, whole.normalised_residuals,
+                               rtol=0, atol=1e-8)
+    assert len(blocked.error_directions) == len(whole.error_directions)
+    for a, b in zip(whole.error_directions, blocked.error_directions, strict=True):
+        assert b.singular_value == pytest.approx(a.singular_value, rel=1e-8)
+        assert b.parameters == a.parameters

@@ -629,13 +629,16 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     (``identify``'s rank check): one evaluation less.
     """
     pb = problem
-    if (is_blocked(pb.y_bar.size) and not np.asarray(pb.sigma_theta).any()
-            and row_loop(pb.g, 0, 1) is not None):
+    if is_blocked(pb.y_bar.size) and row_loop(pb.g, 0, 1) is not None:
         try:
-            return _solve_blocked(pb, max_iter=max_iter, xtol=xtol, directions=directions,
-                                  start_normal=start_normal)
+            if not np.asarray(pb.sigma_theta).any():
+                return _solve_blocked(pb, max_iter=max_iter, xtol=xtol,
+                                      directions=directions, start_normal=start_normal)
+            if pb.y_bar.shape[1] == 1:
+                return _solve_blocked_joints(pb, max_iter=max_iter, xtol=xtol,
+                                             directions=directions)
         except Unblocked:
-            pass  # the stacked system is needed: the whole fit as below
+            pass  # the loop function cannot be evaluated by rows: the whole fit as below
     free = np.asarray(pb.free)
     m, n = pb.theta_bar.shape
     M = pb.y_bar.size  # m C equations
@@ -871,3 +874,209 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
         singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
         message=message, blocked=True, r_factor=R, normal=nq,
     )
+
+
+def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
+                          directions: bool) -> LoopSolution:
+    """``solve`` with joint noise (the Gauss-Helmert iteration) for one output per point
+    (C = 1: plane touches), over ``BLOCK_ROWS`` rows at a time.
+
+    The same iteration as ``solve``: per step one evaluation at the linearisation point
+    (phi, theta), which keeps the free-parameter Jacobian K (m, N) once (for the
+    measurement corrections after the step, r = e + K dd) but none of the whole path's
+    copies and whitened products, and one evaluation per trial at (phi, theta_bar) for the
+    merit. The whitening is per touch, Q_i = Jq_i Sigma_theta Jq_i^T + sigma_y^2. The
+    statistics at the solution come from its triangular factor (``blocked_r`` on the
+    stored K), and ``normal`` carries the normal equations at (phi, theta_bar), whitened by
+    sigma_y alone, for the caller's rank check and sensitivities."""
+    free = np.asarray(pb.free)
+    m, n = pb.theta_bar.shape
+    N = free.size
+    M = m
+    sig_t = np.asarray(pb.sigma_theta, dtype=float)
+    sig_y = float(np.asarray(pb.sigma_y, dtype=float)[0])
+    prior = np.asarray(pb.prior_std, dtype=float)
+    prior_mask = np.isfinite(prior)
+    phi_bar_f = pb.phi_bar[free]
+    y_bar = pb.y_bar[:, 0]
+    st2 = sig_t**2
+    K = np.empty((m, N))  # the free-parameter Jacobian at the linearisation point
+    e = np.empty(m)
+    Q = np.empty(m)
+    Jq = np.empty((m, n))
+
+    def blocks():
+        for a in range(0, m, BLOCK_ROWS):
+            b = min(a + BLOCK_ROWS, m)
+            gb = row_loop(pb.g, a, b)
+            if gb is None:
+                raise Unblocked("the loop function cannot be evaluated by rows")
+            yield a, b, gb
+
+    def linearise(phi: FloatArray, theta: FloatArray, at_bar: bool
+                  ) -> tuple[FloatArray, FloatArray]:
+        """K, e, Q, Jq at (phi, theta) into the arrays above; returns (G, t) whitened."""
+        G = np.zeros((N, N))
+        t = np.zeros(N)
+        for a, b, gb in blocks():
+            out, K_all, Jq_b = gb(phi, theta[a:b])
+            K[a:b] = K_all[:, 0, :] if pb.k_free_only else K_all[:, 0, free]
+            Jq[a:b] = Jq_b[:, 0, :]
+            Q[a:b] = (Jq[a:b] ** 2) @ st2 + sig_y**2
+            e[a:b] = out[:, 0] - y_bar[a:b]
+            if not at_bar:
+                e[a:b] += np.einsum("mn,mn->m", Jq[a:b], pb.theta_bar[a:b] - theta[a:b])
+            w = 1.0 / np.sqrt(Q[a:b])
+            WK = K[a:b] * w[:, None]
+            G += WK.T @ WK
+            t += WK.T @ (e[a:b] * w)
+        return G, t
+
+    def at_bar(phi: FloatArray) -> tuple[float, FloatArray, FloatArray, Normal]:
+        """The merit's sum at (phi, theta_bar), the misfit (m,) and its whitening Q (m,),
+        and the normal equations there (whitened by sigma_y, every column)."""
+        total = 0.0
+        g0 = np.empty(m)
+        Q0 = np.empty(m)
+        GA: FloatArray | None = None
+        tA: FloatArray | None = None
+        for a, b, gb in blocks():
+            out, K_all, Jq_b = gb(phi, pb.theta_bar[a:b])
+            g0[a:b] = out[:, 0] - y_bar[a:b]
+            Q0[a:b] = (Jq_b[:, 0, :] ** 2) @ st2 + sig_y**2
+            total += float(np.sum(g0[a:b] ** 2 / Q0[a:b]))
+            Kc = K_all[:, 0, :]
+            GAb, tAb = Kc.T @ Kc, Kc.T @ g0[a:b]
+            GA = GAb if GA is None else GA + GAb
+            tA = tAb if tA is None else tA + tAb
+        assert GA is not None and tA is not None
+        w2 = 1.0 / sig_y**2
+        GA, tA = GA * w2, tA * w2
+        ee = float(g0 @ g0) * w2
+        nq = (Normal(G=GA, t=tA, ee=ee, e=g0[:, None]) if pb.k_free_only else
+              Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=g0[:, None], G_all=GA))
+        return total, g0, Q0, nq
+
+    def merit_of(total: float, phi: FloatArray, S: FloatArray) -> float:
+        q = (phi[free] - phi_bar_f) / S
+        val = total + float(np.sum((q * prior_mask) ** 2))
+        return val if np.isfinite(val) else np.inf
+
+    phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
+    theta = pb.theta_bar.copy()
+    theta_is_bar = True
+    v_theta = np.zeros_like(theta)
+    v_y = np.zeros(m)
+    converged = False
+    message = f"no convergence in {max_iter} iterations"
+    S: FloatArray | None = None
+    mu = 0.0
+    merit = np.inf
+    iterations = 0
+    bar: tuple[float, FloatArray, FloatArray, Normal] | None = None
+    for it in range(1, max_iter + 1):
+        iterations = it
+        G, t = linearise(phi, theta, theta_is_bar)
+        d = phi_bar_f - phi[free]
+        h = t + G @ d
+        if S is None:
+            norms = np.sqrt(np.diag(G))
+            norms = np.where(norms == 0, 1.0, norms)
+            S = np.where(prior_mask, prior, 1.0 / norms)
+            if theta_is_bar:  # the linearisation is at theta_bar: its own merit
+                merit = merit_of(float(np.sum(e * e / Q)), phi, S)
+            else:
+                bar = at_bar(phi)
+                merit = merit_of(bar[0], phi, S)
+        q_k = (phi[free] - phi_bar_f) / S
+        DtD, Dtb = G * np.outer(S, S), -S * h
+        scale = float(np.trace(DtD)) / free.size or 1.0
+        accepted = False
+        step_cache: dict = {}
+
+        def stacked(d: FloatArray = d, S: FloatArray = S) -> FloatArray:
+            R: FloatArray | None = None
+            for a in range(0, m, BLOCK_ROWS):
+                b = min(a + BLOCK_ROWS, m)
+                w = 1.0 / np.sqrt(Q[a:b])
+                WK = K[a:b] * w[:, None]
+                A = np.column_stack([WK * S, -(e[a:b] * w + WK @ d)])
+                R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]),
+                                                  mode="r"))
+            assert R is not None
+            return R
+
+        for _ in range(30):
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S, step_cache,
+                      stacked=stacked, rows=M)
+            phi_c = pb.phi_bar.copy()
+            phi_c[free] = phi_bar_f + S * q
+            bar_c = at_bar(phi_c)
+            merit_c = merit_of(bar_c[0], phi_c, S)
+            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
+                accepted = True
+                break
+            mu = max(10 * mu, 1e-4 * scale)
+        if not accepted:
+            message = "step control failed: no step reduces the chi-square"
+            break
+        damped = mu > 0
+        # the corrections of the measurements at the step: lambda_i = Q_i^-1 (e + K dd)
+        lam = (e + K @ (d + S * q)) / Q
+        v_theta = -st2 * Jq * lam[:, None]
+        v_y = sig_y**2 * lam
+        theta = pb.theta_bar + v_theta
+        theta_is_bar = not np.any(v_theta)
+        phi, merit, bar = phi_c, merit_c, bar_c
+        dq = q - q_k
+        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+            converged = True
+            message = f"converged: step change below xtol={xtol:g}"
+            break
+        mu = mu / 10 if mu > 1e-9 * scale else 0.0
+    assert S is not None
+    # statistics at the converged point (one more linearisation, consistent with phi, theta)
+    G, _ = linearise(phi, theta, theta_is_bar)
+    chi2_meas = float(np.sum(v_theta**2 / np.where(sig_t > 0, st2, np.inf))
+                      + np.sum(v_y**2) / sig_y**2)
+    q_final = (phi[free] - phi_bar_f) / S
+    chi2 = chi2_meas + float(np.sum((q_final * prior_mask) ** 2))
+    info = G * np.outer(S, S)
+    info[np.diag_indices_from(info)] += prior_mask
+    R = _r_of_rows(K, 1.0 / np.sqrt(Q), G) * S  # of D = W K S: D^T D = R^T R
+    cov_q = _posterior_cov(info, R, prior_mask, rows=M)
+    covariance = (S[:, None] * cov_q) * S[None, :]
+    if directions:
+        _, s, vt = np.linalg.svd(R)
+    else:
+        s, vt = np.zeros(0), np.zeros((0, N))
+    if bar is None:
+        bar = at_bar(phi)
+    _, g0, Q0, nq = bar
+    return LoopSolution(
+        phi=phi, theta=theta, y=pb.y_bar + v_y[:, None], chi2=chi2,
+        D=np.zeros((0, N)), S=S, prior_mask=prior_mask, covariance=covariance,
+        misclosure=g0[:, None], normalised=(g0 / np.sqrt(Q0))[:, None],
+        singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
+        message=message, blocked=True, r_factor=R, normal=nq,
+    )
+
+
+def _r_of_rows(K: FloatArray, w: FloatArray, G: FloatArray) -> FloatArray:
+    """(N, N) R with R^T R = D^T D for D = diag(w) K (K (m, N) held, its Gram ``G`` given):
+    the Gram's Cholesky factor where as exact (``GRAM_COND_LIMIT``), else Householder QR
+    over ``BLOCK_ROWS`` blocks."""
+    nr = np.sqrt(np.diag(G))
+    if np.all(nr > 0):
+        Gu = G / np.outer(nr, nr)
+        c, info = _potrf(Gu, lower=False)
+        if info == 0:
+            lam = np.linalg.eigvalsh(Gu)
+            if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:
+                return cast(FloatArray, np.triu(c) * nr)
+    R: FloatArray | None = None
+    for a in range(0, K.shape[0], BLOCK_ROWS):
+        A = K[a:a + BLOCK_ROWS] * w[a:a + BLOCK_ROWS, None]
+        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
+    assert R is not None
+    return R

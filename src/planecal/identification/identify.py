@@ -26,6 +26,7 @@ from planecal.core.solver import (
     LoopSolution,
     MemoLoop,
     Normal,
+    blocked_r,
     blocked_residuals,
     is_blocked,
     normal_equations,
@@ -343,9 +344,9 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         )
     g_loop = MemoLoop(problem.loop())  # each (phi, theta) evaluated once per call
     js = problem.joint_sigma
-    exact = method == "nls" or js is None or not np.any(js)
-    # a fit the solver blocks (solver.BLOCKED_ROWS): the checks run on Gram matrices too
-    blocked = exact and is_blocked(m) and row_loop(g_loop, 0, 1) is not None
+    # a fit the solver blocks (solver.BLOCKED_ROWS; plane touches, with or without joint
+    # noise): the checks run on Gram matrices too
+    blocked = is_blocked(m) and row_loop(g_loop, 0, 1) is not None
     phi0 = problem.phi_bar if start is None else np.asarray(start, dtype=float)
     idx = problem.free_index()
     sigma_y = np.array([float(problem.plane_sigma or 1.0)])  # ILM: given (checked above)
@@ -500,8 +501,13 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         chi2 = sol.chi2
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
-    if sol.blocked and sol.r_factor is not None:  # the fit never held the Jacobian
+    if sol.blocked and sol.r_factor is not None and not np.any(sol.theta != theta):
+        # the fit never held the Jacobian; with exact joints D = K S / sigma has J's unit
+        # columns, so its factor gives J's indices
         ind = indices_from_r(sol.r_factor, m)
+    elif sol.blocked and sol.normal is not None:  # joint noise: D is whitened per touch
+        ind = indices_from_r(blocked_r(loop, sol.phi, theta, idx, np.zeros((m, 1)),
+                                       np.ones(1), sol.normal.G), m)
     else:
         ind = indices(loop(sol.phi, theta)[1][:, 0, idx])
     rms_test = rms_test_before = None
