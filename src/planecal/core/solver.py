@@ -900,7 +900,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     phi_bar_f = pb.phi_bar[free]
     y_bar = pb.y_bar[:, 0]
     st2 = sig_t**2
-    K = np.empty((m, N))  # the free-parameter Jacobian at the linearisation point
+    K: FloatArray | None = None  # the Jacobian (every column) at the linearisation point
     e = np.empty(m)
     Q = np.empty(m)
     Jq = np.empty((m, n))
@@ -915,12 +915,17 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
 
     def linearise(phi: FloatArray, theta: FloatArray, at_bar: bool
                   ) -> tuple[FloatArray, FloatArray]:
-        """K, e, Q, Jq at (phi, theta) into the arrays above; returns (G, t) whitened."""
-        G = np.zeros((N, N))
-        t = np.zeros(N)
+        """K, e, Q, Jq at (phi, theta) into the arrays above; returns (G, t) whitened.
+        Every column of K is kept and summed (a copy of the free ones would cost more than
+        the few extra columns), the free ones are picked from the sums."""
+        nonlocal K
+        GA: FloatArray | None = None
+        tA: FloatArray | None = None
         for a, b, gb in blocks():
             out, K_all, Jq_b = gb(phi, theta[a:b])
-            K[a:b] = K_all[:, 0, :] if pb.k_free_only else K_all[:, 0, free]
+            if K is None:
+                K = np.empty((m, K_all.shape[2]))
+            K[a:b] = K_all[:, 0, :]
             Jq[a:b] = Jq_b[:, 0, :]
             Q[a:b] = (Jq[a:b] ** 2) @ st2 + sig_y**2
             e[a:b] = out[:, 0] - y_bar[a:b]
@@ -928,9 +933,17 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
                 e[a:b] += np.einsum("mn,mn->m", Jq[a:b], pb.theta_bar[a:b] - theta[a:b])
             w = 1.0 / np.sqrt(Q[a:b])
             WK = K[a:b] * w[:, None]
-            G += WK.T @ WK
-            t += WK.T @ (e[a:b] * w)
-        return G, t
+            GAb, tAb = WK.T @ WK, WK.T @ (e[a:b] * w)
+            GA = GAb if GA is None else GA + GAb
+            tA = tAb if tA is None else tA + tAb
+        assert GA is not None and tA is not None
+        if pb.k_free_only:
+            return GA, tA
+        return GA[np.ix_(free, free)], tA[free]
+
+    def cols() -> npt.NDArray[np.intp]:
+        """The free columns' positions in K."""
+        return np.arange(N) if pb.k_free_only else free
 
     def at_bar(phi: FloatArray) -> tuple[float, FloatArray, FloatArray, Normal]:
         """The merit's sum at (phi, theta_bar), the misfit (m,) and its whitening Q (m,),
@@ -996,10 +1009,11 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
 
         def stacked(d: FloatArray = d, S: FloatArray = S) -> FloatArray:
             R: FloatArray | None = None
+            assert K is not None
             for a in range(0, m, BLOCK_ROWS):
                 b = min(a + BLOCK_ROWS, m)
                 w = 1.0 / np.sqrt(Q[a:b])
-                WK = K[a:b] * w[:, None]
+                WK = K[a:b][:, cols()] * w[:, None]
                 A = np.column_stack([WK * S, -(e[a:b] * w + WK @ d)])
                 R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]),
                                                   mode="r"))
@@ -1022,7 +1036,10 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
             break
         damped = mu > 0
         # the corrections of the measurements at the step: lambda_i = Q_i^-1 (e + K dd)
-        lam = (e + K @ (d + S * q)) / Q
+        assert K is not None
+        dd = np.zeros(K.shape[1])
+        dd[cols()] = d + S * q
+        lam = (e + K @ dd) / Q
         v_theta = -st2 * Jq * lam[:, None]
         v_y = sig_y**2 * lam
         theta = pb.theta_bar + v_theta
@@ -1043,7 +1060,8 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     chi2 = chi2_meas + float(np.sum((q_final * prior_mask) ** 2))
     info = G * np.outer(S, S)
     info[np.diag_indices_from(info)] += prior_mask
-    R = _r_of_rows(K, 1.0 / np.sqrt(Q), G) * S  # of D = W K S: D^T D = R^T R
+    assert K is not None
+    R = _r_of_rows(K, cols(), 1.0 / np.sqrt(Q), G) * S  # of D = W K S: D^T D = R^T R
     cov_q = _posterior_cov(info, R, prior_mask, rows=M)
     covariance = (S[:, None] * cov_q) * S[None, :]
     if directions:
@@ -1062,8 +1080,10 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     )
 
 
-def _r_of_rows(K: FloatArray, w: FloatArray, G: FloatArray) -> FloatArray:
-    """(N, N) R with R^T R = D^T D for D = diag(w) K (K (m, N) held, its Gram ``G`` given):
+def _r_of_rows(K: FloatArray, cols: npt.NDArray[np.intp], w: FloatArray, G: FloatArray
+               ) -> FloatArray:
+    """(N, N) R with R^T R = D^T D for D = diag(w) K[:, cols] (K held, the Gram ``G`` of D
+    given):
     the Gram's Cholesky factor where as exact (``GRAM_COND_LIMIT``), else Householder QR
     over ``BLOCK_ROWS`` blocks."""
     nr = np.sqrt(np.diag(G))
@@ -1076,7 +1096,7 @@ def _r_of_rows(K: FloatArray, w: FloatArray, G: FloatArray) -> FloatArray:
                 return cast(FloatArray, np.triu(c) * nr)
     R: FloatArray | None = None
     for a in range(0, K.shape[0], BLOCK_ROWS):
-        A = K[a:a + BLOCK_ROWS] * w[a:a + BLOCK_ROWS, None]
+        A = K[a:a + BLOCK_ROWS][:, cols] * w[a:a + BLOCK_ROWS, None]
         R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
     assert R is not None
     return R
