@@ -268,3 +268,17 @@ def test_blocked_ilm_with_joint_noise_is_the_whole_fit(blocked_small, prior, mon
     for a, b in zip(whole.error_directions, blocked.error_directions, strict=True):
         assert b.singular_value == pytest.approx(a.singular_value, rel=1e-8)
         assert b.parameters == a.parameters
+
+
+def test_memory_estimate_of_blocked_calibrations(monkeypatch):
+    """The working-memory estimate knows that plane fits above BLOCKED_ROWS touches are
+    blocked (measured ~0.7 KB per touch at 1e6) and point fits never are: 1e6 plane touches
+    pass the default 2 GB limit, 1e6 points are refused by it."""
+    from planecal.core import limits
+
+    monkeypatch.setenv("PLANECAL_MAX_TOUCHES", "2e6")
+    assert limits.BLOCKED_ROWS == solver.BLOCKED_ROWS
+    assert limits.calibration_bytes(10**6) < 2 * limits.calibration_bytes(limits.BLOCKED_ROWS)
+    limits.check_touch_count(10**6, "1e6 plane touches")
+    with pytest.raises(limits.InputError, match="PLANECAL_MAX_MEMORY_MB"):
+        limits.check_touch_count(10**6, "1e6 points", points=True)

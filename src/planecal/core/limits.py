@@ -68,11 +68,29 @@ LIMITS = (MAX_INPUT_MB, MAX_TOUCHES, MAX_JOINTS, MAX_MEMORY_MB, MAX_URDF_ELEMENT
           MAX_SECONDS, MAX_YAML_VALUES, MAX_BAG_MESSAGES)
 
 BYTES_PER_TOUCH = 6144
-"""Working memory of one touch in calibration (Jacobians, residuals, copies): the peak RSS
-of ``planecal calibrate`` above its ~120 MB of code and libraries, measured 2.0-4.6 KB per
-touch for a 6-joint arm at 1e5 and 1e6 touches (default/map on a two-plane description,
-NLS, ILM, the guard on; benchmarks/scale.py, benchmarks/RESULTS.md), rounded up. Nothing in
-a calibration grows faster than the touches (issue 25)."""
+"""Working memory of one touch in calibration (Jacobians, residuals, copies) up to
+``BLOCKED_ROWS`` touches, and of point data at any count: the peak RSS of ``planecal
+calibrate`` above its ~120 MB of code and libraries, measured 2.8-4.1 KB per touch for a
+6-joint arm at 1e5 touches (default/map on a two-plane description, NLS, ILM, the guard on;
+benchmarks/scale.py, benchmarks/RESULTS.md), rounded up. Nothing in a calibration grows
+faster than the touches (issue 25)."""
+BLOCKED_ROWS = 200_000
+"""Above this many plane touches a fit is blocked (``core.solver.BLOCKED_ROWS``): it never
+holds an (m, N) Jacobian but its normal equations and per-touch vectors."""
+BYTES_PER_BLOCKED_TOUCH = 1024
+"""Working memory of one touch in a blocked calibration (above ``BLOCKED_ROWS``): the peak
+RSS above the code and libraries, measured 0.5-0.7 KB per touch at 1e6 touches (default,
+NLS, and ILM with joint noise, which keeps its Jacobian once; benchmarks/RESULTS.md),
+rounded up."""
+
+
+def calibration_bytes(count: int, points: bool = False) -> int:
+    """Estimated working memory (bytes) of calibrating ``count`` touches: ``BYTES_PER_TOUCH``
+    each, or ``BYTES_PER_BLOCKED_TOUCH`` each above ``BLOCKED_ROWS`` plane touches (point
+    data, x, y, z columns, is never blocked)."""
+    if points or count <= BLOCKED_ROWS:
+        return count * BYTES_PER_TOUCH
+    return count * BYTES_PER_BLOCKED_TOUCH
 BYTES_PER_SIMULATED_TOUCH = 16384
 """Working memory of one simulated touch (IK batches of 16 tilts, rotations)."""
 SEED_MAX = 2**63 - 1
@@ -102,10 +120,13 @@ def check_memory(nbytes: float, what: str) -> None:
         )
 
 
-def check_touch_count(count: int, what: str, bytes_per_touch: int = BYTES_PER_TOUCH) -> None:
-    """Refuse more touches than ``MAX_TOUCHES`` or than the memory limit allows."""
+def check_touch_count(count: int, what: str, bytes_per_touch: int | None = None,
+                      points: bool = False) -> None:
+    """Refuse more touches than ``MAX_TOUCHES`` or than the memory limit allows
+    (``bytes_per_touch`` each, default ``calibration_bytes``)."""
     check_limit(MAX_TOUCHES, count, what)
-    check_memory(count * bytes_per_touch, what)
+    check_memory(calibration_bytes(count, points) if bytes_per_touch is None
+                 else count * bytes_per_touch, what)
 
 
 # ---------------------------------------------------------------------------------------

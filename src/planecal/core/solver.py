@@ -34,6 +34,8 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
+from planecal.core.limits import BLOCKED_ROWS as LIMITS_BLOCKED_ROWS
+
 FloatArray = npt.NDArray[np.float64]
 
 # g(phi_all (N_all,), theta (m, n)) -> (g (m, C), K (m, C, N_all), Jq (m, C, n))
@@ -205,7 +207,7 @@ class Normal:
     the loop function returns the free columns only)."""
 
 
-BLOCKED_ROWS = 200_000
+BLOCKED_ROWS = LIMITS_BLOCKED_ROWS
 """Above this many equations a fit with exact joints (NLS, MAP) is blocked: each
 evaluation runs over ``BLOCK_ROWS`` rows at a time and keeps only its normal equations
 (``Normal``) and residuals, never the (m, N) Jacobian (216 MB at 1e6 touches and 27

@@ -763,7 +763,7 @@ def read_touches(path: str | os.PathLike, n_joints: int | None = None) -> Touche
         raise InputError(f"{src}:{hline}: a measured point needs all three columns x, y, z")
     if len(rows) == 1:
         raise InputError(f"{src}: the file has a header but no touches")
-    check_touch_count(len(rows) - 1, f"{src}: {len(rows) - 1} touches")
+    check_touch_count(len(rows) - 1, f"{src}: {len(rows) - 1} touches", points=all(xyz))
     theta = np.zeros((len(rows) - 1, nq))
     points = np.zeros((len(rows) - 1, 3)) if all(xyz) else None
     plane: list[str] = []
@@ -859,7 +859,7 @@ def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | No
         return None
     if table.shape != (count,):
         return None
-    check_touch_count(count, f"{src}: {count} touches")
+    check_touch_count(count, f"{src}: {count} touches", points="x" in cols)
     theta = np.column_stack([table[f"c{cols.index(f'q{i}')}"] for i in range(1, nq + 1)])
     if not np.all(np.isfinite(theta)) or np.max(np.abs(theta)) > MAX_READING_DEG:
         return None
