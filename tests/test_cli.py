@@ -73,3 +73,26 @@ def test_demo(tmp_path, capsys):
     assert abs(res["rms_after_mm"] / target - 1) < 0.2
     for f in ("touches.csv", "test.csv", "calibrated.yaml", "plane_distance.png"):
         assert (tmp_path / f).stat().st_size > 0
+
+
+def test_command_help_and_usage_errors_import_no_library():
+    """``planecal COMMAND --help`` and a usage error import the command's options only
+    (``planecal.cli.parsers``): no numpy, scipy, matplotlib or run module (issue 25)."""
+    import subprocess
+    import sys
+
+    from planecal.cli import COMMANDS
+    code = ("import contextlib, io, sys\nfrom planecal.cli import COMMANDS, main\n"
+            "codes = []\n"
+            "for argv in [[c, '--help'] for c in COMMANDS] + [['calibrate', '--bogus']]:\n"
+            "    out, err = io.StringIO(), io.StringIO()\n"
+            "    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):\n"
+            "        codes.append(main(argv))\n"
+            "runs = [m for m in sys.modules if m.startswith('planecal.cli.')\n"
+            "        and not m.startswith('planecal.cli.parsers')]\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'matplotlib', 'numba', 'planecal.core.model',\n"
+            "                     'planecal.identification.pipeline') if m in sys.modules]\n"
+            "print(codes, sorted(runs), heavy)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    assert out.strip() == f"{[0] * len(COMMANDS) + [2]} [] []", out

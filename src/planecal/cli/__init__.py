@@ -1,8 +1,11 @@
 """The ``planecal`` command line.
 
-Each subcommand lives in its own module ``planecal.cli.<name>`` with ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``; only the module of the command that
-runs is imported (``planecal --help`` imports none, so it stays fast). A user mistake
+Each subcommand has two modules: its options, ``planecal.cli.parsers.<name>`` with ``HELP``
+and ``add_arguments(parser)`` (argparse and numpy-free constants only), and its run,
+``planecal.cli.<name>`` with ``run(args) -> int`` (the library calls and the printing).
+``planecal --help`` imports no command module; ``planecal COMMAND --help`` and a usage
+error import only that command's options, so neither pays for numpy, scipy or the
+pipeline; the run module is imported once the arguments are parsed. A user mistake
 (``PlanecalError``) prints one line on stderr and exits 2; Ctrl-C exits 130 and leaves
 earlier outputs intact. A command's outputs are written all together at its end, or none
 of them (``planecal.data.io.output_set``): a run that refuses leaves no new file.
@@ -93,8 +96,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The parser; with ``command`` only that command's module is imported (and none for
-    an unknown one or ''), without it every command's."""
+    """The parser; with ``command`` only that command's options module is imported (and
+    none for an unknown one or ''), without it every command's. No run module is imported."""
     parser = _Parser(prog="planecal", description=DESCRIPTION,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"planecal {__version__}")
@@ -104,11 +107,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if command is not None and name != command:
             sub.add_parser(name, help=line)
             continue
-        mod = importlib.import_module(f"planecal.cli.{name.replace('-', '_')}")
-        p = sub.add_parser(name, help=line, description=mod.HELP)
-        mod.add_arguments(p)
+        module = name.replace("-", "_")
+        options = importlib.import_module(f"planecal.cli.parsers.{module}")
+        p = sub.add_parser(name, help=line, description=options.HELP)
+        options.add_arguments(p)
         _show_defaults(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_module=f"planecal.cli.{module}")  # its run, imported by main()
     return parser
 
 
@@ -134,17 +138,20 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as err:  # argparse: --help (0) or a usage error (2, one line)
         return int(err.code or 0) if isinstance(err.code, int | None) else 2
     args._argv = list(sys.argv[1:] if argv is None else argv)
+    # the command's run module, only now that the arguments parsed: '--help' and a usage
+    # error never import the library (numpy, scipy, the pipeline)
+    run = importlib.import_module(args._module).run
     if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
         _terminate_as_interrupt()
     # every output of the command, or none (issue 26): at module top the import would cost
-    # 'planecal --help' numpy; here the command's module has already imported it
+    # 'planecal --help' numpy; the command's run module imports it anyway
     from planecal.data.io import output_set
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             with output_set():
-                rc = int(args._run(args) or 0)
+                rc = int(run(args) or 0)
         except PlanecalError as err:
             print(f"planecal: error: {cli_wording(' '.join(str(err).split()))}",
                   file=sys.stderr)  # one line

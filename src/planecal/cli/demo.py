@@ -33,15 +33,6 @@ from planecal.studies.experiment import (
 from planecal.studies.handover import pipeline_run, touches_of, tracker_points
 from planecal.studies.scalestudy import scale_length_study, scale_study_text
 
-HELP = "simulate and calibrate the paper's PUMA 560 experiment (Table 1 + Table 3)"
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="demo_out", metavar="DIR",
-                   help="output directory (default demo_out)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()

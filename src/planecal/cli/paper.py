@@ -14,17 +14,6 @@ from planecal.core.limits import seed_option
 from planecal.output.paper_report import HEADLINE, write_report
 from planecal.studies.paper import RUNS, reproduce
 
-HELP = ("reproduce the paper (Tables 1-4, Figures 1 and 3, sections 5.1-5.3) in simulation; "
-        "writes DIR/index.md with PNGs")
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--quick", action="store_true",
-                   help="2 runs and a reduced pose study (a few seconds, for CI)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quiet", action="store_true")
-
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()

@@ -9,15 +9,6 @@ from planecal.data.io import check_outputs
 from planecal.errors import InputError
 from planecal.output.htmlreport import load_result, report_files, write_report
 
-HELP = "write the self-contained HTML report (and PNGs) of a calibration RESULT.json"
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("result", metavar="RESULT.json", help="result of planecal calibrate --out")
-    p.add_argument("--out", metavar="DIR",
-                   help="directory for report.html and the PNGs (default: beside RESULT.json)")
-    p.add_argument("--quiet", action="store_true")
-
 
 def run(args: argparse.Namespace) -> int:
     doc = load_result(args.result)

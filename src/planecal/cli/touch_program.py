@@ -11,7 +11,6 @@ from planecal.core.problem import Touches
 from planecal.design.clearance import KeepOut
 from planecal.errors import InputError
 from planecal.output.program import (
-    FORMATS,
     ProgramSettings,
     ProgramTargets,
     check_program_format,
@@ -21,15 +20,6 @@ from planecal.output.program import (
     urscript,
 )
 from planecal.robot.describe import RobotDescription
-
-
-def add_program_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--program", choices=FORMATS,
-                   help="also write the planned touches as a programme: urscript (Universal "
-                        "Robots arms only: approach, guarded move, record, retract) or json "
-                        "(joint targets and approach vectors for other controllers or "
-                        "MoveIt); only touches whose programme keeps clear are planned")
-    p.add_argument("--program-out", metavar="FILE", help="the programme file (with --program)")
 
 
 def check_program_args(args: argparse.Namespace) -> None:

@@ -62,6 +62,7 @@ from planecal.core.limits import MAX_BAG_MESSAGES, MAX_INPUT_MB, MAX_TOUCHES, ch
 from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data.bagdecode import Decoder, printable, short_error
+from planecal.data.defaults import AXES
 from planecal.data.validate import (
     FAR_PLANE_MAX_FRACTION,
     FAR_PLANE_MIN_MM,
@@ -81,7 +82,6 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 WRENCH = "geometry_msgs/msg/Wrench"
 STRING = "std_msgs/msg/String"
-AXES = ("x", "y", "z", "+x", "+y", "+z", "-x", "-y", "-z")
 MODES = ("trigger", "wrench", "still")
 
 MAX_MESSAGE_BYTES = 1 << 20

@@ -37,16 +37,12 @@ from planecal.core.kinematics import chain
 from planecal.core.limits import float_option
 from planecal.core.model import Model
 from planecal.data.describesim import TouchSide
+from planecal.design.defaults import BODY_CLEARANCE_MM, PLANE_CLEARANCE_MM
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription, description_frames
 
 FloatArray = npt.NDArray[np.float64]
 
-BODY_CLEARANCE_MM = 150.0
-"""Default radius kept clear about the first joint axis (mm): the base and first column."""
-PLANE_CLEARANCE_MM = 20.0
-"""Default clearance of the tip, approach point, joint origins and flange from the planes
-(mm, on the robot's side)."""
 APPROACH_MM = 50.0
 """Default approach distance above a touch along the plane normal (mm), as
 ``output.program.ProgramSettings``."""

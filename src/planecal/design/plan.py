@@ -19,6 +19,7 @@ from planecal.core.problem import Touches
 from planecal.data.describesim import TouchSide, simulate_description
 from planecal.data.simulate import TouchPlan, candidate_poses
 from planecal.design.clearance import KeepOut, description_arm, model_arm, violations
+from planecal.design.defaults import DESCRIPTION_TILT_DEG
 from planecal.design.parallel import map_tasks
 from planecal.design.poses import PoseStudy, fit_trend, subset_index
 from planecal.errors import InputError, PlanecalError
@@ -32,8 +33,6 @@ FloatArray = npt.NDArray[np.float64]
 
 MODEL_TILT_DEG = 60.0
 """Default largest probe tilt from the plane normal for an identification model (deg)."""
-DESCRIPTION_TILT_DEG = 45.0
-"""Default largest probe tilt from the plane normal for a robot description (deg)."""
 
 
 def default_tilt(robot: Model | RobotDescription) -> float:

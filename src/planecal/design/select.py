@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from planecal.core.model import Model
 from planecal.core.problem import PlaneProblem, Touches
+from planecal.design.defaults import INDEX_CHOICES
 from planecal.design.plan import reasons_in_terms
 from planecal.design.poses import IntArray, Selection, select, subset_index
 from planecal.errors import InputError
@@ -29,7 +30,6 @@ from planecal.robot.describe import RobotDescription
 
 FloatArray = npt.NDArray[np.float64]
 
-INDEX_CHOICES = ("O1", "O2", "O3", "O4", "O5")
 RANDOM_REFERENCE = 200
 """Random subsets of the same size drawn as the 'random choice' reference."""
 

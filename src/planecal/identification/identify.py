@@ -22,6 +22,7 @@ from planecal.core.planes import multi_plane_loop, normal_of
 from planecal.core.problem import PlaneProblem, is_length
 from planecal.core.solver import LoopFunction, LoopProblem, LoopSolution, MemoLoop, solve
 from planecal.errors import IdentifiabilityError, InputError
+from planecal.identification.defaults import METHODS
 from planecal.identification.observability import (
     clearly_identifiable,
     identifiability,
@@ -30,7 +31,6 @@ from planecal.identification.observability import (
 
 FloatArray = npt.NDArray[np.float64]
 
-METHODS = ("nls", "ilm")
 DEFAULT_PRIOR_STD = (2.0, 2e-3)  # mm, rad: the paper's 0.002 (rad, m)
 NO_PRIOR_FACTOR = 1e4
 

@@ -26,17 +26,11 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.problem import PlaneProblem, to_display
 from planecal.errors import InputError
+from planecal.identification.defaults import DEFAULT_THRESHOLD, LOSSES, MODES
 from planecal.identification.identify import Calibration, check_identifiable, identify
 
 FloatArray = npt.NDArray[np.float64]
 
-MODES = ("report", "remove")
-LOSSES = ("cauchy", "huber", "soft_l1")
-DEFAULT_THRESHOLD = 4.5
-"""|z| above this flags a touch. For normal noise, a 0.07% chance of a false flag among 100
-clean touches; in 20 simulated clean paper-like data sets (100 touches) the largest |z| was
-4.19, so 4.0 would flag natural touches now and then. A 3 mm error at sigma 0.25 mm is
-z ~ 12."""
 _TUNING = {"cauchy": 2.385, "huber": 1.345, "soft_l1": 1.345}
 """f_scale / s of each loss: 95% efficiency at the normal distribution."""
 

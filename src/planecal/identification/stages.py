@@ -26,9 +26,9 @@ from planecal.core.problem import PlaneProblem, Touches, is_length
 from planecal.errors import IdentifiabilityError, InputError, PlanecalError
 from planecal.identification.assemble import Assembled, assemble
 from planecal.identification.conflict import Weighting, prior_conflict, weigh_touches
+from planecal.identification.defaults import PIPELINE_METHODS, PROBE_REPEATABILITY_MM
 from planecal.identification.identify import (
     DEFAULT_PRIOR_STD,
-    METHODS,
     Calibration,
     did_not_fit,
     identify,
@@ -57,8 +57,6 @@ FloatArray = npt.NDArray[np.float64]
 AUTO_FIX_SIGMA = 0.1
 """Plane noise (mm) assumed by auto-fix when none is given: a direction whose one-std
 displacement under this noise exceeds 1 m or 1 rad is fixed (observability's noise test)."""
-PIPELINE_METHODS = ("auto", *METHODS, "map")
-"""Methods of ``calibrate``: the engine's ('nls', 'ilm'), 'map' and 'auto'."""
 GUARD_PLANE_SIGMA = 0.25
 """Plane noise (mm) the guard's ILM fallback assumes when none is given (the order of the
 touch scatter of an industrial probe; the paper's sigma_plane)."""
@@ -68,11 +66,6 @@ sample of this many (seeded by ``guard_seed``): the plane-noise estimate and the
 conflict weighting of a tolerance-prior fit, and the guard's folds. The fit itself always
 uses every touch (warm-started at the sample's solution). 20,000 touches estimate the plane
 noise to 0.5% and a held-out RMS to about 1%."""
-PROBE_REPEATABILITY_MM = 0.05
-"""Default repeatability of one touch (mm, one sigma): the probe's own (1-5 um for a touch
-probe) and the robot's (ISO 9283 pose repeatability, 20-50 um for industrial arms) together,
-at the conservative end; the Motoman's touches repeat to 0.02 mm. Misfit beyond it is
-unmodelled error (``identification.trust``). Measure yours: touch one point ten times."""
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,7 @@ from planecal.design.approach import (  # re-exported: the programme's public na
 )
 from planecal.design.clearance import KeepOut
 from planecal.errors import InputError
+from planecal.output.defaults import PROGRAM_FORMATS
 from planecal.robot.describe import RobotDescription
 from planecal.robot.ur import description_not_ur, not_universal_robot
 
@@ -53,7 +54,7 @@ __all__ = ["FORMATS", "JSON_FORMAT", "FreeMoves", "ProgramSettings", "ProgramTar
 
 FloatArray = npt.NDArray[np.float64]
 
-FORMATS = ("urscript", "json")
+FORMATS = PROGRAM_FORMATS
 JSON_FORMAT = "planecal touch programme 1"
 
 

@@ -23,6 +23,7 @@ from planecal.identification.pipeline import CalibrationRun
 from planecal.identification.points import PointCalibration
 from planecal.identification.robust import outlier_dict
 from planecal.identification.uncertainty import FRAME_STATEMENT, MIRROR_STATEMENT
+from planecal.output.defaults import PER_TOUCH_LIST_MAX
 from planecal.output.measured import accuracy_dict
 from planecal.output.view3d import view_data
 from planecal.robot.convert import Conversion
@@ -89,14 +90,6 @@ def _fixed_values(cal) -> dict:
     return out
 
 
-PER_TOUCH_LIST_MAX = 20_000
-"""RESULT.json lists per-touch values (``residuals_after_mm``, ``residuals_before_mm``,
-``normalised_residuals``, ``theta_corrected_deg``, the outliers' per-touch lists) for at most
-this many touches, and the test lists for at most this many test touches. Above it each of
-those keys is null and ``per_touch`` holds their summaries (``residual_summary``); the full
-lists go to a side file on request (``per_touch_table``, ``planecal calibrate
---residuals-out``). At 20,000 touches the lists are ~1.5 MB of JSON; at 1e6, ~150 MB and
-most of the run's time, for numbers no reader can take in one by one."""
 HISTOGRAM_BINS = 50
 
 

@@ -34,14 +34,12 @@ from planecal import __version__
 from planecal.core.model import Model
 from planecal.data.io import write_text
 from planecal.errors import InputError
+from planecal.output.defaults import EXPORT_FORMATS
 from planecal.robot.convert import Conversion
 from planecal.robot.describe import RobotDescription, description_to_yaml
 from planecal.robot.export import to_description
 from planecal.robot.ur import check_ur_hash, description_not_ur, ur_kinematics_yaml
 from planecal.robot.urdf import description_to_urdf, patch_urdf, patched_tool
-
-EXPORT_FORMATS = ("dh", "standard_dh", "modified_dh", "dh_common_normal", "urdf",
-                  "urdf_calibration", "ur")
 
 BASE_NOTE = ("base: {xyz: [x, y, z] mm, rpy: [roll, pitch, yaw] deg} (written when not the "
              "identity) is the transform from the robot base frame to frame 0, R = Rz(yaw) "

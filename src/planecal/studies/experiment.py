@@ -8,7 +8,6 @@ noise draw at fixed poses and compares reported and empirical uncertainty.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -280,10 +279,6 @@ def montecarlo(setup: ExperimentSetup, trials: int, rng: np.random.Generator, *,
             converged=int(sum(o[meth][5] for o in outs)),
         )
     return MonteCarlo(setup=setup, summaries=summaries)
-
-
-def default_jobs() -> int:
-    return max(1, os.cpu_count() or 1)
 
 
 def ilm_problem(exp: Experiment, start: Model | None = None) -> PlaneProblem:
