@@ -6,8 +6,10 @@ import stat
 
 import numpy as np
 import pytest
+import yaml
 
 from planecal.cli import main
+from planecal.core.model import Model
 from planecal.core.problem import Touches
 from planecal.data import io as pio
 from planecal.data.io import (
@@ -22,7 +24,7 @@ from planecal.data.io import (
     write_touches,
 )
 from planecal.errors import InputError
-from planecal.robot.builtin import builtin_text
+from planecal.robot.builtin import builtin_doc, builtin_names, builtin_text
 
 
 class _HalfThenInterrupt:
@@ -290,3 +292,12 @@ def test_an_output_of_the_run_reads_back_before_the_set_ends(tmp_path):
         assert read_output(tmp_path / "f.png") == b"second"
         assert read_output(tmp_path / "old.png") is None
     assert read_output(tmp_path / "f.png") == b"second"
+
+
+def test_builtin_documents_are_the_safe_load_documents():
+    """The built-ins are parsed with libyaml when installed: the same documents as
+    ``yaml.safe_load``, and a built-in model is the same model through load_robot."""
+    for name in builtin_names():
+        assert builtin_doc(name) == yaml.safe_load(builtin_text(name)), name
+    robot, model = pio.load_robot("puma560"), load_model("puma560")
+    assert isinstance(robot, Model) and pio.model_to_dict(robot) == pio.model_to_dict(model)

@@ -6,11 +6,14 @@ predicted error (identification.uncertainty), refusals judged on the fitted resu
 (identification.plausibility), and the wrong-separation and wide-range PUMA cases.
 """
 
+import itertools
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 from scipy.special import chdtri
 
 from planecal.cli import main
@@ -22,6 +25,8 @@ from planecal.identification.plausibility import ImplausibleError
 from planecal.identification.stages import CalibrationOptions
 from planecal.identification.trust import (
     GROSS_UNMODELLED_MM,
+    PAIR_BLOCK,
+    near_pairs,
     noise_check,
     outside_span,
     touched_span,
@@ -330,3 +335,22 @@ def test_touches_repeated_with_their_errors_count_once(ur5_run):
     w = run.weighting
     assert w is not None and w.before is not None and w.before.fires
     assert 40 <= tiled.count / w.factor**2 <= 200
+
+
+def test_near_pairs_are_every_pair_within_the_radius_once():
+    """The split's neighbour pairs: the same set as a k-d tree's and as every pair checked
+    one by one, each pair once (i < j), sorted; duplicates, ties along the sweep coordinate,
+    and one or no rows included."""
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(300, 6)) * 15.0
+    x[10] = x[20]  # a duplicate row
+    x[30:40, 0] = x[30, 0]  # ties in the sweep coordinate
+    want = [(i, j) for i, j in itertools.combinations(range(len(x)), 2)
+            if math.dist(x[i], x[j]) <= 20.0]
+    got = near_pairs(x, 20.0)
+    assert got.dtype == np.intp and got.shape == (len(want), 2)
+    assert [tuple(p) for p in got] == want and (10, 20) in want
+    big = rng.normal(size=(5 * PAIR_BLOCK + 7, 6)) * 40.0
+    tree = cKDTree(big).query_pairs(20.0, output_type="ndarray")
+    assert {tuple(p) for p in near_pairs(big, 20.0)} == {tuple(p) for p in tree}
+    assert near_pairs(x[:1], 20.0).shape == near_pairs(x[:0], 20.0).shape == (0, 2)

@@ -39,7 +39,7 @@ from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
 from planecal.core.names import check_name, one_line, yaml_quoted
 from planecal.core.problem import Touches, to_display
 from planecal.errors import InputError
-from planecal.robot.builtin import builtin_names, builtin_text
+from planecal.robot.builtin import builtin_doc, builtin_names
 from planecal.robot.describe import RobotDescription, is_description_doc, referenced_files
 from planecal.robot.load import description_from_dict
 
@@ -659,7 +659,7 @@ def load_model(spec: str | os.PathLike) -> Model:
     """Load a model: a built-in name (``'puma560'``) or a YAML path."""
     s = str(spec)
     if s in builtin_names() and not Path(s).exists():
-        return model_from_dict(yaml.safe_load(builtin_text(s)), f"<built-in {s}>")
+        return model_from_dict(builtin_doc(s), f"<built-in {s}>")
     if not Path(s).is_file():
         raise InputError(
             f"{s}: no such model file or built-in robot (built-ins: {', '.join(builtin_names())})"
@@ -1006,7 +1006,9 @@ def load_robot(spec: str | os.PathLike) -> Model | RobotDescription:
     s = str(spec)
     source = s
     if s in builtin_names() and not Path(s).exists():
-        doc, source = yaml.safe_load(builtin_text(s)), f"<built-in {s}>"
+        doc, source = builtin_doc(s), f"<built-in {s}>"
+        if not is_description_doc(doc):  # an identification model: the same parse
+            return model_from_dict(doc, source)
     elif Path(s).is_file() and s.endswith((".yaml", ".yml")):
         doc, lines = _parse_yaml(_read_text(s), s)
         if not is_description_doc(doc):  # an identification model: the same parse

@@ -46,6 +46,8 @@ NEAR_MIN_PAIRS = 20
 as the robot's (the conservative side)."""
 SPLIT_MAX_TOUCHES = 2000
 """Most touches the split looks at (evenly spaced in the data's order beyond that)."""
+PAIR_BLOCK = 128
+"""Rows per block of ``near_pairs`` (a block's differences: 128 x 2000 x 6 floats, 12 MB)."""
 GROSS_CAUSES = ("a wrong --separation or held length (--fix), a bad touch (try --outliers "
                 "remove), a plane that is not flat or moved during the run, a loose probe, or "
                 "touches of two planes under one label")
@@ -152,11 +154,8 @@ def unmodelled_split(unmodelled_mm: float, residuals: FloatArray, theta: FloatAr
 
     The residual correlation of pairs of touches on one plane within ``NEAR_DEG`` of each
     other (the variogram's nugget against its sill: the correlated part is the smooth one).
-    Linear in the touches: at most ``SPLIT_MAX_TOUCHES`` are looked at, neighbours found with
-    a k-d tree (scipy).
+    Linear in the touches: at most ``SPLIT_MAX_TOUCHES`` are looked at (``near_pairs``).
     """
-    from scipy.spatial import cKDTree  # only here: keeps the import of planecal light
-
     r = np.asarray(residuals, dtype=float)
     th = np.degrees(np.asarray(theta, dtype=float))
     pi = np.asarray(plane_index)
@@ -170,7 +169,7 @@ def unmodelled_split(unmodelled_mm: float, residuals: FloatArray, theta: FloatAr
         if sel.size < 2:
             continue
         rk = r[sel] - r[sel].mean()
-        pr = cKDTree(th[sel]).query_pairs(NEAR_DEG, output_type="ndarray")
+        pr = near_pairs(th[sel], NEAR_DEG)
         if len(pr):
             num += float(np.sum(rk[pr[:, 0]] * rk[pr[:, 1]]))
             pairs += len(pr)
@@ -181,6 +180,33 @@ def unmodelled_split(unmodelled_mm: float, residuals: FloatArray, theta: FloatAr
     robot = math.sqrt(rho) * unmodelled_mm
     return UnmodelledSplit(robot, math.sqrt(max(unmodelled_mm**2 - robot**2, 0.0)), rho,
                            pairs)
+
+
+def near_pairs(x: FloatArray, radius: float) -> npt.NDArray[np.intp]:
+    """(k, 2) index pairs i < j of the rows of ``x`` (n, d) at Euclidean distance <= ``radius``,
+    sorted (by i, then j).
+
+    A sweep along the first coordinate: the rows sorted by it, each block of ``PAIR_BLOCK``
+    rows is compared with the rows after it that lie within ``radius`` in that coordinate.
+    Bounded by the caller (``SPLIT_MAX_TOUCHES`` rows); a k-d tree (scipy.spatial, ~0.1 s to
+    import) would cost a small calibration more than it saves."""
+    x = np.asarray(x, dtype=float)
+    order = np.argsort(x[:, 0], kind="stable") if len(x) else np.empty(0, dtype=np.intp)
+    xs = x[order]
+    key = xs[:, 0]
+    r2 = radius * radius
+    found = [np.empty((0, 2), dtype=np.intp)]
+    for start in range(0, len(xs), PAIR_BLOCK):
+        block = xs[start:start + PAIR_BLOCK]
+        stop = int(np.searchsorted(key, block[-1, 0] + radius, side="right"))
+        d2 = np.zeros((len(block), stop - start))
+        for k in range(x.shape[1]):  # coordinate by coordinate: no (b, n, d) temporary
+            d2 += np.subtract.outer(block[:, k], xs[start:stop, k]) ** 2
+        i, j = np.nonzero(d2 <= r2)
+        after = j > i  # column j is sorted row start + j: each pair once
+        found.append(np.column_stack([i[after], j[after]]) + start)
+    pairs = np.sort(order[np.concatenate(found)], axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp, copy=False)
 
 
 def chi2_by_construction(cal: Calibration, estimated: bool, weighting: Weighting | None

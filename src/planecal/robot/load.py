@@ -11,7 +11,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from planecal.core.limits import (
     MAX_JOINTS,
@@ -22,7 +21,7 @@ from planecal.core.limits import (
 )
 from planecal.core.names import JOINT_NAME_FORBIDDEN, check_name, one_line
 from planecal.errors import InputError
-from planecal.robot.builtin import builtin_names, builtin_text
+from planecal.robot.builtin import builtin_doc, builtin_names
 from planecal.robot.describe import (
     _DESC_KEYS,
     _MOD_ROW,
@@ -158,7 +157,7 @@ def load_description(spec: str | os.PathLike) -> RobotDescription:
     """Load a description: a built-in name (``'motoman_right'``, ``'ur5'``, ...) or a YAML path."""
     s = str(spec)
     if s in builtin_names() and not Path(s).exists():
-        doc = yaml.safe_load(builtin_text(s))
+        doc = builtin_doc(s)
         if not is_description_doc(doc):
             raise InputError(f"built-in '{s}' is an identification model, not a description; "
                              "load it with planecal.data.io.load_model")
