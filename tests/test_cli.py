@@ -1,6 +1,7 @@
 """End-to-end through the planecal command."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -96,3 +97,35 @@ def test_command_help_and_usage_errors_import_no_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120).stdout
     assert out.strip() == f"{[0] * len(COMMANDS) + [2]} [] []", out
+
+
+def test_the_command_ends_without_teardown_but_with_its_output(tmp_path):
+    """``planecal`` as a process ends at once after its run (no interpreter teardown): its
+    piped stdout and stderr arrive whole, its files are written, the atexit handlers ran,
+    and the exit code is the run's (0, 2 for a refused input)."""
+    import subprocess
+    import sys
+
+    data = tmp_path / "t.csv"
+    assert main(["simulate", "--robot", "puma560", "--grid", "4x6", "--random", "12",
+                 "--seed", "1", "--out", str(data), "--quiet"]) == 0
+    code = ("import atexit, os, sys\n"
+            "atexit.register(lambda: open(os.environ['MARK'], 'w').write('ran'))\n"
+            "from planecal.cli import main\nsys.argv[0] = 'planecal'\nsys.exit(main())\n")
+
+    def run(*argv: str, mark: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                              text=True, timeout=300, env={**os.environ, "MARK": mark})
+
+    out = tmp_path / "R.json"
+    ok = run("calibrate", "--robot", "puma560", "--data", str(data), "--fix", "a2",
+             "--plane-noise-mm", "0.25", "--no-guard", "--out", str(out),
+             mark=str(tmp_path / "ok"))
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.splitlines()[-1] == f"wrote {out}" and "decision:" in ok.stdout
+    assert json.loads(out.read_text())["poses"] == 36
+    assert (tmp_path / "ok").read_text() == "ran"
+    bad = run("calibrate", "--robot", "puma560", "--data", str(tmp_path / "none.csv"),
+              mark=str(tmp_path / "bad"))
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+    assert bad.stderr.startswith("planecal: error:") and (tmp_path / "bad").exists()

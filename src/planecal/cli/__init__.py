@@ -22,6 +22,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import atexit  # noqa: E402
 import importlib  # noqa: E402
 import re  # noqa: E402
 import signal  # noqa: E402
@@ -132,6 +133,41 @@ def _command_of(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``planecal`` with ``argv`` (default: the command line) and return its exit code.
+
+    As the command itself (``argv`` None), a finished run ends the process at once
+    (``_exit_without_teardown``)."""
+    rc = _main(argv)
+    if argv is None:
+        _exit_without_teardown(rc)
+    return rc
+
+
+def _exit_without_teardown(rc: int) -> None:
+    """End the process with ``rc`` now: stdout and stderr flushed, the atexit handlers run
+    (logging, temporary directories, multiprocessing, coverage), but not the interpreter's
+    teardown of every module and object, which takes 0.1-0.15 s once scipy is loaded
+    (benchmarks/RESULTS.md) and has nothing left to do: every output is written and closed
+    by then (``output_set``). Left to Python (a return) when another thread still runs, or
+    when a flush fails (a closed pipe), so those keep Python's own handling."""
+    run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
+    if run_exitfuncs is None or threading.active_count() > 1:
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(rc)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser(_command_of(list(sys.argv[1:] if argv is None else argv)))
     try:
         args = parser.parse_args(argv)
