@@ -79,6 +79,28 @@ class MemoLoop:
 
 
 @dataclass(frozen=True)
+class RowLoop:
+    """A loop function that can also be evaluated on a range of its rows: ``rows(a, b)`` is
+    the loop function of rows a..b-1 (theta (b - a, n)), which a blocked fit (``solve``
+    above ``BLOCKED_ROWS`` equations) calls block by block. Loop functions whose rows carry
+    data of their own (the plane label of each touch) need it; without it a fit is never
+    blocked."""
+
+    g: LoopFunction
+    rows: Callable[[int, int], LoopFunction]
+
+    def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
+        return self.g(phi, theta)
+
+
+def row_loop(g: LoopFunction, a: int, b: int) -> LoopFunction | None:
+    """The loop function of rows a..b-1 of ``g`` (a ``RowLoop``, or a ``MemoLoop`` of one;
+    never memoised), or None when ``g`` cannot be evaluated by rows."""
+    inner = g.g if isinstance(g, MemoLoop) else g
+    return inner.rows(a, b) if isinstance(inner, RowLoop) else None
+
+
+@dataclass(frozen=True)
 class LoopProblem:
     """A set of loop equations with its measurements and noise model.
 
@@ -137,6 +159,9 @@ class LoopSolution:
     misclosure : (m, C) f_i(x_bar_i, phi) at the measured values.
     normalised : (m, C) misclosure whitened by W_i (unit variance if the model is right).
     iterations : int; converged : bool; message : str
+    blocked : the fit was blocked (``BLOCKED_ROWS``): ``D`` is then empty, (0, N), never
+        held; ``r_factor`` (N, N) is its triangular factor (D^T D = R^T R: ``blocked_r``)
+        and ``normal`` the whitened normal equations at the solution.
     """
 
     phi: FloatArray
@@ -154,6 +179,164 @@ class LoopSolution:
     iterations: int
     converged: bool
     message: str
+    blocked: bool = False
+    r_factor: FloatArray | None = None
+    normal: Normal | None = None
+
+
+@dataclass(frozen=True)
+class Normal:
+    """The whitened normal equations of an evaluation at phi (W = L^-1, K of the free
+    parameters): G = sum (W K)^T W K (N, N), t = sum (W K)^T W e (N,), ee = sum (W e)^2,
+    with e = g - y_bar (m, C), mm, kept whole (m C floats, not m C N)."""
+
+    G: FloatArray
+    t: FloatArray
+    ee: float
+    e: FloatArray
+    G_all: FloatArray | None = None
+    """(N_all, N_all) the same sum over every parameter's column (free or not; None when
+    the loop function returns the free columns only)."""
+
+
+BLOCKED_ROWS = 200_000
+"""Above this many equations a fit with exact joints (NLS, MAP) is blocked: each
+evaluation runs over ``BLOCK_ROWS`` rows at a time and keeps only its normal equations
+(``Normal``) and residuals, never the (m, N) Jacobian (216 MB at 1e6 touches and 27
+columns, of which the full path holds several). The steps are the same normal equations;
+the statistics come from the (N, N) triangular factor of the stacked system, by Householder
+QR over the blocks (``blocked_qr``) or, where that is as exact, the Gram matrix's Cholesky
+factor. Where a step or the covariance needs the stacked system itself (a Cholesky factor
+refused), its triangular factor stands for it: the same minimisers, singular values and
+right vectors."""
+BLOCK_ROWS = 32_768
+"""Rows per block of a blocked evaluation: 7 MB of Jacobian at 27 columns, within the
+cache-friendly range of BLAS products (16k-128k rows took the same time per row)."""
+
+
+def is_blocked(equations: int) -> bool:
+    """A fit of this many equations (with exact joints) is blocked: ``BLOCKED_ROWS``."""
+    return equations > BLOCKED_ROWS
+
+
+class Unblocked(Exception):
+    """A blocked fit met a step or covariance that needs the stacked system: redo it whole."""
+
+
+def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+                     free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, *,
+                     k_free_only: bool = False, block: int | None = None) -> Normal:
+    """``Normal`` of the loop function ``g`` (a ``RowLoop``) at ``phi`` over the rows of
+    ``theta`` (m, n), block by block; ``L`` (C,) the output noise std (W = diag(1 / L)).
+    Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    block = BLOCK_ROWS if block is None else block
+    m = theta.shape[0]
+    GA: FloatArray | None = None
+    tA: FloatArray | None = None
+    ee = 0.0
+    e = np.empty_like(y_bar, dtype=float)
+    w = 1.0 / np.asarray(L, dtype=float)  # W = diag(w), (C,)
+    for a in range(0, m, block):
+        b = min(a + block, m)
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        out, K_all, _ = gb(phi, theta[a:b])
+        eb = out - y_bar[a:b]
+        e[a:b] = eb
+        for c in range(K_all.shape[1]):  # every column: no copy of the free ones
+            Kc = K_all[:, c, :]
+            wc2 = float(w[c] if w.size > 1 else w[0]) ** 2
+            GAc, tAc = (Kc.T @ Kc) * wc2, (Kc.T @ eb[:, c]) * wc2
+            GA = GAc if GA is None else GA + GAc
+            tA = tAc if tA is None else tA + tAc
+            ee += float(eb[:, c] @ eb[:, c]) * wc2
+    assert GA is not None and tA is not None
+    if k_free_only:
+        return Normal(G=GA, t=tA, ee=ee, e=e)
+    return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e, G_all=GA)
+
+
+def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
+                      block: int | None = None) -> FloatArray:
+    """(m, C) outputs g(theta; phi) of a ``RowLoop``, block by block (no (m, N) Jacobian
+    held). Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    block = BLOCK_ROWS if block is None else block
+    parts = []
+    for a in range(0, theta.shape[0], block):
+        b = min(a + block, theta.shape[0])
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        parts.append(gb(phi, theta[a:b])[0])
+    return np.concatenate(parts) if parts else np.zeros((0, 1))
+
+
+def outputs(g: LoopFunction, phi: FloatArray, theta: FloatArray) -> FloatArray:
+    """(m, C) outputs g(theta; phi): block by block for a ``RowLoop`` (no (m, N) Jacobian
+    held at once), else in one evaluation."""
+    return (blocked_residuals(g, phi, theta) if row_loop(g, 0, 1) is not None
+            else g(phi, theta)[0])
+
+
+GRAM_COND_LIMIT = 1e3
+"""Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
+Gram matrix stands for the matrix's own triangular factor: the singular values then carry
+a relative error of ~eps cond^2 (2e-10 here)."""
+
+
+def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+               free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, *,
+               S: FloatArray | None = None, d: FloatArray | None = None,
+               k_free_only: bool = False, block: int | None = None) -> FloatArray:
+    """Upper-triangular R of the stacked whitened blocks A_b = W K_b (N columns), or, with
+    the column scale ``S`` and ``d`` = phi_bar - phi (free) given, of the augmented
+    [W K_b S | -(W e_b + W K_b d)] (N + 1 columns: R[:N, N] is Q^T b), at ``phi``.
+
+    Householder QR block by block: R of [R; A_b] after each block (the sequential TSQR),
+    as stable as one QR of the whole stacked matrix and with its R up to the signs of the
+    rows. One evaluation pass. Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    block = BLOCK_ROWS if block is None else block
+    N = free.size
+    R: FloatArray | None = None
+    for a in range(0, theta.shape[0], block):
+        b = min(a + block, theta.shape[0])
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        out, K_all, _ = gb(phi, theta[a:b])
+        K = K_all if k_free_only else K_all[:, :, free]
+        A = _apply_winv(L, K).reshape(-1, N)
+        if S is not None and d is not None:
+            We = _apply_winv(L, (out - y_bar[a:b])[:, :, None]).reshape(-1)
+            A = np.column_stack([A * S, -(We + A @ d)])
+        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
+    assert R is not None
+    return R
+
+
+GRAM_COND_LIMIT = 1e3
+"""Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
+Gram matrix stands for the matrix's own triangular factor: the singular values then carry
+a relative error of ~eps cond^2 (2e-10 here)."""
+
+
+def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
+              free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, G: FloatArray, *,
+              k_free_only: bool = False, block: int | None = None) -> FloatArray:
+    """(N, N) upper-triangular R with R^T R = D^T D, D = the stacked whitened Jacobian
+    blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
+    ``phi``): the Cholesky factor of G where D's unit-column condition number is below
+    ``GRAM_COND_LIMIT`` (no evaluation), else ``blocked_qr`` (one pass)."""
+    nr = np.sqrt(np.diag(G))
+    if np.all(nr > 0):
+        Gu = G / np.outer(nr, nr)
+        c, info = _potrf(Gu, lower=False)
+        if info == 0:
+            lam = np.linalg.eigvalsh(Gu)
+            if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:  # the Gram's own factor is exact enough
+                return cast(FloatArray, np.triu(c) * nr)
+    return blocked_qr(g, phi, theta, free, y_bar, L, k_free_only=k_free_only, block=block)
 
 
 def _whiten(Jq: FloatArray, sigma_theta: FloatArray,
@@ -268,8 +451,9 @@ is taken from the stacked least-squares problem (SVD) instead."""
 
 
 def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], mu: float,
-          q_k: FloatArray, WK: FloatArray, We: FloatArray, d: FloatArray,
-          S: FloatArray, cache: dict | None = None) -> FloatArray:
+          q_k: FloatArray, WK: FloatArray | None, We: FloatArray | None, d: FloatArray,
+          S: FloatArray, cache: dict | None = None,
+          stacked: Callable[[], FloatArray] | None = None, rows: int = 0) -> FloatArray:
     """(N,) argmin ||D q - b||^2 + ||P q||^2 + mu ||q - q_k||^2, with D = WK S (M, N),
     b = -(We + WK d) (M,), P = diag(prior_mask).
 
@@ -288,6 +472,9 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     for the damped retries of the same step): the same minimisers and null space, so the
     same minimum-norm step (with ``lstsq``'s cut-off of the full system). Either gives the
     step to rounding; below ``TALL_ROWS`` rows nothing changes (bit-stable small fits).
+
+    A blocked fit passes no ``WK`` and ``We`` but ``stacked``, which returns the triangular
+    factor of [D | b] over the blocks (``blocked_qr``), and its ``rows``.
     """
     H = DtD.copy()
     H.flat[::H.shape[0] + 1] += prior_mask + mu  # the diagonal
@@ -298,8 +485,8 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
         if info == 0:
             return cast(FloatArray, x)
     N = DtD.shape[0]
-    M = WK.shape[0]
-    if M > TALL_ROWS and M > N:
+    M = WK.shape[0] if WK is not None else rows  # a blocked fit: the stacked system not held
+    if WK is None or (M > TALL_ROWS and M > N):
         g = np.sqrt(np.diag(H))
         if np.all(g > 0):
             cs = _safe_cholesky(H / np.outer(g, g))
@@ -308,14 +495,20 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
                 if info == 0:
                     return cast(FloatArray, y / g)
         if cache is None or "R" not in cache:
-            Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
-                                               mode="r"))
+            if WK is None or We is None:  # a blocked fit: the factor over its blocks
+                if stacked is None:
+                    raise Unblocked("a step needs the stacked system")
+                Rb = stacked()
+            else:
+                Rb = cast(FloatArray, np.linalg.qr(np.column_stack([WK * S, -(We + WK @ d)]),
+                                                   mode="r"))
             cache = {} if cache is None else cache
             cache["R"], cache["Qtb"] = Rb[:N, :N], Rb[:N, N]
         A = np.vstack([cache["R"], np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
         rhs = np.concatenate([cache["Qtb"], np.zeros(N), np.sqrt(mu) * q_k])
         cut = np.finfo(float).eps * (M + 2 * N)  # lstsq's default for the full system
         return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=cut)[0])
+    assert We is not None  # with WK (only a blocked fit passes neither)
     A = np.vstack([WK * S, np.diag(prior_mask.astype(float)), np.sqrt(mu) * np.eye(N)])
     rhs = np.concatenate([-(We + WK @ d), np.zeros(N), np.sqrt(mu) * q_k])
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
@@ -332,8 +525,8 @@ def _safe_cholesky(H: FloatArray) -> FloatArray | None:
     return cast(FloatArray, c) if piv.min() > STEP_PIVOT_RATIO * piv.max() else None
 
 
-def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_]
-                   ) -> FloatArray:
+def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_],
+                   rows: int | None = None) -> FloatArray:
     """(N, N) posterior covariance of q, (D^T D + P^T P)^-1 (``info``), P = diag(prior_mask).
 
     By Cholesky when ``info`` is safely positive definite (``_safe_cholesky``). Otherwise
@@ -350,7 +543,9 @@ def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.b
             return cast(FloatArray, np.tril(inv) + np.tril(inv, -1).T)
     A = np.vstack([D, np.diag(prior_mask.astype(float))])
     _, s, vt = np.linalg.svd(A, full_matrices=False)
-    keep = s > s[0] * max(A.shape) * np.finfo(float).eps if s.size else s > 0
+    # ``rows``: D is the triangular factor of a stacked D of that many rows (a blocked fit)
+    size = max(A.shape) if rows is None else max(rows + D.shape[1], D.shape[1])
+    keep = s > s[0] * size * np.finfo(float).eps if s.size else s > 0
     return cast(FloatArray, (vt[keep].T / s[keep] ** 2) @ vt[keep])
 
 
@@ -396,7 +591,7 @@ def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray
 
 
 def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
-          directions: bool = True) -> LoopSolution:
+          directions: bool = True, start_normal: Normal | None = None) -> LoopSolution:
     """Run the Gauss-Helmert iteration to convergence.
 
     Each step is the Gauss-Helmert step of the method note. It is accepted when it does not
@@ -412,8 +607,19 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
     ``directions``: compute the SVD of the final scaled Jacobian (``singular_values``,
     ``right_vectors``, the error directions of paper section 5.3); when False both are empty
     (a (0,) and a (N, 0) array) and the SVD is skipped.
+
+    ``start_normal``: a blocked fit's ``Normal`` at the start (``normal_equations`` with
+    this problem's sigma_y at phi_start, or phi_bar without one), when the caller has it
+    (``identify``'s rank check): one evaluation less.
     """
     pb = problem
+    if (is_blocked(pb.y_bar.size) and not np.asarray(pb.sigma_theta).any()
+            and row_loop(pb.g, 0, 1) is not None):
+        try:
+            return _solve_blocked(pb, max_iter=max_iter, xtol=xtol, directions=directions,
+                                  start_normal=start_normal)
+        except Unblocked:
+            pass  # the stacked system is needed: the whole fit as below
     free = np.asarray(pb.free)
     m, n = pb.theta_bar.shape
     M = pb.y_bar.size  # m C equations
@@ -547,4 +753,105 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         covariance=covariance, misclosure=misclosure, normalised=normalised,
         singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
         message=message,
+    )
+
+
+def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: bool,
+                   start_normal: Normal | None = None) -> LoopSolution:
+    """``solve`` with exact joints over ``BLOCK_ROWS`` rows at a time (``BLOCKED_ROWS``).
+
+    The same iteration as ``solve`` in the exact-joint case: the same steps (``_step`` on
+    the same normal equations, summed over blocks instead of formed from the stacked
+    system), the same step control and stopping rule, so the same solution to rounding.
+    The measurement corrections are the residuals at the solution (``solve`` takes them
+    from the linearisation of the last step, which differs by the square of a step below
+    ``xtol``). Raises ``Unblocked`` where the stacked system is needed."""
+    free = np.asarray(pb.free)
+    M = pb.y_bar.size
+    sig_y = np.asarray(pb.sigma_y, dtype=float)
+    prior = np.asarray(pb.prior_std, dtype=float)
+    prior_mask = np.isfinite(prior)
+    phi_bar_f = pb.phi_bar[free]
+    _, L = _diagonal_q(sig_y)
+
+    def at(phi: FloatArray) -> Normal:
+        return normal_equations(pb.g, phi, pb.theta_bar, free, pb.y_bar, L,
+                                k_free_only=pb.k_free_only)
+
+    def merit_of(nq: Normal, phi: FloatArray, S: FloatArray) -> float:
+        q = (phi[free] - phi_bar_f) / S
+        val = float(nq.ee + np.sum((q * prior_mask) ** 2))
+        return val if np.isfinite(val) else np.inf
+
+    phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
+    converged = False
+    message = f"no convergence in {max_iter} iterations"
+    S: FloatArray | None = None
+    mu = 0.0
+    merit = np.inf
+    iterations = 0
+    nq = at(phi) if start_normal is None else start_normal
+    for it in range(1, max_iter + 1):
+        iterations = it
+        d = phi_bar_f - phi[free]
+        G = nq.G
+        h = nq.t + G @ d
+        if S is None:
+            norms = np.sqrt(np.diag(G))
+            norms = np.where(norms == 0, 1.0, norms)
+            S = np.where(prior_mask, prior, 1.0 / norms)
+            merit = merit_of(nq, phi, S)
+        q_k = (phi[free] - phi_bar_f) / S
+        DtD, Dtb = G * np.outer(S, S), -S * h
+        scale = float(np.trace(DtD)) / free.size or 1.0
+        accepted = False
+        step_cache: dict = {}
+
+        def stacked(phi: FloatArray = phi, d: FloatArray = d, S: FloatArray = S) -> FloatArray:
+            return blocked_qr(pb.g, phi, pb.theta_bar, free, pb.y_bar, L, S=S, d=d,
+                              k_free_only=pb.k_free_only)
+
+        for _ in range(30):
+            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S, step_cache,
+                      stacked=stacked, rows=M)
+            phi_c = pb.phi_bar.copy()
+            phi_c[free] = phi_bar_f + S * q
+            nq_c = at(phi_c)
+            merit_c = merit_of(nq_c, phi_c, S)
+            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
+                accepted = True
+                break
+            mu = max(10 * mu, 1e-4 * scale)
+        if not accepted:
+            message = "step control failed: no step reduces the chi-square"
+            break
+        damped = mu > 0
+        phi, nq, merit = phi_c, nq_c, merit_c
+        dq = q - q_k
+        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+            converged = True
+            message = f"converged: step change below xtol={xtol:g}"
+            break
+        mu = mu / 10 if mu > 1e-9 * scale else 0.0
+    assert S is not None
+    # statistics at the solution, from its normal equations and triangular factor
+    v_y = nq.e  # lambda_i = Q^-1 r_i, v_y = Sigma_y lambda_i = r_i with exact joints
+    q_final = (phi[free] - phi_bar_f) / S
+    chi2 = nq.ee + float(np.sum((q_final * prior_mask) ** 2))
+    info = nq.G * np.outer(S, S)
+    info[np.diag_indices_from(info)] += prior_mask
+    R = blocked_r(pb.g, phi, pb.theta_bar, free, pb.y_bar, L, nq.G,
+                  k_free_only=pb.k_free_only) * S  # of D = W K S: D^T D = R^T R
+    cov_q = _posterior_cov(info, R, prior_mask, rows=M)  # [R; P] has [D; P]'s SVD
+    covariance = (S[:, None] * cov_q) * S[None, :]
+    if directions:
+        _, s, vt = np.linalg.svd(R)
+    else:
+        s, vt = np.zeros(0), np.zeros((0, free.size))
+    return LoopSolution(
+        phi=phi, theta=pb.theta_bar.copy(), y=pb.y_bar + v_y, chi2=chi2,
+        D=np.zeros((0, free.size)), S=S, prior_mask=prior_mask, covariance=covariance,
+        misclosure=nq.e, normalised=_apply_winv(L, nq.e[:, :, None])[:, :, 0],
+        singular_values=s, right_vectors=vt.T, iterations=iterations, converged=converged,
+        message=message, blocked=True, r_factor=R, normal=nq,
     )

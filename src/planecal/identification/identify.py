@@ -20,13 +20,26 @@ from planecal.core.kinematics import tip_jacobian
 from planecal.core.model import Model, canonical_vector
 from planecal.core.planes import multi_plane_loop, normal_of
 from planecal.core.problem import PlaneProblem, is_length
-from planecal.core.solver import LoopFunction, LoopProblem, LoopSolution, MemoLoop, solve
+from planecal.core.solver import (
+    LoopFunction,
+    LoopProblem,
+    LoopSolution,
+    MemoLoop,
+    Normal,
+    blocked_residuals,
+    is_blocked,
+    normal_equations,
+    row_loop,
+    solve,
+)
 from planecal.errors import IdentifiabilityError, InputError
 from planecal.identification.defaults import METHODS
 from planecal.identification.observability import (
     clearly_identifiable,
+    gram_clearly_identifiable,
     identifiability,
     indices,
+    indices_from_r,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -92,6 +105,9 @@ class Calibration:
     planes: dict = field(default_factory=dict)  # label -> normal, offset_mm and their std
     rms_per_plane: dict = field(default_factory=dict)  # label -> RMS distance after, mm
     fixed_values: dict = field(default_factory=dict)  # held parameter -> value (mm, rad)
+    # a blocked fit (core.solver.BLOCKED_ROWS): (N_all, N_all) K^T K of every parameter at
+    # the solution over the fitted touches (mm^2/unit^2; the Jacobian itself is never held)
+    gram_all: FloatArray | None = field(default=None, repr=False, compare=False)
 
 
 def solution_phi(problem: PlaneProblem, cal: Calibration) -> FloatArray:
@@ -234,6 +250,38 @@ def _check_identifiable(problem: PlaneProblem, phi: FloatArray | None, sigma: fl
                    length_mask=problem.length_mask())
 
 
+def _check_identifiable_blocked(problem: PlaneProblem, phi: FloatArray, sigma: float | None,
+                                loop: LoopFunction,
+                                gram: tuple[FloatArray, FloatArray, float] | None = None
+                                ) -> FloatArray | None:
+    """``_check_identifiable`` of a blocked fit (``solver.BLOCKED_ROWS``): the screen on the
+    Gram matrix of the projected Jacobian, J_p^T J_p = J^T J - (J^T r)(r^T J) / r^T r, from
+    the blocks (or ``gram`` = (J^T J, J^T r, r^T r) at ``phi``, from the fit's own normal
+    equations). Where the screen cannot vouch, the full analysis runs on the whole Jacobian
+    (and names the directions). Returns the (m,) distances at ``phi`` when it evaluated
+    them, else None."""
+    sigma = problem.plane_sigma if sigma is None else sigma
+    r = None
+    if gram is None:
+        nq = normal_equations(loop, phi, problem.theta, problem.free_index(),
+                              np.zeros((problem.count, 1)), np.ones(1))
+        G, t, ee, r = nq.G, nq.t, nq.ee, nq.e[:, 0]
+    else:
+        G, t, ee = gram
+    Gp = G - np.outer(t, t) / ee if ee > 0 else G
+    if not gram_clearly_identifiable(Gp, problem.count, sigma=sigma,
+                                     length_mask=problem.length_mask()):
+        _check_identifiable(problem, phi, sigma, loop)
+    return r
+
+
+def _raw_gram(normal: Normal, sigma_y: float) -> tuple[FloatArray, FloatArray, float]:
+    """(J^T J, J^T r, r^T r) of the unwhitened distances from a plane fit's whitened normal
+    equations (W = 1 / sigma_y)."""
+    w2 = sigma_y**2
+    return normal.G * w2, normal.t * w2, normal.ee * w2
+
+
 def identifiability_of(problem: PlaneProblem, phi: FloatArray | None = None,
                        sigma: float | None = None):
     """``observability.Identifiability`` of the problem's free parameters at ``phi``.
@@ -294,20 +342,27 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
             f"free parameters (at least {N + 1}; the paper uses 100)"
         )
     g_loop = MemoLoop(problem.loop())  # each (phi, theta) evaluated once per call
-    if check_rank:
-        _check_identifiable(problem, None if start is None else np.asarray(start), None, g_loop)
+    js = problem.joint_sigma
+    exact = method == "nls" or js is None or not np.any(js)
+    # a fit the solver blocks (solver.BLOCKED_ROWS): the checks run on Gram matrices too
+    blocked = exact and is_blocked(m) and row_loop(g_loop, 0, 1) is not None
+    phi0 = problem.phi_bar if start is None else np.asarray(start, dtype=float)
     idx = problem.free_index()
+    sigma_y = np.array([float(problem.plane_sigma or 1.0)])  # ILM: given (checked above)
+    start_nq = None  # a blocked fit's normal equations at the start: the check's and the fit's
+    if check_rank and blocked:
+        start_nq = normal_equations(g_loop, phi0, theta, idx, np.zeros((m, 1)), sigma_y)
+        _check_identifiable_blocked(problem, phi0, None, g_loop,
+                                    _raw_gram(start_nq, float(sigma_y[0])))
+    elif check_rank:
+        _check_identifiable(problem, None if start is None else np.asarray(start), None, g_loop)
 
     if method == "nls":
         sigma_theta = np.zeros(n)
-        sigma_y = np.array([problem.plane_sigma or 1.0])
         prior = np.full(N, np.inf)
     else:
-        js = problem.joint_sigma
         sigma_theta = np.zeros(n) if js is None else np.broadcast_to(
             np.asarray(js, dtype=float), (n,)).copy()
-        assert problem.plane_sigma is not None  # checked above for 'ilm'
-        sigma_y = np.array([float(problem.plane_sigma)])
         prior = prior_vector(free, problem.prior_std)
         if start is not None and np.any(np.isfinite(prior)):
             raise InputError("a separate start is for a fit without a prior; with a prior, "
@@ -319,12 +374,19 @@ def identify(problem: PlaneProblem, *, method: str = "nls", max_iter: int = 50,
         y_bar=np.zeros((m, 1)), sigma_theta=sigma_theta, sigma_y=sigma_y, prior_std=prior,
         phi_start=None if warm is None or start is not None else np.asarray(warm, dtype=float),
     )
-    sol = canonical_solution(model, solve(loop, max_iter=max_iter, xtol=xtol,
-                                          directions=method == "ilm"), idx)
+    sol = canonical_solution(model, solve(
+        loop, max_iter=max_iter, xtol=xtol, directions=method == "ilm",
+        start_normal=start_nq if warm is None or start is not None else None), idx)
     if check_rank:  # again at the solution, with the noise level the fit shows
         rms = float(np.sqrt(np.mean(sol.misclosure**2)))
-        _check_identifiable(problem, sol.phi, problem.plane_sigma or max(rms, 1e-12), g_loop)
-    return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop)
+        sig = problem.plane_sigma or max(rms, 1e-12)
+        if sol.blocked and sol.normal is not None:
+            _check_identifiable_blocked(problem, sol.phi, sig, g_loop,
+                                        _raw_gram(sol.normal, float(sigma_y[0])))
+        else:
+            _check_identifiable(problem, sol.phi, sig, g_loop)
+    return _result(problem, method, sol, free, idx, prior, correlation_flag, g_loop,
+                   None if start_nq is None or start is not None else start_nq.e[:, 0])
 
 
 def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.intp],
@@ -351,8 +413,13 @@ def canonical_solution(nominal: Model, sol: LoopSolution, idx: npt.NDArray[np.in
     full = np.ones(sol.phi.size)
     full[:n_robot] = sign
     s = full[idx]
+    nq = sol.normal
     return replace(sol, phi=phi, covariance=sol.covariance * np.outer(s, s),
-                   D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None])
+                   D=sol.D * s[None, :], right_vectors=sol.right_vectors * s[:, None],
+                   r_factor=None if sol.r_factor is None else sol.r_factor * s[None, :],
+                   normal=None if nq is None else replace(
+                       nq, G=nq.G * np.outer(s, s), t=nq.t * s,
+                       G_all=None if nq.G_all is None else nq.G_all * np.outer(full, full)))
 
 
 def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
@@ -402,7 +469,8 @@ def fit_statistics(sol: LoopSolution, cov: FloatArray, free: tuple[str, ...],
 
 def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[str, ...],
             idx: npt.NDArray[np.intp], prior: FloatArray, flag: float,
-            loop: LoopFunction | None = None) -> Calibration:
+            loop: LoopFunction | None = None,
+            before: FloatArray | None = None) -> Calibration:
     nominal = problem.model
     n_robot = nominal.vector.size
     phi_bar = problem.phi_bar
@@ -410,7 +478,9 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
     theta = problem.theta
     m, N = theta.shape[0], len(free)
     loop = problem.loop() if loop is None else loop
-    before = loop(phi_bar, theta)[0][:, 0]
+    if before is None:  # the distances at the start (given when the rank check had them)
+        before = (blocked_residuals(loop, phi_bar, theta) if sol.blocked
+                  else loop(phi_bar, theta)[0])[:, 0]
     after = sol.misclosure[:, 0]
     rss = float(after @ after)
     # A prior 1e4 times wider than the default counts as "no prior" for the degrees of
@@ -430,8 +500,10 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         chi2 = sol.chi2
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
-    J = loop(sol.phi, theta)[1][:, 0, idx]
-    ind = indices(J)
+    if sol.blocked and sol.r_factor is not None:  # the fit never held the Jacobian
+        ind = indices_from_r(sol.r_factor, m)
+    else:
+        ind = indices(loop(sol.phi, theta)[1][:, 0, idx])
     rms_test = rms_test_before = None
     res_test = None
     if problem.test_theta is not None and len(problem.test_theta):
@@ -476,4 +548,6 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
                   if method == "ilm" else None},
         planes=planes_out, rms_per_plane=rms_per_plane,
         fixed_values={nm: float(phi_bar[problem.index(nm)]) for nm in problem.fixed},
+        gram_all=None if sol.normal is None or sol.normal.G_all is None
+        else sol.normal.G_all * float(sigma or 1.0) ** 2,
     )
