@@ -23,6 +23,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import atexit  # noqa: E402
+import gc  # noqa: E402
 import importlib  # noqa: E402
 import re  # noqa: E402
 import signal  # noqa: E402
@@ -137,10 +138,21 @@ def main(argv: list[str] | None = None) -> int:
 
     As the command itself (``argv`` None), a finished run ends the process at once
     (``_exit_without_teardown``)."""
+    if argv is None:  # until the command's modules are imported (_main): see _freeze_imports
+        gc.disable()
     rc = _main(argv)
     if argv is None:
         _exit_without_teardown(rc)
     return rc
+
+
+def _freeze_imports() -> None:
+    """The command's process, once its run module is imported: the cyclic garbage collector
+    back on, with every object so far (the modules: numpy, planecal; alive until the process
+    ends, never garbage) moved out of its reach (``gc.freeze``), so that its collections
+    during the run walk only the run's own objects (tens of ms less in a small run)."""
+    gc.freeze()
+    gc.enable()
 
 
 def _exit_without_teardown(rc: int) -> None:
@@ -177,6 +189,8 @@ def _main(argv: list[str] | None) -> int:
     # the command's run module, only now that the arguments parsed: '--help' and a usage
     # error never import the library (numpy, scipy, the pipeline)
     run = importlib.import_module(args._module).run
+    if argv is None:
+        _freeze_imports()
     if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
         _terminate_as_interrupt()
     # every output of the command, or none (issue 26): at module top the import would cost
