@@ -160,10 +160,12 @@ def _exit_without_teardown(rc: int) -> None:
     (logging, temporary directories, multiprocessing, coverage), but not the interpreter's
     teardown of every module and object, which takes 0.1-0.15 s once scipy is loaded
     (benchmarks/RESULTS.md) and has nothing left to do: every output is written and closed
-    by then (``output_set``). Left to Python (a return) when another thread still runs, or
-    when a flush fails (a closed pipe), so those keep Python's own handling."""
+    by then (``output_set``). Left to Python (a return) when another thread still runs, when
+    a flush fails (a closed pipe), under a profiler or tracer (cProfile, a debugger) and with
+    ``python -i``, so those keep Python's own handling."""
     run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
-    if run_exitfuncs is None or threading.active_count() > 1:
+    if (run_exitfuncs is None or threading.active_count() > 1 or sys.flags.interactive
+            or sys.getprofile() is not None or sys.gettrace() is not None):
         return
     try:
         sys.stdout.flush()
