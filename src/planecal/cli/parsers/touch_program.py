@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import argparse
 
-from planecal.output.defaults import PROGRAM_FORMATS as FORMATS
+from planecal.output.defaults import PROGRAM_FORMATS
 
 
 def add_program_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--program", choices=FORMATS,
+    p.add_argument("--program", choices=PROGRAM_FORMATS,
                    help="also write the planned touches as a programme: urscript (Universal "
                         "Robots arms only: approach, guarded move, record, retract) or json "
                         "(joint targets and approach vectors for other controllers or "
