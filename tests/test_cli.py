@@ -100,9 +100,9 @@ def test_command_help_and_usage_errors_import_no_library():
 
 
 def test_the_command_ends_without_teardown_but_with_its_output(tmp_path):
-    """``planecal`` as a process ends at once after its run (no interpreter teardown): its
-    piped stdout and stderr arrive whole, its files are written, the atexit handlers ran,
-    and the exit code is the run's (0, 2 for a refused input)."""
+    """The ``planecal`` script (``command``) ends at once after its run (no interpreter
+    teardown): its piped stdout and stderr arrive whole, its files are written, the atexit
+    handlers ran, and the exit code is the run's (0, 2 for a refused input)."""
     import subprocess
     import sys
 
@@ -111,7 +111,7 @@ def test_the_command_ends_without_teardown_but_with_its_output(tmp_path):
                  "--seed", "1", "--out", str(data), "--quiet"]) == 0
     code = ("import atexit, os, sys\n"
             "atexit.register(lambda: open(os.environ['MARK'], 'w').write('ran'))\n"
-            "from planecal.cli import main\nsys.argv[0] = 'planecal'\nsys.exit(main())\n")
+            "from planecal.cli import command\nsys.argv[0] = 'planecal'\ncommand()\n")
 
     def run(*argv: str, mark: str) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,

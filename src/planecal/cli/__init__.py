@@ -134,16 +134,17 @@ def _command_of(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``planecal`` with ``argv`` (default: the command line) and return its exit code.
+    """Run ``planecal`` with ``argv`` (default: the command line) and return its exit code."""
+    return _main(argv)
 
-    As the command itself (``argv`` None), a finished run ends the process at once
-    (``_exit_without_teardown``)."""
-    if argv is None:  # until the command's modules are imported (_main): see _freeze_imports
-        gc.disable()
-    rc = _main(argv)
-    if argv is None:
-        _exit_without_teardown(rc)
-    return rc
+
+def command() -> NoReturn:
+    """The ``planecal`` console script: ``main()`` on the command line, in a process of its
+    own, which ends at once when the run is done (``_exit_without_teardown``)."""
+    gc.disable()  # until the command's modules are imported: see _freeze_imports
+    rc = _main(None, freeze=True)
+    _exit_without_teardown(rc)
+    sys.exit(rc)
 
 
 def _freeze_imports() -> None:
@@ -181,7 +182,7 @@ def _exit_without_teardown(rc: int) -> None:
     os._exit(rc)
 
 
-def _main(argv: list[str] | None) -> int:
+def _main(argv: list[str] | None, freeze: bool = False) -> int:
     parser = build_parser(_command_of(list(sys.argv[1:] if argv is None else argv)))
     try:
         args = parser.parse_args(argv)
@@ -191,7 +192,7 @@ def _main(argv: list[str] | None) -> int:
     # the command's run module, only now that the arguments parsed: '--help' and a usage
     # error never import the library (numpy, scipy, the pipeline)
     run = importlib.import_module(args._module).run
-    if argv is None:
+    if freeze:
         _freeze_imports()
     if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
         _terminate_as_interrupt()
@@ -250,4 +251,4 @@ def user_warnings(caught: list) -> list[str]:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    command()
