@@ -6,13 +6,13 @@ very large run may summarise its per-touch lists: no figure then). Pure: nothing
 written here (``html.write_report`` writes the files atomically). Legends sit outside the
 axes, never on the data. Matplotlib loads at the first figure, through its object API
 (``matplotlib.figure.Figure``, no pyplot state); the normal distribution is the standard
-library's ``statistics.NormalDist`` (scipy.stats costs over a second to import).
+library's ``statistics.NormalDist`` (scipy.stats costs over a second to import), loaded
+with the first figure too.
 """
 
 from __future__ import annotations
 
 import io
-from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
@@ -173,6 +173,8 @@ def residual_histogram(result: dict) -> bytes | None:
     settings = result.get("settings") or {}
     src = ("estimated from the touches" if settings.get("plane_sigma_estimated") else
            "assumed" if settings.get("plane_sigma_mm") else "fitted")
+    from statistics import NormalDist  # stdlib, but with decimal and fractions: only here
+
     pdf = np.array([NormalDist(0.0, s).pdf(float(v)) for v in x])
     ax.plot(x, r.size * width * pdf, "C3", label=f"expected normal, sigma {s:.3f} mm ({src})")
     ax.set_xlabel("distance from plane after calibration (mm)")
@@ -188,6 +190,8 @@ def normal_probability(result: dict) -> bytes | None:
         return None
     z = np.sort(z[np.isfinite(z)])
     n = z.size
+    from statistics import NormalDist  # as in the histogram: loaded at the first figure
+
     std = NormalDist()
     q = np.array([std.inv_cdf(float(p)) for p in (np.arange(1, n + 1) - 0.375) / (n + 0.25)])
     fig = _figure(5.5, 5, top=0.5, left=0.7)
