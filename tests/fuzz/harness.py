@@ -69,9 +69,11 @@ def warm() -> None:
     children inherit the imports)."""
     import importlib
 
-    from planecal.cli import build_parser
+    from planecal.cli import COMMANDS, build_parser
 
-    build_parser()
+    build_parser()  # the options; the commands' run modules are imported after parsing:
+    for name in COMMANDS:
+        importlib.import_module(f"planecal.cli.{name.replace('-', '_')}")
     for mod in ("planecal.identification.identify", "planecal.identification.crossval",
                 "planecal.identification.assemble", "planecal.output.htmlreport", "yourdfpy",
                 "matplotlib.pyplot", "rosbags.rosbag1", "rosbags.rosbag2"):
