@@ -265,10 +265,8 @@ def test_warning_badly_conditioned(data, capsys, tmp_path, monkeypatch):
     import json
 
     from planecal.data import validate
-    from planecal.identification import pipeline
 
     monkeypatch.setattr(validate, "NAI_WARN", 1e-3)
-    monkeypatch.setattr(pipeline, "NAI_WARN", 1e-3)  # it imports the threshold by name
     rc, err = run(calib(data, data / "touches.csv", "--out", tmp_path / "r.json"), capsys)
     assert rc == 0, err
     assert re.search(r"warning: the pose set is badly conditioned: noise amplification index "
