@@ -1,8 +1,11 @@
 """The ``planecal`` command line.
 
-Each subcommand lives in its own module ``planecal.cli.<name>`` with ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``; only the module of the command that
-runs is imported (``planecal --help`` imports none, so it stays fast). A user mistake
+Each subcommand has two modules: its options, ``planecal.cli.parsers.<name>`` with ``HELP``
+and ``add_arguments(parser)`` (argparse and numpy-free constants only), and its run,
+``planecal.cli.<name>`` with ``run(args) -> int`` (the library calls and the printing).
+``planecal --help`` imports no command module; ``planecal COMMAND --help`` and a usage
+error import only that command's options, so neither pays for numpy, scipy or the
+pipeline; the run module is imported once the arguments are parsed. A user mistake
 (``PlanecalError``) prints one line on stderr and exits 2; Ctrl-C exits 130 and leaves
 earlier outputs intact. A command's outputs are written all together at its end, or none
 of them (``planecal.data.io.output_set``): a run that refuses leaves no new file.
@@ -19,6 +22,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import atexit  # noqa: E402
+import gc  # noqa: E402
 import importlib  # noqa: E402
 import re  # noqa: E402
 import signal  # noqa: E402
@@ -93,8 +98,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The parser; with ``command`` only that command's module is imported (and none for
-    an unknown one or ''), without it every command's."""
+    """The parser; with ``command`` only that command's options module is imported (and
+    none for an unknown one or ''), without it every command's. No run module is imported."""
     parser = _Parser(prog="planecal", description=DESCRIPTION,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"planecal {__version__}")
@@ -104,11 +109,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if command is not None and name != command:
             sub.add_parser(name, help=line)
             continue
-        mod = importlib.import_module(f"planecal.cli.{name.replace('-', '_')}")
-        p = sub.add_parser(name, help=line, description=mod.HELP)
-        mod.add_arguments(p)
+        module = name.replace("-", "_")
+        options = importlib.import_module(f"planecal.cli.parsers.{module}")
+        p = sub.add_parser(name, help=line, description=options.HELP)
+        options.add_arguments(p)
         _show_defaults(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_module=f"planecal.cli.{module}")  # its run, imported by main()
     return parser
 
 
@@ -128,23 +134,77 @@ def _command_of(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``planecal`` with ``argv`` (default: the command line) and return its exit code."""
+    return _main(argv)
+
+
+def command() -> NoReturn:
+    """The ``planecal`` console script: ``main()`` on the command line, in a process of its
+    own, which ends at once when the run is done (``_exit_without_teardown``)."""
+    gc.disable()  # until the command's modules are imported: see _freeze_imports
+    rc = _main(None, freeze=True)
+    _exit_without_teardown(rc)
+    sys.exit(rc)
+
+
+def _freeze_imports() -> None:
+    """The command's process, once its run module is imported: the cyclic garbage collector
+    back on, with every object so far (the modules: numpy, planecal; alive until the process
+    ends, never garbage) moved out of its reach (``gc.freeze``), so that its collections
+    during the run walk only the run's own objects (tens of ms less in a small run)."""
+    gc.freeze()
+    gc.enable()
+
+
+def _exit_without_teardown(rc: int) -> None:
+    """End the process with ``rc`` now: stdout and stderr flushed, the atexit handlers run
+    (logging, temporary directories, multiprocessing, coverage), but not the interpreter's
+    teardown of every module and object, which takes 0.1-0.15 s once scipy is loaded
+    (benchmarks/RESULTS.md) and has nothing left to do: every output is written and closed
+    by then (``output_set``). Left to Python (a return) when another thread still runs, when
+    a flush fails (a closed pipe), under a profiler or tracer (cProfile, a debugger) and with
+    ``python -i``, so those keep Python's own handling."""
+    run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
+    if (run_exitfuncs is None or threading.active_count() > 1 or sys.flags.interactive
+            or sys.getprofile() is not None or sys.gettrace() is not None):
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(rc)
+
+
+def _main(argv: list[str] | None, freeze: bool = False) -> int:
     parser = build_parser(_command_of(list(sys.argv[1:] if argv is None else argv)))
     try:
         args = parser.parse_args(argv)
     except SystemExit as err:  # argparse: --help (0) or a usage error (2, one line)
         return int(err.code or 0) if isinstance(err.code, int | None) else 2
     args._argv = list(sys.argv[1:] if argv is None else argv)
+    # the command's run module, only now that the arguments parsed: '--help' and a usage
+    # error never import the library (numpy, scipy, the pipeline)
+    run = importlib.import_module(args._module).run
+    if freeze:
+        _freeze_imports()
     if argv is None:  # the real command: SIGTERM unwinds like Ctrl-C (temp files removed)
         _terminate_as_interrupt()
     # every output of the command, or none (issue 26): at module top the import would cost
-    # 'planecal --help' numpy; here the command's module has already imported it
+    # 'planecal --help' numpy; the command's run module imports it anyway
     from planecal.data.io import output_set
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             with output_set():
-                rc = int(args._run(args) or 0)
+                rc = int(run(args) or 0)
         except PlanecalError as err:
             print(f"planecal: error: {cli_wording(' '.join(str(err).split()))}",
                   file=sys.stderr)  # one line
@@ -191,4 +251,4 @@ def user_warnings(caught: list) -> list[str]:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    command()

@@ -34,6 +34,7 @@ from planecal.core.solver import (
     solve,
 )
 from planecal.errors import IdentifiabilityError, InputError
+from planecal.identification.defaults import METHODS
 from planecal.identification.observability import (
     clearly_identifiable,
     gram_clearly_identifiable,
@@ -44,7 +45,6 @@ from planecal.identification.observability import (
 
 FloatArray = npt.NDArray[np.float64]
 
-METHODS = ("nls", "ilm")
 DEFAULT_PRIOR_STD = (2.0, 2e-3)  # mm, rad: the paper's 0.002 (rad, m)
 NO_PRIOR_FACTOR = 1e4
 
