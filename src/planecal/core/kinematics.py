@@ -667,6 +667,29 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     return G, t, float(e @ e), e
 
 
+def plane_distance_rows(params: FloatArray, theta: FloatArray, normals: FloatArray,
+                        offsets: FloatArray, dnormals: FloatArray,
+                        plane_of: npt.NDArray[np.intp], y: FloatArray
+                        ) -> tuple[FloatArray, FloatArray] | None:
+    """(k (m, N_all), e (m,)): the rows and distances of ``plane_normal_equations`` (same
+    arguments) for every touch, by one call of the numba kernel; None on the numpy kernel."""
+    params, theta = _check_inputs(params, theta)
+    kernel = _kernel(theta.shape[0])
+    if kernel is None:
+        return None
+    P = normals.shape[0]
+    k = np.empty((theta.shape[0], params.size + 3 * (P - 1)))
+    e = np.empty(theta.shape[0])
+    normals = np.ascontiguousarray(normals, dtype=float)
+    kernel.plane_rows(params, np.ascontiguousarray(theta), _IDENTITY_COLUMNS, normals,
+                      np.ascontiguousarray(offsets, dtype=float),
+                      np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6),
+                      np.ascontiguousarray(plane_of, dtype=np.int64),
+                      np.ascontiguousarray(y, dtype=float), k, e,
+                      bool(np.all(normals == (0.0, 0.0, 1.0))))
+    return k, e
+
+
 PLANE_BLOCK = 32_768
 """Touches per call of ``_numba_kernel.plane_rows`` in ``plane_normal_equations``: 8 MB of
 rows at 33 columns, reused from block to block."""

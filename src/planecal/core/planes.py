@@ -22,7 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import plane_normal_equations, tip_jacobian
+from planecal.core.kinematics import (
+    plane_distance_rows,
+    plane_normal_equations,
+    tip_jacobian,
+)
 from planecal.core.solver import RowLoop
 
 FloatArray = npt.NDArray[np.float64]
@@ -119,9 +123,15 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         return normals, offsets, dn
 
     def g(phi: FloatArray, theta: FloatArray):
-        tj = tip_jacobian(phi[:n_robot].reshape(params_shape), theta)
         m = theta.shape[0]
         normals, offsets, dn = geometry(phi)
+        fused = plane_distance_rows(phi[:n_robot].reshape(params_shape), theta, normals,
+                                    offsets, dn, plane_of, np.zeros(m))
+        if fused is not None:  # the numba kernel: the distance rows directly
+            rows, r = fused
+            n1 = params_shape[0]
+            return r[:, None], rows[:, None, :], rows[:, None, 5:5 * n1:5]  # joint j: gamma_j
+        tj = tip_jacobian(phi[:n_robot].reshape(params_shape), theta)
         nk = normals[plane_of]  # (m, 3)
         out = np.einsum("mc,mc->m", nk, tj.tip) - offsets[plane_of]
         K = np.zeros((m, 1, n_robot + 3 * K_planes))
@@ -139,8 +149,12 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         return plane_normal_equations(phi[:n_robot].reshape(params_shape), theta,
                                       *geometry(phi), plane_of, y)
 
+    def distance_rows(phi: FloatArray, theta: FloatArray, y: FloatArray):
+        return plane_distance_rows(phi[:n_robot].reshape(params_shape), theta,
+                                   *geometry(phi), plane_of, y)
+
     return RowLoop(g, lambda a, b: multi_plane_loop(params_shape, plane_of[a:b], specs),
-                   normal)
+                   normal, distance_rows)
 
 
 def fit_plane_points(points: FloatArray) -> tuple[FloatArray, float, float]:

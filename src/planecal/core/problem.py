@@ -25,7 +25,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from planecal.core.kinematics import plane_normal_equations, tip_jacobian_z
+from planecal.core.kinematics import (
+    plane_distance_rows,
+    plane_normal_equations,
+    tip_jacobian_z,
+)
 from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
 from planecal.core.planes import PLANE_KINDS, PlaneSpec, is_plane_param, multi_plane_loop
@@ -169,7 +173,12 @@ def plane_loop(model: Model) -> LoopFunction:
         return plane_normal_equations(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,
                                       _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y)
 
-    return RowLoop(g, lambda a, b: g, normal)
+    def distance_rows(phi: FloatArray, theta: FloatArray, y: FloatArray):
+        return plane_distance_rows(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,
+                                   _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y)
+
+    loop = RowLoop(g, lambda a, b: loop, normal, distance_rows)  # one plane: any rows alike
+    return loop
 
 
 _Z_NORMAL = np.array([[0.0, 0.0, 1.0]])  # the reference plane of frame -1: p_z = 0

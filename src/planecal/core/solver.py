@@ -97,6 +97,11 @@ class RowLoop:
     with no Jacobian in memory (a fused kernel), or None where there is none (then
     ``normal_equations`` sums blocks of the loop function)."""
 
+    distance_rows: Callable[[FloatArray, FloatArray, FloatArray],
+                            tuple[FloatArray, FloatArray] | None] | None = None
+    """``distance_rows(phi, theta (m, n), y (m,))``: (K (m, N_all), e (m,)) of a one-output
+    loop, the Jacobian rows and misfits of these rows by a fused kernel, or None."""
+
     def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
         return self.g(phi, theta)
 
@@ -322,11 +327,18 @@ def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
         gb = row_loop(g, a, b)
         if gb is None:
             raise Unblocked("the loop function cannot be evaluated by rows")
-        out, K_all, _ = gb(phi, theta[a:b])
-        K = K_all if k_free_only else K_all[:, :, free]
-        A = _apply_winv(L, K).reshape(-1, N)
-        if S is not None and d is not None:
+        fused = (gb.distance_rows(phi, theta[a:b], y_bar[a:b, 0])
+                 if isinstance(gb, RowLoop) and gb.distance_rows is not None
+                 and y_bar.shape[1] == 1 else None)
+        if fused is not None:  # the rows and misfits at once (one output, W = 1 / L)
+            A = (fused[0] if k_free_only else fused[0][:, free]) / float(L[0])
+            We = fused[1] / float(L[0])
+        else:
+            out, K_all, _ = gb(phi, theta[a:b])
+            K = K_all if k_free_only else K_all[:, :, free]
+            A = _apply_winv(L, K).reshape(-1, N)
             We = _apply_winv(L, (out - y_bar[a:b])[:, :, None]).reshape(-1)
+        if S is not None and d is not None:
             A = np.column_stack([A * S, -(We + A @ d)])
         R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
     assert R is not None

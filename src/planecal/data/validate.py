@@ -9,6 +9,7 @@ and column; warnings are returned, never printed (the CLI prints them).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -352,7 +353,7 @@ def far_from_planes(tips: FloatArray, plane: tuple[str, ...] | list[str] | None 
                       not_outliers=tuple(not_outliers))
 
 
-def far_text(far: FarTouches, where: list[str] | tuple[str, ...], limit: int = 5) -> str:
+def far_text(far: FarTouches, where: Sequence[str], limit: int = 5) -> str:
     """'line 17 (206.3 mm), line 40 (-88.0 mm)': the far touches named by ``where`` (one
     label per touch), largest first, at most ``limit`` of them."""
     parts = [f"{where[i]} ({far.distance[i]:+.1f} mm, bound {far.bound[i]:.1f} mm)"

@@ -202,8 +202,10 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
         if lab not in parallel:
             raise InputError(f"a known separation needs a parallel plane: declare it "
                              f"parallel (option parallel={lab})")
+    where = {lab: k for k, lab in enumerate(labels)}
     plane_of = (np.zeros(touches.count, dtype=np.intp) if touches.plane is None else
-                np.array([labels.index(p) for p in touches.plane], dtype=np.intp))
+                np.fromiter(map(where.__getitem__, touches.plane), dtype=np.intp,
+                            count=touches.count))
     notes: list[str] = []
     conversion: Conversion | None = None
     if isinstance(robot, Model):

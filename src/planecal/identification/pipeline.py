@@ -15,8 +15,9 @@ Units: mm and rad.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -219,6 +220,32 @@ def _assembled_tips(prepared: Prepared) -> FloatArray | None:
     return asm.tips
 
 
+class _TouchNames(Sequence[str]):
+    """Touch i's name in messages ('line 17', or 'touch 3 (p5)' without lines), made when
+    a message asks for it (not for every one of 1e6 touches)."""
+
+    def __init__(self, touches: Touches):
+        self.touches = touches
+
+    def __len__(self) -> int:
+        return self.touches.count
+
+    @overload
+    def __getitem__(self, i: int) -> str: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[str]: ...
+
+    def __getitem__(self, i: int | slice) -> str | list[str]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        t = self.touches
+        i = int(i)
+        if t.lines:
+            return f"line {t.lines[i]}"
+        return f"touch {i + 1}" + (f" ({t.pose[i]})" if t.pose else "")
+
+
 def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepared,
               options: CalibrationOptions, test: Touches | None
               ) -> tuple[Touches, Prepared, list[str], str]:
@@ -226,14 +253,11 @@ def _drop_far(robot: Model | RobotDescription, touches: Touches, prepared: Prepa
     (``validate.far_from_planes``); with option outliers=remove the far ones are dropped
     before the fit. Returns the touches, the prepared problem, a warning per drop, and the
     sentence that names the touch farthest from its plane (for a refusal's hint)."""
-    def score(touches: Touches, prepared: Prepared) -> tuple[FarTouches, list[str]]:
+    def score(touches: Touches, prepared: Prepared) -> tuple[FarTouches, _TouchNames]:
         problem, tips = prepared.problem, _assembled_tips(prepared)
         far = far_from_planes(tip_position(problem.model.params, problem.theta)
                               if tips is None else tips, touches.plane)
-        where = [f"line {ln}" for ln in touches.lines] if touches.lines else \
-            [f"touch {i + 1}" + (f" ({touches.pose[i]})" if touches.pose else "")
-             for i in range(touches.count)]
-        return far, where
+        return far, _TouchNames(touches)
 
     far, where = score(touches, prepared)
     dropped: list[str] = []
