@@ -98,3 +98,27 @@ def test_scheduler_without_dask_is_one_line_exit_2(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and DASK_MISSING in err
+
+
+def _tip_z(seed: int) -> float:
+    """A worker's task that runs the numba kernel's parallel loop (module level: picklable)."""
+    from planecal.core.kinematics import tip_position, use_kernel
+
+    theta = np.random.default_rng(seed).uniform(-1, 1, (60_000, 6))
+    with use_kernel("numba"):
+        return float(tip_position(load_model("puma560").params, theta)[:, 2].sum())
+
+
+def test_local_workers_after_the_numba_kernel_ran():
+    """Once this process has run numba's parallel kernels (OpenMP threads), forked workers
+    would abort ("fork() called from a process already using GNU OpenMP"): map_tasks
+    starts them from a fork server instead, and they give the same results."""
+    import importlib.util
+
+    from planecal.core import kinematics
+
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("numba is not installed")
+    here = [_tip_z(s) for s in (1, 2, 3)]  # loads and runs the numba kernel here
+    assert kinematics.numba_loaded()
+    assert map_tasks(_tip_z, [1, 2, 3], jobs=2) == here

@@ -119,6 +119,12 @@ def _kernel(poses: int | None = None) -> ModuleType | None:
     return module
 
 
+def numba_loaded() -> bool:
+    """True once this process has loaded the numba kernel (its parallel kernels start
+    OpenMP threads: a process forked from it must not run them, ``design.parallel``)."""
+    return bool(_NUMBA) and _NUMBA[0][0] is not None
+
+
 def kernel_name() -> str:
     """"numba" or "numpy": the kernel ``tip_position``, ``tip_jacobian`` and
     ``tip_jacobian_z`` run on now (``PLANECAL_KERNEL``; see the module docstring).

@@ -16,10 +16,13 @@ depend on where or in which order the tasks run. ``fn`` and the tasks must be pi
 
 from __future__ import annotations
 
+import multiprocessing
+import multiprocessing.context
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
+from planecal.core.kinematics import numba_loaded
 from planecal.errors import PlanecalError
 
 T = TypeVar("T")
@@ -51,12 +54,24 @@ def map_tasks(fn: Callable[[T], R], tasks: Iterable[T], *, jobs: int = 1,
             if progress:
                 progress(1)
         return out
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=_pool_context(fn)) as ex:
         for r in ex.map(fn, items, chunksize=max(1, len(items) // (8 * jobs))):
             out.append(r)
             if progress:
                 progress(1)
     return out
+
+
+def _pool_context(fn: Callable) -> multiprocessing.context.BaseContext | None:
+    """The start method of local workers: the platform's (fork on Linux: no start-up cost),
+    unless this process has run the numba kernel, whose OpenMP threads make a forked worker
+    abort ("fork() called from a process already using GNU OpenMP"): then forkserver, whose
+    workers are forked from a clean server process with ``fn``'s module preloaded."""
+    if not numba_loaded() or "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([fn.__module__])
+    return ctx
 
 
 def dask_client(scheduler: str) -> Any:
