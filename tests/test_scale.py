@@ -296,6 +296,7 @@ def test_tall_problem_paths_give_the_same_fit(ur5_touches, puma_touches, monkeyp
     tall = fit_touches(robot, touches, opts).calibration
     for nm, v in small.values.items():
         assert abs(tall.values[nm] - v) <= 1e-8 * small.std[nm] + 1e-12 * abs(v), nm
+        assert tall.std[nm] == pytest.approx(small.std[nm], rel=1e-7), nm
     assert np.allclose(tall.singular_values, small.singular_values, rtol=1e-8)
     assert [d.singular_value for d in tall.error_directions] == pytest.approx(
         [d.singular_value for d in small.error_directions], rel=1e-8)

@@ -393,11 +393,15 @@ def _lapack():
     return lapack
 
 
-TALL_ROWS = 20_000
+TALL_ROWS = 10_000
 """``svd_values_vectors`` of a matrix with more rows than this (and more rows than columns)
 works on its (N, N) triangular factor R (A = Q R): the same singular values and right vectors
 to rounding (~1e-15 relative), without the (m, N) left vectors no caller uses (216 MB at 1e6
-touches and 27 columns) and in BLAS-3 products instead of a Householder sweep over m rows."""
+touches and 27 columns) and in BLAS-3 products instead of a Householder sweep over m rows.
+Above it a step and the posterior covariance also try the Jacobi-equilibrated normal
+equations first (``_step``, ``_posterior_cov``). 10,000: below the 16,000-20,000 touches of
+a large calibration's sample fits (``identification.stages.SAMPLE_TOUCHES``), which then no
+longer solve a (20,000, N) least-squares problem by SVD at each refused step."""
 
 
 def tall_r(A: FloatArray) -> FloatArray:
@@ -544,7 +548,12 @@ def _step(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_], m
     return cast(FloatArray, np.linalg.lstsq(A, rhs, rcond=None)[0])
 
 
-def _safe_cholesky(H: FloatArray) -> FloatArray | None:
+COV_PIVOT_RATIO = 1e-4
+"""Smallest pivot ratio of the equilibrated posterior information that ``_posterior_cov``
+inverts by Cholesky (cond < ~1e8); below it the SVD of the stacked system."""
+
+
+def _safe_cholesky(H: FloatArray, ratio: float = STEP_PIVOT_RATIO) -> FloatArray | None:
     """Lower Cholesky factor of the symmetric (N, N) ``H`` (LAPACK directly: scipy's wrappers
     cost more here), or None when ``H`` is not safely positive definite: the factorisation
     fails or its pivots span more than ``STEP_PIVOT_RATIO``."""
@@ -552,7 +561,7 @@ def _safe_cholesky(H: FloatArray) -> FloatArray | None:
     if info != 0:
         return None
     piv = c.diagonal()  # > 0 after a successful factorisation
-    return cast(FloatArray, c) if piv.min() > STEP_PIVOT_RATIO * piv.max() else None
+    return cast(FloatArray, c) if piv.min() > ratio * piv.max() else None
 
 
 def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.bool_],
@@ -571,6 +580,17 @@ def _posterior_cov(info: FloatArray, D: FloatArray, prior_mask: npt.NDArray[np.b
         inv, err = _potri(c, lower=True)
         if err == 0:
             return cast(FloatArray, np.tril(inv) + np.tril(inv, -1).T)
+    M = D.shape[0] if rows is None else rows
+    g = np.sqrt(np.diag(info))
+    if M > TALL_ROWS and np.all(g > 0):  # as ``_step``: a wide prior, not the data, may
+        # span the diagonal; Jacobi-equilibrated, and trusted only while its condition
+        # number stays below ~1e8 (the formed matrix then holds its smallest eigenvalue to
+        # ~1e-8: a prior swamped by the data off the axes fails this and takes the SVD)
+        c = _safe_cholesky(info / np.outer(g, g), COV_PIVOT_RATIO)
+        if c is not None:
+            inv, err = _potri(c, lower=True)
+            if err == 0:
+                return cast(FloatArray, (np.tril(inv) + np.tril(inv, -1).T) / np.outer(g, g))
     A = np.vstack([D, np.diag(prior_mask.astype(float))])
     _, s, vt = np.linalg.svd(A, full_matrices=False)
     # ``rows``: D is the triangular factor of a stacked D of that many rows (a blocked fit)
