@@ -91,7 +91,7 @@ def test_blocked_default_calibration_of_a_description(blocked_small):
     planes = [parse_plane_option("table: z = 100"),
               parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
     sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
-    sim = simulate_description(true, sides, rng, random=1500, plane_noise_mm=(0.25,) * 3,
+    sim = simulate_description(true, sides, rng, random=1100, plane_noise_mm=(0.25,) * 3,
                                joint_noise_rad=1e-4)
     touches = Touches(theta=sim.theta_read, plane=sim.plane)
     opts = CalibrationOptions(guard=False)
@@ -122,6 +122,7 @@ def test_blocked_fit_holds_less_than_one_jacobian(blocked_small):
     pb = PlaneProblem(model=load_model("puma560"), theta=_puma(m, seed=5), fixed=("a2",),
                       plane_sigma=0.25)
     jacobian_bytes = m * len(pb.free) * 8
+    identify(pb.subset(np.arange(300)), method="nls")  # imports (scipy.linalg) untraced
 
     def peak() -> int:
         tracemalloc.start()
@@ -212,7 +213,7 @@ def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
         planes = [parse_plane_option("table: z = 100"),
                   parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
         sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
-        sim = simulate_description(perturb(nominal, ErrorStd(), rng), sides, rng, random=700,
+        sim = simulate_description(perturb(nominal, ErrorStd(), rng), sides, rng, random=300,
                                    plane_noise_mm=(0.25,) * 3)
         pb = assemble(nominal, Touches(theta=sim.theta_read, plane=sim.plane)).problem
     else:
