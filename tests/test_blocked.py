@@ -115,9 +115,10 @@ def test_blocked_refuses_what_the_whole_fit_refuses(blocked_small):
     assert str(blocked.value) == str(whole.value)
 
 
-def test_blocked_fit_holds_less_than_one_jacobian(blocked_small):
-    """Traced memory of a blocked NLS fit of 20,000 touches stays below one (m, N) Jacobian;
-    the whole fit holds several."""
+def test_blocked_fit_holds_no_jacobian(blocked_small):
+    """Traced memory of a blocked NLS fit of 20,000 touches: under a quarter of the whole
+    fit's, which holds several (m, N) Jacobians; what is left are per-touch vectors (the
+    readings, the distances before and after, their normalised values)."""
     m = 20_000
     pb = PlaneProblem(model=load_model("puma560"), theta=_puma(m, seed=5), fixed=("a2",),
                       plane_sigma=0.25)
@@ -136,7 +137,7 @@ def test_blocked_fit_holds_less_than_one_jacobian(blocked_small):
     assert blocked_small == [m]
     solver.BLOCKED_ROWS = 10**9
     whole = peak()
-    assert blocked < jacobian_bytes < whole / 2, (blocked, jacobian_bytes, whole)
+    assert whole > 3 * jacobian_bytes and blocked < whole / 4, (blocked, jacobian_bytes, whole)
 
 
 def test_blocked_held_sensitivity_is_the_whole_fits(blocked_small):
@@ -223,7 +224,7 @@ def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
     loop = pb.loop()
     with kinematics.use_kernel("numba"):
         fused = solver.normal_equations(loop, phi, pb.theta, free, y, L)
-        assert loop.normal(phi, pb.theta, y[:, 0]) is not None
+        assert loop.normal(phi, pb.theta, y[:, 0], 128) is not None
         blocks = solver.normal_equations(solver.RowLoop(loop.g, loop.rows), phi, pb.theta,
                                          free, y, L, block=333)
     assert fused.G_all is not None and blocks.G_all is not None
@@ -233,7 +234,7 @@ def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
     np.testing.assert_allclose(fused.e, blocks.e, rtol=0, atol=1e-10)
     assert fused.ee == pytest.approx(blocks.ee, rel=1e-12)
     with kinematics.use_kernel("numpy"):  # the numpy kernel has no fused path
-        assert loop.normal(phi, pb.theta, y[:, 0]) is None
+        assert loop.normal(phi, pb.theta, y[:, 0], 128) is None
 
 
 @pytest.mark.parametrize("prior", ["default prior", "no prior"])

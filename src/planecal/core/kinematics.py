@@ -625,9 +625,10 @@ def tip_jacobian_z(params: FloatArray, theta: FloatArray,
 
 def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: FloatArray,
                            offsets: FloatArray, dnormals: FloatArray,
-                           plane_of: npt.NDArray[np.intp], y: FloatArray
+                           plane_of: npt.NDArray[np.intp], y: FloatArray,
+                           block: int = 32_768
                            ) -> tuple[FloatArray, FloatArray, float, FloatArray] | None:
-    """The normal equations of plane touches on the numba kernel, ``PLANE_BLOCK`` touches
+    """The normal equations of plane touches on the numba kernel, ``block`` touches
     at a time (``_numba_kernel.plane_rows``: no (m, N) Jacobian in memory); None when the
     kernel in use is numpy (the caller then sums ``tip_jacobian`` blocks itself).
 
@@ -662,9 +663,9 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     G = np.zeros((N, N))
     t = np.zeros(N)
     e = np.empty(m)
-    k = np.empty((min(m, PLANE_BLOCK), N))
-    for a in range(0, m, PLANE_BLOCK):
-        b = min(a + PLANE_BLOCK, m)
+    k = np.empty((min(m, block), N))  # one block's rows, reused
+    for a in range(0, m, block):
+        b = min(a + block, m)
         kb = k[:b - a]
         kernel.plane_rows(params, theta[a:b], _IDENTITY_COLUMNS, normals, offsets, dn,
                           plane_of[a:b], y[a:b], kb, e[a:b], zonly)
@@ -694,11 +695,6 @@ def plane_distance_rows(params: FloatArray, theta: FloatArray, normals: FloatArr
                       np.ascontiguousarray(y, dtype=float), k, e,
                       bool(np.all(normals == (0.0, 0.0, 1.0))))
     return k, e
-
-
-PLANE_BLOCK = 32_768
-"""Touches per call of ``_numba_kernel.plane_rows`` in ``plane_normal_equations``: 8 MB of
-rows at 33 columns, reused from block to block."""
 
 
 def rotation_error(r_target: FloatArray, r: FloatArray) -> FloatArray:

@@ -145,9 +145,9 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         Jq = np.einsum("mc,mcn->mn", nk, tj.d_theta)[:, None, :]
         return out[:, None], K, Jq
 
-    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray):
+    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray, block: int):
         return plane_normal_equations(phi[:n_robot].reshape(params_shape), theta,
-                                      *geometry(phi), plane_of, y)
+                                      *geometry(phi), plane_of, y, block)
 
     def distance_rows(phi: FloatArray, theta: FloatArray, y: FloatArray):
         return plane_distance_rows(phi[:n_robot].reshape(params_shape), theta,

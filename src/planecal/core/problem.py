@@ -169,9 +169,10 @@ def plane_loop(model: Model) -> LoopFunction:
         tj = tip_jacobian_z(phi.reshape(shape), theta)  # the z row only (same numbers)
         return tj.tip[:, 2:3], tj.d_params, tj.d_theta
 
-    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray):
+    def normal(phi: FloatArray, theta: FloatArray, y: FloatArray, block: int):
         return plane_normal_equations(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,
-                                      _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y)
+                                      _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y,
+                                      block)
 
     def distance_rows(phi: FloatArray, theta: FloatArray, y: FloatArray):
         return plane_distance_rows(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,

@@ -90,12 +90,13 @@ class RowLoop:
 
     g: LoopFunction
     rows: Callable[[int, int], LoopFunction]
-    normal: Callable[[FloatArray, FloatArray, FloatArray],
+    normal: Callable[[FloatArray, FloatArray, FloatArray, int],
                      tuple[FloatArray, FloatArray, float, FloatArray] | None] | None = None
-    """``normal(phi, theta (m, n), y (m,))``: (G (N_all, N_all), t (N_all,), ee, e (m,)),
-    the unwhitened normal equations of a one-output loop over every parameter in one pass
-    with no Jacobian in memory (a fused kernel), or None where there is none (then
-    ``normal_equations`` sums blocks of the loop function)."""
+    """``normal(phi, theta (m, n), y (m,), block)``, ``block`` rows at a time:
+    (G (N_all, N_all), t (N_all,), ee, e (m,)), the unwhitened normal equations of a
+    one-output loop over every parameter in one pass with no Jacobian in memory (a fused
+    kernel), or None where there is none (then ``normal_equations`` sums blocks of the loop
+    function)."""
 
     distance_rows: Callable[[FloatArray, FloatArray, FloatArray],
                             tuple[FloatArray, FloatArray] | None] | None = None
@@ -250,7 +251,7 @@ def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     w = 1.0 / np.asarray(L, dtype=float)  # W = diag(w), (C,)
     inner = g.g if isinstance(g, MemoLoop) else g
     if isinstance(inner, RowLoop) and inner.normal is not None and y_bar.shape[1] == 1:
-        fused = inner.normal(phi, theta, y_bar[:, 0])
+        fused = inner.normal(phi, theta, y_bar[:, 0], block)
         if fused is not None:  # one pass of a fused kernel
             w2 = float(w[0]) ** 2
             GA, tA, ee, e1 = fused[0] * w2, fused[1] * w2, fused[2] * w2, fused[3]
