@@ -219,8 +219,7 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
         if touches.theta.shape[1] != desc.n_joints:
             raise InputError(f"{_src(touches)}: {touches.theta.shape[1]} joints but the robot "
                              f"description has {desc.n_joints}")
-        tips_base = description_fk(desc, touches.theta)
-        ref = tips_base[plane_of == 0]
+        ref = description_fk(desc, touches.theta[plane_of == 0])  # the reference's own tips
         if len(ref) < 3:
             raise InputError(f"{_src(touches)}: the reference plane '{labels[0]}' needs at "
                              "least 3 touches to fit it")
