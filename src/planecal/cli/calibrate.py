@@ -35,7 +35,6 @@ from planecal.data.io import (
     write_json,
     write_table,
 )
-from planecal.data.validate import check_touches
 from planecal.errors import InputError
 from planecal.identification.defaults import DEFAULT_THRESHOLD, PROBE_REPEATABILITY_MM
 from planecal.identification.pipeline import CalibrationRun, calibrate
@@ -123,7 +122,6 @@ def run(args: argparse.Namespace) -> int:
     touches, _ = read_touch_files(paths, robot.n_joints)
     test = read_touches(args.test, robot.n_joints) if args.test else None
     external = _read_points(args.points_paths, robot.n_joints)
-    check_touches(touches, robot)  # issue 17: units, limits, duplicates before computing
     points = touches.points is not None
     if points:
         if args.residuals_out:

@@ -363,11 +363,11 @@ def _calibrate_plane(robot: Model | RobotDescription, touches: Touches,
     """Plane touches: prepare, fit, guard and the checks (``calibrate``); ``baseline``
     names what the guard compares against ('nominal' or 'the start model')."""
     real_robot = not isinstance(robot, Model)
+    check_touches(touches, robot)  # units, joint limits, duplicated poses: before computing
+    if test is not None:
+        check_touches(test, robot)
     prepared = prepare(robot, touches, options, test)
     problem = prepared.problem
-    check_touches(touches, problem.model)  # units, joint limits, duplicated poses
-    if test is not None:
-        check_touches(test, problem.model)
     touches, prepared, dropped, blame = _drop_far(robot, touches, prepared, options, test)
     problem = prepared.problem
     fits = prepared.assembled.plane_fits  # the nominal tips' own planes: label -> (n, e, rms)
