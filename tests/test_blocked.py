@@ -72,13 +72,13 @@ def _same_calibration(a, b, rtol=1e-8):
 
 
 def test_blocked_nls_is_the_whole_fit(blocked_small):
-    theta = _puma(3000)
+    theta = _puma(1500)
     pb = PlaneProblem(model=load_model("puma560"), theta=theta, fixed=("a2",), plane_sigma=0.25)
     blocked = identify(pb, method="nls")
-    assert blocked_small == [3000]
+    assert blocked_small == [1500]
     solver.BLOCKED_ROWS = 10**9  # the whole path (monkeypatch restores the value)
     whole = identify(pb, method="nls")
-    assert blocked_small == [3000]
+    assert blocked_small == [1500]
     _same_calibration(whole, blocked)
 
 
@@ -91,9 +91,10 @@ def test_blocked_default_calibration_of_a_description(blocked_small):
     planes = [parse_plane_option("table: z = 100"),
               parse_plane_option("wall: point 500,0,300 normal -1,0,0")]
     sides = tuple(robot_side(nominal, p, 45.0, rng) for p in planes)
-    sim = simulate_description(true, sides, rng, random=1100, plane_noise_mm=(0.25,) * 3,
+    sim = simulate_description(true, sides, rng, random=400, plane_noise_mm=(0.25,) * 3,
                                joint_noise_rad=1e-4)
     touches = Touches(theta=sim.theta_read, plane=sim.plane)
+    solver.BLOCKED_ROWS = 300  # (the fixture restores it)
     opts = CalibrationOptions(guard=False)
     blocked = calibrate(nominal, touches, opts)
     assert blocked_small and max(blocked_small) == touches.count
