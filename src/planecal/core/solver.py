@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -641,6 +641,44 @@ def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray
     return val if np.isfinite(val) else np.inf
 
 
+STEP_FAILED = "step control failed: no step reduces the chi-square"
+
+
+def _step_control(step: Callable[[float], FloatArray],
+                  trial: Callable[[FloatArray], tuple[float, Any]], merit: float, M: int,
+                  mu: float, scale: float) -> tuple[FloatArray, Any, float, float] | None:
+    """The step control of every iteration (``solve``): the step ``step(mu)`` is tried,
+    ``trial(q)`` -> (its merit, what the caller keeps of its evaluation), and accepted when
+    it does not raise the merit; otherwise a Levenberg-Marquardt term mu is raised tenfold
+    (from 1e-4 of the mean diagonal ``scale``), at most 30 times. Returns (q, the kept
+    evaluation, its merit, mu), or None when no step reduces the chi-square."""
+    for _ in range(30):
+        q = step(mu)
+        merit_c, kept = trial(q)
+        if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
+            return q, kept, merit_c, mu
+        mu = max(10 * mu, 1e-4 * scale)
+    return None
+
+
+def _step_at(DtD: FloatArray, Dtb: FloatArray, prior_mask: npt.NDArray[np.bool_],
+             q_k: FloatArray, WK: FloatArray | None, We: FloatArray | None, d: FloatArray,
+             S: FloatArray, cache: dict, stacked: Callable[[], FloatArray] | None = None,
+             rows: int = 0) -> Callable[[float], FloatArray]:
+    """``_step`` of one linearisation as a function of mu (for ``_step_control``)."""
+    def step(mu: float) -> FloatArray:
+        return _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S, cache, stacked=stacked,
+                     rows=rows)
+    return step
+
+
+def _converged(q: FloatArray, q_k: FloatArray, damped: bool, xtol: float) -> bool:
+    """``solve``'s stopping rule: an undamped step whose change of the scaled estimate is
+    below xtol (1 + |q|)."""
+    dq = q - q_k
+    return not damped and bool(np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)))
+
+
 def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
           directions: bool = True, start_normal: Normal | None = None) -> LoopSolution:
     """Run the Gauss-Helmert iteration to convergence.
@@ -737,20 +775,20 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         q_k = (phi[free] - phi_bar_f) / S
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
-        accepted = False
-        step_cache: dict = {}
-        for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, WK, We, d, S, step_cache)
+        whole_step = _step_at(DtD, Dtb, prior_mask, q_k, WK, We, d, S, {})
+
+        def whole_trial(q: FloatArray, S: FloatArray = S) -> tuple[float, Any]:
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             merit_c, ev_c = _merit(pb, phi_c, S, prior_mask, sig_t, sig_y)
-            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
-                accepted = True
-                break
-            mu = max(10 * mu, 1e-4 * scale)
-        if not accepted:
-            message = "step control failed: no step reduces the chi-square"
+            return merit_c, (phi_c, ev_c)
+
+        taken = _step_control(whole_step, whole_trial, merit, M, mu, scale)
+        if taken is None:
+            message = STEP_FAILED
             break
+        q, (phi_c, ev_c), merit_c, mu = taken
+        del whole_step, whole_trial  # they hold this step's (m, N) arrays
         damped = mu > 0
         # the corrections v of the measurements at the step (lambda_i = Q^-1 (w + K delta)):
         # with exact joints they move nothing the next step uses, so they are computed once,
@@ -766,8 +804,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
             theta = pb.theta_bar + v_theta
             theta_is_bar = not np.any(v_theta)
         merit = merit_c
-        dq = q - q_k
-        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+        if _converged(q, q_k, damped, xtol):
             converged = True
             message = f"converged: step change below xtol={xtol:g}"
             break
@@ -858,31 +895,26 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
         q_k = (phi[free] - phi_bar_f) / S
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
-        accepted = False
-        step_cache: dict = {}
 
         def stacked(phi: FloatArray = phi, d: FloatArray = d, S: FloatArray = S) -> FloatArray:
             return blocked_qr(pb.g, phi, pb.theta_bar, free, pb.y_bar, L, S=S, d=d,
                               k_free_only=pb.k_free_only)
 
-        for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S, step_cache,
-                      stacked=stacked, rows=M)
+        def trial(q: FloatArray, S: FloatArray = S) -> tuple[float, Any]:
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             nq_c = at(phi_c)
-            merit_c = merit_of(nq_c, phi_c, S)
-            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
-                accepted = True
-                break
-            mu = max(10 * mu, 1e-4 * scale)
-        if not accepted:
-            message = "step control failed: no step reduces the chi-square"
+            return merit_of(nq_c, phi_c, S), (phi_c, nq_c)
+
+        taken = _step_control(
+            _step_at(DtD, Dtb, prior_mask, q_k, None, None, d, S, {}, stacked=stacked, rows=M),
+            trial, merit, M, mu, scale)
+        if taken is None:
+            message = STEP_FAILED
             break
+        q, (phi, nq), merit, mu = taken
         damped = mu > 0
-        phi, nq, merit = phi_c, nq_c, merit_c
-        dq = q - q_k
-        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+        if _converged(q, q_k, damped, xtol):
             converged = True
             message = f"converged: step change below xtol={xtol:g}"
             break
@@ -1039,8 +1071,6 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         q_k = (phi[free] - phi_bar_f) / S
         DtD, Dtb = G * np.outer(S, S), -S * h
         scale = float(np.trace(DtD)) / free.size or 1.0
-        accepted = False
-        step_cache: dict = {}
 
         def stacked(d: FloatArray = d, S: FloatArray = S) -> FloatArray:
             R: FloatArray | None = None
@@ -1055,20 +1085,19 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
             assert R is not None
             return R
 
-        for _ in range(30):
-            q = _step(DtD, Dtb, prior_mask, mu, q_k, None, None, d, S, step_cache,
-                      stacked=stacked, rows=M)
+        def trial_bar(q: FloatArray, S: FloatArray = S) -> tuple[float, Any]:
             phi_c = pb.phi_bar.copy()
             phi_c[free] = phi_bar_f + S * q
             bar_c = at_bar(phi_c)
-            merit_c = merit_of(bar_c[0], phi_c, S)
-            if merit_c <= merit * (1 + 1e-6) + 1e-12 * M:
-                accepted = True
-                break
-            mu = max(10 * mu, 1e-4 * scale)
-        if not accepted:
-            message = "step control failed: no step reduces the chi-square"
+            return merit_of(bar_c[0], phi_c, S), (phi_c, bar_c)
+
+        taken = _step_control(
+            _step_at(DtD, Dtb, prior_mask, q_k, None, None, d, S, {}, stacked=stacked, rows=M),
+            trial_bar, merit, M, mu, scale)
+        if taken is None:
+            message = STEP_FAILED
             break
+        q, (phi_c, bar_c), merit_c, mu = taken
         damped = mu > 0
         # the corrections of the measurements at the step: lambda_i = Q_i^-1 (e + K dd)
         assert K is not None
@@ -1080,8 +1109,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         theta = pb.theta_bar + v_theta
         theta_is_bar = not np.any(v_theta)
         phi, merit, bar = phi_c, merit_c, bar_c
-        dq = q - q_k
-        if not damped and np.sqrt(dq @ dq) <= xtol * (1 + np.sqrt(q @ q)):
+        if _converged(q, q_k, damped, xtol):
             converged = True
             message = f"converged: step change below xtol={xtol:g}"
             break
