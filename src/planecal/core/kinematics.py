@@ -651,24 +651,15 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     if kernel is None:
         return None
     m = theta.shape[0]
-    P = normals.shape[0]
-    N = params.size + 3 * (P - 1)
-    theta = np.ascontiguousarray(theta)
-    normals = np.ascontiguousarray(normals, dtype=float)
-    offsets = np.ascontiguousarray(offsets, dtype=float)
-    dn = np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6)
-    plane_of = np.ascontiguousarray(plane_of, dtype=np.int64)
-    y = np.ascontiguousarray(y, dtype=float)
-    zonly = bool(np.all(normals == (0.0, 0.0, 1.0)))
-    G = np.zeros((N, N))
-    t = np.zeros(N)
+    args = _PlaneArgs.of(params, theta, normals, offsets, dnormals, plane_of, y)
+    G = np.zeros((args.N, args.N))
+    t = np.zeros(args.N)
     e = np.empty(m)
-    k = np.empty((min(m, block), N))  # one block's rows, reused
+    k = np.empty((min(m, block), args.N))  # one block's rows, reused
     for a in range(0, m, block):
         b = min(a + block, m)
         kb = k[:b - a]
-        kernel.plane_rows(params, theta[a:b], _IDENTITY_COLUMNS, normals, offsets, dn,
-                          plane_of[a:b], y[a:b], kb, e[a:b], zonly)
+        args.run(kernel, a, b, kb, e[a:b])
         G += kb.T @ kb
         t += kb.T @ e[a:b]
     return G, t, float(e @ e), e
@@ -684,17 +675,48 @@ def plane_distance_rows(params: FloatArray, theta: FloatArray, normals: FloatArr
     kernel = _kernel(theta.shape[0])
     if kernel is None:
         return None
-    P = normals.shape[0]
-    k = np.empty((theta.shape[0], params.size + 3 * (P - 1)))
+    args = _PlaneArgs.of(params, theta, normals, offsets, dnormals, plane_of, y)
+    k = np.empty((theta.shape[0], args.N))
     e = np.empty(theta.shape[0])
-    normals = np.ascontiguousarray(normals, dtype=float)
-    kernel.plane_rows(params, np.ascontiguousarray(theta), _IDENTITY_COLUMNS, normals,
-                      np.ascontiguousarray(offsets, dtype=float),
-                      np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6),
-                      np.ascontiguousarray(plane_of, dtype=np.int64),
-                      np.ascontiguousarray(y, dtype=float), k, e,
-                      bool(np.all(normals == (0.0, 0.0, 1.0))))
+    args.run(kernel, 0, theta.shape[0], k, e)
     return k, e
+
+
+@dataclass(frozen=True)
+class _PlaneArgs:
+    """The inputs of ``_numba_kernel.plane_rows`` as it takes them (C-contiguous, int64
+    plane indices, dn/du and dn/dv as (P, 6)), and N_all, the width of its rows."""
+
+    params: FloatArray
+    theta: FloatArray
+    normals: FloatArray
+    offsets: FloatArray
+    dnormals: FloatArray
+    plane_of: npt.NDArray[np.int64]
+    y: FloatArray
+    zonly: bool  # every normal is frame -1's z: the kernel computes the z row alone
+    N: int
+
+    @classmethod
+    def of(cls, params: FloatArray, theta: FloatArray, normals: FloatArray,
+           offsets: FloatArray, dnormals: FloatArray, plane_of: npt.NDArray[np.intp],
+           y: FloatArray) -> _PlaneArgs:
+        P = normals.shape[0]
+        normals = np.ascontiguousarray(normals, dtype=float)
+        return cls(params=params, theta=np.ascontiguousarray(theta), normals=normals,
+                   offsets=np.ascontiguousarray(offsets, dtype=float),
+                   dnormals=np.ascontiguousarray(dnormals, dtype=float).reshape(P, 6),
+                   plane_of=np.ascontiguousarray(plane_of, dtype=np.int64),
+                   y=np.ascontiguousarray(y, dtype=float),
+                   zonly=bool(np.all(normals == (0.0, 0.0, 1.0))),
+                   N=params.size + 3 * (P - 1))
+
+    def run(self, kernel: ModuleType, a: int, b: int, k: FloatArray, e: FloatArray) -> None:
+        """The rows (into ``k`` (b - a, N_all)) and distances (``e`` (b - a,)) of touches
+        a..b-1."""
+        kernel.plane_rows(self.params, self.theta[a:b], _IDENTITY_COLUMNS, self.normals,
+                          self.offsets, self.dnormals, self.plane_of[a:b], self.y[a:b], k, e,
+                          self.zonly)
 
 
 def rotation_error(r_target: FloatArray, r: FloatArray) -> FloatArray:

@@ -27,7 +27,7 @@ linear solve always sees a well-scaled matrix.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -214,9 +214,10 @@ class Normal:
 
 
 BLOCKED_ROWS = LIMITS_BLOCKED_ROWS
-"""Above this many equations a fit with exact joints (NLS, MAP) is blocked: each
-evaluation runs over ``BLOCK_ROWS`` rows at a time and keeps only its normal equations
-(``Normal``) and residuals, never the (m, N) Jacobian (216 MB at 1e6 touches and 27
+"""Above this many equations a fit of a ``RowLoop`` is blocked: each evaluation runs over
+``BLOCK_ROWS`` rows at a time and keeps only its normal equations (``Normal``) and
+residuals (with joint noise, one output per point: its Jacobian once), never the whole
+path's (m, N) Jacobians (216 MB at 1e6 touches and 27
 columns, of which the full path holds several). The steps are the same normal equations;
 the statistics come from the (N, N) triangular factor of the stacked system, by Householder
 QR over the blocks (``blocked_qr``) or, where that is as exact, the Gram matrix's Cholesky
@@ -229,12 +230,61 @@ cache-friendly range of BLAS products (16k-128k rows took the same time per row)
 
 
 def is_blocked(equations: int) -> bool:
-    """A fit of this many equations (with exact joints) is blocked: ``BLOCKED_ROWS``."""
+    """A fit of this many equations (of a ``RowLoop``) is blocked: ``BLOCKED_ROWS``."""
     return equations > BLOCKED_ROWS
 
 
 class Unblocked(Exception):
-    """A blocked fit met a step or covariance that needs the stacked system: redo it whole."""
+    """The loop function cannot be evaluated by rows: the fit runs whole."""
+
+
+def _row_blocks(g: LoopFunction, m: int, block: int | None = None
+                ) -> Iterator[tuple[int, int, LoopFunction]]:
+    """(a, b, the loop function of rows a..b-1) of ``g`` for every block of ``block`` rows
+    (default ``BLOCK_ROWS``) of its m; raises ``Unblocked`` when ``g`` cannot be evaluated
+    by rows."""
+    block = BLOCK_ROWS if block is None else block
+    for a in range(0, m, block):
+        b = min(a + block, m)
+        gb = row_loop(g, a, b)
+        if gb is None:
+            raise Unblocked("the loop function cannot be evaluated by rows")
+        yield a, b, gb
+
+
+def _tsqr(blocks: Iterable[FloatArray]) -> FloatArray:
+    """Upper-triangular R of the stacked ``blocks`` (each (rows, N)): Householder QR of
+    [R; A_b] block by block (the sequential TSQR), as stable as one QR of the whole and
+    with its R up to the signs of the rows."""
+    R: FloatArray | None = None
+    for A in blocks:
+        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
+    assert R is not None
+    return R
+
+
+def _gram_factor(G: FloatArray) -> FloatArray | None:
+    """(N, N) R with R^T R = ``G``, the Cholesky factor of a Gram matrix, where it stands for
+    the stacked matrix's own triangular factor (unit-column condition number below
+    ``GRAM_COND_LIMIT``), else None."""
+    nr = np.sqrt(np.diag(G))
+    if not np.all(nr > 0):
+        return None
+    Gu = G / np.outer(nr, nr)
+    c, info = _potrf(Gu, lower=False)
+    if info != 0:
+        return None
+    lam = np.linalg.eigvalsh(Gu)
+    return cast(FloatArray, np.triu(c) * nr) if lam[0] > lam[-1] / GRAM_COND_LIMIT**2 else None
+
+
+def _normal(GA: FloatArray, tA: FloatArray, ee: float, e: FloatArray,
+            free: npt.NDArray[np.intp], k_free_only: bool) -> Normal:
+    """``Normal`` from the sums over every column the loop returns (all, or the free ones
+    alone with ``k_free_only``)."""
+    if k_free_only:
+        return Normal(G=GA, t=tA, ee=ee, e=e)
+    return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e, G_all=GA)
 
 
 def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
@@ -254,17 +304,10 @@ def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
         fused = inner.normal(phi, theta, y_bar[:, 0], block)
         if fused is not None:  # one pass of a fused kernel
             w2 = float(w[0]) ** 2
-            GA, tA, ee, e1 = fused[0] * w2, fused[1] * w2, fused[2] * w2, fused[3]
-            if k_free_only:
-                return Normal(G=GA, t=tA, ee=ee, e=e1[:, None])
-            return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e1[:, None],
-                          G_all=GA)
+            return _normal(fused[0] * w2, fused[1] * w2, fused[2] * w2, fused[3][:, None],
+                           free, k_free_only)
     e = np.empty_like(y_bar, dtype=float)
-    for a in range(0, m, block):
-        b = min(a + block, m)
-        gb = row_loop(g, a, b)
-        if gb is None:
-            raise Unblocked("the loop function cannot be evaluated by rows")
+    for a, b, gb in _row_blocks(g, m, block):
         out, K_all, _ = gb(phi, theta[a:b])
         eb = out - y_bar[a:b]
         e[a:b] = eb
@@ -276,23 +319,14 @@ def normal_equations(g: LoopFunction, phi: FloatArray, theta: FloatArray,
             tA = tAc if tA is None else tA + tAc
             ee += float(eb[:, c] @ eb[:, c]) * wc2
     assert GA is not None and tA is not None
-    if k_free_only:
-        return Normal(G=GA, t=tA, ee=ee, e=e)
-    return Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=e, G_all=GA)
+    return _normal(GA, tA, ee, e, free, k_free_only)
 
 
 def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
                       block: int | None = None) -> FloatArray:
     """(m, C) outputs g(theta; phi) of a ``RowLoop``, block by block (no (m, N) Jacobian
     held). Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
-    block = BLOCK_ROWS if block is None else block
-    parts = []
-    for a in range(0, theta.shape[0], block):
-        b = min(a + block, theta.shape[0])
-        gb = row_loop(g, a, b)
-        if gb is None:
-            raise Unblocked("the loop function cannot be evaluated by rows")
-        parts.append(gb(phi, theta[a:b])[0])
+    parts = [gb(phi, theta[a:b])[0] for a, b, gb in _row_blocks(g, theta.shape[0], block)]
     return np.concatenate(parts) if parts else np.zeros((0, 1))
 
 
@@ -303,12 +337,6 @@ def outputs(g: LoopFunction, phi: FloatArray, theta: FloatArray) -> FloatArray:
             else g(phi, theta)[0])
 
 
-GRAM_COND_LIMIT = 1e3
-"""Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
-Gram matrix stands for the matrix's own triangular factor: the singular values then carry
-a relative error of ~eps cond^2 (2e-10 here)."""
-
-
 def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
                free: npt.NDArray[np.intp], y_bar: FloatArray, L: FloatArray, *,
                S: FloatArray | None = None, d: FloatArray | None = None,
@@ -317,17 +345,11 @@ def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     the column scale ``S`` and ``d`` = phi_bar - phi (free) given, of the augmented
     [W K_b S | -(W e_b + W K_b d)] (N + 1 columns: R[:N, N] is Q^T b), at ``phi``.
 
-    Householder QR block by block: R of [R; A_b] after each block (the sequential TSQR),
-    as stable as one QR of the whole stacked matrix and with its R up to the signs of the
-    rows. One evaluation pass. Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
-    block = BLOCK_ROWS if block is None else block
+    ``_tsqr`` over the blocks, in one evaluation pass. Raises ``Unblocked`` when ``g``
+    cannot be evaluated by rows."""
     N = free.size
-    R: FloatArray | None = None
-    for a in range(0, theta.shape[0], block):
-        b = min(a + block, theta.shape[0])
-        gb = row_loop(g, a, b)
-        if gb is None:
-            raise Unblocked("the loop function cannot be evaluated by rows")
+
+    def block_rows(gb: LoopFunction, a: int, b: int) -> FloatArray:
         fused = (gb.distance_rows(phi, theta[a:b], y_bar[a:b, 0])
                  if isinstance(gb, RowLoop) and gb.distance_rows is not None
                  and y_bar.shape[1] == 1 else None)
@@ -340,10 +362,10 @@ def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
             A = _apply_winv(L, K).reshape(-1, N)
             We = _apply_winv(L, (out - y_bar[a:b])[:, :, None]).reshape(-1)
         if S is not None and d is not None:
-            A = np.column_stack([A * S, -(We + A @ d)])
-        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
-    assert R is not None
-    return R
+            return np.column_stack([A * S, -(We + A @ d)])
+        return A
+
+    return _tsqr(block_rows(gb, a, b) for a, b, gb in _row_blocks(g, theta.shape[0], block))
 
 
 GRAM_COND_LIMIT = 1e3
@@ -359,14 +381,9 @@ def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     blocks W K (their Gram matrix ``G`` given, from ``normal_equations`` at the same
     ``phi``): the Cholesky factor of G where D's unit-column condition number is below
     ``GRAM_COND_LIMIT`` (no evaluation), else ``blocked_qr`` (one pass)."""
-    nr = np.sqrt(np.diag(G))
-    if np.all(nr > 0):
-        Gu = G / np.outer(nr, nr)
-        c, info = _potrf(Gu, lower=False)
-        if info == 0:
-            lam = np.linalg.eigvalsh(Gu)
-            if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:  # the Gram's own factor is exact enough
-                return cast(FloatArray, np.triu(c) * nr)
+    R = _gram_factor(G)
+    if R is not None:
+        return R
     return blocked_qr(g, phi, theta, free, y_bar, L, k_free_only=k_free_only, block=block)
 
 
@@ -637,11 +654,25 @@ def _merit_of(pb: LoopProblem, phi: FloatArray, ev: tuple[FloatArray, FloatArray
     _, L = _whiten(Jq, sig_t, sig_y)
     e = _apply_winv(L, (g - pb.y_bar)[:, :, None])
     q = (phi[pb.free] - pb.phi_bar[pb.free]) / S
-    val = float(np.sum(e * e) + np.sum((q * prior_mask) ** 2))
-    return val if np.isfinite(val) else np.inf
+    return _with_prior(float(np.sum(e * e)), q, prior_mask)
 
 
 STEP_FAILED = "step control failed: no step reduces the chi-square"
+
+
+def _column_scale(G: FloatArray, prior_mask: npt.NDArray[np.bool_], prior: FloatArray
+                  ) -> FloatArray:
+    """S of the first step: the prior std where a prior exists, else 1 / the column norm
+    of the whitened Jacobian (from its Gram matrix ``G``; 1 for a zero column)."""
+    norms = np.sqrt(np.diag(G))
+    norms = np.where(norms == 0, 1.0, norms)
+    return cast(FloatArray, np.where(prior_mask, prior, 1.0 / norms))
+
+
+def _with_prior(data: float, q: FloatArray, prior_mask: npt.NDArray[np.bool_]) -> float:
+    """The merit: the data's whitened sum of squares and ||P q||^2 (inf if not finite)."""
+    val = float(data + np.sum((q * prior_mask) ** 2))
+    return val if np.isfinite(val) else np.inf
 
 
 def _step_control(step: Callable[[float], FloatArray],
@@ -766,9 +797,7 @@ def solve(problem: LoopProblem, *, max_iter: int = 50, xtol: float = 1e-10,
         G = WK.T @ WK
         h = WK.T @ We + G @ d
         if S is None:
-            norms = np.sqrt(np.diag(G))
-            norms = np.where(norms == 0, 1.0, norms)
-            S = np.where(prior_mask, prior, 1.0 / norms)
+            S = _column_scale(G, prior_mask, prior)
             merit = (_merit_of(pb, phi, ev_bar, S, prior_mask, sig_t, sig_y)
                      if theta_is_bar and ev_bar is not None
                      else _merit(pb, phi, S, prior_mask, sig_t, sig_y)[0])
@@ -856,7 +885,7 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
     system), the same step control and stopping rule, so the same solution to rounding.
     The measurement corrections are the residuals at the solution (``solve`` takes them
     from the linearisation of the last step, which differs by the square of a step below
-    ``xtol``). Raises ``Unblocked`` where the stacked system is needed."""
+    ``xtol``). Raises ``Unblocked`` when the loop function cannot be evaluated by rows."""
     free = np.asarray(pb.free)
     M = pb.y_bar.size
     sig_y = np.asarray(pb.sigma_y, dtype=float)
@@ -870,9 +899,7 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
                                 k_free_only=pb.k_free_only)
 
     def merit_of(nq: Normal, phi: FloatArray, S: FloatArray) -> float:
-        q = (phi[free] - phi_bar_f) / S
-        val = float(nq.ee + np.sum((q * prior_mask) ** 2))
-        return val if np.isfinite(val) else np.inf
+        return _with_prior(nq.ee, (phi[free] - phi_bar_f) / S, prior_mask)
 
     phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
     converged = False
@@ -888,9 +915,7 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
         G = nq.G
         h = nq.t + G @ d
         if S is None:
-            norms = np.sqrt(np.diag(G))
-            norms = np.where(norms == 0, 1.0, norms)
-            S = np.where(prior_mask, prior, 1.0 / norms)
+            S = _column_scale(G, prior_mask, prior)
             merit = merit_of(nq, phi, S)
         q_k = (phi[free] - phi_bar_f) / S
         DtD, Dtb = G * np.outer(S, S), -S * h
@@ -953,7 +978,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     measurement corrections after the step, r = e + K dd) but none of the whole path's
     copies and whitened products, and one evaluation per trial at (phi, theta_bar) for the
     merit. The whitening is per touch, Q_i = Jq_i Sigma_theta Jq_i^T + sigma_y^2. The
-    statistics at the solution come from its triangular factor (``blocked_r`` on the
+    statistics at the solution come from its triangular factor (``_r_of_rows`` on the
     stored K), and ``normal`` carries the normal equations at (phi, theta_bar), whitened by
     sigma_y alone, for the caller's rank check and sensitivities."""
     free = np.asarray(pb.free)
@@ -972,14 +997,6 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     Q = np.empty(m)
     Jq = np.empty((m, n))
 
-    def blocks():
-        for a in range(0, m, BLOCK_ROWS):
-            b = min(a + BLOCK_ROWS, m)
-            gb = row_loop(pb.g, a, b)
-            if gb is None:
-                raise Unblocked("the loop function cannot be evaluated by rows")
-            yield a, b, gb
-
     def linearise(phi: FloatArray, theta: FloatArray, at_bar: bool
                   ) -> tuple[FloatArray, FloatArray]:
         """K, e, Q, Jq at (phi, theta) into the arrays above; returns (G, t) whitened.
@@ -988,7 +1005,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         nonlocal K
         GA: FloatArray | None = None
         tA: FloatArray | None = None
-        for a, b, gb in blocks():
+        for a, b, gb in _row_blocks(pb.g, m):
             out, K_all, Jq_b = gb(phi, theta[a:b])
             if K is None:
                 K = np.empty((m, K_all.shape[2]))
@@ -1020,7 +1037,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         Q0 = np.empty(m)
         GA: FloatArray | None = None
         tA: FloatArray | None = None
-        for a, b, gb in blocks():
+        for a, b, gb in _row_blocks(pb.g, m):
             out, K_all, Jq_b = gb(phi, pb.theta_bar[a:b])
             g0[a:b] = out[:, 0] - y_bar[a:b]
             Q0[a:b] = (Jq_b[:, 0, :] ** 2) @ st2 + sig_y**2
@@ -1033,14 +1050,10 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         w2 = 1.0 / sig_y**2
         GA, tA = GA * w2, tA * w2
         ee = float(g0 @ g0) * w2
-        nq = (Normal(G=GA, t=tA, ee=ee, e=g0[:, None]) if pb.k_free_only else
-              Normal(G=GA[np.ix_(free, free)], t=tA[free], ee=ee, e=g0[:, None], G_all=GA))
-        return total, g0, Q0, nq
+        return total, g0, Q0, _normal(GA, tA, ee, g0[:, None], free, pb.k_free_only)
 
     def merit_of(total: float, phi: FloatArray, S: FloatArray) -> float:
-        q = (phi[free] - phi_bar_f) / S
-        val = total + float(np.sum((q * prior_mask) ** 2))
-        return val if np.isfinite(val) else np.inf
+        return _with_prior(total, (phi[free] - phi_bar_f) / S, prior_mask)
 
     phi = (pb.phi_bar if pb.phi_start is None else np.asarray(pb.phi_start, dtype=float)).copy()
     theta = pb.theta_bar.copy()
@@ -1060,9 +1073,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         d = phi_bar_f - phi[free]
         h = t + G @ d
         if S is None:
-            norms = np.sqrt(np.diag(G))
-            norms = np.where(norms == 0, 1.0, norms)
-            S = np.where(prior_mask, prior, 1.0 / norms)
+            S = _column_scale(G, prior_mask, prior)
             if theta_is_bar:  # the linearisation is at theta_bar: its own merit
                 merit = merit_of(float(np.sum(e * e / Q)), phi, S)
             else:
@@ -1073,17 +1084,14 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
         scale = float(np.trace(DtD)) / free.size or 1.0
 
         def stacked(d: FloatArray = d, S: FloatArray = S) -> FloatArray:
-            R: FloatArray | None = None
             assert K is not None
-            for a in range(0, m, BLOCK_ROWS):
-                b = min(a + BLOCK_ROWS, m)
+            Kb = K
+
+            def augmented(a: int, b: int) -> FloatArray:
                 w = 1.0 / np.sqrt(Q[a:b])
-                WK = K[a:b][:, cols()] * w[:, None]
-                A = np.column_stack([WK * S, -(e[a:b] * w + WK @ d)])
-                R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]),
-                                                  mode="r"))
-            assert R is not None
-            return R
+                WK = Kb[a:b][:, cols()] * w[:, None]
+                return np.column_stack([WK * S, -(e[a:b] * w + WK @ d)])
+            return _tsqr(augmented(a, min(a + BLOCK_ROWS, m)) for a in range(0, m, BLOCK_ROWS))
 
         def trial_bar(q: FloatArray, S: FloatArray = S) -> tuple[float, Any]:
             phi_c = pb.phi_bar.copy()
@@ -1149,17 +1157,8 @@ def _r_of_rows(K: FloatArray, cols: npt.NDArray[np.intp], w: FloatArray, G: Floa
     given):
     the Gram's Cholesky factor where as exact (``GRAM_COND_LIMIT``), else Householder QR
     over ``BLOCK_ROWS`` blocks."""
-    nr = np.sqrt(np.diag(G))
-    if np.all(nr > 0):
-        Gu = G / np.outer(nr, nr)
-        c, info = _potrf(Gu, lower=False)
-        if info == 0:
-            lam = np.linalg.eigvalsh(Gu)
-            if lam[0] > lam[-1] / GRAM_COND_LIMIT**2:
-                return cast(FloatArray, np.triu(c) * nr)
-    R: FloatArray | None = None
-    for a in range(0, K.shape[0], BLOCK_ROWS):
-        A = K[a:a + BLOCK_ROWS][:, cols] * w[a:a + BLOCK_ROWS, None]
-        R = cast(FloatArray, np.linalg.qr(A if R is None else np.vstack([R, A]), mode="r"))
-    assert R is not None
-    return R
+    R = _gram_factor(G)
+    if R is not None:
+        return R
+    return _tsqr(K[a:a + BLOCK_ROWS][:, cols] * w[a:a + BLOCK_ROWS, None]
+                 for a in range(0, K.shape[0], BLOCK_ROWS))

@@ -253,27 +253,18 @@ def _check_identifiable(problem: PlaneProblem, phi: FloatArray | None, sigma: fl
 
 def _check_identifiable_blocked(problem: PlaneProblem, phi: FloatArray, sigma: float | None,
                                 loop: LoopFunction,
-                                gram: tuple[FloatArray, FloatArray, float] | None = None
-                                ) -> FloatArray | None:
+                                gram: tuple[FloatArray, FloatArray, float]) -> None:
     """``_check_identifiable`` of a blocked fit (``solver.BLOCKED_ROWS``): the screen on the
     Gram matrix of the projected Jacobian, J_p^T J_p = J^T J - (J^T r)(r^T J) / r^T r, from
-    the blocks (or ``gram`` = (J^T J, J^T r, r^T r) at ``phi``, from the fit's own normal
-    equations). Where the screen cannot vouch, the full analysis runs on the whole Jacobian
-    (and names the directions). Returns the (m,) distances at ``phi`` when it evaluated
-    them, else None."""
+    ``gram`` = (J^T J, J^T r, r^T r) at ``phi`` (the fit's own normal equations, by blocks).
+    Where the screen cannot vouch, the full analysis runs on the whole Jacobian (and names
+    the directions)."""
     sigma = problem.plane_sigma if sigma is None else sigma
-    r = None
-    if gram is None:
-        nq = normal_equations(loop, phi, problem.theta, problem.free_index(),
-                              np.zeros((problem.count, 1)), np.ones(1))
-        G, t, ee, r = nq.G, nq.t, nq.ee, nq.e[:, 0]
-    else:
-        G, t, ee = gram
+    G, t, ee = gram
     Gp = G - np.outer(t, t) / ee if ee > 0 else G
     if not gram_clearly_identifiable(Gp, problem.count, sigma=sigma,
                                      length_mask=problem.length_mask()):
         _check_identifiable(problem, phi, sigma, loop)
-    return r
 
 
 def _raw_gram(normal: Normal, sigma_y: float) -> tuple[FloatArray, FloatArray, float]:
@@ -501,7 +492,8 @@ def _result(problem: PlaneProblem, method: str, sol: LoopSolution, free: tuple[s
         chi2 = sol.chi2
         normalised = sol.normalised[:, 0]
     stats = fit_statistics(sol, cov, free, chi2, dof, method, flag)
-    if sol.blocked and sol.r_factor is not None and not np.any(sol.theta != theta):
+    exact = problem.joint_sigma is None or method == "nls" or not np.any(problem.joint_sigma)
+    if sol.blocked and sol.r_factor is not None and exact:
         # the fit never held the Jacobian; with exact joints D = K S / sigma has J's unit
         # columns, so its factor gives J's indices
         ind = indices_from_r(sol.r_factor, m)
