@@ -64,8 +64,12 @@ def _same_calibration(a, b, rtol=1e-8):
     np.testing.assert_allclose(sb, sa, rtol=rtol)
     np.testing.assert_allclose(b.residuals_before, a.residuals_before, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.residuals_after, a.residuals_after, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(b.singular_values, a.singular_values, rtol=1e-10)
-    assert b.noise_amplification_index == pytest.approx(a.noise_amplification_index, rel=1e-10)
+    # the blocked statistics may come from the Gram matrix's Cholesky factor, exact to
+    # ~eps cond^2 (solver.GRAM_COND_LIMIT); the whole fit's from the SVD, to ~eps cond
+    sv = np.asarray(a.singular_values)
+    exact = max(1e-10, 10 * np.finfo(float).eps * (sv[0] / sv[-1]) ** 2)
+    np.testing.assert_allclose(b.singular_values, a.singular_values, rtol=exact)
+    assert b.noise_amplification_index == pytest.approx(a.noise_amplification_index, rel=exact)
     if a.chi2 is not None:
         assert b.chi2 == pytest.approx(a.chi2, rel=1e-9)
     assert b.iterations == a.iterations and b.converged and a.converged

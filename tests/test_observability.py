@@ -284,15 +284,16 @@ def test_auto_fix_refuses_protected_direction(puma, theta0):
 
 
 def test_unit_column_singular_values_equal_the_svd():
-    """The Gram shortcut gives the unit-column SVD's values to 1e-9 where it is used (cond <
-    1e3) and falls back to the SVD beyond (cond 1e5 here: exact to rounding)."""
+    """The Gram shortcut gives the unit-column SVD's values to ~eps cond^2 where it is used
+    (cond < GRAM_COND_LIMIT) and falls back to the SVD beyond (cond 1e5 here: exact to
+    rounding)."""
     from planecal.identification.observability import (
         GRAM_COND_LIMIT,
         unit_column_singular_values,
     )
 
     rng = np.random.default_rng(4)
-    for cond in (3.0, 300.0, 1e5):
+    for cond in (3.0, 300.0, 5e3, 1e5):
         U, _ = np.linalg.qr(rng.normal(size=(400, 12)))
         V, _ = np.linalg.qr(rng.normal(size=(12, 12)))
         D = (U * np.geomspace(1.0, 1.0 / cond, 12)) @ V.T
@@ -301,7 +302,10 @@ def test_unit_column_singular_values_equal_the_svd():
         want = np.linalg.svd(Dn, compute_uv=False)
         got = unit_column_singular_values(D)
         assert got.shape == want.shape
-        rtol = 1e-9 if want[0] / want[-1] < GRAM_COND_LIMIT else 1e-12
+        if want[0] / want[-1] < GRAM_COND_LIMIT:
+            rtol = max(1e-12, 10 * np.finfo(float).eps * cond**2)  # 2.8e-8 at 5e3
+        else:
+            rtol = 1e-12
         np.testing.assert_allclose(got, want, rtol=rtol)
     D = rng.normal(size=(50, 4))
     D[:, 2] = 0.0  # a zero column: the SVD path, a zero singular value

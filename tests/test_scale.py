@@ -173,6 +173,59 @@ def test_fast_csv_path_reads_what_the_exact_path_reads(tmp_path, monkeypatch, te
         assert np.array_equal(got.points, exact.points)
 
 
+@pytest.mark.parametrize("text", GOOD + BAD + [
+    "q1,q2\n+1.5,2\n",  # what one C parser takes and the other may not: the same values
+    "q1,q2\n.5,5.\n",
+    "q1,q2\n1E2,-0\n",
+    "q1,q2\n0x10,2\n",
+    "q1,q2\ninf,2\n",
+    "q1,q2\n1,\n",
+    "q1,q2,plane\n1,2,\n",
+    'q1,q2,plane\n1,2,"a,b"\n',
+    "q1,q2,plane\n1,2,fl\x01oor\n",
+    "q1,q2,plane\n1,2,b\n3,4,a\n5,6,b\n",
+])
+def test_arrow_csv_path_reads_what_the_exact_path_reads(tmp_path, monkeypatch, text):
+    pytest.importorskip("pyarrow", reason="pyarrow (the fast extra) is not installed")
+    path = tmp_path / "t.csv"
+    path.write_text(text, newline="")
+    exact = _exact(path, None, monkeypatch)
+    monkeypatch.setattr(pio, "ARROW_BYTES", 0)  # every body through pyarrow
+    monkeypatch.setattr(pio, "_parse_loadtxt", lambda *a: None)  # and no second parser
+    try:
+        got: Touches | str = pio.read_touches(path)
+    except Exception as err:
+        got = str(err)
+    if isinstance(exact, str):
+        assert got == exact
+        return
+    assert isinstance(got, Touches)
+    assert np.array_equal(got.theta, exact.theta)
+    assert (got.plane, got.pose, got.lines) == (exact.plane, exact.pose, exact.lines)
+    if got.points is not None:
+        assert np.array_equal(got.points, exact.points)
+
+
+def test_arrow_parses_numbers_to_the_nearest_double(monkeypatch):
+    """pyarrow's numbers are float()'s, bit for bit, over cells as planecal and users write
+    them: 1-17 significant digits, exponents, signs, near-halfway decimals."""
+    pytest.importorskip("pyarrow", reason="pyarrow (the fast extra) is not installed")
+    rng = np.random.default_rng(5)
+    v = np.concatenate([rng.uniform(-400, 400, 4000), rng.normal(0, 1e-3, 2000),
+                        10.0 ** rng.uniform(-8, 4.9, 2000) * rng.choice([-1, 1], 2000)]).tolist()
+    digits = rng.integers(0, 17, 2000).tolist()
+    cells = ([f"{x:.10f}" for x in v[:4000]] + [repr(x) for x in v[4000:6000]]
+             + [f"{x:.{d}e}" for x, d in zip(v[6000:], digits, strict=True)]
+             + [f"{x:.17g}" for x in v[:2000]])
+    cells += [c[:-1] + "5" for c in cells[:3000]]  # decimals ending in 5 (halfway-prone)
+    cells = cells[: len(cells) // 2 * 2]
+    body = "\n".join(f"{a},{b}" for a, b in zip(cells[::2], cells[1::2], strict=True)) + "\n"
+    table = pio._parse_arrow(body, 0, ["q1", "q2"], [])
+    assert table is not None and table.rows == len(cells) // 2
+    got = np.column_stack([table.numbers["q1"], table.numbers["q2"]]).ravel()
+    assert np.array_equal(got, np.array([float(c) for c in cells]))
+
+
 def test_fast_csv_path_is_taken_for_well_formed_files(tmp_path):
     raw = "q1,q2,plane\n" + "".join(f"{i * 0.123456789:.10f},{-i:.3f},p{i % 3}\n"
                                     for i in range(500))

@@ -19,6 +19,11 @@ allowed; outputs preallocated C-contiguous and overwritten):
   every parameter (5(n+1) robot columns, then u, v, e of each non-reference plane:
   p . dn/du, p . dn/dv, -1): the Jacobian of the distances directly, a third of the
   writes of ``tip_jacobian``'s three rows; ``zonly`` (every normal is z): the z row alone
+- ``plane_normal(params, theta, base, normals, offsets, dnormals, plane_of, y,
+  out_g (B, N_all, N_all), out_t (B, N_all), out_e (m,), zonly)``: ``plane_rows`` summed
+  into the normal equations of each block b of ``POSE_BLOCK`` poses (B blocks):
+  out_g[b] = K_b^T K_b, out_t[b] = K_b^T e_b, by BLAS within the block's task (both cores,
+  and the rows never leave the cache)
 - ``tip_jacobian_columns(params, theta, cos_theta, sin_theta (m, n), base, comps, cols (ncol,)
   int64, out_tip, out_jac (m, nc, ncol), out_joint (m, nc, n))``: the columns ``cols`` of
   ``tip_jacobian``'s ``out_jac`` only, and the joint columns (gamma_1..gamma_n) apart; the
@@ -27,7 +32,9 @@ allowed; outputs preallocated C-contiguous and overwritten):
 
 ``base`` holds the columns x, y, z, o of frame -1 in the output frame (the identity and 0
 for the default frame). ``tip`` and ``tip_jacobian`` run blocks of ``POSE_BLOCK`` poses in
-parallel (``numba.prange``: both cores at 1e5 poses; the same bits as one thread). Each call
+parallel (``numba.prange``: both cores at 1e5 poses; the same bits as one thread), and a
+call of at most one block in the calling thread alone (a parallel region costs a thread-pool
+wake-up, long on a busy machine, for no gain). Each call
 allocates its own scratch arrays: no shared mutable state,
 and with ``nogil`` threads can run the kernels concurrently.
 """
@@ -152,6 +159,9 @@ def _tip_block(params, theta, base, out, lo, hi):
 @_compiled(types.void(_IN2, _IN2, _IN2, _OUT2), parallel=True)
 def tip(params, theta, base, out):
     m = theta.shape[0]
+    if m <= POSE_BLOCK:  # one block: this thread (no wake-up of the thread pool)
+        _tip_block(params, theta, base, out, 0, m)
+        return
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _tip_block(params, theta, base, out, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
 
@@ -224,6 +234,9 @@ def _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, lo, hi):
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN1I, _OUT2, _OUT3), parallel=True)
 def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
     m = theta.shape[0]
+    if m <= POSE_BLOCK:  # one block: this thread
+        _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, 0, m)
+        return
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _tip_jacobian_block(params, theta, base, comps, out_tip, out_jac, b * POSE_BLOCK,
                             min(m, (b + 1) * POSE_BLOCK))
@@ -231,8 +244,9 @@ def tip_jacobian(params, theta, base, comps, out_tip, out_jac):
 
 @numba.njit(nogil=True)
 def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k,
-                      out_e, zonly, lo, hi):
-    """``plane_rows`` of poses lo..hi-1 (one task of the parallel loop)."""
+                      out_e, zonly, lo, hi, first):
+    """``plane_rows`` of poses lo..hi-1 (one task of the parallel loop): pose i's row into
+    ``out_k[i - first]``, its distance into ``out_e[i]``."""
     n1 = params.shape[0]
     nr = 5 * n1
     N = out_k.shape[1]
@@ -246,7 +260,7 @@ def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of,
                        tip_row, jac, None)
         pl = plane_of[i]
         w0, w1, w2 = normals[pl, 0], normals[pl, 1], normals[pl, 2]
-        k = out_k[i]
+        k = out_k[i - first]
         if zonly:  # the normal is z: the z row alone (0 x + 0 y + 1 z, bit for bit)
             for c in range(nr):
                 k[c] = jac[0, c]
@@ -270,9 +284,29 @@ def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of,
 def plane_rows(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k, out_e,
                zonly):
     m = theta.shape[0]
+    if m <= POSE_BLOCK:  # one block: this thread
+        _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
+                          out_k, out_e, zonly, 0, m, 0)
+        return
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
-                          out_k, out_e, zonly, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK))
+                          out_k, out_e, zonly, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK), 0)
+
+
+@_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN1, _IN2, _IN1I, _IN1, _OUT3, _OUT2, _OUT1,
+                      types.boolean), parallel=True)
+def plane_normal(params, theta, base, normals, offsets, dnormals, plane_of, y, out_g, out_t,
+                 out_e, zonly):
+    m = theta.shape[0]
+    N = out_g.shape[1]
+    for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
+        lo, hi = b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK)
+        k = np.empty((hi - lo, N))  # the block's rows stay in cache: no (m, N) array
+        _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y, k,
+                          out_e, zonly, lo, hi, lo)
+        kt = k.T
+        out_g[b] = np.dot(kt, k)
+        out_t[b] = np.dot(kt, out_e[lo:hi])
 
 
 @_compiled(types.void(_IN2, _IN2, _IN2, _IN2, _IN2, _IN1I, _IN1I, _OUT2, _OUT3, _OUT3))

@@ -629,8 +629,9 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
                            block: int = 32_768
                            ) -> tuple[FloatArray, FloatArray, float, FloatArray] | None:
     """The normal equations of plane touches on the numba kernel, ``block`` touches
-    at a time (``_numba_kernel.plane_rows``: no (m, N) Jacobian in memory); None when the
-    kernel in use is numpy (the caller then sums ``tip_jacobian`` blocks itself).
+    at a time (``_numba_kernel.plane_normal``: each kernel block of ``POSE_BLOCK`` touches
+    sums its own rows, on both cores; no (m, N) Jacobian in memory); None when the kernel in
+    use is numpy (the caller then sums ``tip_jacobian`` blocks itself).
 
     Parameters
     ----------
@@ -655,13 +656,16 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     G = np.zeros((args.N, args.N))
     t = np.zeros(args.N)
     e = np.empty(m)
-    k = np.empty((min(m, block), args.N))  # one block's rows, reused
+    pb = kernel.POSE_BLOCK
+    block = max(pb, block // pb * pb)  # whole kernel blocks
+    nb = -(-min(m, block) // pb)
+    g_b, t_b = np.empty((nb, args.N, args.N)), np.empty((nb, args.N))
     for a in range(0, m, block):
         b = min(a + block, m)
-        kb = k[:b - a]
-        args.run(kernel, a, b, kb, e[a:b])
-        G += kb.T @ kb
-        t += kb.T @ e[a:b]
+        used = -(-(b - a) // pb)
+        args.normal(kernel, a, b, g_b[:used], t_b[:used], e[a:b])
+        G += g_b[:used].sum(axis=0)
+        t += t_b[:used].sum(axis=0)
     return G, t, float(e @ e), e
 
 
@@ -680,6 +684,17 @@ def plane_distance_rows(params: FloatArray, theta: FloatArray, normals: FloatArr
     e = np.empty(theta.shape[0])
     args.run(kernel, 0, theta.shape[0], k, e)
     return k, e
+
+
+def plane_distances(params: FloatArray, theta: FloatArray, normals: FloatArray,
+                    offsets: FloatArray, plane_of: npt.NDArray[np.intp]) -> FloatArray:
+    """(m,) n_k . p - e_k of each plane touch (``plane_normal_equations``' e with y = 0), mm,
+    from the tips alone (``tip_position``: a third of the work of the rows, and no (m, N)
+    array): the kernel's sum in the kernel's order."""
+    tip = tip_position(params, theta)
+    nk = np.asarray(normals, dtype=float)[plane_of]
+    return (nk[:, 0] * tip[:, 0] + nk[:, 1] * tip[:, 1] + nk[:, 2] * tip[:, 2]
+            - np.asarray(offsets, dtype=float)[plane_of])
 
 
 @dataclass(frozen=True)
@@ -717,6 +732,14 @@ class _PlaneArgs:
         kernel.plane_rows(self.params, self.theta[a:b], _IDENTITY_COLUMNS, self.normals,
                           self.offsets, self.dnormals, self.plane_of[a:b], self.y[a:b], k, e,
                           self.zonly)
+
+    def normal(self, kernel: ModuleType, a: int, b: int, g: FloatArray, t: FloatArray,
+               e: FloatArray) -> None:
+        """The normal equations of touches a..b-1, per kernel block of ``POSE_BLOCK``
+        touches (``g`` (B, N_all, N_all), ``t`` (B, N_all)), and their distances (``e``)."""
+        kernel.plane_normal(self.params, self.theta[a:b], _IDENTITY_COLUMNS, self.normals,
+                            self.offsets, self.dnormals, self.plane_of[a:b], self.y[a:b], g,
+                            t, e, self.zonly)
 
 
 def rotation_error(r_target: FloatArray, r: FloatArray) -> FloatArray:

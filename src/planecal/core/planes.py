@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from planecal.core.kinematics import (
     plane_distance_rows,
+    plane_distances,
     plane_normal_equations,
     tip_jacobian,
 )
@@ -153,8 +154,13 @@ def multi_plane_loop(params_shape: tuple[int, int], plane_of: npt.NDArray[np.int
         return plane_distance_rows(phi[:n_robot].reshape(params_shape), theta,
                                    *geometry(phi), plane_of, y)
 
+    def distances(phi: FloatArray, theta: FloatArray) -> FloatArray:
+        normals, offsets, _ = geometry(phi)
+        return plane_distances(phi[:n_robot].reshape(params_shape), theta, normals, offsets,
+                               plane_of)[:, None]
+
     return RowLoop(g, lambda a, b: multi_plane_loop(params_shape, plane_of[a:b], specs),
-                   normal, distance_rows)
+                   normal, distance_rows, distances)
 
 
 def fit_plane_points(points: FloatArray) -> tuple[FloatArray, float, float]:

@@ -29,6 +29,7 @@ from planecal.core.kinematics import (
     plane_distance_rows,
     plane_normal_equations,
     tip_jacobian_z,
+    tip_position,
 )
 from planecal.core.model import Model
 from planecal.core.model import is_length as robot_is_length
@@ -178,7 +179,10 @@ def plane_loop(model: Model) -> LoopFunction:
         return plane_distance_rows(phi.reshape(shape), theta, _Z_NORMAL, _Z_OFFSET,
                                    _Z_DNORMAL, np.zeros(theta.shape[0], dtype=np.intp), y)
 
-    loop = RowLoop(g, lambda a, b: loop, normal, distance_rows)  # one plane: any rows alike
+    def distances(phi: FloatArray, theta: FloatArray) -> FloatArray:
+        return tip_position(phi.reshape(shape), theta)[:, 2:3]
+
+    loop = RowLoop(g, lambda a, b: loop, normal, distance_rows, distances)  # any rows alike
     return loop
 
 

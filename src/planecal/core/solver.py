@@ -103,6 +103,10 @@ class RowLoop:
     """``distance_rows(phi, theta (m, n), y (m,))``: (K (m, N_all), e (m,)) of a one-output
     loop, the Jacobian rows and misfits of these rows by a fused kernel, or None."""
 
+    distances: Callable[[FloatArray, FloatArray], FloatArray] | None = None
+    """``distances(phi, theta (m, n))``: (m, 1) outputs of a one-output loop without its
+    Jacobian (``blocked_residuals``), or None (then the loop function's blocks)."""
+
     def __call__(self, phi: FloatArray, theta: FloatArray) -> Evaluation:
         return self.g(phi, theta)
 
@@ -326,6 +330,9 @@ def blocked_residuals(g: LoopFunction, phi: FloatArray, theta: FloatArray, *,
                       block: int | None = None) -> FloatArray:
     """(m, C) outputs g(theta; phi) of a ``RowLoop``, block by block (no (m, N) Jacobian
     held). Raises ``Unblocked`` when ``g`` cannot be evaluated by rows."""
+    inner = g.g if isinstance(g, MemoLoop) else g
+    if isinstance(inner, RowLoop) and inner.distances is not None:
+        return inner.distances(phi, theta)
     parts = [gb(phi, theta[a:b])[0] for a, b, gb in _row_blocks(g, theta.shape[0], block)]
     return np.concatenate(parts) if parts else np.zeros((0, 1))
 
@@ -368,10 +375,13 @@ def blocked_qr(g: LoopFunction, phi: FloatArray, theta: FloatArray,
     return _tsqr(block_rows(gb, a, b) for a, b, gb in _row_blocks(g, theta.shape[0], block))
 
 
-GRAM_COND_LIMIT = 1e3
+GRAM_COND_LIMIT = 1e4
 """Largest condition number (of the unit-column matrix) for which the Cholesky factor of a
-Gram matrix stands for the matrix's own triangular factor: the singular values then carry
-a relative error of ~eps cond^2 (2e-10 here)."""
+Gram matrix stands for the matrix's own triangular factor: the singular values, the std and
+the indices then carry a relative error of at most ~eps cond^2 (1e-8 at the limit: four
+orders below the 4 digits planecal reports, and below the sampling error of a std from a
+million touches, ~1/sqrt(2m) = 7e-4). The UR5 two-plane MAP fit of ``benchmarks/scale.py``
+has 4210, so its blocked statistics need no extra pass over the touches (1e3 took one)."""
 
 
 def blocked_r(g: LoopFunction, phi: FloatArray, theta: FloatArray,

@@ -21,6 +21,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -820,7 +821,8 @@ def _header_of(raw: str) -> tuple[int, str, int]:
 
 
 def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | None:
-    """``read_touches`` of a well-formed file by numpy's C parser (``np.loadtxt``), or None.
+    """``read_touches`` of a well-formed file by a C parser, or None: pyarrow's for bodies
+    of ``ARROW_BYTES`` or more when it is installed, else numpy's (``np.loadtxt``).
 
     Taken only when every row after the header is a data row (no comment, no blank line, so
     that row k is line header + k) and every check of the exact path passes: the same
@@ -830,8 +832,9 @@ def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | No
     parse numbers to the nearest double, so both give the same values.
     """
     hline, header, start = _header_of(raw)
-    body = raw[start:]
-    if not hline or not body.strip() or "#" in body or "\n\n" in body or body.startswith("\n"):
+    # the body is raw[start:], looked at in place (a copy is 1 byte per character)
+    if (not hline or _NON_BLANK.search(raw, start) is None or raw.find("#", start) >= 0
+            or raw.find("\n\n", start) >= 0 or raw.startswith("\n", start)):
         return None
     cols = [c.strip() for c in header.split(",")]
     qcols = [c for c in cols if _QCOL.fullmatch(c)]
@@ -841,14 +844,147 @@ def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | No
             or not nq or (n_joints is not None and nq != n_joints)
             or len({"x", "y", "z"} & set(cols)) not in (0, 3)):
         return None  # the exact path says what is wrong with the header
-    count = body.count("\n") + (0 if body.endswith("\n") else 1)
+    count = raw.count("\n", start) + (0 if raw.endswith("\n") else 1)
     labels = [c for c in cols if c in ("plane", "pose")]
     width = 1
     if labels:  # wide enough for the labels of the first rows; a longer one is seen below
-        head = [ln.split(",") for ln in body.split("\n", 1000)[:1000]]
+        end = start
+        for _ in range(1000):  # the first 1000 rows (not a copy of the whole body)
+            end = raw.find("\n", end + 1)
+            if end < 0:
+                end = len(raw)
+                break
+        head = [ln.split(",") for ln in raw[start:end].split("\n")]
         width = max((len(cells[cols.index(c)]) for cells in head if len(cells) == len(cols)
                      for c in labels), default=0)
         width = min(2 * width + 8, FAST_LABEL_CHARS)
+    table = (_parse_arrow(raw, start, cols, labels) if len(raw) - start >= ARROW_BYTES
+             else None)
+    if table is None:
+        table = _parse_loadtxt(raw[start:], cols, labels, width)
+    if table is None or table.rows != count:
+        return None
+    check_touch_count(count, f"{src}: {count} touches", points="x" in cols)
+    theta = np.column_stack([table.numbers[f"q{i}"] for i in range(1, nq + 1)])
+    if not np.all(np.isfinite(theta)) or np.max(np.abs(theta)) > MAX_READING_DEG:
+        return None
+    points = None
+    if "x" in cols:
+        points = np.column_stack([table.numbers[c] for c in ("x", "y", "z")])
+        if not np.all(np.isfinite(points)) or np.max(np.abs(points)) > MAX_POINT_MM:
+            return None
+    text: dict[str, tuple[str, ...]] = {}
+    for c in labels:
+        unique, index = table.labels[c]
+        clean = [v.strip() for v in unique]
+        if any(one_line(v) != v for v in clean):  # a control character: the exact path
+            return None  # names its line
+        text[c] = tuple(np.array(clean, dtype=object)[index].tolist())
+    return Touches(theta=np.radians(theta), plane=text.get("plane"), pose=text.get("pose"),
+                   points=points, lines=tuple(range(hline + 1, hline + 1 + count)),
+                   source=src)
+
+
+ARROW_BYTES = 2_000_000
+"""Touch CSV bodies of at least this many characters (about 25,000 rows) are parsed by
+pyarrow's multi-threaded CSV reader when it is installed (the ``fast`` extra; 4-6x faster
+than ``np.loadtxt`` at 1e6 rows, and its import costs 0.05 s); smaller ones, or any body it
+declines, by ``np.loadtxt``."""
+
+
+@dataclass(frozen=True)
+class _Table:
+    """The parsed columns of a touch CSV body: ``numbers`` q1.., x, y, z, each (rows,)
+    float64; ``labels`` plane, pose, each (distinct values as written, (rows,) index into
+    them)."""
+
+    rows: int
+    numbers: dict[str, FloatArray]
+    labels: dict[str, tuple[list[str], npt.NDArray[np.integer]]]
+
+
+_NON_BLANK = re.compile(r"\S")
+
+
+def _parse_arrow(raw: str, start: int, cols: list[str], labels: list[str]) -> _Table | None:
+    """The columns of a CSV body (``raw[start:]``, no header) by pyarrow, or None (not
+    installed, or a row it does not read as numbers and labels: the caller falls back to
+    ``np.loadtxt``).
+
+    No quoting, no null values and no empty lines: every cell is a number or a label as
+    written. Numbers are parsed to the nearest double, as ``np.loadtxt`` and ``float`` do.
+    """
+    try:
+        import pyarrow as pa  # optional dependency (the fast extra), and only for large files
+        import pyarrow.csv as pacsv  # optional dependency
+    except ImportError:
+        return None
+    types = {c: pa.dictionary(pa.int32(), pa.string()) if c in labels else pa.float64()
+             for c in cols}
+    try:
+        data = pa.py_buffer(raw.encode("utf-8"))  # the one copy: pyarrow reads bytes
+        offset = start if raw.isascii() else len(raw[:start].encode("utf-8"))
+        table = pacsv.read_csv(
+            pa.BufferReader(data.slice(offset)),
+            # malloc, not pyarrow's mimalloc, which reserves ~1.2 GB of address space at
+            # its first use (a user's ulimit -v, and the memory tests, would see it); nothing
+            # below allocates in pyarrow's default pool
+            memory_pool=pa.system_memory_pool(),
+            read_options=pacsv.ReadOptions(column_names=cols),
+            parse_options=pacsv.ParseOptions(delimiter=",", quote_char=False,
+                                             double_quote=False, escape_char=False,
+                                             newlines_in_values=False,
+                                             ignore_empty_lines=False),
+            convert_options=pacsv.ConvertOptions(column_types=types, null_values=[],
+                                                 strings_can_be_null=False,
+                                                 quoted_strings_can_be_null=False))
+    except (pa.ArrowException, ValueError, TypeError, UnicodeError):
+        return None
+    try:
+        return _arrow_columns(table, cols, labels)
+    finally:
+        del table, data
+        _trim_heap()
+
+
+def _trim_heap() -> None:
+    """Give the C heap's free memory back to the system (glibc's ``malloc_trim``): the parser's
+    threads leave ~80 MB of freed arenas per 1e6 rows, which would count in every later peak
+    of the calibration. A no-op where there is no glibc."""
+    try:
+        import ctypes  # standard library; only after a large pyarrow read
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _arrow_columns(table: Any, cols: list[str], labels: list[str]) -> _Table | None:
+    """``_Table`` of a pyarrow table (see ``_parse_arrow``), or None (a null cell)."""
+    numbers: dict[str, FloatArray] = {}
+    text: dict[str, tuple[list[str], npt.NDArray[np.integer]]] = {}
+    for c in cols:
+        col = table.column(c)
+        if col.null_count:
+            return None
+        if c in labels:  # each chunk has a dictionary of its own: merged here, in numpy
+            where: dict[str, int] = {}
+            parts = [np.zeros(0, dtype=np.intp)]
+            for ch in col.chunks:
+                pos = np.array([where.setdefault(v, len(where))
+                                for v in ch.dictionary.to_pylist()] or [0], dtype=np.intp)
+                parts.append(pos[ch.indices.to_numpy(zero_copy_only=False)])
+            text[c] = (list(where), np.concatenate(parts))
+        else:  # chunk by chunk (zero-copy views): a chunked to_numpy allocates in mimalloc
+            numbers[c] = np.concatenate([np.zeros(0)] + [ch.to_numpy(zero_copy_only=False)
+                                                         for ch in col.chunks])
+    return _Table(rows=table.num_rows, numbers=numbers, labels=text)
+
+
+def _parse_loadtxt(body: str, cols: list[str], labels: list[str], width: int
+                   ) -> _Table | None:
+    """``_parse_arrow`` by numpy's C parser, or None (a row it does not read, or a label
+    that may have been cut at ``width`` characters)."""
     dtype = [(f"c{i}", f"U{width}" if c in labels else "f8") for i, c in enumerate(cols)]
     try:
         with warnings.catch_warnings():
@@ -857,30 +993,18 @@ def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | No
                                ndmin=1, quotechar=None)
     except (ValueError, TypeError):
         return None
-    if table.shape != (count,):
-        return None
-    check_touch_count(count, f"{src}: {count} touches", points="x" in cols)
-    theta = np.column_stack([table[f"c{cols.index(f'q{i}')}"] for i in range(1, nq + 1)])
-    if not np.all(np.isfinite(theta)) or np.max(np.abs(theta)) > MAX_READING_DEG:
-        return None
-    points = None
-    if "x" in cols:
-        points = np.column_stack([table[f"c{cols.index(c)}"] for c in ("x", "y", "z")])
-        if not np.all(np.isfinite(points)) or np.max(np.abs(points)) > MAX_POINT_MM:
+    numbers: dict[str, FloatArray] = {}
+    text: dict[str, tuple[list[str], npt.NDArray[np.integer]]] = {}
+    for i, c in enumerate(cols):
+        cells = table[f"c{i}"]
+        if c not in labels:
+            numbers[c] = cells
+        elif cells.size and np.max(np.char.str_len(cells)) >= width:  # perhaps cut
             return None
-    text: dict[str, tuple[str, ...]] = {}
-    for c in labels:
-        cells = table[f"c{cols.index(c)}"]
-        if np.max(np.char.str_len(cells)) >= width:  # perhaps cut at the field width
-            return None
-        values = cells.tolist()
-        clean = {v: v.strip() for v in set(values)}
-        if any(one_line(v) != v for v in clean):  # a control character: the exact path
-            return None  # names its line
-        text[c] = tuple(map(clean.__getitem__, values))
-    return Touches(theta=np.radians(theta), plane=text.get("plane"), pose=text.get("pose"),
-                   points=points, lines=tuple(range(hline + 1, hline + 1 + count)),
-                   source=src)
+        else:
+            unique, index = np.unique(cells, return_inverse=True)
+            text[c] = (unique.tolist(), index.reshape(-1))
+    return _Table(rows=table.shape[0], numbers=numbers, labels=text)
 
 
 MAX_READING_DEG = 1e5

@@ -329,14 +329,17 @@ def far_from_planes(tips: FloatArray, plane: tuple[str, ...] | list[str] | None 
     """
     tips = np.asarray(tips, dtype=float).reshape(-1, 3)
     m = tips.shape[0]
-    labels = np.asarray(list(plane) if plane is not None else [""] * m, dtype=object)
+    groups = dict.fromkeys(plane if plane is not None else [""])
+    where = {lab: k for k, lab in enumerate(groups)}  # each label's group, in first-seen order
+    code = (np.zeros(m, dtype=np.intp) if plane is None else
+            np.fromiter(map(where.__getitem__, plane), dtype=np.intp, count=m))
     dist = np.full(m, np.nan)
     bound = np.full(m, np.nan)
     scale = np.full(m, np.nan)
     far: list[int] = []
     not_outliers: list[str] = []
-    for lab in dict.fromkeys(labels.tolist()):
-        idx = np.flatnonzero(labels == lab)
+    for lab, k in where.items():
+        idx = np.flatnonzero(code == k)
         if idx.size < 5 or not np.all(np.isfinite(tips[idx])):
             continue
         d = _robust_plane(tips[idx])

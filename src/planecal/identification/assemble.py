@@ -109,6 +109,11 @@ def _src(touches: Touches) -> str:
     return touches.source or "the touches"
 
 
+SIDE_SAMPLE = 20_000
+"""The robot's side of the reference plane is the side of the mean flange position of at most
+about this many of its touches (every k-th): a side, not a number that enters the fit."""
+
+
 def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, ...]:
     """Plane labels in file order, the reference first."""
     if touches.plane is None:
@@ -224,8 +229,11 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
             raise InputError(f"{_src(touches)}: the reference plane '{labels[0]}' needs at "
                              "least 3 touches to fit it")
         n_ref, e_ref, rms_ref = fit_plane_points(ref)
-        if towards is None:  # the flange lies on the robot's side of the plane
-            flange = description_fk(replace(desc, tool=np.zeros(3)), touches.theta[plane_of == 0])
+        if towards is None:  # the flange lies on the robot's side of the plane (its mean
+            # decides only the side: every k-th reference touch, at most ~SIDE_SAMPLE)
+            on_ref = np.flatnonzero(plane_of == 0)
+            on_ref = on_ref[::max(1, on_ref.size // SIDE_SAMPLE)]
+            flange = description_fk(replace(desc, tool=np.zeros(3)), touches.theta[on_ref])
             towards = flange.mean(axis=0)
         conversion = to_identification(desc, n_ref, n_ref * e_ref, towards=towards)
         model = conversion.model

@@ -131,8 +131,8 @@ def unit_column_singular_values(D: FloatArray) -> FloatArray:
     """(N,) singular values, descending, of ``D`` (M, N) with its columns scaled to unit norm.
 
     From the (N, N) Gram matrix (one product and ``eigvalsh``, no SVD of the (M, N) matrix)
-    when its condition number is below ``GRAM_COND_LIMIT``, where that is exact to ~1e-10
-    relative; by the SVD otherwise (and for a zero column)."""
+    when its condition number is below ``GRAM_COND_LIMIT``, where that is exact to
+    ~eps cond^2 relative (1e-8 at the limit); by the SVD otherwise (and for a zero column)."""
     D = np.asarray(D, dtype=float)
     G = D.T @ D  # the unit-column Gram matrix is G / (n n^T), n the column norms
     nr = np.sqrt(np.diag(G))
