@@ -96,6 +96,56 @@ def test_fuzz_touch_csv(base):
     check()
 
 
+def _touches_or_error(path: Path):
+    """(theta, plane, pose, points, lines) of ``read_touches``, or its error line."""
+    from planecal.data import io as pio
+
+    try:
+        t = pio.read_touches(path)
+    except Exception as err:  # the message is compared
+        return type(err).__name__ + ": " + str(err)
+    return (t.theta.tobytes(), t.plane, t.pose,
+            None if t.points is None else t.points.tobytes(), t.lines)
+
+
+def test_fuzz_touch_csv_parsers_agree(base, tmp_path, monkeypatch):
+    """pyarrow's reader, numpy's and the exact row-by-row path read every mutated touch CSV
+    alike: the same readings bit for bit, labels and lines, or the same one-line error (a
+    C parser declines what it does not read, and the exact path then names the line)."""
+    pytest.importorskip("pyarrow", reason="pyarrow (the fast extra) is not installed")
+    from planecal.data import io as pio
+
+    text = (base / "touches.csv").read_text()
+    rows = text.splitlines()
+    head = next(i for i, r in enumerate(rows) if r.startswith("q1"))
+    labelled = "\n".join(rows[:head] + ["plane," + rows[head]]
+                          + [f"{('table', 'wall', ' side ')[k % 3]},{r}"
+                             for k, r in enumerate(rows[head + 1:])]) + "\n"
+    for t in (text, labelled):  # the unmutated files take the pyarrow path
+        _, header, start = pio._header_of(t)
+        cols = header.split(",")
+        assert pio._parse_arrow(t, start, cols, [c for c in cols if c == "plane"]) is not None
+    path = tmp_path / "t.csv"
+    exact_path, loadtxt = pio._read_touches_fast, pio._parse_loadtxt
+
+    @fuzz(150)
+    @given(st.sampled_from([text, labelled]).flatmap(mutated_lines))
+    def check(csv):
+        path.write_bytes(csv.encode("utf-8", errors="surrogatepass"))
+        got = []
+        for fast, parse_loadtxt, size in ((lambda *a: None, loadtxt, 0),  # exact
+                                          (exact_path, loadtxt, 10**12),  # numpy
+                                          (exact_path, lambda *a: None, 0)):  # pyarrow
+            monkeypatch.setattr(pio, "_read_touches_fast", fast)
+            monkeypatch.setattr(pio, "_parse_loadtxt", parse_loadtxt)
+            monkeypatch.setattr(pio, "ARROW_BYTES", size)
+            got.append(_touches_or_error(path))
+        assert got[1] == got[0]
+        assert got[2] == got[0]
+
+    check()
+
+
 def test_fuzz_model_yaml(base):
     text = (base / "model.yaml").read_text()
 

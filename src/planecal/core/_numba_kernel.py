@@ -34,7 +34,9 @@ allowed; outputs preallocated C-contiguous and overwritten):
 for the default frame). ``tip`` and ``tip_jacobian`` run blocks of ``POSE_BLOCK`` poses in
 parallel (``numba.prange``: both cores at 1e5 poses; the same bits as one thread), and a
 call of at most one block in the calling thread alone (a parallel region costs a thread-pool
-wake-up, long on a busy machine, for no gain). Each call
+wake-up, long on a busy machine, for no gain: the small fits of points and their
+predictions); ``plane_rows`` and ``plane_normal`` always run the parallel loop (they serve
+the large plane fits). Each call
 allocates its own scratch arrays: no shared mutable state,
 and with ``nogil`` threads can run the kernels concurrently.
 """
@@ -284,10 +286,6 @@ def _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of,
 def plane_rows(params, theta, base, normals, offsets, dnormals, plane_of, y, out_k, out_e,
                zonly):
     m = theta.shape[0]
-    if m <= POSE_BLOCK:  # one block: this thread
-        _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
-                          out_k, out_e, zonly, 0, m, 0)
-        return
     for b in numba.prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
         _plane_rows_block(params, theta, base, normals, offsets, dnormals, plane_of, y,
                           out_k, out_e, zonly, b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK), 0)
