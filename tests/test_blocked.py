@@ -242,6 +242,36 @@ def test_fused_plane_rows_are_the_blocks_of_the_loop(robot):
         assert loop.normal(phi, pb.theta, y[:, 0], 128) is None
 
 
+def test_fused_normal_equations_over_many_kernel_blocks():
+    """``plane_normal_equations`` over several chunks of several kernel blocks (5000 touches,
+    chunks of 4096, blocks of ``POSE_BLOCK``, the last ones short) equals the sum over the
+    rows of ``plane_distance_rows``, and ``RowLoop.distances`` (the tips alone) equals the
+    rows' distances."""
+    if importlib.util.find_spec("numba") is None:
+        pytest.skip("numba is not installed (the fused kernel is numba's)")
+    rng = np.random.default_rng(6)
+    model = load_model("puma560")
+    theta = np.vstack([_puma(700, seed=5) + rng.normal(0, 1e-3, (700, 6)) for _ in range(8)])
+    theta = theta[:5000]
+    params = model.params + 1e-3 * rng.normal(size=model.params.shape)
+    normals = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    offsets = np.array([0.0, 250.0])
+    dnormals = rng.normal(size=(2, 2, 3))
+    plane_of = (np.arange(5000) % 3 == 0).astype(np.intp)
+    y = rng.normal(0, 0.1, 5000)
+    with kinematics.use_kernel("numba"):
+        G, t, ee, e = kinematics.plane_normal_equations(params, theta, normals, offsets,
+                                                        dnormals, plane_of, y, block=4096)
+        K, e_rows = kinematics.plane_distance_rows(params, theta, normals, offsets, dnormals,
+                                                   plane_of, y)
+        dist = kinematics.plane_distances(params, theta, normals, offsets, plane_of)
+    np.testing.assert_allclose(G, K.T @ K, rtol=1e-12, atol=1e-13 * np.abs(G).max())
+    np.testing.assert_allclose(t, K.T @ e_rows, rtol=1e-11, atol=1e-12 * np.abs(t).max())
+    assert np.array_equal(e, e_rows)  # the same rows, one pose at a time
+    assert ee == pytest.approx(float(e_rows @ e_rows), rel=1e-13)
+    np.testing.assert_allclose(dist, e_rows + y, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("prior", ["default prior", "no prior"])
 def test_blocked_ilm_with_joint_noise_is_the_whole_fit(blocked_small, prior, monkeypatch):
     """The Gauss-Helmert iteration with joint noise (ILM), blocked: per-touch whitening and
