@@ -57,6 +57,25 @@ def test_view3d_data_is_the_calibrated_chain(two_plane_result):
     assert corners[:, 0].min() < tips[:, 0].min() and corners[:, 0].max() > tips[:, 0].max()
 
 
+def test_view3d_above_the_drawn_touches_keeps_every_plane(two_plane_result, monkeypatch):
+    """Above ``VIEW_TOUCHES_MAX`` touches the view draws an even sample of them and sizes
+    each plane to its drawn touches; a plane none of whose touches is drawn is sized to its
+    own touches, not dropped."""
+    from planecal.output import view3d
+
+    run, _ = two_plane_result
+    monkeypatch.setattr(view3d, "VIEW_TOUCHES_MAX", 2)  # touches 0 and 39: one per plane
+    v = view3d.view_data(run)
+    assert v is not None and v["touch_index"] == [0, 39] and len(v["planes"]) == 2
+    monkeypatch.setattr(view3d, "VIEW_TOUCHES_MAX", 1)  # touch 0 alone: the table's
+    v = view3d.view_data(run)
+    assert v is not None and v["touch_index"] == [0] and len(v["planes"]) == 2
+    tip = chain(run.calibration.model.params, run.problem.theta[20:21]).origins[-1, 0]
+    corners = np.array(v["planes"][1]["corners"])  # around its sampled touch (touch 20)
+    assert corners[:, 0].min() < tip[0] < corners[:, 0].max()
+    assert corners[:, 1].min() < tip[1] < corners[:, 1].max()
+
+
 def test_report_content_and_escaping(two_plane_result):
     _, res = two_plane_result
     html = render(res, {}, date="2030-01-02")

@@ -150,6 +150,17 @@ def check_pose_count(touches: Touches, n_free: int, method: str) -> None:
         )
 
 
+def label_groups(plane: Sequence[str] | None, m: int
+                 ) -> list[tuple[str, npt.NDArray[np.intp]]]:
+    """(label, (k,) indices of its touches) of each plane label, in first-seen order; one
+    group '' of all ``m`` touches when there are no labels."""
+    if plane is None:
+        return [("", np.arange(m))]
+    where = {lab: k for k, lab in enumerate(dict.fromkeys(plane))}
+    code = np.fromiter(map(where.__getitem__, plane), dtype=np.intp, count=m)
+    return [(lab, np.flatnonzero(code == k)) for lab, k in where.items()]
+
+
 def far_off_plane(touches: Touches, distances: FloatArray, against: str = "nominal") -> list[str]:
     """Warnings for touches far off the plane (probably another surface or a wrong label).
 
@@ -162,11 +173,8 @@ def far_off_plane(touches: Touches, distances: FloatArray, against: str = "nomin
     stands out.
     """
     d = np.asarray(distances, dtype=float)
-    labels = np.asarray(touches.plane if touches.plane is not None else [""] * touches.count,
-                        dtype=object)
     out = []
-    for lab in dict.fromkeys(labels.tolist()):
-        idx = np.flatnonzero(labels == lab)
+    for lab, idx in label_groups(touches.plane, touches.count):
         if idx.size < 5:
             continue
         med = float(np.median(d[idx]))
@@ -329,17 +337,12 @@ def far_from_planes(tips: FloatArray, plane: tuple[str, ...] | list[str] | None 
     """
     tips = np.asarray(tips, dtype=float).reshape(-1, 3)
     m = tips.shape[0]
-    groups = dict.fromkeys(plane if plane is not None else [""])
-    where = {lab: k for k, lab in enumerate(groups)}  # each label's group, in first-seen order
-    code = (np.zeros(m, dtype=np.intp) if plane is None else
-            np.fromiter(map(where.__getitem__, plane), dtype=np.intp, count=m))
     dist = np.full(m, np.nan)
     bound = np.full(m, np.nan)
     scale = np.full(m, np.nan)
     far: list[int] = []
     not_outliers: list[str] = []
-    for lab, k in where.items():
-        idx = np.flatnonzero(code == k)
+    for lab, idx in label_groups(plane, m):
         if idx.size < 5 or not np.all(np.isfinite(tips[idx])):
             continue
         d = _robust_plane(tips[idx])

@@ -66,7 +66,7 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
              else np.unique(np.linspace(0, m - 1, VIEW_TOUCHES_MAX).round().astype(int)))
     pick = np.unique(np.linspace(0, m - 1, min(poses, m)).round().astype(int))
     fk = chain(model.params, theta[pick])
-    tips = tip_position(model.params, theta)
+    tips = tip_position(model.params, theta[shown])  # the drawn touches (each plane's extent)
     plane_of = (np.zeros(m, dtype=int) if problem.plane_of is None
                 else np.asarray(problem.plane_of, dtype=int))
     labels = (list(run.assembled.labels) if run.assembled is not None and run.assembled.labels
@@ -81,9 +81,12 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
             info = cal.planes.get(lab) or {}
             n = np.asarray(info.get("normal", problem.planes[k - 1].normal), float)
             e = float(info.get("offset_mm", problem.planes[k - 1].offset))
-        pts = tips[plane_of == k]
-        if pts.size == 0:
-            continue
+        pts = tips[plane_of[shown] == k]
+        if pts.size == 0:  # a plane none of whose touches is drawn: its own touches
+            own = np.flatnonzero(plane_of == k)
+            if own.size == 0:
+                continue
+            pts = tip_position(model.params, theta[own[::-(-own.size // VIEW_TOUCHES_MAX)]])
         t1, t2 = tangents(n / np.linalg.norm(n))
         a, b = pts @ t1, pts @ t2
         pad = 0.1 * max(np.ptp(a), np.ptp(b), 50.0)
@@ -99,7 +102,7 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
                        else "frame 0 of the identification model (the first joint's frame)"),
         "chains": chains,
         "chain_touches": [int(i) for i in pick],
-        "tips": _r(tips[shown]),
+        "tips": _r(tips),
         "residuals_mm": _r(cal.residuals_after if m <= VIEW_TOUCHES_MAX else
                            _every_touch(run, cal.residuals_after, m)[shown], 5),
         "plane_of": plane_of[shown].tolist(),
