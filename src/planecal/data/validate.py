@@ -119,17 +119,20 @@ _ROW_HASH = np.array([0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
 def _equal_neighbours(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(order, same): a stable ordering of the rows of ``key`` (m, n) in which equal rows
     are adjacent and each group keeps file order, and same[i] = rows order[i], order[i+1]
-    are equal. By one stable argsort of a row hash, verified row by row (np.unique(axis=0)
-    sorts rows as void records, ~20x slower); by a lexsort of the columns where two
-    different rows share a hash."""
+    are equal (no two equal: ``order`` is file order and ``same`` all False). By a sort of
+    a row hash, then, where two rows share one, a stable argsort, verified row by row
+    (np.unique(axis=0) sorts rows as void records, ~20x slower); by a lexsort of the
+    columns where two different rows share a hash."""
     if key.dtype == np.int64 and key.shape[1] <= _ROW_HASH.size and len(key) > 1:
         with np.errstate(over="ignore"):
             h = (key.view(np.uint64) * _ROW_HASH[:key.shape[1]]).sum(axis=1)
+        hs = np.sort(h)  # no two rows share a hash (the usual case): no stable order needed
+        eq = hs[1:] == hs[:-1]
+        if not eq.any():
+            return np.arange(len(key)), eq
         order = np.argsort(h, kind="stable")
         hs = h[order]
         eq = hs[1:] == hs[:-1]
-        if not eq.any():
-            return order, eq
         sk = key[order]
         same = np.all(sk[1:] == sk[:-1], axis=1)
         if np.array_equal(same, eq):  # no two different rows with one hash
