@@ -305,6 +305,8 @@ def test_blocked_ilm_with_joint_noise_is_the_whole_fit(blocked_small, prior, mon
     for a, b in zip(whole.error_directions, blocked.error_directions, strict=True):
         assert b.singular_value == pytest.approx(a.singular_value, rel=1e-8)
         assert b.parameters == a.parameters
+        # the same sign too (solver.signed_rows), from the Jacobian or its factor
+        np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-6)
 
 
 def test_memory_estimate_of_blocked_calibrations(monkeypatch):

@@ -85,3 +85,22 @@ def test_joint_noise_is_the_effective_variance():
     assert sol.converged
     assert np.allclose(sol.phi, ref, atol=1e-6)
     assert np.isclose(sol.chi2, objective(sol.phi), rtol=1e-6)
+
+
+def test_singular_vectors_have_one_sign():
+    """``signed_rows``: each right singular vector with its largest entry positive, so the SVD
+    of a matrix and of its triangular factor (or of -A) give the same vectors."""
+    from planecal.core.solver import signed_rows, svd_values_vectors
+
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(300, 7))
+    R = np.linalg.qr(A, mode="r")
+    s1, v1 = svd_values_vectors(A)
+    s2, v2 = svd_values_vectors(R)
+    s3, v3 = svd_values_vectors(-A)
+    np.testing.assert_allclose(s2, s1, rtol=1e-12)
+    np.testing.assert_allclose(v2, v1, atol=1e-10)
+    np.testing.assert_allclose(v3, v1, atol=1e-10)
+    lead = v1[np.arange(7), np.argmax(np.abs(v1), axis=1)]
+    assert np.all(lead > 0)
+    assert np.array_equal(signed_rows(v1), v1) and signed_rows(np.zeros((0, 7))).shape == (0, 7)

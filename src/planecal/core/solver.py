@@ -467,7 +467,18 @@ def svd_values_vectors(A: FloatArray, full_matrices: bool = False
     if m > TALL_ROWS and m > N:
         A = tall_r(A)
     _, s, vt = np.linalg.svd(A, full_matrices=full_matrices)
-    return s, vt
+    return s, signed_rows(vt)
+
+
+def signed_rows(vt: FloatArray) -> FloatArray:
+    """``vt`` with each row's sign chosen so that its entry of largest magnitude (the first
+    of equal ones) is positive: a singular vector is defined up to its sign, and this one
+    sign makes the error directions the same whichever factor (the Jacobian, its QR or
+    Gram factor) they came from."""
+    if vt.size == 0:
+        return vt
+    lead = vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)]
+    return vt * np.where(lead < 0, -1.0, 1.0)[:, None]
 
 
 def _potrf(H: FloatArray, lower: bool = True):
@@ -966,7 +977,7 @@ def _solve_blocked(pb: LoopProblem, *, max_iter: int, xtol: float, directions: b
     cov_q = _posterior_cov(info, R, prior_mask, rows=M)  # [R; P] has [D; P]'s SVD
     covariance = (S[:, None] * cov_q) * S[None, :]
     if directions:
-        _, s, vt = np.linalg.svd(R)
+        s, vt = svd_values_vectors(R)
     else:
         s, vt = np.zeros(0), np.zeros((0, free.size))
     return LoopSolution(
@@ -1146,7 +1157,7 @@ def _solve_blocked_joints(pb: LoopProblem, *, max_iter: int, xtol: float,
     cov_q = _posterior_cov(info, R, prior_mask, rows=M)
     covariance = (S[:, None] * cov_q) * S[None, :]
     if directions:
-        _, s, vt = np.linalg.svd(R)
+        s, vt = svd_values_vectors(R)
     else:
         s, vt = np.zeros(0), np.zeros((0, N))
     if bar is None:
