@@ -1001,9 +1001,11 @@ def _parse_loadtxt(body: str, cols: list[str], labels: list[str], width: int
             numbers[c] = cells
         elif cells.size and np.max(np.char.str_len(cells)) >= width:  # perhaps cut
             return None
-        else:
-            unique, index = np.unique(cells, return_inverse=True)
-            text[c] = (unique.tolist(), index.reshape(-1))
+        else:  # first-seen order, by a dict (np.unique would sort the strings)
+            values = cells.tolist()
+            where = {v: k for k, v in enumerate(dict.fromkeys(values))}
+            text[c] = (list(where), np.fromiter(map(where.__getitem__, values),
+                                                dtype=np.intp, count=len(values)))
     return _Table(rows=table.shape[0], numbers=numbers, labels=text)
 
 
