@@ -699,8 +699,9 @@ def plane_distances(params: FloatArray, theta: FloatArray, normals: FloatArray,
 
 @dataclass(frozen=True)
 class _PlaneArgs:
-    """The inputs of ``_numba_kernel.plane_rows`` as it takes them (C-contiguous, int64
-    plane indices, dn/du and dn/dv as (P, 6)), and N_all, the width of its rows."""
+    """The inputs of ``_numba_kernel.plane_rows`` and ``plane_normal`` as they take them
+    (C-contiguous, int64 plane indices, dn/du and dn/dv as (P, 6)), and N_all, the width of
+    their rows."""
 
     params: FloatArray
     theta: FloatArray
