@@ -353,3 +353,18 @@ def test_tall_problem_paths_give_the_same_fit(ur5_touches, puma_touches, monkeyp
     assert np.allclose(tall.singular_values, small.singular_values, rtol=1e-8)
     assert [d.singular_value for d in tall.error_directions] == pytest.approx(
         [d.singular_value for d in small.error_directions], rel=1e-8)
+
+
+def test_thinning_and_label_codes():
+    """``every_kth`` keeps at most ``most`` rows, evenly strided, all of them when there are
+    no more; ``label_codes`` numbers labels in first-seen order."""
+    from planecal.core.problem import every_kth, label_codes
+
+    for n, most in ((10, 20), (20, 20), (21, 20), (39, 20), (40, 20), (1_000_001, 20_000)):
+        got = every_kth(np.arange(n), most)
+        assert got.size <= most and got[0] == 0 and (n <= most) == (got.size == n)
+        assert np.all(np.diff(got) == (got[1] - got[0] if got.size > 1 else 1))
+    assert every_kth(list(range(5)), 2) == [0, 3]
+    unique, code = label_codes(("wall", "table", "wall", " wall", "table"))
+    assert unique == ["wall", "table", " wall"] and code.tolist() == [0, 1, 0, 2, 1]
+    assert label_codes(())[0] == [] and label_codes(())[1].shape == (0,)

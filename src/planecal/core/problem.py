@@ -19,8 +19,9 @@ Units: mm and rad.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -40,6 +41,7 @@ from planecal.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+_Rows = TypeVar("_Rows", npt.NDArray, Sequence)
 LoopFunction = Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
 """g(phi (N_all,), theta (m, n)) -> (g (m, C), dg/dphi (m, C, N_all), dg/dtheta (m, C, n))."""
 
@@ -83,6 +85,21 @@ def _as_index(mask: npt.ArrayLike, m: int) -> IntArray:
     if idx.size and (idx.min() < -m or idx.max() >= m):
         raise IndexError(f"subset index out of range for {m} touches")
     return idx
+
+
+def every_kth(rows: _Rows, most: int) -> _Rows:
+    """Every k-th of ``rows`` (an array or sequence), k the smallest stride that leaves at
+    most ``most`` of them (all of them when there are no more): the thinning rule of the
+    checks and views that need only the spread of a large set of touches."""
+    return rows[::max(1, -(-len(rows) // most))]
+
+
+def label_codes(labels: Sequence[str]) -> tuple[list[str], IntArray]:
+    """(the distinct labels in first-seen order, (m,) each label's position among them): a
+    dict over the labels, never a sort of m strings."""
+    where = {lab: k for k, lab in enumerate(dict.fromkeys(labels))}
+    return list(where), np.fromiter(map(where.__getitem__, labels), dtype=np.intp,
+                                    count=len(labels))
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from planecal.core.limits import (
 )
 from planecal.core.model import CONVENTIONS, KINDS, Model, ModelError
 from planecal.core.names import check_name, one_line, yaml_quoted
-from planecal.core.problem import Touches, to_display
+from planecal.core.problem import Touches, label_codes, to_display
 from planecal.errors import InputError
 from planecal.robot.builtin import builtin_doc, builtin_names
 from planecal.robot.describe import RobotDescription, is_description_doc, referenced_files
@@ -846,22 +846,10 @@ def _read_touches_fast(raw: str, src: str, n_joints: int | None) -> Touches | No
         return None  # the exact path says what is wrong with the header
     count = raw.count("\n", start) + (0 if raw.endswith("\n") else 1)
     labels = [c for c in cols if c in ("plane", "pose")]
-    width = 1
-    if labels:  # wide enough for the labels of the first rows; a longer one is seen below
-        end = start
-        for _ in range(1000):  # the first 1000 rows (not a copy of the whole body)
-            end = raw.find("\n", end + 1)
-            if end < 0:
-                end = len(raw)
-                break
-        head = [ln.split(",") for ln in raw[start:end].split("\n")]
-        width = max((len(cells[cols.index(c)]) for cells in head if len(cells) == len(cols)
-                     for c in labels), default=0)
-        width = min(2 * width + 8, FAST_LABEL_CHARS)
     table = (_parse_arrow(raw, start, cols, labels) if len(raw) - start >= ARROW_BYTES
              else None)
     if table is None:
-        table = _parse_loadtxt(raw[start:], cols, labels, width)
+        table = _parse_loadtxt(raw[start:], cols, labels)
     if table is None or table.rows != count:
         return None
     check_touch_count(count, f"{src}: {count} touches", points="x" in cols)
@@ -981,10 +969,22 @@ def _arrow_columns(table: Any, cols: list[str], labels: list[str]) -> _Table | N
     return _Table(rows=table.num_rows, numbers=numbers, labels=text)
 
 
-def _parse_loadtxt(body: str, cols: list[str], labels: list[str], width: int
-                   ) -> _Table | None:
+def _parse_loadtxt(body: str, cols: list[str], labels: list[str]) -> _Table | None:
     """``_parse_arrow`` by numpy's C parser, or None (a row it does not read, or a label
-    that may have been cut at ``width`` characters)."""
+    that may have been cut at the field width: twice the widest label of the first 1000
+    rows, plus 8, at most ``FAST_LABEL_CHARS``)."""
+    width = 1
+    if labels:  # wide enough for the labels of the first rows; a longer one is seen below
+        end = 0
+        for _ in range(1000):  # the first 1000 rows (not a copy of the whole body)
+            end = body.find("\n", end + 1)
+            if end < 0:
+                end = len(body)
+                break
+        head = [ln.split(",") for ln in body[:end].split("\n")]
+        width = max((len(cells[cols.index(c)]) for cells in head if len(cells) == len(cols)
+                     for c in labels), default=0)
+        width = min(2 * width + 8, FAST_LABEL_CHARS)
     dtype = [(f"c{i}", f"U{width}" if c in labels else "f8") for i, c in enumerate(cols)]
     try:
         with warnings.catch_warnings():
@@ -1001,11 +1001,8 @@ def _parse_loadtxt(body: str, cols: list[str], labels: list[str], width: int
             numbers[c] = cells
         elif cells.size and np.max(np.char.str_len(cells)) >= width:  # perhaps cut
             return None
-        else:  # first-seen order, by a dict (np.unique would sort the strings)
-            values = cells.tolist()
-            where = {v: k for k, v in enumerate(dict.fromkeys(values))}
-            text[c] = (list(where), np.fromiter(map(where.__getitem__, values),
-                                                dtype=np.intp, count=len(values)))
+        else:
+            text[c] = label_codes(cells.tolist())
     return _Table(rows=table.shape[0], numbers=numbers, labels=text)
 
 

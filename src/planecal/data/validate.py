@@ -18,7 +18,7 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.model import Model
 from planecal.core.planes import fit_plane_points
-from planecal.core.problem import Touches
+from planecal.core.problem import Touches, every_kth, label_codes
 from planecal.errors import InputError
 from planecal.robot.describe import RobotDescription, description_fk
 
@@ -159,9 +159,8 @@ def label_groups(plane: Sequence[str] | None, m: int
     group '' of all ``m`` touches when there are no labels."""
     if plane is None:
         return [("", np.arange(m))]
-    where = {lab: k for k, lab in enumerate(dict.fromkeys(plane))}
-    code = np.fromiter(map(where.__getitem__, plane), dtype=np.intp, count=m)
-    return [(lab, np.flatnonzero(code == k)) for lab, k in where.items()]
+    unique, code = label_codes(plane)
+    return [(lab, np.flatnonzero(code == k)) for k, lab in enumerate(unique)]
 
 
 def far_off_plane(touches: Touches, distances: FloatArray, against: str = "nominal") -> list[str]:
@@ -301,7 +300,7 @@ def _robust_plane(pts: FloatArray, rounds: int = 30) -> FloatArray:
     half stops changing (on every k-th point above ``LTS_ROWS``), then once on the points
     within FAR_PLANE_Z robust stds."""
     normal, e, _ = fit_plane_points(pts)
-    lts = pts[::-(-pts.shape[0] // LTS_ROWS)] if pts.shape[0] > LTS_ROWS else pts
+    lts = every_kth(pts, LTS_ROWS)
     d = lts @ normal - e
     h = lts.shape[0] // 2 + 1
     chosen: npt.NDArray[np.intp] | None = None

@@ -26,7 +26,7 @@ import numpy.typing as npt
 from planecal.core.kinematics import tip_position
 from planecal.core.model import KINDS, Model, parse_name
 from planecal.core.planes import PlaneSpec, fit_plane_points
-from planecal.core.problem import PlaneProblem, Touches
+from planecal.core.problem import PlaneProblem, Touches, every_kth
 from planecal.errors import InputError
 from planecal.identification.identify import identifiability_of
 from planecal.robot.convert import to_identification
@@ -111,7 +111,7 @@ def _src(touches: Touches) -> str:
 
 SIDE_SAMPLE = 20_000
 """The robot's side of the reference plane is the side of the mean flange position of at most
-about this many of its touches (every k-th): a side, not a number that enters the fit."""
+this many of its touches (``every_kth``): a side, not a number that enters the fit."""
 
 
 def plane_labels(touches: Touches, reference: str | None = None) -> tuple[str, ...]:
@@ -230,9 +230,8 @@ def assemble(robot: Model | RobotDescription, touches: Touches, *, fixed: tuple[
                              "least 3 touches to fit it")
         n_ref, e_ref, rms_ref = fit_plane_points(ref)
         if towards is None:  # the flange lies on the robot's side of the plane (its mean
-            # decides only the side: every k-th reference touch, at most ~SIDE_SAMPLE)
-            on_ref = np.flatnonzero(plane_of == 0)
-            on_ref = on_ref[::max(1, on_ref.size // SIDE_SAMPLE)]
+            # decides only the side: every k-th reference touch, at most SIDE_SAMPLE)
+            on_ref = every_kth(np.flatnonzero(plane_of == 0), SIDE_SAMPLE)
             flange = description_fk(replace(desc, tool=np.zeros(3)), touches.theta[on_ref])
             towards = flange.mean(axis=0)
         conversion = to_identification(desc, n_ref, n_ref * e_ref, towards=towards)

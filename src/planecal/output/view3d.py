@@ -17,7 +17,7 @@ import numpy as np
 
 from planecal.core.kinematics import chain, tip_position
 from planecal.core.planes import tangents
-from planecal.core.problem import PlaneProblem
+from planecal.core.problem import PlaneProblem, every_kth
 from planecal.identification.pipeline import CalibrationRun
 from planecal.robot.convert import invert
 
@@ -86,7 +86,7 @@ def view_data(run: CalibrationRun, poses: int = CHAIN_POSES) -> dict | None:
             own = np.flatnonzero(plane_of == k)
             if own.size == 0:
                 continue
-            pts = tip_position(model.params, theta[own[::-(-own.size // VIEW_TOUCHES_MAX)]])
+            pts = tip_position(model.params, theta[every_kth(own, VIEW_TOUCHES_MAX)])
         t1, t2 = tangents(n / np.linalg.norm(n))
         a, b = pts @ t1, pts @ t2
         pad = 0.1 * max(np.ptp(a), np.ptp(b), 50.0)
