@@ -236,17 +236,32 @@ def load_numba() -> tuple[float, float]:
 
 def stream_bandwidth(nbytes: int = 84_000_000) -> tuple[float, float]:
     """(write, write-to-fresh-memory) bandwidth in bytes/s: filling a preallocated array
-    and allocating + filling a new one (page faults and zeroing included), best of 5."""
+    and allocating + filling a new one (page faults and zeroing included), best of 5; the
+    fresh one the better of one thread and, when numba is installed, every core (a
+    ``prange`` fill: the kernels write their results from every core)."""
     a = np.empty(nbytes // 8)
     a.fill(1.0)
+    fills: list[Callable[[np.ndarray], None]] = [lambda x: x.fill(2.0)]
+    if importlib.util.find_spec("numba"):
+        import numba
+
+        @numba.njit(parallel=True)
+        def parallel_fill(x):
+            blocks = (x.shape[0] + 65535) // 65536
+            for b in numba.prange(blocks):
+                x[b * 65536:min(x.shape[0], (b + 1) * 65536)] = 2.0
+
+        parallel_fill(np.empty(8))
+        fills.append(parallel_fill)
     warm, fresh = [], []
     for _ in range(5):
         t = time.perf_counter()
         a.fill(2.0)
         warm.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        np.empty(nbytes // 8).fill(2.0)
-        fresh.append(time.perf_counter() - t)
+        for fill in fills:
+            t = time.perf_counter()
+            fill(np.empty(nbytes // 8))
+            fresh.append(time.perf_counter() - t)
     return nbytes / min(warm), nbytes / min(fresh)
 
 
@@ -276,6 +291,44 @@ def dgemm_rate(n: int = 1024) -> float:
     return 2.0 * n**3 / best
 
 
+def trig_rate(m: int = 100_000, n: int = 6) -> tuple[float, str]:
+    """Best (cos, sin) pairs per second of float64 angles on one thread, and by what: the
+    faster of numpy's ``np.cos`` + ``np.sin`` and, when numba is installed, a compiled loop
+    over libm's ``cos``/``sin`` (numba's own; llvmlite as shipped on PyPI has no vector math
+    library, and numpy 2's float64 sin/cos are scalar). An FK + J of m poses needs m n pairs
+    (the joint angles plus their offsets); no kernel built on these functions runs faster."""
+    th = np.random.default_rng(0).uniform(-np.pi, np.pi, (m, n))
+    c, s = np.empty_like(th), np.empty_like(th)
+
+    def numpy_pairs() -> None:
+        np.cos(th, out=c)
+        np.sin(th, out=s)
+
+    timed: dict[str, Callable[[], None]] = {"numpy": numpy_pairs}
+    if importlib.util.find_spec("numba"):
+        import numba
+
+        @numba.njit(nogil=True)
+        def libm_pairs(th, c, s):
+            for i in range(th.shape[0]):
+                for j in range(th.shape[1]):
+                    c[i, j] = np.cos(th[i, j])
+                    s[i, j] = np.sin(th[i, j])
+
+        libm_pairs(th[:1], c[:1], s[:1])
+        timed["numba (libm)"] = lambda: libm_pairs(th, c, s)
+    best = {}
+    for name, f in timed.items():
+        ts = []
+        for _ in range(7):
+            t = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t)
+        best[name] = th.size / min(ts)
+    name = max(best, key=lambda k: best[k])
+    return best[name], name
+
+
 def floors(rows: list) -> list[str]:
     """FLOP and memory-bandwidth floors of FK + Jacobian (1e3, 1e5 poses) and of the
     1000-pose plane NLS, against the measured medians in ``rows`` (one line per kernel; the
@@ -285,6 +338,7 @@ def floors(rows: list) -> list[str]:
     bw_warm, bw_fresh = stream_bandwidth()
     ufunc = numpy_flop_rate()
     rate = dgemm_rate()
+    pairs, pairs_by = trig_rate()
     cores = os.cpu_count() or 1
     n1, N = 7, 23
     # per pose and row: x', y' 18 flops, origin 12, the 3x3 rotation product 45, the two
@@ -295,7 +349,8 @@ def floors(rows: list) -> list[str]:
            f"at {rate / 1e9:.2f} Gflop/s, the machine's peak on one core (a 1024^3 dgemm "
            f"probe, one BLAS thread; {cores} cores: {cores * rate / 1e9:.1f} Gflop/s); numpy's "
            f"best ufunc rate {ufunc / 1e9:.2f} Gflop/s (x{rate / ufunc:.0f} below it) for "
-           "reference"]
+           f"reference; float64 cos + sin {pairs / 1e6:.0f} M pairs/s on one thread "
+           f"({1e9 / pairs:.1f} ns a pair, by {pairs_by}: the fastest available)"]
     for m in (1000, 100_000):
         name = f"fk+jacobian {m} poses"
         for kernel in kernels:
@@ -305,13 +360,20 @@ def floors(rows: list) -> list[str]:
             nbytes = (5 * n1 + 1) * 3 * 8 * m  # d_params + tip, written once
             f_floor = fk_flops * m / rate
             b_floor = nbytes / bw_fresh
+            t_floor = (n1 - 1) * m / pairs  # cos/sin of theta_j + gamma_j, j = 1..n
             par = (f", {t / (f_floor / cores):.1f}x the {cores}-core FLOP floor (the numba "
                    "kernel runs its pose blocks on every core)" if kernel == "numba" else "")
             out.append(f"  {name}{_on(kernel, kernels)}: {fk_flops * m / 1e6:.0f} Mflop -> "
                        f"{1e3 * f_floor:.1f} ms on one core; {nbytes / 1e6:.0f} MB out -> "
-                       f"{1e3 * b_floor:.1f} ms; measured {1e3 * t:.1f} ms = "
+                       f"{1e3 * b_floor:.1f} ms; {(n1 - 1) * m / 1e6:.1f} M cos/sin pairs -> "
+                       f"{1e3 * t_floor:.1f} ms on one core, {1e3 * t_floor / cores:.1f} ms "
+                       f"on {cores}; measured {1e3 * t:.1f} ms = "
                        f"{t / f_floor:.1f}x the one-core FLOP floor (target: within 3x){par}, "
-                       f"{t / max(f_floor, b_floor):.1f}x the larger floor")
+                       f"{t / max(f_floor, b_floor, t_floor / cores):.1f}x the largest floor")
+            if m == 100_000 and 3 * f_floor < b_floor:  # the case the target is set on
+                out.append(f"    3x the FLOP floor ({1e3 * 3 * f_floor:.1f} ms) is below what "
+                           f"this machine can do for a fresh result: writing it to fresh "
+                           f"memory alone takes {1e3 * b_floor:.1f} ms")
     name = "plane NLS 100 poses"
     for kernel in kernels:
         if (name, kernel) not in med:
