@@ -365,7 +365,7 @@ def floors(rows: list) -> list[str]:
                    "kernel runs its pose blocks on every core)" if kernel == "numba" else "")
             out.append(f"  {name}{_on(kernel, kernels)}: {fk_flops * m / 1e6:.0f} Mflop -> "
                        f"{1e3 * f_floor:.1f} ms on one core; {nbytes / 1e6:.0f} MB out -> "
-                       f"{1e3 * b_floor:.1f} ms; {(n1 - 1) * m / 1e6:.1f} M cos/sin pairs -> "
+                       f"{1e3 * b_floor:.1f} ms; {(n1 - 1) * m:,} cos/sin pairs -> "
                        f"{1e3 * t_floor:.1f} ms on one core, {1e3 * t_floor / cores:.1f} ms "
                        f"on {cores}; measured {1e3 * t:.1f} ms = "
                        f"{t / f_floor:.1f}x the one-core FLOP floor (target: within 3x){par}, "
