@@ -625,8 +625,7 @@ def tip_jacobian_z(params: FloatArray, theta: FloatArray,
 
 def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: FloatArray,
                            offsets: FloatArray, dnormals: FloatArray,
-                           plane_of: npt.NDArray[np.intp], y: FloatArray,
-                           block: int = 32_768
+                           plane_of: npt.NDArray[np.intp], y: FloatArray, block: int
                            ) -> tuple[FloatArray, FloatArray, float, FloatArray] | None:
     """The normal equations of plane touches on the numba kernel, ``block`` touches
     at a time (``_numba_kernel.plane_normal``: each kernel block of ``POSE_BLOCK`` touches
@@ -642,6 +641,8 @@ def plane_normal_equations(params: FloatArray, theta: FloatArray, normals: Float
     dnormals : (P, 2, 3) d n_k / d u_k and d n_k / d v_k (row 0 unused)
     plane_of : (m,) the plane of each touch
     y : (m,) the measured distance of each touch (0), mm
+    block : touches per call of the kernel, rounded down to whole kernel blocks (at least
+        one): the caller's block size (a fit's ``solver.BLOCK_ROWS``)
 
     Returns (G (N_all, N_all), t (N_all,), ee, e (m,)): G = sum k k^T, t = sum k e,
     ee = sum e^2, e = n . p - e_k - y, with k the row of d e / d phi over every parameter
