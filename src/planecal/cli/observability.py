@@ -35,7 +35,6 @@ def run(args: argparse.Namespace) -> int:
                                reference=args.reference_plane,
                                parallel=tuple(p for p in (args.parallel or "").split(",") if p),
                                plane_sigma=args.plane_noise_mm)
-    check_touches(touches, asm.problem.model)  # units, joint limits, duplicated poses
     report = observability_report(asm.problem, args.plane_noise_mm,
                                   np.random.default_rng(args.seed))
     res = report.as_dict()
